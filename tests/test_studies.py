@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from billiard_unfolding import FreeBallReference, Table, paper_example, simulate_exact, simulate_hybrid
+from billiard_unfolding.native import zoh_step
 from billiard_unfolding.studies import SweepSpec, run_scenario, run_sweep, simulate_sampled
 from billiard_unfolding.studies.controllers import observer_step_matrices
-from billiard_unfolding.studies.sampled import _advance_axis
 from billiard_unfolding.studies.spec import load_spec, method_for
 
 TOL = 1e-3
@@ -25,15 +25,21 @@ def _t_conv(t, err, tol=TOL):
 
 
 # ------------------------------------------------------------------ the plant
+def _axis1(q, v, a, e, h, contact=0, t0=0.0):
+    """The compiled plant step (the plant FMU's) on axis 1 of a 1 x 10 table, axis 2 at rest."""
+    q2, dq2, k, c, ev = zoh_step([q, 5.0], [v, 0.0], [a, 0.0], (1.0, 10.0), e=e, h=h, contact=(contact, 0),
+                                 t0=t0)
+    return q2[0], dq2[0], int(k[0]), int(c[0]), ev
+
+
 def test_quadratic_impact_time_and_restitution():
     # q = 0.5 + t - t^2/4 reaches L = 1 at t = 2 - sqrt(2)
-    ev: list = []
-    q, v, contact, copy = _advance_axis(0.5, 1.0, -0.5, 1.0, 0.8, 1.0, 1e-6, 0, 0, 10.0, ev)
+    q, v, contact, copy, ev = _axis1(0.5, 1.0, -0.5, 0.8, 1.0, t0=10.0)
     t1 = 2.0 - math.sqrt(2.0)
     v_in = 1.0 - 0.5 * t1
-    assert len(ev) == 1 and ev[0][1] == 1
+    assert len(ev) == 1 and ev[0][1] == 0  # edge R
     assert ev[0][0] == pytest.approx(10.0 + t1, abs=1e-14)
-    assert ev[0][2] == pytest.approx(v_in, abs=1e-14) and ev[0][3] == pytest.approx(-0.8 * v_in, abs=1e-14)
+    assert ev[0][2] == pytest.approx(v_in, abs=1e-14) and ev[0][4] == pytest.approx(-0.8 * v_in, abs=1e-14)
     s = 1.0 - t1
     assert q == pytest.approx(1.0 - 0.8 * v_in * s - 0.25 * s * s, abs=1e-14)
     assert v == pytest.approx(-0.8 * v_in - 0.5 * s, abs=1e-14)
@@ -42,18 +48,31 @@ def test_quadratic_impact_time_and_restitution():
 
 def test_zeno_sequence_ends_in_resting_contact():
     # dropped from q = 0.1 under a = -1 with e = 0.5: impact at sqrt(0.2), rebounds e^n v
-    ev: list = []
-    q, v, contact, copy = _advance_axis(0.1, 0.0, -1.0, 1.0, 0.5, 5.0, 1e-6, 0, 0, 0.0, ev)
+    q, v, contact, copy, ev = _axis1(0.1, 0.0, -1.0, 0.5, 5.0)
     v1 = 0.5 * math.sqrt(0.2)
+    # rebounds while the rebound speed e^n v1 is >= v_rest = 1e-6, then resting contact
     n_extra = math.ceil(math.log(1e-6 / v1) / math.log(0.5))
     assert (q, v, contact) == (0.0, 0.0, -1)
     assert len(ev) == 1 + n_extra and copy == (0 if len(ev) % 2 == 0 else -1)
     assert ev[0][0] == pytest.approx(math.sqrt(0.2), abs=1e-14)
+    # bounce n starts at speed e^n v1 and lasts 2 e^n v1 / |a|: the geometric sum
+    times = ev[:, 0]
+    expect = math.sqrt(0.2) + np.concatenate([[0.0], np.cumsum(2 * v1 * 0.5 ** np.arange(n_extra))])
+    assert np.allclose(times, expect, atol=1e-12)
     # the ball comes to rest at the Zeno time sqrt(0.2) + 2 v1 / (1 - e), up to the cut-off
     assert ev[-1][0] == pytest.approx(math.sqrt(0.2) + 2 * v1 / 0.5, abs=5e-6)
     # released as soon as the held force points away from the edge
-    q, v, contact, copy = _advance_axis(0.0, 0.0, 2.0, 1.0, 0.5, 0.5, 1e-6, -1, 0, 0.0, [])
+    q, v, contact, copy, _ = _axis1(0.0, 0.0, 2.0, 0.5, 0.5, contact=-1)
     assert (contact, q, v) == (0, pytest.approx(0.25), pytest.approx(1.0))
+
+
+def test_corner_hit_flips_both_components_once_each():
+    # from (0.5, 0.5) at velocity (1, 1) the ball reaches the corner (1, 1) at t = 0.5
+    q, dq, _, c, ev = zoh_step([0.5, 0.5], [1.0, 1.0], [0.0, 0.0], (1.0, 1.0), h=0.75)
+    assert sorted(ev[:, 1].tolist()) == [0.0, 1.0]  # R and T
+    assert np.allclose(ev[:, 0], 0.5, atol=1e-14)
+    assert np.allclose(q, [0.75, 0.75], atol=1e-14) and np.allclose(dq, [-1.0, -1.0])
+    assert c.tolist() == [1, 1]
 
 
 def test_discrete_observer_poles_match_continuous():
@@ -130,13 +149,14 @@ def test_naive_fails_where_unfolding_converges():
 
 def test_sampled_unfolding_law_is_controller_4():
     from billiard_unfolding import Gains, controller_function
-    from billiard_unfolding.studies.controllers import UnfoldingController
+    from billiard_unfolding.sampled import controller_step_function, initial_state, parameters
 
     g = Gains((1.5, 0.7, 2.0, 1.1), (0.9, 1.3, 2.2, 0.4))
     s = paper_example(copy=(1, 0), q0=np.array([2.2, 0.3]), qhat0=np.array([4.0, 0.1]),
                       vhat0=np.array([-0.3, 0.6])).replace(gains=g)
-    c = UnfoldingController(s, 0.05)
-    u = c.output(0, 1.7, (2.2, 0.3))
+    step = controller_step_function("unfolding")
+    u, _, _ = step([2.2, 0.3], initial_state(s), 1.7, 0.05, parameters(s), np.zeros(6))
+    u = np.array(u).ravel()
     f = controller_function()
     q_inf = s.table.unfold([2.2, 0.3], [1, 0])
     ref = s.reference

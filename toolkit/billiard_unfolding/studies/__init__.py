@@ -14,11 +14,12 @@ The command line is ``billiard-unfolding sweep SPEC.toml`` and ``billiard-unfold
 
 from __future__ import annotations
 
-from .controllers import CONTROLLERS, make_controller
+from .controllers import CONTROLLERS
 from .engine import SweepRun, run_batch, run_scenario, run_sweep
 from .metrics import TOLERANCE, metrics
-from .sampled import simulate_sampled
+from .sampled import simulate_sampled, simulate_sampled_batch
 from .spec import SweepSpec, load_spec
 
-__all__ = ["CONTROLLERS", "TOLERANCE", "SweepRun", "SweepSpec", "load_spec", "make_controller", "metrics",
-           "run_batch", "run_scenario", "run_sweep", "simulate_sampled"]
+__all__ = ["CONTROLLERS", "TOLERANCE", "SweepRun", "SweepSpec", "load_spec", "metrics",
+           "run_batch", "run_scenario", "run_sweep", "simulate_sampled",
+           "simulate_sampled_batch"]

@@ -1,0 +1,564 @@
+"""The sampled-data controllers and the zero-order-hold plant, as named CasADi Functions.
+
+This module is the **one source** of the sampled-data rules.  The controller FMU and the
+plant FMU compile the C that CasADi generates from these Functions, and the studies run
+the same generated C, compiled once into a library and driven by a C loop over scenarios
+(:mod:`billiard_unfolding.studies.native`).  No other code restates them.
+
+Controller step
+---------------
+``controller_step(q, x, t, h, p, ref) -> (u, x_next, diag)`` runs at a sampling instant
+``t_k``: ``q`` is the (possibly noisy) position sample in P, ``x`` the controller's state
+(layout :data:`STATE`), ``h`` the period to the next sample (the observer is discretised
+for it, so an importer may change the step size at any communication point), ``p`` the
+parameters (layout :data:`PARAMS`) and ``ref`` an external reference in unfolded form
+``(y, dy, ddy)`` used when ``p[external] = 1``.  It returns the force in P (saturated
+component-wise at ``u_max``; ``inf`` for none) that the zero-order hold keeps on
+``[t_k, t_k + h)``, the state at ``t_{k+1}`` and diagnostics (layout :data:`DIAG`).
+
+Per axis, with the position ``m`` the observer measures and the acceleration ``a`` it is
+told (the force applied, in its own frame), the observer is the predictor of the sampled
+double integrator ``q+ = q + h v + h^2 a / 2``, ``v+ = v + h a``::
+
+    qh+ = qh + h vh + h^2 a / 2 + K1 (m - qh)
+    vh+ = vh + h a + K2 (m - qh)
+
+with ``K`` placing its poles at ``exp(lambda h)`` for the roots ``lambda`` of
+``s^2 + l1 s + l2`` (``observer = 0``, the default: exact for the sampled plant, so the
+loop converges without an ``O(h)`` offset), or the continuous observer (4a)-(4d)
+integrated exactly over the period with ``m`` and ``a`` held (``observer = 1``, "hold":
+it lags a moving ball by ``~ |dq| h / 2``).  The law is the PD law of (4)
+``a = ddr + k1 (dr - vh) + k2 (r - qh)``.  Three controllers share this form:
+
+``controller_step`` (``"unfolding"``) - controller (4) of the paper, sampled: ``m = q_inf``
+    rebuilt from the sample by the copy-index estimator :func:`copy_estimate_function`,
+    ``r = y_inf``, ``u = sigma(q_inf) a``.
+``naive_controller_step`` (``"naive"``) - the same observer and law in P, no unfolding.
+``mirror_controller_step`` (``"mirror"``) - after Forni, Teel and Zaccarian (2013): the
+    reference or its mirror image about an edge, chosen per axis by an automaton that
+    toggles at the impacts of the ball (detected with the same copy-index estimator) and
+    of the reference; the observer in P jumps with the ball.  See
+    :mod:`billiard_unfolding.studies.controllers` for what is reconstructed.
+
+Copy-index estimator
+--------------------
+:func:`copy_estimate_function` is the rule's one place: per axis, among the unfoldings of
+the sample ``q`` in the copies ``c - 1, c, c + 1`` of the last copy ``c``, the one nearest
+to the prediction ``q_inf_prev + v dt`` (``v`` the observer's unfolded velocity, ``dt``
+the time since the last sample; ties keep ``c``).  It is exact when at every sample the
+ball crossed at most one edge per axis (``|dq_j| h < L_j``) and the prediction lies in the
+ball's true copy.
+
+Plant step
+----------
+``billiard_zoh_segment(x, k, c, u, par, rem) -> (x, k, c, tau, hit, v_before)`` advances
+the ball under the held force ``u`` up to its next impact or by ``rem``, whichever comes
+first: the motion is quadratic in time, the impact time the first positive root of a
+quadratic, in closed form.  ``x = (q, dq)``; ``k`` the resting-contact flags (-1 / +1 on
+``q_j = 0`` / ``L_j``); ``c`` the copy index of the ball in P_inf; ``par = (L1, L2, e,
+v_rest)``.  At an impact the normal velocity becomes ``-e`` times itself; a rebound slower
+than ``v_rest`` into a force that still pushes towards the edge becomes resting contact,
+which ends when the held force turns away.  ``hit`` flags the impacts at the segment's end
+per edge ``(R, T, L, B)``; two within ``1e-12 (1 + rem)`` are one corner hit.  A ball on an
+edge moving out (or at rest with the force pushing out) has its impact at once.  The caller
+loops until the step is used up (C: ``billiard_zoh_step`` in ``fmu/RectangularBilliard/zoh.c``,
+shared by the plant FMU and the studies), with at most :data:`MAX_SEGMENTS` segments per
+step: a Zeno sequence of rebounds (``e < 1``) ends in resting contact after
+``log(v_rest / |v|) / log(e)`` impacts, far below that bound.
+
+Examples
+--------
+>>> import numpy as np
+>>> f = controller_step_function()
+>>> from billiard_unfolding import paper_example
+>>> sc = paper_example()
+>>> x0, p = initial_state(sc), parameters(sc)
+>>> u, x1, d = f(sc.q0, x0, 0.0, 0.01, p, np.zeros(6))
+>>> np.round(np.array(u).ravel(), 6).tolist(), np.array(d).ravel()[2:4].tolist()
+([2.0, 0.2], [0.0, 2.0])
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache, lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .scenario import Scenario
+
+__all__ = [
+    "CONTROLLERS",
+    "DIAG",
+    "MAX_SEGMENTS",
+    "OBSERVERS",
+    "PARAMS",
+    "STATE",
+    "closed_loop_matrix",
+    "controller_step_function",
+    "copy_estimate_function",
+    "initial_state",
+    "max_stable_period",
+    "observer_step_matrices",
+    "observer_update_function",
+    "parameters",
+    "zoh_segment_function",
+]
+
+#: The sampled controllers by name -> name of their CasADi Function.
+CONTROLLERS = {"unfolding": "controller_step", "naive": "naive_controller_step", "mirror": "mirror_controller_step"}
+#: Observer discretisations, by the code of ``p[observer]``.
+OBSERVERS = ("discrete", "hold")
+#: Bound on the segments of one plant step (each is one impact, or the rest of the step).
+MAX_SEGMENTS = 1_000_000
+
+
+def _layout(*names: str) -> dict[str, int]:
+    return {n: i for i, n in enumerate(names)}
+
+
+#: Controller state ``x`` (the same layout for the three controllers; unused entries stay 0).
+STATE = _layout(
+    "copy1", "copy2",  # copy index per axis (the estimator's state)
+    "qinf1", "qinf2",  # last rebuilt unfolded position (naive: the last sample in P)
+    "qhat1", "qhat2", "vhat1", "vhat2",  # observer, predicted for this sample
+    "t_prev", "started",  # time of the last sample; 0 before the first one
+    "mode1", "mode2", "wall1", "wall2", "refcopy1", "refcopy2", "switches",  # mirror automaton
+)
+#: Controller parameters ``p``.
+PARAMS = _layout(
+    "L1", "L2", "l11", "l12", "l21", "l22", "k11", "k12", "k21", "k22",
+    "y0_1", "y0_2", "vy1", "vy2",  # free-ball reference y_inf(t) = y0 + vy t
+    "u_max",  # saturation |u_j| <= u_max (inf: none)
+    "observer",  # 0 discrete (pole-matched), 1 hold
+    "external",  # 1: the reference comes from the input ``ref``
+    "noise_std",  # standard deviation of the position noise the estimator assumes
+)
+#: Diagnostics ``diag``.
+DIAG = _layout("qinf1", "qinf2", "copy1", "copy2", "yinf1", "yinf2", "err1", "err2", "sigma1", "sigma2",
+               "u_raw1", "u_raw2", "overflow")
+NX, NP, ND = len(STATE), len(PARAMS), len(DIAG)
+
+
+# ------------------------------------------------------------------------- helpers (SX)
+def _parity_sign(c):
+    """+1 for an even copy index, -1 for an odd one (``c`` an integer-valued SX)."""
+    return 1 - 2 * (c - 2 * ca.floor(c / 2))
+
+
+def _unfold(x, c, L):
+    """Unfolding of ``x`` in P into the copy ``c``: ``c L + x`` (even), ``(c + 1) L - x`` (odd)."""
+    s = _parity_sign(c)
+    return ca.if_else(s > 0, c * L + x, (c + 1) * L - x)
+
+
+def _fold(y, L):
+    """``(fold of the unfolded y into [0, L], sigma, copy)`` with the copy ``floor(y / L)``."""
+    c = ca.floor(y / L)
+    s = _parity_sign(c)
+    return ca.if_else(s > 0, y - c * L, (c + 1) * L - y), s, c
+
+
+def _observer(qh, vh, m, a, l1, l2, h, kind):
+    """One period of the observer of one axis (see the module docstring)."""
+    # discrete: poles exp(lambda h), lambda the roots of s^2 + l1 s + l2
+    d = l1 * l1 / 4 - l2
+    w = ca.sqrt(ca.fabs(d)) * h
+    ch = ca.if_else(d >= 0, ca.cosh(w), ca.cos(w))
+    zsum = 2 * ca.exp(-l1 * h / 2) * ch
+    zprod = ca.exp(-l1 * h)
+    K1 = 2 - zsum
+    K2 = (zprod - 1 + K1) / h
+    inn = m - qh
+    qd = qh + h * vh + 0.5 * h * h * a + K1 * inn
+    vd = vh + h * a + K2 * inn
+    # hold: z' = A z + b, A = [[-l1, 1], [-l2, 0]], b = (l1 m, a + l2 m) held; exp(A h) in
+    # closed form (A = mu I + B, B^2 = delta I), z(h) = zs + exp(A h) (z - zs)
+    mu = -l1 / 2
+    B = (-l1 / 2, 1, -l2, l1 / 2)
+    delta = l1 * l1 / 4 - l2
+    xx = delta * h * h
+    small = ca.fabs(xx) < 1e-6
+    rt = ca.sqrt(ca.fabs(delta))
+    C = ca.if_else(small, 1 + xx / 2 + xx * xx / 24 + xx * xx * xx / 720,
+                   ca.if_else(delta > 0, ca.cosh(rt * h), ca.cos(rt * h)))
+    S = ca.if_else(small, h * (1 + xx / 6 + xx * xx / 120 + xx * xx * xx / 5040),
+                   ca.if_else(delta > 0, ca.sinh(rt * h), ca.sin(rt * h)) / ca.if_else(small, 1, rt))
+    em = ca.exp(mu * h)
+    E = [em * (C + S * B[0]), em * S * B[1], em * S * B[2], em * (C + S * B[3])]
+    zs0, zs1 = m + a / l2, l1 * a / l2
+    d0, d1 = qh - zs0, vh - zs1
+    qhold = zs0 + E[0] * d0 + E[1] * d1
+    vhold = zs1 + E[2] * d0 + E[3] * d1
+    hold = kind == 1
+    return ca.if_else(hold, qhold, qd), ca.if_else(hold, vhold, vd)
+
+
+@lru_cache(maxsize=1)
+def observer_update_function() -> ca.Function:
+    """``observer_update(qh, vh, m, a, l1, l2, h, kind) -> (qh, vh)``: one period, one axis."""
+    s = [ca.SX.sym(n) for n in ("qh", "vh", "m", "a", "l1", "l2", "h", "kind")]
+    qn, vn = _observer(*s)
+    return ca.Function("observer_update", s, [qn, vn], ["qh", "vh", "m", "a", "l1", "l2", "h", "kind"],
+                       ["qh_next", "vh_next"])
+
+
+def observer_step_matrices(l1: float, l2: float, h: float,
+                           kind: str = "discrete") -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """One-period map of the observer of one axis, ``x+ = Phi x + Gamma (m, a)``, ``x = (qh, vh)``.
+
+    The Jacobians of :func:`observer_update_function` (the map is affine); both matrices
+    flattened row-major.  ``kind`` is ``"discrete"`` (default) or ``"hold"``.
+
+    Examples
+    --------
+    >>> Phi, Gam = observer_step_matrices(1.0, 1.0, 1e-3, kind="hold")
+    >>> [round(x, 6) for x in Phi], [round(x, 6) for x in Gam]
+    ([0.999, 0.001, -0.001, 1.0], [0.001, 0.0, 0.001, 0.001])
+    >>> Phi, Gam = observer_step_matrices(1.0, 1.0, 0.1)
+    >>> [round(x, 4) for x in Phi], [round(x, 4) for x in Gam]
+    ([0.8953, 0.1, -0.0951, 1.0], [0.1047, 0.005, 0.0951, 0.1])
+    """
+    if kind not in OBSERVERS:
+        raise ValueError(f"observer discretisation must be one of {OBSERVERS}, got {kind!r}")
+    f = observer_update_function()
+    z = ca.SX.sym("z", 4)
+    out = ca.vertcat(*f(z[0], z[1], z[2], z[3], l1, l2, h, OBSERVERS.index(kind)))
+    J = np.array(ca.evalf(ca.jacobian(out, z)))
+    return tuple(J[:, :2].ravel().tolist()), tuple(J[:, 2:].ravel().tolist())
+
+
+@lru_cache(maxsize=1)
+def copy_estimate_function() -> ca.Function:
+    """``copy_estimate(q, copy, qinf_prev, v, dt, started, noise_std, L) -> (copy, qinf)``, per axis.
+
+    The copy-index estimator (the module docstring gives the rule); before the first
+    sample (``started = 0``) the copy is kept.  ``noise_std`` is the position noise level
+    the estimator may assume (unused by this rule).
+    """
+    q, c, qp, v, dt, started, sn, L = (ca.SX.sym(n) for n in ("q", "copy", "qinf_prev", "v", "dt", "started",
+                                                                "noise_std", "L"))
+    pred = qp + v * dt
+    d0 = ca.fabs(_unfold(q, c, L) - pred)
+    dm = ca.fabs(_unfold(q, c - 1, L) - pred)
+    dp = ca.fabs(_unfold(q, c + 1, L) - pred)
+    best = ca.if_else(dm < d0, c - 1, c)
+    best = ca.if_else(dp < ca.fmin(dm, d0), c + 1, best)
+    best = ca.if_else(started > 0, best, c)
+    return ca.Function("copy_estimate", [q, c, qp, v, dt, started, sn, L], [best, _unfold(q, best, L)],
+                       ["q", "copy", "qinf_prev", "v", "dt", "started", "noise_std", "L"], ["copy_next", "qinf"])
+
+
+def _symbols():
+    q = ca.SX.sym("q", 2)
+    x = ca.SX.sym("x", NX)
+    t = ca.SX.sym("t")
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", NP)
+    ref = ca.SX.sym("ref", 6)
+    return q, x, t, h, p, ref
+
+
+def _reference(p, ref, t, j):
+    """Unfolded reference ``(y, dy, ddy)`` of axis ``j``: the free ball or the external input."""
+    ext = p[PARAMS["external"]] > 0
+    y0, vy = p[PARAMS["y0_1"] + j], p[PARAMS["vy1"] + j]
+    return (ca.if_else(ext, ref[j], y0 + vy * t), ca.if_else(ext, ref[2 + j], vy), ca.if_else(ext, ref[4 + j], 0))
+
+
+def _gains(p, j):
+    g = [p[PARAMS["l11"] + i] for i in range(8)]
+    return g[2 * j], g[2 * j + 1], g[4 + 2 * j], g[4 + 2 * j + 1]
+
+
+def _saturate(u, umax):
+    return ca.fmin(ca.fmax(u, -umax), umax)
+
+
+def _function(name, ins, u, xn, diag):
+    return ca.Function(name, list(ins), [ca.vertcat(*u), xn, ca.vertcat(*diag)],
+                       ["q", "x", "t", "h", "p", "ref"], ["u", "x_next", "diag"])
+
+
+def _unfolding_step():
+    q, x, t, h, p, ref = ins = _symbols()
+    est = copy_estimate_function()
+    xn = ca.SX(x)
+    started = x[STATE["started"]]
+    dt = t - x[STATE["t_prev"]]
+    u, diag_q, diag_c, diag_y, diag_e, diag_s, raw = ([None, None] for _ in range(7))
+    for j in (0, 1):
+        L = p[PARAMS["L1"] + j]
+        l1, l2, k1, k2 = _gains(p, j)
+        qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
+        c, qinf = est(q[j], x[STATE["copy1"] + j], x[STATE["qinf1"] + j], vh, dt, started,
+                      p[PARAMS["noise_std"]], L)
+        s = _parity_sign(c)
+        y, dy, ddy = _reference(p, ref, t, j)
+        a = ddy + k1 * (dy - vh) + k2 * (y - qh)
+        raw[j] = s * a
+        u[j] = _saturate(raw[j], p[PARAMS["u_max"]])
+        qn, vn = _observer(qh, vh, qinf, s * u[j], l1, l2, h, p[PARAMS["observer"]])
+        xn[STATE["copy1"] + j] = c
+        xn[STATE["qinf1"] + j] = qinf
+        xn[STATE["qhat1"] + j] = qn
+        xn[STATE["vhat1"] + j] = vn
+        diag_q[j], diag_c[j], diag_y[j], diag_e[j], diag_s[j] = qinf, c, y, qinf - y, s
+    xn[STATE["t_prev"]] = t
+    xn[STATE["started"]] = 1
+    return _function("controller_step", ins, u, xn, [*diag_q, *diag_c, *diag_y, *diag_e, *diag_s, *raw, 0])
+
+
+def _naive_step():
+    q, x, t, h, p, ref = ins = _symbols()
+    xn = ca.SX(x)
+    u, dq_, dy_, de_, ds_, raw = ([None, None] for _ in range(6))
+    for j in (0, 1):
+        L = p[PARAMS["L1"] + j]
+        l1, l2, k1, k2 = _gains(p, j)
+        qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
+        yinf, dyinf, ddyinf = _reference(p, ref, t, j)
+        y, s, _ = _fold(yinf, L)
+        a = s * ddyinf + k1 * (s * dyinf - vh) + k2 * (y - qh)
+        raw[j] = a
+        u[j] = _saturate(a, p[PARAMS["u_max"]])
+        qn, vn = _observer(qh, vh, q[j], u[j], l1, l2, h, p[PARAMS["observer"]])
+        xn[STATE["qinf1"] + j] = q[j]
+        xn[STATE["qhat1"] + j] = qn
+        xn[STATE["vhat1"] + j] = vn
+        dq_[j], dy_[j], de_[j], ds_[j] = q[j], yinf, q[j] - y, 1
+    xn[STATE["t_prev"]] = t
+    xn[STATE["started"]] = 1
+    return _function("naive_controller_step", ins, u, xn, [*dq_, 0, 0, *dy_, *de_, *ds_, *raw, 0])
+
+
+def _mirror_step():
+    q, x, t, h, p, ref = ins = _symbols()
+    est = copy_estimate_function()
+    xn = ca.SX(x)
+    started = x[STATE["started"]]
+    dt = t - x[STATE["t_prev"]]
+    switches = x[STATE["switches"]]
+    overflow = 0
+    u, dq_, dc_, dy_, de_, ds_, raw = ([None, None] for _ in range(7))
+    for j in (0, 1):
+        L = p[PARAMS["L1"] + j]
+        l1, l2, k1, k2 = _gains(p, j)
+        qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
+        mode, wall, rc0 = x[STATE["mode1"] + j], x[STATE["wall1"] + j], x[STATE["refcopy1"] + j]
+        old = x[STATE["copy1"] + j]
+        new, qinf = est(q[j], old, x[STATE["qinf1"] + j], _parity_sign(old) * vh, dt, started,
+                        p[PARAMS["noise_std"]], L)
+        # an impact of the ball between the copies old and new: the observer jumps with it
+        hit = new != old
+        w_hit = ca.if_else(_parity_sign(ca.fmax(old, new)) < 0, L, 0)
+        qh = ca.if_else(hit, 2 * w_hit - qh, qh)
+        vh = ca.if_else(hit, -vh, vh)
+        wall = ca.if_else(hit, ca.if_else(mode > 0, w_hit, wall), wall)
+        mode = ca.if_else(hit, -mode, mode)
+        switches += hit
+        # an impact of the reference since the last sample (at most one: |vy| h < L)
+        yinf, dyinf, ddyinf = _reference(p, ref, t, j)
+        y, s, rc = _fold(yinf, L)
+        moved = rc != rc0
+        up = rc > rc0
+        w_ref = ca.if_else(_parity_sign(ca.if_else(up, rc0 + 1, rc0)) < 0, L, 0)
+        wall = ca.if_else(moved, ca.if_else(mode > 0, w_ref, wall), wall)
+        mode = ca.if_else(moved, -mode, mode)
+        switches += moved
+        overflow = overflow + (ca.fabs(rc - rc0) > 1)
+        r = ca.if_else(mode > 0, y, 2 * wall - y)
+        dr = mode * s * dyinf
+        a = mode * s * ddyinf + k1 * (dr - vh) + k2 * (r - qh)
+        raw[j] = a
+        u[j] = _saturate(a, p[PARAMS["u_max"]])
+        qn, vn = _observer(qh, vh, q[j], u[j], l1, l2, h, p[PARAMS["observer"]])
+        for key, val in (("copy1", new), ("qinf1", qinf), ("qhat1", qn), ("vhat1", vn), ("mode1", mode),
+                         ("wall1", wall), ("refcopy1", rc)):
+            xn[STATE[key] + j] = val
+        dq_[j], dc_[j], dy_[j], de_[j], ds_[j] = qinf, new, yinf, q[j] - r, mode
+    xn[STATE["switches"]] = switches
+    xn[STATE["t_prev"]] = t
+    xn[STATE["started"]] = 1
+    return _function("mirror_controller_step", ins, u, xn, [*dq_, *dc_, *dy_, *de_, *ds_, *raw, overflow])
+
+
+_BUILDERS = {"unfolding": _unfolding_step, "naive": _naive_step, "mirror": _mirror_step}
+
+
+@cache
+def controller_step_function(controller: str = "unfolding") -> ca.Function:
+    """The sampled controller ``controller`` (one of :data:`CONTROLLERS`) as a CasADi Function.
+
+    Signature ``(q, x, t, h, p, ref) -> (u, x_next, diag)`` for all three; see the module
+    docstring.  ``controller_step`` is the unfolding controller.
+    """
+    try:
+        return _BUILDERS[controller]()
+    except KeyError:
+        raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}") from None
+
+
+# ---------------------------------------------------------------------------------- plant
+def _first_root(a2, b, c):
+    """Smallest ``t > 0`` with ``a2 t^2 + b t + c = 0`` (``inf`` if none), cancellation-free."""
+    inf = ca.inf
+    lin = ca.if_else(b != 0, -c / ca.if_else(b != 0, b, 1), inf)
+    lin = ca.if_else(lin > 0, lin, inf)
+    disc = b * b - 4 * a2 * c
+    sq = ca.sqrt(ca.fmax(disc, 0))
+    qq = -0.5 * (b + ca.if_else(b >= 0, sq, -sq))
+    safe_a = ca.if_else(a2 != 0, a2, 1)
+    safe_q = ca.if_else(qq != 0, qq, 1)
+    r1 = ca.if_else(qq != 0, qq / safe_a, inf)
+    r2 = ca.if_else(qq != 0, c / safe_q, inf)
+    r1 = ca.if_else(r1 > 0, r1, inf)
+    r2 = ca.if_else(r2 > 0, r2, inf)
+    quad = ca.if_else(disc < 0, inf, ca.fmin(r1, r2))
+    return ca.if_else(a2 == 0, lin, quad)
+
+
+@lru_cache(maxsize=1)
+def zoh_segment_function() -> ca.Function:
+    """``billiard_zoh_segment(x, k, c, u, par, rem) -> (x, k, c, tau, hit, v_before)`` (module docstring)."""
+    x = ca.SX.sym("x", 4)
+    k = ca.SX.sym("k", 2)
+    c = ca.SX.sym("c", 2)
+    u = ca.SX.sym("u", 2)
+    par = ca.SX.sym("par", 4)
+    rem = ca.SX.sym("rem")
+    e, vrest = par[2], par[3]
+    tj, side, aeff, kin = [], [], [], []
+    for j in (0, 1):
+        q, v, a, L, kj = x[j], x[2 + j], u[j], par[j], k[j]
+        resting = ca.logic_and(kj != 0, kj * a >= 0)
+        kj = ca.if_else(resting, kj, 0)  # released when the force turns away
+        now0 = ca.logic_and(q <= 0, ca.logic_or(v < 0, ca.logic_and(v == 0, a < 0)))
+        nowL = ca.logic_and(q >= L, ca.logic_or(v > 0, ca.logic_and(v == 0, a > 0)))
+        t0 = _first_root(0.5 * a, v, q)
+        tL = _first_root(0.5 * a, v, q - L)
+        tt = ca.if_else(ca.logic_or(now0, nowL), 0, ca.fmin(t0, tL))
+        tj.append(ca.if_else(resting, ca.inf, tt))
+        side.append(ca.if_else(now0, 0, ca.if_else(nowL, 1, ca.if_else(t0 <= tL, 0, 1))))
+        aeff.append(ca.if_else(resting, 0, a))
+        kin.append(kj)
+    tmin = ca.fmin(ca.fmin(tj[0], tj[1]), rem)
+    tol = 1e-12 * (1 + rem)
+    xn, kn, cn, hits, vb = [None] * 4, [None] * 2, [None] * 2, [0] * 4, [None] * 2
+    for j in (0, 1):
+        q, v, a, L = x[j], x[2 + j], aeff[j], par[j]
+        qe = ca.fmin(ca.fmax(q + v * tmin + 0.5 * a * tmin * tmin, 0), L)
+        ve = v + a * tmin
+        vb[j] = ve
+        hit = ca.logic_and(tj[j] <= tmin + tol, tj[j] <= rem + tol)
+        into = ca.if_else(side[j] > 0, 1, -1)  # outward normal of the edge hit
+        edge = side[j] * L
+        out = ve * into > 0  # moving out: an impact
+        graze_rest = ca.logic_and(ve == 0, u[j] * into > 0)
+        pushed = u[j] * into > 0
+        vout = -e * ve
+        rest = ca.logic_and(pushed, ca.fabs(vout) < vrest)
+        impact = ca.logic_and(hit, out)
+        # the copy index: an impact moves the ball into the neighbouring copy
+        up = (side[j] > 0) == (_parity_sign(c[j]) > 0)
+        cn[j] = ca.if_else(impact, c[j] + ca.if_else(up, 1, -1), c[j])
+        xn[j] = ca.if_else(hit, edge, qe)
+        vimp = ca.if_else(rest, 0, vout)
+        xn[2 + j] = ca.if_else(impact, vimp, ca.if_else(ca.logic_and(hit, graze_rest), 0, ve))
+        kn[j] = ca.if_else(ca.logic_or(ca.logic_and(impact, rest), ca.logic_and(hit, ca.logic_and(
+            ca.logic_not(out), graze_rest))), into, kin[j])
+        hits[j] = ca.logic_and(impact, side[j] > 0)  # R (j = 0), T (j = 1)
+        hits[2 + j] = ca.logic_and(impact, side[j] <= 0)  # L, B
+    return ca.Function(
+        "billiard_zoh_segment", [x, k, c, u, par, rem],
+        [ca.vertcat(*xn), ca.vertcat(*kn), ca.vertcat(*cn), tmin, ca.vertcat(*hits), ca.vertcat(*vb)],
+        ["x", "k", "c", "u", "par", "rem"], ["x_next", "k_next", "c_next", "tau", "hit", "v_before"])
+
+
+# ------------------------------------------------------------------------ scenario data
+def parameters(scenario: Scenario, saturation: float = math.inf, observer: str = "discrete",
+               noise_std: float = 0.0, external: bool = False) -> np.ndarray:
+    """The parameter vector ``p`` of the controller steps for a scenario (layout :data:`PARAMS`)."""
+    from .reference import FreeBallReference
+
+    if observer not in OBSERVERS:
+        raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
+    ref = scenario.reference
+    free = isinstance(ref, FreeBallReference)
+    if not free and not external:
+        raise ValueError("a reference other than a FreeBallReference must be given as the external input `ref`")
+    y0, vy = (ref.start, ref.velocity) if free else (np.zeros(2), np.zeros(2))
+    p = np.zeros(NP)
+    p[0:2] = scenario.table.lengths
+    p[2:10] = scenario.gains.vector()
+    p[10:12], p[12:14] = y0, vy
+    p[PARAMS["u_max"]] = saturation
+    p[PARAMS["observer"]] = OBSERVERS.index(observer)
+    p[PARAMS["external"]] = float(external)
+    p[PARAMS["noise_std"]] = noise_std
+    return p
+
+
+def initial_state(scenario: Scenario, controller: str = "unfolding") -> np.ndarray:
+    """The controller state ``x`` before the first sample (layout :data:`STATE`).
+
+    The unfolding controller starts in the scenario's ``copy0`` with the observer at
+    ``qhat0, vhat0`` (unfolded); the naive and mirror controllers (in P) start in copy
+    ``(0, 0)``, the mirror automaton tracking the reference itself.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")
+    x = np.zeros(NX)
+    if controller == "unfolding":
+        x[0:2] = scenario.copy0
+    x[4:6], x[6:8] = scenario.qhat0, scenario.vhat0
+    x[STATE["mode1"]:STATE["mode1"] + 2] = 1.0
+    y0 = np.asarray(getattr(scenario.reference, "start", np.zeros(2)), dtype=float)
+    x[STATE["refcopy1"]:STATE["refcopy1"] + 2] = np.floor(y0 / scenario.table.lengths)
+    return x
+
+
+# -------------------------------------------------------------------- sampled error dynamics
+def closed_loop_matrix(l1: float, l2: float, k1: float, k2: float, h: float, observer: str = "discrete") -> np.ndarray:
+    """One period of one axis of the sampled loop, state ``(q, v, qh, vh)`` (reference 0).
+
+    The zero-order-hold plant in P_inf ``q+ = q + h v + h^2 a / 2``, ``v+ = v + h a``
+    (between impacts, the copy index right), the observer of :func:`observer_step_matrices`
+    measuring ``q`` and the PD law ``a = -k2 qh - k1 vh``.  For ``observer="discrete"``
+    the observer is exact for the sampled plant, so a free-ball reference (``a = 0``
+    motion) leaves the errors ``(q - y, v - dy, q - qh, v - vh)`` with this same matrix:
+    its eigenvalues are those of ``A - B (k2, k1)`` and the observer's ``exp(lambda h)``.
+    """
+    Phi, Gam = (np.array(m).reshape(2, 2) for m in observer_step_matrices(l1, l2, h, observer))
+    A = np.array([[1.0, h], [0.0, 1.0]])
+    B = np.array([0.5 * h * h, h])
+    K = np.array([k2, k1])
+    M = np.zeros((4, 4))
+    M[:2, :2] = A
+    M[:2, 2:] = -np.outer(B, K)
+    M[2:, 0] = Gam[:, 0]
+    M[2:, 2:] = Phi - np.outer(Gam[:, 1], K)
+    return M
+
+
+def max_stable_period(k1: float, k2: float) -> float:
+    """Largest ``h`` for which the sampled PD loop ``A - B (k2, k1)`` is Schur stable (Jury).
+
+    Characteristic polynomial ``z^2 + a1 z + a0`` with ``a1 = k1 h + k2 h^2 / 2 - 2`` and
+    ``a0 = 1 - k1 h + k2 h^2 / 2``; stable iff ``|a0| < 1``, ``1 + a1 + a0 > 0`` (always,
+    ``= k2 h^2``) and ``1 - a1 + a0 > 0`` (``h < 2 / k1``).  The observer's poles
+    ``exp(lambda h)`` are inside the unit circle for every ``h``.
+
+    Examples
+    --------
+    >>> max_stable_period(1.0, 1.0)
+    2.0
+    >>> round(max_stable_period(4.0, 1.0), 12)
+    0.5
+    """
+    bounds = [2.0 / k1, 2.0 * k1 / k2]  # 1 - a1 + a0 > 0 ; a0 < 1
+    disc = k1 * k1 - 4.0 * k2  # a0 > -1: k2 h^2 / 2 - k1 h + 2 > 0
+    if disc > 0:
+        bounds.append((k1 - math.sqrt(disc)) / k2)
+    return float(min(bounds))
