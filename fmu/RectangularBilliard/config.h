@@ -13,7 +13,4 @@ typedef struct {
     int32_t iv[NI]; /* Integer variables, value reference NR + index */
 } ModelData;
 
-/* safety cap on impacts inside one communication step (a Zeno sequence ends far earlier) */
-#define MAX_IMPACTS_PER_STEP 1000000
-
 #endif

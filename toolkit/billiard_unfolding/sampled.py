@@ -44,10 +44,10 @@ Copy-index estimator
 --------------------
 :func:`copy_estimate_function` is the rule's one place: per axis, among the unfoldings of
 the sample ``q`` in the copies ``c - 1, c, c + 1`` of the last copy ``c``, the one nearest
-to the prediction ``q_inf_prev + v dt`` (``v`` the observer's unfolded velocity, ``dt``
-the time since the last sample; ties keep ``c``).  It is exact when at every sample the
-ball crossed at most one edge per axis (``|dq_j| h < L_j``) and the prediction lies in the
-ball's true copy.
+to the prediction of ``q_inf`` from the last two rebuilt samples and the force held since
+(exact for the zero-order-hold plant with ``e = 1``; ties keep ``c``).  It is exact when
+at every sample the ball crossed at most one edge per axis (``|dq_j| h < L_j``) and the
+prediction lies in the ball's true copy.
 
 Plant step
 ----------
@@ -125,6 +125,9 @@ STATE = _layout(
     "qhat1", "qhat2", "vhat1", "vhat2",  # observer, predicted for this sample
     "t_prev", "started",  # time of the last sample; 0 before the first one
     "mode1", "mode2", "wall1", "wall2", "refcopy1", "refcopy2", "switches",  # mirror automaton
+    "qinfpp1", "qinfpp2", "t_pp",  # the sample before the last one (unfolded)
+    "acc1", "acc2", "accpp1", "accpp2",  # unfolded acceleration applied after the last / the one before
+    "samples",  # samples seen (0, 1, 2: the estimator's velocity needs two)
 )
 #: Controller parameters ``p``.
 PARAMS = _layout(
@@ -229,25 +232,71 @@ def observer_step_matrices(l1: float, l2: float, h: float,
     return tuple(J[:, :2].ravel().tolist()), tuple(J[:, 2:].ravel().tolist())
 
 
+_EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp", "samples", "vhat",
+           "noise_std", "L")
+
+
 @lru_cache(maxsize=1)
 def copy_estimate_function() -> ca.Function:
-    """``copy_estimate(q, copy, qinf_prev, v, dt, started, noise_std, L) -> (copy, qinf)``, per axis.
+    """``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat, noise_std, L)``.
 
-    The copy-index estimator (the module docstring gives the rule); before the first
-    sample (``started = 0``) the copy is kept.  ``noise_std`` is the position noise level
-    the estimator may assume (unused by this rule).
+    One axis: returns ``(copy_next, qinf, pred)``.  The prediction of the unfolded position
+    at this sample is ``pred = qinf_prev + v dt + acc_prev dt^2 / 2`` with ``v`` the
+    velocity at the last sample from the last two rebuilt samples under the force held
+    between them, ``(qinf_prev - qinf_pp) / dtp + acc_pp dtp / 2`` (exact for the
+    zero-order-hold plant with ``e = 1``, whose unfolding is C^1 through impacts), or the
+    observer's ``vhat`` while fewer than two samples are known, or when the samples are
+    noisy (``noise_std > 0``: a difference of two noisy samples amplifies the noise by
+    ``sqrt(2) / dt``, the observer filters it); the copy is the one among ``c - 1, c, c + 1``
+    whose unfolding of ``q`` is nearest to ``pred`` (ties keep ``c``).  The first sample
+    (``samples = 0``) keeps the copy.
     """
-    q, c, qp, v, dt, started, sn, L = (ca.SX.sym(n) for n in ("q", "copy", "qinf_prev", "v", "dt", "started",
-                                                                "noise_std", "L"))
-    pred = qp + v * dt
+    q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L = (ca.SX.sym(n) for n in _EST_IN)
+    v_fd = (qp - qpp) / ca.if_else(dtp > 0, dtp, 1) + 0.5 * app * dtp
+    v = ca.if_else(ca.logic_and(ca.logic_and(n >= 2, dtp > 0), sn == 0), v_fd, vh)
+    pred = qp + v * dt + 0.5 * ap * dt * dt
     d0 = ca.fabs(_unfold(q, c, L) - pred)
     dm = ca.fabs(_unfold(q, c - 1, L) - pred)
     dp = ca.fabs(_unfold(q, c + 1, L) - pred)
     best = ca.if_else(dm < d0, c - 1, c)
     best = ca.if_else(dp < ca.fmin(dm, d0), c + 1, best)
-    best = ca.if_else(started > 0, best, c)
-    return ca.Function("copy_estimate", [q, c, qp, v, dt, started, sn, L], [best, _unfold(q, best, L)],
-                       ["q", "copy", "qinf_prev", "v", "dt", "started", "noise_std", "L"], ["copy_next", "qinf"])
+    best = ca.if_else(n > 0, best, c)
+    return ca.Function("copy_estimate", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L],
+                       [best, _unfold(q, best, L), pred], list(_EST_IN), ["copy_next", "qinf", "pred"])
+
+
+def _estimate(q, x, t, p, j, vh_unfolded):
+    """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf)``."""
+    X = STATE
+    c, qinf, _ = copy_estimate_function()(
+        q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
+        t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
+        p[PARAMS["L1"] + j])
+    return c, qinf
+
+
+def _repeat(x, t):
+    """The same instant sampled again (an FMU event after a completed step): keep the history."""
+    return ca.logic_and(x[STATE["samples"]] > 0, t <= x[STATE["t_prev"]])
+
+
+def _advance_estimator(x, xn, t, j, qinf, acc):
+    """Store this sample's ``qinf`` and the unfolded acceleration applied from it (axis ``j``)."""
+    X = STATE
+    rep = _repeat(x, t)
+    xn[X["qinfpp1"] + j] = ca.if_else(rep, x[X["qinfpp1"] + j], x[X["qinf1"] + j])
+    xn[X["accpp1"] + j] = ca.if_else(rep, x[X["accpp1"] + j], x[X["acc1"] + j])
+    xn[X["qinf1"] + j] = qinf
+    xn[X["acc1"] + j] = acc
+
+
+def _advance_time(x, xn, t):
+    X = STATE
+    rep = _repeat(x, t)
+    xn[X["t_pp"]] = ca.if_else(rep, x[X["t_pp"]], x[X["t_prev"]])
+    xn[X["t_prev"]] = t
+    xn[X["samples"]] = ca.if_else(rep, x[X["samples"]], ca.fmin(x[X["samples"]] + 1, 2))
+    xn[X["started"]] = 1
 
 
 def _symbols():
@@ -283,17 +332,12 @@ def _function(name, ins, u, xn, diag):
 
 def _unfolding_step():
     q, x, t, h, p, ref = ins = _symbols()
-    est = copy_estimate_function()
     xn = ca.SX(x)
-    started = x[STATE["started"]]
-    dt = t - x[STATE["t_prev"]]
     u, diag_q, diag_c, diag_y, diag_e, diag_s, raw = ([None, None] for _ in range(7))
     for j in (0, 1):
-        L = p[PARAMS["L1"] + j]
         l1, l2, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
-        c, qinf = est(q[j], x[STATE["copy1"] + j], x[STATE["qinf1"] + j], vh, dt, started,
-                      p[PARAMS["noise_std"]], L)
+        c, qinf = _estimate(q[j], x, t, p, j, vh)
         s = _parity_sign(c)
         y, dy, ddy = _reference(p, ref, t, j)
         a = ddy + k1 * (dy - vh) + k2 * (y - qh)
@@ -301,12 +345,11 @@ def _unfolding_step():
         u[j] = _saturate(raw[j], p[PARAMS["u_max"]])
         qn, vn = _observer(qh, vh, qinf, s * u[j], l1, l2, h, p[PARAMS["observer"]])
         xn[STATE["copy1"] + j] = c
-        xn[STATE["qinf1"] + j] = qinf
+        _advance_estimator(x, xn, t, j, qinf, s * u[j])
         xn[STATE["qhat1"] + j] = qn
         xn[STATE["vhat1"] + j] = vn
         diag_q[j], diag_c[j], diag_y[j], diag_e[j], diag_s[j] = qinf, c, y, qinf - y, s
-    xn[STATE["t_prev"]] = t
-    xn[STATE["started"]] = 1
+    _advance_time(x, xn, t)
     return _function("controller_step", ins, u, xn, [*diag_q, *diag_c, *diag_y, *diag_e, *diag_s, *raw, 0])
 
 
@@ -324,21 +367,17 @@ def _naive_step():
         raw[j] = a
         u[j] = _saturate(a, p[PARAMS["u_max"]])
         qn, vn = _observer(qh, vh, q[j], u[j], l1, l2, h, p[PARAMS["observer"]])
-        xn[STATE["qinf1"] + j] = q[j]
+        _advance_estimator(x, xn, t, j, q[j], u[j])
         xn[STATE["qhat1"] + j] = qn
         xn[STATE["vhat1"] + j] = vn
         dq_[j], dy_[j], de_[j], ds_[j] = q[j], yinf, q[j] - y, 1
-    xn[STATE["t_prev"]] = t
-    xn[STATE["started"]] = 1
+    _advance_time(x, xn, t)
     return _function("naive_controller_step", ins, u, xn, [*dq_, 0, 0, *dy_, *de_, *ds_, *raw, 0])
 
 
 def _mirror_step():
     q, x, t, h, p, ref = ins = _symbols()
-    est = copy_estimate_function()
     xn = ca.SX(x)
-    started = x[STATE["started"]]
-    dt = t - x[STATE["t_prev"]]
     switches = x[STATE["switches"]]
     overflow = 0
     u, dq_, dc_, dy_, de_, ds_, raw = ([None, None] for _ in range(7))
@@ -348,8 +387,7 @@ def _mirror_step():
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         mode, wall, rc0 = x[STATE["mode1"] + j], x[STATE["wall1"] + j], x[STATE["refcopy1"] + j]
         old = x[STATE["copy1"] + j]
-        new, qinf = est(q[j], old, x[STATE["qinf1"] + j], _parity_sign(old) * vh, dt, started,
-                        p[PARAMS["noise_std"]], L)
+        new, qinf = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh)
         # an impact of the ball between the copies old and new: the observer jumps with it
         hit = new != old
         w_hit = ca.if_else(_parity_sign(ca.fmax(old, new)) < 0, L, 0)
@@ -374,13 +412,13 @@ def _mirror_step():
         raw[j] = a
         u[j] = _saturate(a, p[PARAMS["u_max"]])
         qn, vn = _observer(qh, vh, q[j], u[j], l1, l2, h, p[PARAMS["observer"]])
-        for key, val in (("copy1", new), ("qinf1", qinf), ("qhat1", qn), ("vhat1", vn), ("mode1", mode),
+        for key, val in (("copy1", new), ("qhat1", qn), ("vhat1", vn), ("mode1", mode),
                          ("wall1", wall), ("refcopy1", rc)):
             xn[STATE[key] + j] = val
+        _advance_estimator(x, xn, t, j, qinf, _parity_sign(new) * u[j])
         dq_[j], dc_[j], dy_[j], de_[j], ds_[j] = qinf, new, yinf, q[j] - r, mode
     xn[STATE["switches"]] = switches
-    xn[STATE["t_prev"]] = t
-    xn[STATE["started"]] = 1
+    _advance_time(x, xn, t)
     return _function("mirror_controller_step", ins, u, xn, [*dq_, *dc_, *dy_, *de_, *ds_, *raw, overflow])
 
 

@@ -34,7 +34,7 @@ __all__ = ["cosimulate", "ensure_fmus", "fmu_parameters"]
 
 WALLS = ("R", "T", "L", "B")
 #: the controller's Integer parameters (all others are Real)
-INT_PARAMETERS = ("copy0_1", "copy0_2", "external_reference")
+INT_PARAMETERS = ("copy0_1", "copy0_2", "external_reference", "observer")
 
 
 def default_fmu_dir() -> Path:
@@ -99,6 +99,8 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None) -> tuple[di
         "q0_2": scenario.q0[1],
         "dq0_1": scenario.dq0[0],
         "dq0_2": scenario.dq0[1],
+        "copy0_1": scenario.copy0[0],
+        "copy0_2": scenario.copy0[1],
     }
     return ctrl, plant
 

@@ -30,7 +30,7 @@ def multimodel(scenario: Scenario, fmu_dir: str | Path, step: float) -> tuple[di
     for k, v in ctrl.items():
         if k not in ("q1", "q2"):  # inputs: set through the connections
             params["{ctrl}.c." + k] = int(v) if k in INT_PARAMETERS else float(v)
-    params.update({"{plant}.p." + k: float(v) for k, v in plant.items()})
+    params.update({"{plant}.p." + k: int(v) if k in INT_PARAMETERS else float(v) for k, v in plant.items()})
     mm = {
         "fmus": {
             "{ctrl}": (d / "fmi2" / "UnfoldingController.fmu").as_uri(),

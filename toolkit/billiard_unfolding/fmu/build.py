@@ -389,7 +389,8 @@ def _token(name: str) -> str:
     src = source_dir()
     here = Path(__file__).parent  # the generators are part of what defines the FMU
     files = sorted([*(src / "common").glob("*"), *(src / name).glob("*")])
-    for p in [*files, here / "build.py", here / "equations.py"]:
+    for p in [*files, here / "build.py", here / "equations.py", here.parent / "sampled.py",
+              here.parent / "controller.py"]:
         if p.is_file():
             h.update(p.name.encode())
             h.update(p.read_bytes())
@@ -407,15 +408,20 @@ def stage_sources(name: str, version: int, work: Path) -> tuple[Path, list[str],
     token = _token(name)
     for f in ("model.h", "instance.c", f"fmi{version}Functions.c"):
         shutil.copy(src / "common" / f, sources / f)
-    for f in ("config.h", "model.c"):
+    own = sorted(p.name for p in (src / name).iterdir() if p.suffix in (".c", ".h"))  # config.h, model.c, ...
+    for f in own:
         shutil.copy(src / name / f, sources / f)
     hdr = fmi_headers()
     for h in hdr.glob(f"fmi{version}*.h"):
         shutil.copy(h, sources / h.name)
     (sources / "variables.h").write_text(variables_h(spec, token))
     (sources / "variables.c").write_text(variables_c(spec))
+    from .equations import layout_header
+
+    (sources / "sampled_layout.h").write_text(layout_header())
     generated = generate_casadi(name, sources)
-    cfiles = ["model.c", "instance.c", f"fmi{version}Functions.c", "variables.c", generated[0].name]
+    extra = [f for f in own if f.endswith(".c") and f != "model.c"]
+    cfiles = ["model.c", *extra, "instance.c", f"fmi{version}Functions.c", "variables.c", generated[0].name]
     (sources / "buildDescription.xml").write_text(build_description(name, cfiles))
     return sources, cfiles, token
 

@@ -1,8 +1,17 @@
 """The CasADi Functions whose generated C code the FMUs evaluate.
 
-* ``unfolding_controller`` is :func:`billiard_unfolding.controller.controller_function`
-  itself; ``unfolding_controller_fwd`` its forward derivative with respect to ``q_inf``,
-  ``qhat`` and ``vhat`` (the FMU's directional derivatives).
+* UnfoldingController, Co-Simulation: ``controller_step``
+  (:func:`billiard_unfolding.sampled.controller_step_function`), the sampled controller
+  the studies run, evaluated at every communication point.
+* UnfoldingController, Model Exchange: ``controller_me``, the continuous controller (4)
+  (:func:`billiard_unfolding.controller.controller_function`) with ``q_inf`` rebuilt from
+  the sample by the same copy-index estimator
+  (:func:`billiard_unfolding.sampled.copy_estimate_function`) and the force saturated at
+  ``u_max``; ``controller_me_fwd`` its forward derivative with respect to ``q``, ``qhat``
+  and ``vhat`` (the FMU's directional derivatives).
+* RectangularBilliard, Co-Simulation: ``billiard_zoh_segment``
+  (:func:`billiard_unfolding.sampled.zoh_segment_function`), looped by
+  ``fmu/RectangularBilliard/zoh.c``.
 * ``billiard_plant`` is plant (1) as seen by Model Exchange: state ``x = (q, dq)``, input
   ``u``, lengths ``L`` and the resting-contact flags ``k`` (-1 / +1 on the edge
   ``q_j = 0`` / ``q_j = L_j``, 0 free); outputs the state derivative and the four event
@@ -22,28 +31,78 @@ from functools import lru_cache
 
 import casadi as ca
 
+from .. import sampled as S
 from ..controller import controller_function
 
-__all__ = ["controller_fwd_function", "plant_function", "plant_fwd_function"]
+__all__ = ["controller_me_fwd_function", "controller_me_function", "layout_header", "plant_function",
+           "plant_fwd_function"]
 
 
 @lru_cache(maxsize=1)
-def controller_fwd_function() -> ca.Function:
-    """``unfolding_controller_fwd``: inputs of the controller plus seeds for q_inf, qhat, vhat."""
-    f = controller_function()
+def controller_me_function() -> ca.Function:
+    """``controller_me(q, x, t, p, ref, qhat, vhat) -> (u, dqhat, dvhat, x_commit, diag)``.
+
+    ``x`` and ``p`` have the layouts of :data:`billiard_unfolding.sampled.STATE` and
+    :data:`~billiard_unfolding.sampled.PARAMS` (only the estimator's entries of ``x`` are
+    used: copy, last ``q_inf``, ``t_prev``, ``started``); ``x_commit`` is ``x`` with this
+    sample's estimate, stored when the integrator completes a step.
+    """
+    q = ca.SX.sym("q", 2)
+    x = ca.SX.sym("x", S.NX)
+    t = ca.SX.sym("t")
+    p = ca.SX.sym("p", S.NP)
+    ref = ca.SX.sym("ref", 6)
+    qh = ca.SX.sym("qhat", 2)
+    vh = ca.SX.sym("vhat", 2)
+    P, X = S.PARAMS, S.STATE
+    ctrl = controller_function()
+    xc = ca.SX(x)
+    qinf, sig, copy, y, dy, ddy = ([None, None] for _ in range(6))
+    for j in (0, 1):
+        copy[j], qinf[j] = S._estimate(q[j], x, t, p, j, vh[j])
+        sig[j] = 1 - 2 * (copy[j] - 2 * ca.floor(copy[j] / 2))
+        ext = p[P["external"]] > 0
+        y[j] = ca.if_else(ext, ref[j], p[P["y0_1"] + j] + p[P["vy1"] + j] * t)
+        dy[j] = ca.if_else(ext, ref[2 + j], p[P["vy1"] + j])
+        ddy[j] = ca.if_else(ext, ref[4 + j], 0)
+        xc[X["copy1"] + j] = copy[j]
+    qinf_v, sig_v = ca.vertcat(*qinf), ca.vertcat(*sig)
+    u, dqh, dvh = ctrl(qinf_v, sig_v, ca.vertcat(*y), ca.vertcat(*dy), ca.vertcat(*ddy), qh, vh,
+                       p[P["l11"]:P["l11"] + 8])
+    umax = p[P["u_max"]]
+    us = ca.fmin(ca.fmax(u, -umax), umax)
+    for j in (0, 1):  # the acceleration at the commit stands for the force until the next one
+        S._advance_estimator(x, xc, t, j, qinf[j], sig_v[j] * us[j])
+    S._advance_time(x, xc, t)
+    dvh = dvh + sig_v * (us - u)  # the observer is told the force applied
+    err = qinf_v - ca.vertcat(*y)
+    diag = ca.vertcat(qinf_v, *copy, *y, err, sig_v, u, 0)
+    return ca.Function("controller_me", [q, x, t, p, ref, qh, vh], [us, dqh, dvh, xc, diag],
+                       ["q", "x", "t", "p", "ref", "qhat", "vhat"], ["u", "dqhat", "dvhat", "x_commit", "diag"])
+
+
+@lru_cache(maxsize=1)
+def controller_me_fwd_function() -> ca.Function:
+    """``controller_me_fwd``: the inputs of ``controller_me`` plus seeds for q, qhat, vhat."""
+    f = controller_me_function()
     ins = f.sx_in()
-    outs = f.call(ins)
-    seeds = [ca.SX.sym(f"d_{n}", 2) for n in ("q_inf", "qhat", "vhat")]
-    x = ca.vertcat(ins[0], ins[5], ins[6])
-    dx = ca.vertcat(*seeds)
-    douts = [ca.jtimes(o, x, dx) for o in outs]
-    return ca.Function(
-        "unfolding_controller_fwd",
-        [*ins, *seeds],
-        douts,
-        [*f.name_in(), "d_q_inf", "d_qhat", "d_vhat"],
-        [f"d_{n}" for n in f.name_out()],
-    )
+    outs = f.call(ins)[:3]
+    seeds = [ca.SX.sym(f"d_{n}", 2) for n in ("q", "qhat", "vhat")]
+    v = ca.vertcat(ins[0], ins[5], ins[6])
+    dv = ca.vertcat(*seeds)
+    return ca.Function("controller_me_fwd", [*ins, *seeds], [ca.jtimes(o, v, dv) for o in outs],
+                       [*f.name_in(), "d_q", "d_qhat", "d_vhat"], ["d_u", "d_dqhat", "d_dvhat"])
+
+
+def layout_header() -> str:
+    """``sampled_layout.h``: the indices of the state, parameter and diagnostic vectors."""
+    lines = ["/* generated from billiard_unfolding.sampled by billiard_unfolding.fmu.build: do not edit */",
+             "#ifndef SAMPLED_LAYOUT_H", "#define SAMPLED_LAYOUT_H",
+             f"#define SAMPLED_NX {S.NX}", f"#define SAMPLED_NP {S.NP}", f"#define SAMPLED_ND {S.ND}",
+             f"#define ZOH_MAX_SEGMENTS {S.MAX_SEGMENTS}L"]
+    for prefix, table in (("X_", S.STATE), ("P_", S.PARAMS), ("D_", S.DIAG)):
+        lines += [f"#define {prefix}{name} {i}" for name, i in table.items()]
+    return "\n".join([*lines, "#endif", ""])
 
 
 @lru_cache(maxsize=1)
@@ -89,8 +148,11 @@ def plant_fwd_function() -> ca.Function:
 #: model name -> (the CasADi Functions generated into its C file, file stem)
 GENERATED = {
     "UnfoldingController": (
-        lambda: [controller_function(), controller_fwd_function()],
+        lambda: [S.controller_step_function("unfolding"), controller_me_function(), controller_me_fwd_function()],
         "unfolding_controller_casadi",
     ),
-    "RectangularBilliard": (lambda: [plant_function(), plant_fwd_function()], "billiard_plant_casadi"),
+    "RectangularBilliard": (
+        lambda: [plant_function(), plant_fwd_function(), S.zoh_segment_function()],
+        "billiard_plant_casadi",
+    ),
 }
