@@ -219,7 +219,7 @@ def test_error_polynomial_power_counts_repeated_poles():
 def test_reproduce_without_the_scripts_folder_fails_clearly(tmp_path, monkeypatch):
     import billiard_unfolding.repro as repro
 
-    monkeypatch.setattr(repro, "__file__", str(tmp_path / "a" / "b" / "repro.py"))
+    monkeypatch.setattr(repro, "SCRIPTS_PACKAGE", "billiard_unfolding._no_such_scripts")
     res = CliRunner().invoke(cli_main, ["reproduce", "--out", str(tmp_path / "out")])
     assert res.exit_code == 1
-    assert "paper_repro does not exist" in res.output and "editable install" in res.output
+    assert "the figure scripts are not installed" in res.output and "reinstall" in res.output

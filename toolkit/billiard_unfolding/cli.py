@@ -151,6 +151,7 @@ def _register() -> None:
         ("billiard_unfolding.repro", "reproduce"),
         ("billiard_unfolding.studies.cli", "sweep"),
         ("billiard_unfolding.studies.cli", "compare"),
+        ("billiard_unfolding.studies.cli", "examples"),
     ):
         try:
             mod = importlib.import_module(module)

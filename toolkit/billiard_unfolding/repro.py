@@ -1,8 +1,9 @@
 """``billiard-unfolding reproduce``: regenerate every figure of the paper and ``report.html``.
 
-The figure scripts live outside the package, in ``paper_repro/`` at the root of the
-repository (one thin script per figure, each with ``main(out_dir, show=False)`` returning
-the numbers behind its figure).  :func:`run_figures` imports and runs them, and
+The figure scripts live in ``paper_repro/`` at the root of the repository (one thin script
+per figure, each with ``main(out_dir, show=False)`` returning the numbers behind its figure);
+pyproject.toml maps that folder into the package as ``billiard_unfolding.paper_repro``, so a
+wheel carries them.  :func:`run_figures` imports and runs them, and
 :func:`write_report` writes ``report.html`` (every figure with its caption, parameters and
 numbers, plus the errata table of the derivations when ``billiard_unfolding.derivations``
 is present) and ``report.json`` (the same numbers, machine-readable).
@@ -35,15 +36,15 @@ FIGURES = (
 )
 
 
+#: The package the repository's ``paper_repro/`` folder is mapped to (pyproject.toml).
+SCRIPTS_PACKAGE = "billiard_unfolding.paper_repro"
+
+
 def repro_dir() -> Path:
-    """The ``paper_repro/`` folder of the repository this package was installed from."""
-    d = Path(__file__).resolve().parents[2] / "paper_repro"
-    if not d.is_dir():
-        raise FileNotFoundError(
-            f"the figure scripts folder {d} does not exist: `reproduce` needs the repository checkout "
-            "(an editable install, `pip install -e .`), not only the installed package"
-        )
-    return d
+    """The figure scripts: the repository's ``paper_repro/``, installed as ``billiard_unfolding.paper_repro``."""
+    from ._resources import resource_dir
+
+    return resource_dir(SCRIPTS_PACKAGE, "the figure scripts")
 
 
 def load_figure(name: str):

@@ -52,14 +52,21 @@ class BuildError(RuntimeError):
     """The FMUs cannot be built (no C compiler, compile error, sources missing)."""
 
 
+#: The package the repository's ``fmu/`` folder is mapped to (pyproject.toml).
+SOURCES_PACKAGE = "billiard_unfolding.fmu.sources"
+
+
 def source_dir() -> Path:
-    """The repository's ``fmu/`` folder (C sources)."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        cand = parent / "fmu" / "common" / "model.h"
-        if cand.is_file():
-            return cand.parent.parent
-    raise BuildError("cannot find the FMU C sources (fmu/common/model.h) above " + str(here))
+    """The FMU C sources: the repository's ``fmu/``, installed as ``billiard_unfolding.fmu.sources``."""
+    from .._resources import resource_dir
+
+    try:
+        d = resource_dir(SOURCES_PACKAGE, "the FMU C sources")
+    except FileNotFoundError as exc:
+        raise BuildError(str(exc)) from None
+    if not (d / "common" / "model.h").is_file():
+        raise BuildError(f"cannot find the FMU C sources: {d / 'common' / 'model.h'} is missing")
+    return d
 
 
 def find_compiler() -> str:

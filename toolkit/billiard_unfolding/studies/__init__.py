@@ -10,15 +10,33 @@
 * :func:`metrics` - converged, convergence time, final error, peak |u|, impact count.
 
 The command line is ``billiard-unfolding sweep SPEC.toml`` and ``billiard-unfolding compare``.
+
+The sweeps need the ``studies`` extra (``pip install 'billiard-unfolding[studies]'``: Dask,
+pandas, pyarrow, tqdm).  The sweep engine, the only module that imports them at the top, is
+imported on first use of its names, so that importing this package (the command line does,
+to list ``sweep`` and ``compare``) works without the extra.
 """
 
 from __future__ import annotations
 
 from .controllers import CONTROLLERS, make_controller
-from .engine import SweepRun, run_batch, run_scenario, run_sweep
 from .metrics import TOLERANCE, metrics
 from .sampled import simulate_sampled
 from .spec import SweepSpec, load_spec
 
 __all__ = ["CONTROLLERS", "TOLERANCE", "SweepRun", "SweepSpec", "load_spec", "make_controller", "metrics",
            "run_batch", "run_scenario", "run_sweep", "simulate_sampled"]
+
+_ENGINE = ("SweepRun", "run_batch", "run_scenario", "run_sweep")
+
+
+def __getattr__(name: str):
+    if name in _ENGINE:
+        from . import engine
+
+        return getattr(engine, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,13 +1,53 @@
-"""``billiard-unfolding sweep SPEC.toml`` and ``billiard-unfolding compare`` (click)."""
+"""``billiard-unfolding sweep SPEC.toml``, ``compare`` and ``examples`` (click)."""
 
 from __future__ import annotations
 
+import importlib
 import math
 from pathlib import Path
 
 import click
 
-__all__ = ["compare", "compare_spec", "sweep"]
+__all__ = ["compare", "compare_spec", "example_specs", "examples", "sweep"]
+
+#: What the sweep engine imports from the ``studies`` extra.
+EXTRA_MODULES = ("pandas", "dask.distributed", "pyarrow", "tqdm")
+
+
+def require_studies_extra(command: str) -> None:
+    """Fail in one line, naming the extra to install, when a module of the extra is missing."""
+    missing = []
+    for name in EXTRA_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    if missing:
+        raise click.ClickException(
+            f"`{command}` needs the studies extra ({', '.join(missing)} not installed): "
+            "pip install 'billiard-unfolding[studies]'")
+
+
+def example_specs() -> dict[str, Path]:
+    """The example specs shipped with the package, by name: ``example_<name>.toml`` -> ``name``."""
+    from .._resources import resource_dir
+
+    folder = resource_dir(__package__, "the example sweep specs")
+    return {p.stem.removeprefix("example_"): p for p in sorted(folder.glob("example_*.toml"))}
+
+
+def _spec_path(spec_path, example):
+    if example is None:
+        return spec_path
+    if spec_path is not None:
+        raise click.UsageError("give SPEC.toml or --example NAME, not both")
+    return example_specs()[example]
+
+
+def _example_option(command: str):
+    return click.option("--example", type=click.Choice(sorted(example_specs())), default=None,
+                        help=f"Run a shipped example spec instead of SPEC.toml (see `billiard-unfolding examples`; "
+                             f"{command}).")
 
 _OUT_HELP = "Output directory (part files, table, figures)."
 
@@ -66,13 +106,14 @@ def _common_options(f):
 
 
 @click.command()
-@click.argument("spec_path", metavar="SPEC.toml",
+@click.argument("spec_path", metavar="SPEC.toml", required=False,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@_example_option("e.g. --example sweep")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help=_OUT_HELP + "  [default: out/sweeps/<spec name>]")
 @_common_options
 @click.option("--no-plots", is_flag=True, help="Do not draw the figures.")
-def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, no_plots) -> None:
+def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, no_plots) -> None:
     """Run the scenarios of SPEC.toml on Dask and write the metrics table and figures.
 
     A grid and/or a seeded random sample over table size, gains, reference, initial
@@ -82,6 +123,10 @@ def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, no_plots)
     """
     from .spec import load_spec
 
+    spec_path = _spec_path(spec_path, example)
+    if spec_path is None:
+        raise click.UsageError("give SPEC.toml or --example NAME (`billiard-unfolding examples` lists them)")
+    require_studies_extra("sweep")
     try:
         spec = load_spec(spec_path)
     except ValueError as exc:
@@ -125,6 +170,7 @@ def _fmt_t(x: float) -> str:
 @click.command()
 @click.argument("spec_path", metavar="[SPEC.toml]", required=False,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@_example_option("e.g. --example robustness")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("out/compare"),
               show_default=True, help=_OUT_HELP)
 @click.option("--samples", type=click.IntRange(1, 100_000), default=12, show_default=True,
@@ -134,7 +180,7 @@ def _fmt_t(x: float) -> str:
 @click.option("--horizon", type=float, default=60.0, show_default=True,
               help="Horizon T of the default set (ignored with SPEC.toml).")
 @_common_options
-def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress) -> None:
+def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress) -> None:
     """Run the unfolding, naive and mirror controllers on the same scenarios and compare them.
 
     Without SPEC.toml: the paper's example from --samples random initial ball states,
@@ -148,6 +194,8 @@ def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh,
     from .metrics import compare_summary
     from .spec import load_spec, method_for
 
+    spec_path = _spec_path(spec_path, example)
+    require_studies_extra("compare")
     try:
         if spec_path is None:
             spec = compare_spec(samples=samples, h=h, horizon=horizon)
@@ -170,3 +218,15 @@ def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh,
     summary.to_csv(out / "summary.csv", index=False)
     click.echo(f"wrote {out / 'summary.csv'}")
     click.echo(f"wrote {plot_compare(run.table, out / 'compare.png')}")
+
+
+
+@click.command()
+def examples() -> None:
+    """List the example specs shipped with the package: name, file, and its header (how to run it)."""
+    for name, path in example_specs().items():
+        click.echo(f"{name}  ({path})")
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if not line.startswith("#"):
+                break
+            click.echo("    " + line.removeprefix("#").removeprefix(" "))
