@@ -44,10 +44,10 @@ def _spec_path(spec_path, example):
     return example_specs()[example]
 
 
-def _example_option(command: str):
+def _example_option(hint: str):
     return click.option("--example", type=click.Choice(sorted(example_specs())), default=None,
                         help=f"Run a shipped example spec instead of SPEC.toml (see `billiard-unfolding examples`; "
-                             f"{command}).")
+                             f"{hint}).")
 
 _OUT_HELP = "Output directory (part files, table, figures)."
 
@@ -106,7 +106,7 @@ def _common_options(f):
 
 
 @click.command()
-@click.argument("spec_path", metavar="SPEC.toml", required=False,
+@click.argument("spec_path", metavar="[SPEC.toml]", required=False,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @_example_option("e.g. --example sweep")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
