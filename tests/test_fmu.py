@@ -17,19 +17,12 @@ import pytest
 from billiard_unfolding import FreeBallReference, Table, paper_example, simulate, simulate_plant
 from billiard_unfolding.cosim import cosimulate
 from billiard_unfolding.cosim.loop import INT_PARAMETERS, _Slave, fmu_parameters
-from billiard_unfolding.fmu.build import MODELS, VERSIONS, build_all, find_compiler, fmi_headers
+from billiard_unfolding.fmu.build import MODELS, VERSIONS, find_compiler, fmi_headers
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 
 ALL = [(v, m) for v in VERSIONS for m in MODELS]
 HERE = Path(__file__).parent
-
-
-@pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("fmus")
-    build_all(d)
-    return d
 
 
 def fmu_path(d, version, model):

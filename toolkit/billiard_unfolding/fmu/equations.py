@@ -34,8 +34,13 @@ import casadi as ca
 from .. import sampled as S
 from ..controller import controller_function
 
-__all__ = ["controller_me_fwd_function", "controller_me_function", "layout_header", "plant_function",
-           "plant_fwd_function"]
+__all__ = [
+    "controller_me_function",
+    "controller_me_fwd_function",
+    "layout_header",
+    "plant_function",
+    "plant_fwd_function",
+]
 
 
 @lru_cache(maxsize=1)

@@ -30,11 +30,11 @@ import pandas as pd
 from ..exact import simulate_exact
 from ..hybrid import simulate_hybrid
 from .metrics import metrics
-from .sampled import simulate_sampled
+from .sampled import check_sampled, simulate_sampled, simulate_sampled_batch
 from .spec import SweepSpec, build_scenario, method_for
 
-__all__ = ["Batch", "SweepRun", "batch_table", "local_cluster", "run_batch", "run_scenario", "run_sweep",
-           "simulate_row"]
+__all__ = ["Batch", "SweepRun", "batch_table", "local_cluster", "run_batch", "run_sampled_rows", "run_scenario",
+           "run_sweep", "simulate_row"]
 
 
 def simulate_row(row: dict):
@@ -102,11 +102,81 @@ class Batch:
         self.rows = rows
 
 
+def _failed(row: dict, exc: Exception) -> dict:
+    out = dict(row)
+    out["method"] = ""
+    out.update(converged=False, t_conv=math.nan, final_error=math.nan, peak_u=math.nan, impacts=-1)
+    out["error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def _sampled_key(row: dict):
+    """Rows with the same key run in one compiled call (same controller, period, samples, ...)."""
+    try:
+        if method_for(row) != "sampled":
+            return None
+        return (row["controller"], float(row["h"]), row["observer"], float(row["saturation"]),
+                max(1, round(row["horizon"] / row["h"])))
+    except Exception:
+        return None
+
+
+def run_sampled_rows(rows: list[dict], tolerance: float = 1e-3) -> list[dict]:
+    """Rows of one :func:`_sampled_key` -> their table rows, advanced together (compiled loop).
+
+    The same numbers as :func:`run_scenario` row by row (the same C per scenario).
+    """
+    out: list[dict | None] = [None] * len(rows)
+    good, scenarios = [], []
+    for i, row in enumerate(rows):
+        try:
+            sc = build_scenario(row)
+            check_sampled(sc, row["controller"], row["h"], row["noise_std"], row["saturation"], 1e-6,
+                          row["observer"])
+        except Exception as exc:
+            out[i] = _failed(row, exc)
+            continue
+        good.append(i)
+        scenarios.append(sc)
+    if good:
+        row0 = rows[good[0]]
+        results = simulate_sampled_batch(scenarios, row0["controller"], row0["h"],
+                                         [rows[i]["noise_std"] for i in good], row0["saturation"],
+                                         [rows[i]["noise_seed"] for i in good], observer=row0["observer"],
+                                         errors="keep")
+        for i, r in zip(good, results, strict=True):
+            if "error" in r.info:
+                out[i] = _failed(rows[i], RuntimeError(r.info["error"]))
+                continue
+            o = dict(rows[i])
+            o["method"] = "sampled"
+            o.update(metrics(r, tolerance, impacts=len(r.impacts)))
+            o["error"] = ""
+            out[i] = o
+    return out  # type: ignore[return-value]
+
+
 def run_batch(rows: list[dict] | Batch, tolerance: float = 1e-3) -> pd.DataFrame:
-    """A batch of rows -> a DataFrame (one Dask task)."""
+    """A batch of rows -> a DataFrame (one Dask task).
+
+    Sampled rows that share a controller, period, observer, saturation and number of
+    samples are advanced together in one compiled call (:func:`run_sampled_rows`); the
+    others run one by one (:func:`run_scenario`).
+    """
     if isinstance(rows, Batch):
         rows = rows.rows
-    return _frame([run_scenario(r, tolerance) for r in rows])
+    out: list[dict | None] = [None] * len(rows)
+    groups: dict = {}
+    for i, row in enumerate(rows):
+        key = _sampled_key(row)
+        if key is None:
+            out[i] = run_scenario(row, tolerance)
+        else:
+            groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        for i, o in zip(idx, run_sampled_rows([rows[i] for i in idx], tolerance), strict=True):
+            out[i] = o
+    return _frame(out)
 
 
 def _frame(records: list[dict]) -> pd.DataFrame:
