@@ -149,13 +149,19 @@ def test_naive_fails_where_unfolding_converges():
 
 def test_sampled_unfolding_law_is_controller_4():
     from billiard_unfolding import Gains, controller_function
-    from billiard_unfolding.sampled import controller_step_function, initial_state, parameters
+    from billiard_unfolding.sampled import (
+        controller_step_function,
+        initial_state,
+        observer_coefficients_function,
+        parameters,
+    )
 
     g = Gains((1.5, 0.7, 2.0, 1.1), (0.9, 1.3, 2.2, 0.4))
     s = paper_example(copy=(1, 0), q0=np.array([2.2, 0.3]), qhat0=np.array([4.0, 0.1]),
                       vhat0=np.array([-0.3, 0.6])).replace(gains=g)
     step = controller_step_function("unfolding")
-    u, _, _ = step([2.2, 0.3], initial_state(s), 1.7, 0.05, parameters(s), np.zeros(6))
+    p = parameters(s)
+    u, _, _ = step([2.2, 0.3], initial_state(s), 1.7, p, np.zeros(6), observer_coefficients_function()(p, 0.05))
     u = np.array(u).ravel()
     f = controller_function()
     q_inf = s.table.unfold([2.2, 0.3], [1, 0])

@@ -4,9 +4,9 @@
  *   Co-Simulation   controller_step (billiard_unfolding.sampled.controller_step_function): at each
  *                   communication point the sample q gives the copy index (the estimator),
  *                   q_inf, the force u (saturated at u_max) held over the step, and the
- *                   observer state at the next point, discretised for the step size h the
- *                   importer asks for (so a variable step size is handled exactly: the
- *                   discretisation is recomputed from each h).
+ *                   observer state at the next point, discretised by observer_coefficients
+ *                   for the step size h the importer asks for (recomputed at every step, so
+ *                   a variable step size is handled exactly).
  *   Model Exchange  controller_me (billiard_unfolding.fmu.equations.controller_me_function):
  *                   the continuous controller (4) with the same copy-index estimator, its
  *                   estimate committed at every completed integrator step and event;
@@ -77,7 +77,12 @@ static Status step(ModelInstance *comp, double h, double *x_next) {
     double p[SAMPLED_NP], ref[6], q[2] = {R(q1), R(q2)}, t = comp->s.time, u[2], xn[SAMPLED_NX], d[SAMPLED_ND];
     parameters(comp, p);
     external(comp, ref);
-    const casadi_real *arg[controller_step_SZ_ARG] = {q, M->x, &t, &h, p, ref};
+    double obs[16]; /* the observer discretised for this step size */
+    const casadi_real *oarg[observer_coefficients_SZ_ARG] = {p, &h};
+    casadi_real *ores[observer_coefficients_SZ_RES] = {obs};
+    if (observer_coefficients(oarg, ores, NULL, NULL, 0) != 0)
+        return logError(comp, "observer_coefficients (CasADi) failed.");
+    const casadi_real *arg[controller_step_SZ_ARG] = {q, M->x, &t, p, ref, obs};
     casadi_real *res[controller_step_SZ_RES] = {u, xn, d};
     if (controller_step(arg, res, NULL, NULL, 0) != 0) return logError(comp, "controller_step (CasADi) failed.");
     Status st = publish(comp, u, d);

@@ -20,6 +20,7 @@ typedef int (*step_fn)(const double **arg, double **res, casadi_int *iw, double 
 int controller_step(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 int naive_controller_step(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 int mirror_controller_step(const double **arg, double **res, casadi_int *iw, double *w, int mem);
+int observer_coefficients(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 
 /* recorded per sample: q(2) dq(2) copy(2) contact(2) u(2) qhat(2) vhat(2) qinf_est(2) copy_est(2) */
 #define NREC 18
@@ -66,11 +67,17 @@ int sampled_run(int controller, long n_scen, long n_steps, double h, const doubl
         EventBuffer buf = {events ? events + 6 * max_events * s : NULL, 0, events ? max_events : 0};
         status[s] = step ? RUN_OK : RUN_BAD_CONTROLLER;
         t_fail[s] = NAN;
+        double obs[16]; /* the observer discretised for h, once per scenario */
+        {
+            const double *oarg[2] = {p, &h};
+            double *ores[1] = {obs};
+            if (observer_coefficients(oarg, ores, NULL, NULL, 0) != 0) status[s] = RUN_CASADI_FAILED;
+        }
         for (long i = 0; i <= n_steps && status[s] == RUN_OK; ++i) {
             double t = i * h;
             const double *nz = noise + 2 * ((size_t)s * (n_steps + 1) + i);
             double qm[2] = {px[0] + nz[0], px[1] + nz[1]};
-            const double *arg[6] = {qm, x, &t, &h, p, ref};
+            const double *arg[6] = {qm, x, &t, p, ref, obs};
             double *res[3] = {u, xn, d};
             if (step(arg, res, NULL, NULL, 0) != 0) status[s] = RUN_CASADI_FAILED;
             else if (!(isfinite(u[0]) && isfinite(u[1]))) status[s] = RUN_CONTROL_NOT_FINITE;

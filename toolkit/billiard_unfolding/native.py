@@ -64,6 +64,7 @@ def _generated_c() -> str:
             cg = ca.CodeGenerator("sampled_casadi.c", {"with_header": False})
             for name in S.CONTROLLERS:
                 cg.add(S.controller_step_function(name))
+            cg.add(S.observer_coefficients_function())
             cg.add(S.zoh_segment_function())
             cg.generate()
             return Path(d, "sampled_casadi.c").read_text()

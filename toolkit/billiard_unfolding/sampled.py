@@ -7,13 +7,15 @@ the same generated C, compiled once into a library and driven by a C loop over s
 
 Controller step
 ---------------
-``controller_step(q, x, t, h, p, ref) -> (u, x_next, diag)`` runs at a sampling instant
+``controller_step(q, x, t, p, ref, obs) -> (u, x_next, diag)`` runs at a sampling instant
 ``t_k``: ``q`` is the (possibly noisy) position sample in P, ``x`` the controller's state
-(layout :data:`STATE`), ``h`` the period to the next sample (the observer is discretised
-for it, so an importer may change the step size at any communication point), ``p`` the
-parameters (layout :data:`PARAMS`) and ``ref`` an external reference in unfolded form
-``(y, dy, ddy)`` used when ``p[external] = 1``.  It returns the force in P (saturated
-component-wise at ``u_max``; ``inf`` for none) that the zero-order hold keeps on
+(layout :data:`STATE`), ``p`` the parameters (layout :data:`PARAMS`), ``ref`` an external
+reference in unfolded form ``(y, dy, ddy)`` used when ``p[external] = 1``, and ``obs`` the
+observer discretised for the period ``h`` to the next sample,
+``observer_coefficients(p, h)`` (:func:`observer_coefficients_function`; an importer may
+change the step size at any communication point: the FMU recomputes it at every step).
+It returns the force in P (saturated component-wise at ``u_max``; ``inf`` for none) that
+the zero-order hold keeps on
 ``[t_k, t_k + h)``, the state at ``t_{k+1}`` and diagnostics (layout :data:`DIAG`).
 
 Per axis, with the position ``m`` the observer measures and the acceleration ``a`` it is
@@ -73,7 +75,8 @@ Examples
 >>> from billiard_unfolding import paper_example
 >>> sc = paper_example()
 >>> x0, p = initial_state(sc), parameters(sc)
->>> u, x1, d = f(sc.q0, x0, 0.0, 0.01, p, np.zeros(6))
+>>> obs = observer_coefficients_function()(p, 0.01)
+>>> u, x1, d = f(sc.q0, x0, 0.0, p, np.zeros(6), obs)
 >>> np.round(np.array(u).ravel(), 6).tolist(), np.array(d).ravel()[2:4].tolist()
 ([2.0, 0.2], [0.0, 2.0])
 """
@@ -100,6 +103,7 @@ __all__ = [
     "copy_estimate_function",
     "initial_state",
     "max_stable_period",
+    "observer_coefficients_function",
     "observer_step_matrices",
     "observer_update_function",
     "parameters",
@@ -299,14 +303,41 @@ def _advance_time(x, xn, t):
     xn[X["started"]] = 1
 
 
+@lru_cache(maxsize=1)
+def observer_coefficients_function() -> ca.Function:
+    """``observer_coefficients(p, h) -> obs``: the observer of both axes discretised for the period ``h``.
+
+    ``obs[8 j : 8 j + 8]`` are the coefficients of axis ``j``'s affine one-period map
+    ``qh+ = o0 qh + o1 vh + o2 m + o3 a``, ``vh+ = o4 qh + o5 vh + o6 m + o7 a`` (the
+    Jacobian of :func:`observer_update_function`, exact since the map is affine), for the
+    discretisation ``p[observer]``.  Computed once per period (the studies: once per run;
+    the FMU: at every step, so any step size an importer asks for is handled).
+    """
+    p = ca.SX.sym("p", NP)
+    h = ca.SX.sym("h")
+    z = ca.SX.sym("z", 4)
+    out = []
+    for j in (0, 1):
+        l1, l2, _, _ = _gains(p, j)
+        qn, vn = _observer(z[0], z[1], z[2], z[3], l1, l2, h, p[PARAMS["observer"]])
+        J = ca.jacobian(ca.vertcat(qn, vn), z)
+        out += [J[0, i] for i in range(4)] + [J[1, i] for i in range(4)]
+    return ca.Function("observer_coefficients", [p, h], [ca.vertcat(*out)], ["p", "h"], ["obs"])
+
+
+def _apply_observer(obs, j, qh, vh, m, a):
+    o = [obs[8 * j + i] for i in range(8)]
+    return o[0] * qh + o[1] * vh + o[2] * m + o[3] * a, o[4] * qh + o[5] * vh + o[6] * m + o[7] * a
+
+
 def _symbols():
     q = ca.SX.sym("q", 2)
     x = ca.SX.sym("x", NX)
     t = ca.SX.sym("t")
-    h = ca.SX.sym("h")
     p = ca.SX.sym("p", NP)
     ref = ca.SX.sym("ref", 6)
-    return q, x, t, h, p, ref
+    obs = ca.SX.sym("obs", 16)
+    return q, x, t, p, ref, obs
 
 
 def _reference(p, ref, t, j):
@@ -327,15 +358,15 @@ def _saturate(u, umax):
 
 def _function(name, ins, u, xn, diag):
     return ca.Function(name, list(ins), [ca.vertcat(*u), xn, ca.vertcat(*diag)],
-                       ["q", "x", "t", "h", "p", "ref"], ["u", "x_next", "diag"])
+                       ["q", "x", "t", "p", "ref", "obs"], ["u", "x_next", "diag"])
 
 
 def _unfolding_step():
-    q, x, t, h, p, ref = ins = _symbols()
+    q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     u, diag_q, diag_c, diag_y, diag_e, diag_s, raw = ([None, None] for _ in range(7))
     for j in (0, 1):
-        l1, l2, k1, k2 = _gains(p, j)
+        _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         c, qinf = _estimate(q[j], x, t, p, j, vh)
         s = _parity_sign(c)
@@ -343,7 +374,7 @@ def _unfolding_step():
         a = ddy + k1 * (dy - vh) + k2 * (y - qh)
         raw[j] = s * a
         u[j] = _saturate(raw[j], p[PARAMS["u_max"]])
-        qn, vn = _observer(qh, vh, qinf, s * u[j], l1, l2, h, p[PARAMS["observer"]])
+        qn, vn = _apply_observer(obs, j, qh, vh, qinf, s * u[j])
         xn[STATE["copy1"] + j] = c
         _advance_estimator(x, xn, t, j, qinf, s * u[j])
         xn[STATE["qhat1"] + j] = qn
@@ -354,19 +385,19 @@ def _unfolding_step():
 
 
 def _naive_step():
-    q, x, t, h, p, ref = ins = _symbols()
+    q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     u, dq_, dy_, de_, ds_, raw = ([None, None] for _ in range(6))
     for j in (0, 1):
         L = p[PARAMS["L1"] + j]
-        l1, l2, k1, k2 = _gains(p, j)
+        _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         yinf, dyinf, ddyinf = _reference(p, ref, t, j)
         y, s, _ = _fold(yinf, L)
         a = s * ddyinf + k1 * (s * dyinf - vh) + k2 * (y - qh)
         raw[j] = a
         u[j] = _saturate(a, p[PARAMS["u_max"]])
-        qn, vn = _observer(qh, vh, q[j], u[j], l1, l2, h, p[PARAMS["observer"]])
+        qn, vn = _apply_observer(obs, j, qh, vh, q[j], u[j])
         _advance_estimator(x, xn, t, j, q[j], u[j])
         xn[STATE["qhat1"] + j] = qn
         xn[STATE["vhat1"] + j] = vn
@@ -376,14 +407,14 @@ def _naive_step():
 
 
 def _mirror_step():
-    q, x, t, h, p, ref = ins = _symbols()
+    q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     switches = x[STATE["switches"]]
     overflow = 0
     u, dq_, dc_, dy_, de_, ds_, raw = ([None, None] for _ in range(7))
     for j in (0, 1):
         L = p[PARAMS["L1"] + j]
-        l1, l2, k1, k2 = _gains(p, j)
+        _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         mode, wall, rc0 = x[STATE["mode1"] + j], x[STATE["wall1"] + j], x[STATE["refcopy1"] + j]
         old = x[STATE["copy1"] + j]
@@ -411,7 +442,7 @@ def _mirror_step():
         a = mode * s * ddyinf + k1 * (dr - vh) + k2 * (r - qh)
         raw[j] = a
         u[j] = _saturate(a, p[PARAMS["u_max"]])
-        qn, vn = _observer(qh, vh, q[j], u[j], l1, l2, h, p[PARAMS["observer"]])
+        qn, vn = _apply_observer(obs, j, qh, vh, q[j], u[j])
         for key, val in (("copy1", new), ("qhat1", qn), ("vhat1", vn), ("mode1", mode),
                          ("wall1", wall), ("refcopy1", rc)):
             xn[STATE[key] + j] = val
@@ -429,7 +460,7 @@ _BUILDERS = {"unfolding": _unfolding_step, "naive": _naive_step, "mirror": _mirr
 def controller_step_function(controller: str = "unfolding") -> ca.Function:
     """The sampled controller ``controller`` (one of :data:`CONTROLLERS`) as a CasADi Function.
 
-    Signature ``(q, x, t, h, p, ref) -> (u, x_next, diag)`` for all three; see the module
+    Signature ``(q, x, t, p, ref, obs) -> (u, x_next, diag)`` for all three; see the module
     docstring.  ``controller_step`` is the unfolding controller.
     """
     try:

@@ -153,7 +153,8 @@ def plant_fwd_function() -> ca.Function:
 #: model name -> (the CasADi Functions generated into its C file, file stem)
 GENERATED = {
     "UnfoldingController": (
-        lambda: [S.controller_step_function("unfolding"), controller_me_function(), controller_me_fwd_function()],
+        lambda: [S.controller_step_function("unfolding"), S.observer_coefficients_function(), controller_me_function(),
+                 controller_me_fwd_function()],
         "unfolding_controller_casadi",
     ),
     "RectangularBilliard": (

@@ -30,7 +30,7 @@ import pandas as pd
 from ..exact import simulate_exact
 from ..hybrid import simulate_hybrid
 from .metrics import metrics
-from .sampled import check_sampled, simulate_sampled, simulate_sampled_batch
+from .sampled import check_sampled, sampled_metrics_batch, simulate_sampled
 from .spec import SweepSpec, build_scenario, method_for
 
 __all__ = ["Batch", "SweepRun", "batch_table", "local_cluster", "run_batch", "run_sampled_rows", "run_scenario",
@@ -140,17 +140,17 @@ def run_sampled_rows(rows: list[dict], tolerance: float = 1e-3) -> list[dict]:
         scenarios.append(sc)
     if good:
         row0 = rows[good[0]]
-        results = simulate_sampled_batch(scenarios, row0["controller"], row0["h"],
-                                         [rows[i]["noise_std"] for i in good], row0["saturation"],
-                                         [rows[i]["noise_seed"] for i in good], observer=row0["observer"],
-                                         errors="keep")
+        results = sampled_metrics_batch(scenarios, row0["controller"], row0["h"],
+                                        [rows[i]["noise_std"] for i in good], row0["saturation"],
+                                        [rows[i]["noise_seed"] for i in good], observer=row0["observer"],
+                                        tol=tolerance)
         for i, r in zip(good, results, strict=True):
-            if "error" in r.info:
-                out[i] = _failed(rows[i], RuntimeError(r.info["error"]))
+            if isinstance(r, str):
+                out[i] = _failed(rows[i], RuntimeError(r))
                 continue
             o = dict(rows[i])
             o["method"] = "sampled"
-            o.update(metrics(r, tolerance, impacts=len(r.impacts)))
+            o.update(r)
             o["error"] = ""
             out[i] = o
     return out  # type: ignore[return-value]

@@ -26,7 +26,7 @@ from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 
-__all__ = ["check_sampled", "simulate_sampled", "simulate_sampled_batch"]
+__all__ = ["check_sampled", "sampled_metrics_batch", "simulate_sampled", "simulate_sampled_batch"]
 
 _EDGES = ("R", "T", "L", "B")
 
@@ -99,20 +99,8 @@ def _result(sc: Scenario, controller, h, observer, t, rec, events, noise, error)
     )
 
 
-def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 0.01, noise_std=0.0,
-                           saturation: float = math.inf, seeds=None, rest_velocity: float = 1e-6,
-                           observer: str = "discrete", errors: str = "raise") -> list[SimulationResult]:
-    """:func:`simulate_sampled` of many scenarios at once (one compiled call).
-
-    All scenarios share ``controller``, ``h``, ``saturation``, ``observer`` and the number of
-    samples (their horizons must round to the same number of periods); ``noise_std`` and
-    ``seeds`` may be one value or one per scenario.  ``errors="raise"`` raises on the first
-    scenario that failed; ``"keep"`` returns its result (NaN after the failure) with the
-    reason in ``info["error"]``.
-    """
+def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer):
     scenarios = list(scenarios)
-    if not scenarios:
-        return []
     ns = len(scenarios)
     noise_std = list(noise_std) if np.ndim(noise_std) else [noise_std] * ns
     seeds = list(seeds) if isinstance(seeds, (list, tuple, np.ndarray)) else [seeds] * ns
@@ -125,7 +113,24 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
         raise ValueError("the scenarios of a batch must have horizons of the same number of sampling periods")
     n, cpar, cx0, plant0, ppar, noise = _inputs(scenarios, controller, h, noise_std, saturation, seeds,
                                                  rest_velocity, observer)
-    out = run_sampled(controller, h, n, cpar, cx0, plant0, ppar, noise)
+    return scenarios, h, run_sampled(controller, h, n, cpar, cx0, plant0, ppar, noise), noise
+
+
+def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 0.01, noise_std=0.0,
+                           saturation: float = math.inf, seeds=None, rest_velocity: float = 1e-6,
+                           observer: str = "discrete", errors: str = "raise") -> list[SimulationResult]:
+    """:func:`simulate_sampled` of many scenarios at once (one compiled call).
+
+    All scenarios share ``controller``, ``h``, ``saturation``, ``observer`` and the number of
+    samples (their horizons must round to the same number of periods); ``noise_std`` and
+    ``seeds`` may be one value or one per scenario.  ``errors="raise"`` raises on the first
+    scenario that failed; ``"keep"`` returns its result (NaN after the failure) with the
+    reason in ``info["error"]``.
+    """
+    if not list(scenarios):
+        return []
+    scenarios, h, out, noise = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity,
+                                      observer)
     results = []
     for i, sc in enumerate(scenarios):
         err = out.error(i)
@@ -133,6 +138,33 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
             raise RuntimeError(f"sampled simulation of scenario {i} stopped: {err}")
         results.append(_result(sc, controller, h, observer, out.t, out.rec[i], out.events[i], noise[i], err))
     return results
+
+
+def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0.01, noise_std=0.0,
+                          saturation: float = math.inf, seeds=None, rest_velocity: float = 1e-6,
+                          observer: str = "discrete", tol: float = 1e-3) -> list[dict | str]:
+    """The sweep metrics of :func:`simulate_sampled_batch`'s runs without building the results.
+
+    One entry per scenario: the dict of :func:`~billiard_unfolding.studies.metrics.metrics`
+    (the same numbers as on the :class:`SimulationResult`), or the reason it stopped.
+    """
+    from .metrics import convergence_time
+
+    if not list(scenarios):
+        return []
+    scenarios, h, out, _ = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer)
+    res: list[dict | str] = []
+    for i, sc in enumerate(scenarios):
+        err = out.error(i)
+        if err:
+            res.append(err)
+            continue
+        y = sc.table.fold(sc.reference.y_inf(out.t))
+        e = np.linalg.norm(out.rec[i, :, 0:2] - y, axis=-1)
+        tc = convergence_time(out.t, e, tol)
+        res.append({"converged": bool(not math.isnan(tc)), "t_conv": tc, "final_error": float(e[-1]),
+                    "peak_u": float(np.max(np.abs(out.rec[i, :, 8:10]))), "impacts": len(out.events[i])})
+    return res
 
 
 def simulate_sampled(scenario: Scenario, controller: str = "unfolding", h: float = 0.01,
