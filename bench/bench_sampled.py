@@ -12,7 +12,7 @@ position noise 0.02, saturation 1.0, h = 0.01, T = 60 s (6000 samples), unfoldin
     called from Python sample by sample, as a user without the compiled loop would (on a
     few scenarios: it is slow).
 
-Prints the per-scenario cost of each and the ratios a/b (target <= 3) and c/a (target >= 30).
+Prints the per-scenario CPU time of each (process time: robust to other load on the machine) and the ratios a/b (target <= 3) and c/a (target >= 30).
 Run: ``.venv/bin/python bench/bench_sampled.py [--scenarios N]``.
 """
 
@@ -69,15 +69,15 @@ def main(n: int = 200, n_python: int = 3) -> dict:
     rs, rc = rows(n, True), rows(n, False)
     run_batch(rs[:2])  # warm-up: builds/loads the compiled library, imports
     run_batch(rc[:2])
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     a = run_batch(rs)
-    t_a = (time.perf_counter() - t0) / n
-    t0 = time.perf_counter()
+    t_a = (time.process_time() - t0) / n
+    t0 = time.process_time()
     b = run_batch(rc)
-    t_b = (time.perf_counter() - t0) / n
-    t0 = time.perf_counter()
+    t_b = (time.process_time() - t0) / n
+    t0 = time.process_time()
     finals = [python_loop(r) for r in rs[:n_python]]
-    t_c = (time.perf_counter() - t0) / n_python
+    t_c = (time.process_time() - t0) / n_python
     assert (a["error"] == "").all() and (b["error"] == "").all()
     # the Python loop runs the same rules: the same final positions as the compiled loop
     assert np.allclose(finals, a["final_error"].to_numpy()[:n_python], atol=1e-9)

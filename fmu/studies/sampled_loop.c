@@ -22,8 +22,10 @@ int naive_controller_step(const double **arg, double **res, casadi_int *iw, doub
 int mirror_controller_step(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 int observer_coefficients(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 
-/* recorded per sample: q(2) dq(2) copy(2) contact(2) u(2) qhat(2) vhat(2) qinf_est(2) copy_est(2) */
+/* recorded per sample: q(2) dq(2) copy(2) contact(2) u(2) qhat(2) vhat(2) qinf_est(2) copy_est(2);
+ * with light = 1 only q(2) u(2) (what the sweep metrics need) */
 #define NREC 18
+#define NREC_LIGHT 4
 #define PLANT0 8 /* q1 q2 dq1 dq2 contact1 contact2 copy1 copy2 */
 #define PPAR 4   /* L1 L2 e v_rest */
 
@@ -50,8 +52,8 @@ static void record_event(void *ctx, double t, int edge, const double vb[2], cons
 
 /* Returns the number of scenarios that failed; status[s] says why, t_fail[s] when. */
 int sampled_run(int controller, long n_scen, long n_steps, double h, const double *cpar, const double *cx0,
-                const double *plant0, const double *ppar, const double *noise, double *rec, double *events,
-                long max_events, long *n_events, int *status, double *t_fail) {
+                const double *plant0, const double *ppar, const double *noise, double *rec, int light,
+                double *events, long max_events, long *n_events, int *status, double *t_fail) {
     step_fn step = controller == 0 ? controller_step : controller == 1 ? naive_controller_step
                  : controller == 2 ? mirror_controller_step : NULL;
     int failed = 0;
@@ -86,7 +88,10 @@ int sampled_run(int controller, long n_scen, long n_steps, double h, const doubl
                 t_fail[s] = t;
                 break;
             }
-            if (rec) {
+            if (rec && light) {
+                double *r = rec + NREC_LIGHT * ((size_t)s * (n_steps + 1) + i);
+                r[0] = px[0], r[1] = px[1], r[2] = u[0], r[3] = u[1];
+            } else if (rec) {
                 double *r = rec + NREC * ((size_t)s * (n_steps + 1) + i);
                 r[0] = px[0], r[1] = px[1], r[2] = px[2], r[3] = px[3];
                 r[4] = c[0], r[5] = c[1], r[6] = k[0], r[7] = k[1];

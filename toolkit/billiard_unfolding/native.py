@@ -133,7 +133,7 @@ def library() -> ctypes.CDLL:
     ip = np.ctypeslib.ndpointer(dtype=np.int32, flags="C_CONTIGUOUS")
     lib.sampled_run.restype = ctypes.c_int
     lib.sampled_run.argtypes = [ctypes.c_int, ctypes.c_long, ctypes.c_long, ctypes.c_double, dp, dp, dp, dp, dp,
-                                dp, dp, ctypes.c_long, lp, ip, dp]
+                                dp, ctypes.c_int, dp, ctypes.c_long, lp, ip, dp]
     lib.sampled_zoh_step.restype = ctypes.c_int
     lib.sampled_zoh_step.argtypes = [dp, dp, dp, dp, dp, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
                                      ctypes.POINTER(ctypes.c_long), ctypes.POINTER(ctypes.c_double)]
@@ -166,7 +166,7 @@ class SampledRecord:
 
 
 def run_sampled(controller: str, h: float, n_steps: int, cpar: np.ndarray, cx0: np.ndarray, plant0: np.ndarray,
-                ppar: np.ndarray, noise: np.ndarray, max_events: int = 2048) -> SampledRecord:
+                ppar: np.ndarray, noise: np.ndarray, max_events: int = 2048, light: bool = False) -> SampledRecord:
     """Run ``S`` scenarios of ``controller`` at period ``h`` for ``n_steps`` periods (compiled).
 
     ``cpar`` ``(S, NP)`` and ``cx0`` ``(S, NX)`` are the controller's parameters and initial
@@ -175,6 +175,8 @@ def run_sampled(controller: str, h: float, n_steps: int, cpar: np.ndarray, cx0: 
     ``q, dq, contact, copy``; ``ppar`` ``(S, 4)`` its ``L1, L2, e, v_rest``; ``noise``
     ``(S, n_steps + 1, 2)`` what is added to each position sample.  Events beyond
     ``max_events`` per scenario are counted, and the batch re-run with room for them.
+    ``light=True`` records only ``q1, q2, u1, u2`` (columns 0-3 of ``rec``: what the sweep
+    metrics need).
     """
     if controller not in S.CONTROLLERS:
         raise ValueError(f"controller must be one of {sorted(S.CONTROLLERS)}, got {controller!r}")
@@ -185,17 +187,19 @@ def run_sampled(controller: str, h: float, n_steps: int, cpar: np.ndarray, cx0: 
     for a, shp, name in zip(arrays, shapes, ("cpar", "cx0", "plant0", "ppar", "noise"), strict=True):
         if a.shape != shp:
             raise ValueError(f"{name} must have shape {shp}, got {a.shape}")
-    rec = np.full((ns, n_steps + 1, len(REC)), np.nan)
+    rec = np.empty((ns, n_steps + 1, 4 if light else len(REC)))
     while True:
         ev = np.empty((ns, max_events, 6))
         n_ev = np.zeros(ns, dtype=np.int64)
         status = np.zeros(ns, dtype=np.int32)
         t_fail = np.zeros(ns)
-        lib.sampled_run(list(S.CONTROLLERS).index(controller), ns, int(n_steps), float(h), *arrays, rec, ev,
-                        int(max_events), n_ev, status, t_fail)
+        lib.sampled_run(list(S.CONTROLLERS).index(controller), ns, int(n_steps), float(h), *arrays, rec,
+                        int(light), ev, int(max_events), n_ev, status, t_fail)
         if n_ev.max(initial=0) <= max_events:
             break
         max_events = int(n_ev.max())
+    for s in np.nonzero(status)[0]:  # after a failure: nothing recorded
+        rec[s, int(np.floor(t_fail[s] / h + 1e-9)) + 1 if np.isfinite(t_fail[s]) else 0:] = np.nan
     events = tuple(ev[s, : n_ev[s]].copy() for s in range(ns))
     return SampledRecord(np.arange(n_steps + 1) * h, rec, events, status, t_fail)
 

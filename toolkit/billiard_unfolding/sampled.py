@@ -357,8 +357,8 @@ def _saturate(u, umax):
 
 
 def _function(name, ins, u, xn, diag):
-    return ca.Function(name, list(ins), [ca.vertcat(*u), xn, ca.vertcat(*diag)],
-                       ["q", "x", "t", "p", "ref", "obs"], ["u", "x_next", "diag"])
+    outs = ca.cse([ca.vertcat(*u), xn, ca.vertcat(*diag)])  # common subexpressions once
+    return ca.Function(name, list(ins), outs, ["q", "x", "t", "p", "ref", "obs"], ["u", "x_next", "diag"])
 
 
 def _unfolding_step():
@@ -539,9 +539,9 @@ def zoh_segment_function() -> ca.Function:
             ca.logic_not(out), graze_rest))), into, kin[j])
         hits[j] = ca.logic_and(impact, side[j] > 0)  # R (j = 0), T (j = 1)
         hits[2 + j] = ca.logic_and(impact, side[j] <= 0)  # L, B
+    outs = ca.cse([ca.vertcat(*xn), ca.vertcat(*kn), ca.vertcat(*cn), tmin, ca.vertcat(*hits), ca.vertcat(*vb)])
     return ca.Function(
-        "billiard_zoh_segment", [x, k, c, u, par, rem],
-        [ca.vertcat(*xn), ca.vertcat(*kn), ca.vertcat(*cn), tmin, ca.vertcat(*hits), ca.vertcat(*vb)],
+        "billiard_zoh_segment", [x, k, c, u, par, rem], outs,
         ["x", "k", "c", "u", "par", "rem"], ["x_next", "k_next", "c_next", "tau", "hit", "v_before"])
 
 

@@ -99,7 +99,7 @@ def _result(sc: Scenario, controller, h, observer, t, rec, events, noise, error)
     )
 
 
-def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer):
+def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, light=False):
     scenarios = list(scenarios)
     ns = len(scenarios)
     noise_std = list(noise_std) if np.ndim(noise_std) else [noise_std] * ns
@@ -113,7 +113,7 @@ def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity
         raise ValueError("the scenarios of a batch must have horizons of the same number of sampling periods")
     n, cpar, cx0, plant0, ppar, noise = _inputs(scenarios, controller, h, noise_std, saturation, seeds,
                                                  rest_velocity, observer)
-    return scenarios, h, run_sampled(controller, h, n, cpar, cx0, plant0, ppar, noise), noise
+    return scenarios, h, run_sampled(controller, h, n, cpar, cx0, plant0, ppar, noise, light=light), noise
 
 
 def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 0.01, noise_std=0.0,
@@ -152,7 +152,8 @@ def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0
 
     if not list(scenarios):
         return []
-    scenarios, h, out, _ = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer)
+    scenarios, h, out, _ = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer,
+                                  light=True)
     res: list[dict | str] = []
     for i, sc in enumerate(scenarios):
         err = out.error(i)
@@ -163,7 +164,7 @@ def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0
         e = np.linalg.norm(out.rec[i, :, 0:2] - y, axis=-1)
         tc = convergence_time(out.t, e, tol)
         res.append({"converged": bool(not math.isnan(tc)), "t_conv": tc, "final_error": float(e[-1]),
-                    "peak_u": float(np.max(np.abs(out.rec[i, :, 8:10]))), "impacts": len(out.events[i])})
+                    "peak_u": float(np.max(np.abs(out.rec[i, :, 2:4]))), "impacts": len(out.events[i])})
     return res
 
 
