@@ -32,6 +32,16 @@ __all__ = ["cosim"]
     help="fmu: the RectangularBilliard FMU; casadi: the CasADi hybrid model's plant (events), stepped with u held.",
 )
 @click.option(
+    "--observer",
+    "observer_kind",
+    type=click.Choice(["discrete", "hold"]),
+    default="discrete",
+    show_default=True,
+    help="Controller FMU's observer: discretised for the zero-order hold (converges), or the continuous one "
+    "integrated with the sample held (O(h) offset).",
+)
+@click.option("--saturation", type=float, metavar="U", default=None, help="Bound |u_j| <= U (> 0); default none.")
+@click.option(
     "--fmu-dir",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
@@ -43,7 +53,7 @@ __all__ = ["cosim"]
     default=None,
     help="Also write DIR/closed_loop.ssp (both FMUs connected) and run it with fmpy.",
 )
-def cosim(out, step, fmi, plant, fmu_dir, ssp, **kw) -> None:
+def cosim(out, step, fmi, plant, observer_kind, saturation, fmu_dir, ssp, **kw) -> None:
     """Co-simulate controller FMU and plant (fmpy); same options and CSV columns as simulate."""
     from .loop import cosimulate
 
@@ -52,7 +62,9 @@ def cosim(out, step, fmi, plant, fmu_dir, ssp, **kw) -> None:
         raise click.BadParameter(f"must be > 0, got {step}", param_hint="--step")
     t0 = time.perf_counter()
     try:
-        result = cosimulate(scenario, step=step, fmi=int(fmi), plant=plant, fmu_dir=fmu_dir)
+        sat = float("inf") if saturation is None else saturation
+        result = cosimulate(scenario, step=step, fmi=int(fmi), plant=plant, fmu_dir=fmu_dir, saturation=sat,
+                            observer=observer_kind)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     report_run(result, time.perf_counter() - t0, out)

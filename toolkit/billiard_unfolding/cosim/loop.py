@@ -58,12 +58,21 @@ def ensure_fmus(fmu_dir: str | Path | None = None) -> Path:
     return d
 
 
-def fmu_parameters(scenario: Scenario, external: bool | None = None) -> tuple[dict, dict]:
+def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation: float = math.inf,
+                   observer: str = "discrete", noise_std: float = 0.0) -> tuple[dict, dict]:
     """Start values ``(controller, plant)`` of the two FMUs for a scenario.
 
     A :class:`FreeBallReference` goes into the controller's parameters; any other reference
     (``external``, the default for those) is fed through its inputs ``yext, dyext, ddyext``.
+    ``saturation`` (``u_max``, ``inf``: none), ``observer`` (``"discrete"`` or ``"hold"``) and
+    ``noise_std`` set the controller's Co-Simulation options.
     """
+    from ..sampled import OBSERVERS
+
+    if observer not in OBSERVERS:
+        raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
+    if not (saturation > 0):
+        raise ValueError(f"saturation must be > 0 (inf for none), got {saturation!r}")
     ref = scenario.reference
     free = isinstance(ref, FreeBallReference)
     if external is None:
@@ -88,6 +97,9 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None) -> tuple[di
         "vhat0_2": scenario.vhat0[1],
         "copy0_1": scenario.copy0[0],
         "copy0_2": scenario.copy0[1],
+        "u_max": 0.0 if math.isinf(saturation) else float(saturation),
+        "observer": OBSERVERS.index(observer),
+        "noise_std": float(noise_std),
         "q1": scenario.q0[0],
         "q2": scenario.q0[1],
     }
@@ -186,6 +198,8 @@ def cosimulate(
     plant: str = "fmu",
     fmu_dir: str | Path | None = None,
     rest_velocity: float = 1e-6,
+    saturation: float = math.inf,
+    observer: str = "discrete",
 ) -> SimulationResult:
     """Co-simulate the closed loop: controller FMU (fmpy) and a plant.
 
@@ -198,6 +212,9 @@ def cosimulate(
     fmi : 2 or 3, the FMI version of the FMUs.
     plant : ``"fmu"`` (RectangularBilliard FMU) or ``"casadi"`` (see the module docstring).
     fmu_dir : where the FMUs are (built if missing or stale, see :func:`ensure_fmus`).
+    saturation : bound ``u_max`` on each force component (``inf``: none).
+    observer : ``"discrete"`` (default: discretised for the zero-order hold, no ``O(h)``
+        offset) or ``"hold"`` (the continuous observer integrated with the sample held).
 
     Returns
     -------
@@ -210,7 +227,7 @@ def cosimulate(
         raise ValueError(f"fmi must be 2 or 3, got {fmi!r}")
     if plant not in ("fmu", "casadi"):
         raise ValueError(f"plant must be 'fmu' or 'casadi', got {plant!r}")
-    ctrl_start, plant_start = fmu_parameters(scenario)
+    ctrl_start, plant_start = fmu_parameters(scenario, saturation=saturation, observer=observer)
     d = ensure_fmus(fmu_dir)
     t_out = scenario.t
     grid = _grid(scenario.horizon, float(step), t_out)
