@@ -12,7 +12,8 @@ position noise 0.02, saturation 1.0, h = 0.01, T = 60 s (6000 samples), unfoldin
     called from Python sample by sample, as a user without the compiled loop would (on a
     few scenarios: it is slow).
 
-Prints the per-scenario CPU time of each (process time: robust to other load on the machine) and the ratios a/b (target <= 3) and c/a (target >= 30).
+Prints the per-scenario CPU time of each (process time: robust to other load on the
+machine) and the ratios a/b (target <= 3) and c/a (target >= 30).
 Run: ``.venv/bin/python bench/bench_sampled.py [--scenarios N]``.
 """
 

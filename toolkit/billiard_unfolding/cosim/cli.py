@@ -32,7 +32,7 @@ __all__ = ["cosim"]
     help="fmu: the RectangularBilliard FMU; casadi: the CasADi hybrid model's plant (events), stepped with u held.",
 )
 @click.option(
-    "--observer",
+    "--observer-discretisation",
     "observer_kind",
     type=click.Choice(["discrete", "hold"]),
     default="discrete",
