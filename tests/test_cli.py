@@ -51,3 +51,53 @@ def test_help_lists_options():
     for opt in ("--table", "--ball", "--reference", "--observer-gains", "--controller-gains", "--observer",
                 "--horizon", "--points", "--method", "--restitution", "--out"):
         assert opt in r.output
+
+
+def test_user_ball_starts_in_p00_and_summary_says_so(tmp_path):
+    """A ball given with --ball starts in P_00 (Theorem 1), not in the paper example's copy (0, 2)."""
+    from billiard_unfolding import FreeBallReference, Scenario, Table
+
+    out = tmp_path / "run.csv"
+    args = ["simulate", "--method", "exact", "--table", "2.5", "1.7", "--ball", "0.3", "1.2", "0.9", "-0.7",
+            "--horizon", "5", "--points", "51", "--out", str(out)]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 0, res.output
+    assert "start copy        P_{0,0}" in res.output and "q_inf(0) = (0.3, 1.2)" in res.output
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    cols = {n: data[:, i] for i, n in enumerate(CSV_COLUMNS)}
+    assert (cols["qinf1"][0], cols["qinf2"][0]) == (0.3, 1.2)
+    # the run is the one of an explicitly built scenario in P_00 with the paper's reference and gains
+    tab = Table(2.5, 1.7)
+    ref = simulate(Scenario(tab, FreeBallReference(tab, [1.0, 0.0], [1.0, 0.2]), q0=[0.3, 1.2], dq0=[0.9, -0.7],
+                            horizon=5.0, points=51), method="exact")
+    np.testing.assert_allclose(cols["qinf2"], ref.q_inf[:, 1], atol=1e-12)
+    # --copy moves it: q_inf(0) = (2 L1 - q1, q2) in P_{1,0}
+    res = CliRunner().invoke(main, [*args, "--copy", "1", "0"])
+    assert res.exit_code == 0, res.output
+    assert "P_{1,0}" in res.output and "q_inf(0) = (4.7, 1.2)" in res.output
+
+
+def test_default_is_the_named_paper_scenario():
+    res = CliRunner().invoke(main, ["simulate", "--method", "exact", "--horizon", "2", "--points", "3"])
+    assert res.exit_code == 0, res.output
+    assert "start copy        P_{0,2}" in res.output and "q_inf(0) = (1, 2)" in res.output
+    res = CliRunner().invoke(main, ["simulate", "--method", "exact", "--horizon", "2", "--points", "3",
+                                    "--scenario", "paper-p00"])
+    assert "start copy        P_{0,0}" in res.output and "q_inf(0) = (1, 0)" in res.output
+    res = CliRunner().invoke(main, ["simulate", "--scenario", "nope"])
+    assert res.exit_code == 2 and "paper-axis-gains" in res.output
+
+
+def test_casadi_event_note_at_most_once_per_process():
+    """CasADi prints "Event support is experimental" per integrator built; the console sees it once."""
+    import subprocess
+    import sys
+
+    code = ("from billiard_unfolding import paper_example, simulate\n"
+            "for e, T in ((1.0, 3.0), (0.9, 4.0), (0.8, 30.0)):\n"
+            "    simulate(paper_example(horizon=T, points=31, restitution=e))\n"
+            "from billiard_unfolding import hybrid\n"
+            "print(hybrid._chunk_integrator.cache_info().currsize)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert int(p.stdout.split()[-1]) >= 3  # several integrators were built
+    assert p.stderr.count("Event support is experimental") == 1, p.stderr

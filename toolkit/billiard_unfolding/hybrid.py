@@ -45,6 +45,9 @@ is otherwise ignored.  A resting contact ends when the normal force turns away.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import sys
 from collections.abc import Callable
 from functools import lru_cache
 
@@ -252,12 +255,38 @@ _OPTS: dict = {"disable_internal_warnings": True}
 RETRIES = 4
 
 
+#: what CasADi 3.8 prints each time an integrator with events is built
+EVENT_NOTE = "Event support is experimental"
+_event_note_shown = False
+
+
+def _integrator(*args):
+    """``casadi.integrator(*args)``, letting CasADi's ``EVENT_NOTE`` through once per process.
+
+    CasADi prints the note (a C++ warning routed to Python's ``sys.stderr``) every time an
+    integrator with events is built, i.e. for every model and chunk grid; whatever else it
+    prints while building is passed on unchanged.
+    """
+    global _event_note_shown
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(buf), contextlib.redirect_stdout(buf):
+            return ca.integrator(*args)
+    finally:
+        for line in buf.getvalue().splitlines(keepends=True):
+            if EVENT_NOTE in line:
+                if _event_note_shown:
+                    continue
+                _event_note_shown = True
+            sys.stderr.write(line)
+
+
 @lru_cache(maxsize=64)
 def _chunk_integrator(model: HybridModel, rel: tuple[float, ...], tol: float):
     rec = _Recorder(model.transition)
     opts = dict(transition=rec, abstol=tol, reltol=tol, max_events=100_000, max_num_steps=100_000,
                 **_OPTS)
-    return ca.integrator("billiard", "cvodes", model.dae, 0.0, list(rel), opts), rec
+    return _integrator("billiard", "cvodes", model.dae, 0.0, list(rel), opts), rec
 
 
 def _refine(rel: np.ndarray, n: int) -> np.ndarray:

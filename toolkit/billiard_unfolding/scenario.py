@@ -10,6 +10,9 @@ The paper's printed data are ambiguous in two places; :func:`paper_example` read
   read as a point of the unfolded plane, ``q_inf(0) = (1, 2)`` in the copy ``P_{0,2}``,
   which folds to ``q(0) = (1, 0)`` with the printed velocity ``(-1, 1)`` (``sigma = +1``
   there).  Theorem 1's convention (unfolding started in ``P_00``) is ``copy=(0, 0)``.
+
+:data:`SCENARIOS` names these readings (the command line's ``--scenario``); ``"paper"`` is
+the default everywhere.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from .controller import Gains
 from .reference import FreeBallReference, Reference
 from .table import Table
 
-__all__ = ["Scenario", "paper_example"]
+__all__ = ["SCENARIOS", "Scenario", "named_scenario", "paper_example"]
 
 
 @dataclass(frozen=True)
@@ -144,3 +147,30 @@ def paper_example(gains: str = "ones", copy: tuple[int, int] = (0, 2), **changes
     }
     base.update(changes)
     return Scenario(**base)
+
+
+#: The named scenarios (``--scenario NAME`` on the command line): name -> one-line description.
+SCENARIOS: dict[str, str] = {
+    "paper": "Section 5 as read here: all gains 1, ball from q_inf(0) = (1, 2), i.e. q(0) = (1, 0) in copy P_{0,2}",
+    "paper-p00": "the same data with the unfolding started in P_{0,0} (Theorem 1's convention)",
+    "paper-axis-gains": "the other reading of the gains: l11 = l12 = k11 = k12 = 2, l21 = l22 = k21 = k22 = 1",
+}
+
+
+def named_scenario(name: str = "paper", **changes) -> Scenario:
+    """The scenario called ``name`` in :data:`SCENARIOS`, with some fields changed.
+
+    Examples
+    --------
+    >>> named_scenario("paper").copy0, named_scenario("paper-p00").copy0
+    ((0, 2), (0, 0))
+    >>> named_scenario("paper-axis-gains").gains.controller
+    (2.0, 2.0, 1.0, 1.0)
+    """
+    if name == "paper":
+        return paper_example(**changes)
+    if name == "paper-p00":
+        return paper_example(copy=(0, 0), **changes)
+    if name == "paper-axis-gains":
+        return paper_example(gains="axis", **changes)
+    raise ValueError(f"scenario must be one of {', '.join(SCENARIOS)}; got {name!r}")

@@ -55,7 +55,7 @@ def cosim(out, step, fmi, plant, fmu_dir, ssp, **kw) -> None:
         result = cosimulate(scenario, step=step, fmi=int(fmi), plant=plant, fmu_dir=fmu_dir)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    report_run(result, time.perf_counter() - t0, out)
+    report_run(result, time.perf_counter() - t0, out, scenario)
     if ssp is not None:
         from .ssp import run_ssp, write_ssp
 
