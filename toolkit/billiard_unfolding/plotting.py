@@ -448,36 +448,52 @@ def figure_readings(runs: dict, fits: dict) -> plt.Figure:
 CONTROLLER_COLORS = {"unfolding": "tab:blue", "naive": "tab:red", "mirror": "tab:green"}
 
 
-def _vs_parameter(table, column: str, label: str, path, horizon_note: str = ""):
-    x = np.asarray(table[column], dtype=float)
-    ok = np.asarray(table["converged"], dtype=bool)
-    tc = np.asarray(table["t_conv"], dtype=float)
-    fe = np.asarray(table["final_error"], dtype=float)
-    with plt.rc_context(STYLE):
-        fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4))
-        a.plot(x[ok], tc[ok], "o", ms=3, alpha=0.6, color=BALL, label="converged runs")
-        xs = np.unique(x)
-        med = [np.median(tc[ok & (x == v)]) if np.any(ok & (x == v)) else np.nan for v in xs]
-        a.plot(xs, med, "-", color="k", label="median")
-        rate = [np.mean(ok[x == v]) for v in xs]
-        a2 = a.twinx()
-        a2.plot(xs, rate, "s--", color=REF, ms=4, label="success rate")
-        a2.set(ylim=(-0.05, 1.05), ylabel="success rate")
-        a2.grid(False)
-        a.set(title=f"(a) time to $|q-y|<10^{{-3}}$ and stay{horizon_note}", xlabel=label,
-              ylabel="convergence time")
-        a.legend(loc="upper left")
-        a2.legend(loc="upper right")
-        b.semilogy(x, np.maximum(fe, 1e-16), "o", ms=3, alpha=0.6, color=BALL)
-        b.axhline(1e-3, ls=":", color="k", lw=0.8)
-        b.set(title="(b) final tracking error in P", xlabel=label, ylabel="$|q-y|$ at T")
-        fig.tight_layout()
-        return save(fig, path)[0]
+def _group_label(row, others) -> str:
+    return ", ".join(f"{c} = {row[c]:g}" if isinstance(row[c], float | int) else f"{c} = {row[c]}"
+                     for c in others) or "all runs"
 
 
 def plot_convergence_vs(table, column: str, path, label: str | None = None) -> Path:
-    """Convergence time and success rate (a), final error (b) against a swept parameter."""
-    return _vs_parameter(table, column, label or column, path)
+    """Success rate (a), median convergence time (b), final error (c) against a swept parameter.
+
+    One line per value of the other swept parameters
+    (:func:`~billiard_unfolding.studies.metrics.convergence_by_group`), so runs that differ
+    in them are never pooled.
+    """
+    from .studies.metrics import convergence_by_group, swept_columns
+
+    label = label or column
+    summary = convergence_by_group(table, column)
+    others = swept_columns(table, exclude=(column,))
+    groups = [summary] if not others else [g for _, g in summary.groupby(others, sort=True)]
+    x_all = np.asarray(table[column], dtype=float)
+    fe_all = np.maximum(np.asarray(table["final_error"], dtype=float), 1e-16)
+    with plt.rc_context(STYLE):
+        fig, (a, b, c) = plt.subplots(1, 3, figsize=(12, 3.6))
+        span = float(np.ptp(x_all)) or 1.0
+        for i, g in enumerate(groups):
+            col = f"C{i % 10}"
+            # lines that coincide (e.g. several at success rate 0) stay visible: marker and dash differ
+            sty = {"color": col, "marker": "osD^v<>"[i % 7], "ls": ["-", "--", ":", "-."][i % 4],
+                   "ms": 7 - 4 * i / max(len(groups) - 1, 1), "lw": 1.4}
+            lab = _group_label(g.iloc[0], others)
+            xs = g[column].to_numpy(float)
+            a.plot(xs, g["success_rate"], label=lab, **sty)
+            b.plot(xs, g["t_conv_median"], label=lab, **sty)
+            mask = np.ones(len(table), bool)
+            for o in others:
+                mask &= (table[o] == g.iloc[0][o]).to_numpy()
+            dx = (i - (len(groups) - 1) / 2) * 0.012 * span  # side by side, not on top of each other
+            c.semilogy(x_all[mask] + dx, fe_all[mask], "o", ms=3, alpha=0.6, color=col)
+            c.semilogy(xs + dx, np.maximum(g["final_error_median"].to_numpy(float), 1e-16), "-", color=col, lw=1)
+        a.set(title="(a) share of runs that reach $|q-y|<10^{-3}$ and stay", xlabel=label, ylabel="success rate",
+              ylim=(-0.05, 1.05))
+        b.set(title="(b) median convergence time (converged runs)", xlabel=label, ylabel="convergence time")
+        c.axhline(1e-3, ls=":", color="k", lw=0.8)
+        c.set(title="(c) final tracking error in P", xlabel=label, ylabel="$|q-y|$ at T")
+        a.legend(fontsize="small", title="one line per", title_fontsize="small")
+        fig.tight_layout()
+        return save(fig, path)[0]
 
 
 def plot_success_map(table, path) -> Path:

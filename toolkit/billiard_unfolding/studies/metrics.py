@@ -8,7 +8,8 @@ import numpy as np
 
 from ..result import SimulationResult
 
-__all__ = ["METRIC_COLUMNS", "TOLERANCE", "compare_summary", "convergence_time", "metrics"]
+__all__ = ["METRIC_COLUMNS", "TOLERANCE", "compare_summary", "convergence_by_group", "convergence_time", "metrics",
+           "swept_columns"]
 
 #: Tracking error in P below which a run counts as converged.
 TOLERANCE = 1e-3
@@ -83,3 +84,62 @@ def compare_summary(table, by: str = "controller"):
             "final_error_median": float(np.median(g["final_error"].to_numpy(float))),
         })
     return pd.DataFrame(rows)
+
+
+#: Columns of a sweep table that are bookkeeping or results, never swept parameters.
+_NOT_PARAMETERS = {"sid", "sample", "noise_seed", "method", "error", *METRIC_COLUMNS}
+
+
+def swept_columns(table, exclude: tuple[str, ...] = ()) -> list[str]:
+    """The parameter columns that the grid of a sweep varies (not those drawn at random).
+
+    Every grid point sees the same random draws, so a column drawn at random is constant
+    over the rows of one ``sample``; a grid parameter takes several values there.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> t = pd.DataFrame({"sample": [0, 1, 0, 1], "q1": [0.5, 2.0, 0.5, 2.0], "e": [1, 1, 0.9, 0.9],
+    ...                   "h": [0.0, 0.0, 0.0, 0.0], "converged": [True, True, False, False]})
+    >>> swept_columns(t), swept_columns(t, exclude=("e",))
+    (['e'], [])
+    """
+    cols = [c for c in table.columns if c not in _NOT_PARAMETERS and c not in exclude]
+    if "sample" not in table.columns:
+        return [c for c in cols if table[c].nunique() > 1]
+    varying = table.groupby("sample")[cols].nunique().max()
+    return [c for c in cols if varying[c] > 1]
+
+
+def convergence_by_group(table, column: str):
+    """Success rate and medians against ``column``, one group per value of the other swept parameters.
+
+    Pooling runs that differ in another swept parameter mixes, e.g., runs with ``e < 1``
+    (which never reach the tolerance, Remark 3) with runs with ``e = 1``.  Returns a
+    DataFrame with the other swept columns, ``column``, ``runs``, ``success_rate``,
+    ``t_conv_median`` (of the converged runs, NaN if none) and ``final_error_median``.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> t = pd.DataFrame({"sample": [0, 1] * 4, "e": [1, 1, 1, 1, 0.9, 0.9, 0.9, 0.9],
+    ...                   "h": [0, 0, 0.1, 0.1] * 2, "converged": [True] * 3 + [False] * 5,
+    ...                   "t_conv": [20, 22, 25] + [float("nan")] * 5, "final_error": [1e-6] * 3 + [0.1] * 5})
+    >>> g = convergence_by_group(t, "h")
+    >>> g[["e", "h", "runs", "success_rate", "t_conv_median"]].values.tolist()
+    [[0.9, 0.0, 2.0, 0.0, nan], [0.9, 0.1, 2.0, 0.0, nan], [1.0, 0.0, 2.0, 1.0, 21.0], [1.0, 0.1, 2.0, 0.5, 25.0]]
+    """
+    import pandas as pd
+
+    others = swept_columns(table, exclude=(column,))
+    rows = []
+    for key, g in table.groupby([*others, column], sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        ok = g["converged"].to_numpy(bool)
+        tc = g["t_conv"].to_numpy(float)[ok]
+        rows.append({**dict(zip([*others, column], key, strict=True)), "runs": len(g),
+                     "success_rate": float(np.mean(ok)),
+                     "t_conv_median": float(np.median(tc)) if tc.size else math.nan,
+                     "final_error_median": float(np.median(g["final_error"].to_numpy(float)))})
+    return pd.DataFrame(rows, columns=[*others, column, "runs", "success_rate", "t_conv_median",
+                                       "final_error_median"])
