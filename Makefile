@@ -5,12 +5,12 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= out
 
-.PHONY: demo test venv lint bench clean importers
+.PHONY: demo test venv lint bench clean importers docs
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,studies]"
+	$(BIN)/python -m pip install --quiet -e ".[test,studies,docs]"
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -28,14 +28,21 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/ruff check toolkit tests derivations paper_repro bench
+	$(BIN)/ruff check toolkit tests derivations paper_repro bench docs
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
 	$(BIN)/python bench/bench_sweep.py
 
+# The documentation site (Sphinx) into docs/_build/html, warnings as errors; the example
+# gallery is executed during the build (make docs SPHINXOPTS="-D plot_gallery=0" skips it).
+SPHINXOPTS ?=
+docs: $(STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -b html $(SPHINXOPTS) docs docs/_build/html
+	@echo "open docs/_build/html/index.html"
+
 clean:
-	rm -rf $(OUT) build .pytest_cache
+	rm -rf $(OUT) build .pytest_cache docs/_build docs/generated docs/auto_examples docs/sg_execution_times.rst
 
 # Other FMU importers, used by tests/test_fmu.py (idempotent; cached per user, outside the
 # checkout, so that a fresh clone on the same machine reuses them: fmi-sim takes ~5 min to build)

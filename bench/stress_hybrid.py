@@ -3,7 +3,7 @@
 200 pushed balls (random table, restitution e in [0.2, 1], constant force, initial state)
 and 30 closed loops of the paper's example with random e and initial states; prints the
 runs whose raw state left P by more than 1e-6, or that raised, and the count.
-Run: ``.venv/bin/python bench/stress_hybrid.py`` (about 20 s).  README: "The hybrid model".
+Run: ``.venv/bin/python bench/stress_hybrid.py`` (about 20 s).  User guide: docs/guide/hybrid.md.
 """
 
 import time

@@ -517,7 +517,7 @@ def plot_success_map(table, path) -> Path:
 
 
 def plot_compare(table, path) -> Path:
-    """Controller comparison: (a) share converged by time t, (b) peak |u|, (c) final error."""
+    """Controller comparison: (a) share converged by time t, (b) peak ``|u|``, (c) final error."""
     with plt.rc_context(STYLE):
         fig, (a, b, c) = plt.subplots(1, 3, figsize=(11, 3.4))
         names = list(dict.fromkeys(table["controller"]))

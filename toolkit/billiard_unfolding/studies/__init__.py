@@ -7,7 +7,7 @@
 * :class:`SweepSpec` - a TOML sweep specification (grid and/or seeded random sample);
 * :func:`run_scenario`, :func:`run_sweep` - one scenario's metrics, a whole sweep on
   ``dask.distributed`` with resumable part files;
-* :func:`metrics` - converged, convergence time, final error, peak |u|, impact count.
+* :func:`metrics` - converged, convergence time, final error, peak ``|u|``, impact count.
 
 The command line is ``billiard-unfolding sweep SPEC.toml`` and ``billiard-unfolding compare``.
 """

@@ -76,8 +76,8 @@ def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, no_plots)
     """Run the scenarios of SPEC.toml on Dask and write the metrics table and figures.
 
     A grid and/or a seeded random sample over table size, gains, reference, initial
-    states, restitution, measurement noise, saturation and sampling period (format: the
-    README section "Studies").  Finished batches are kept in OUT/parts; re-running the
+    states, restitution, measurement noise, saturation and sampling period (format: the user
+    guide, docs/guide/studies.md).  Finished batches are kept in OUT/parts; re-running the
     same command resumes an interrupted sweep.
     """
     from .spec import load_spec

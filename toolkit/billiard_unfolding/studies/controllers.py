@@ -24,8 +24,8 @@ the zero-order-hold plant; or integrated exactly with ``m`` and ``a`` held, see
     "Follow the bouncing ball: Global results on tracking and state estimation with
     impacts", IEEE Trans. Autom. Control 58(6):1470-1485, 2013 (and the CDC 2011 papers
     "Tracking control in billiards using mirrors without smoke", parts I and II).
-    Reconstructed from its published idea, without access to the paper (see the README
-    section "Comparison"): the reference is replaced by its mirror image about an edge
+    Reconstructed from its published idea, without access to the paper (see the user guide,
+    docs/guide/studies.md, "Comparison"): the reference is replaced by its mirror image about an edge
     when the ball and the reference are on different sides of an impact, chosen per axis
     by an automaton ``(m_j, w_j)`` with ``m_j = +1`` (track ``y_j``) or ``-1`` (track the
     mirror ``2 w_j - y_j`` about the edge ``q_j = w_j``, with ``dr_j = -dy_j``).  The

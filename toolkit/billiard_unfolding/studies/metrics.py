@@ -38,7 +38,7 @@ def convergence_time(t, error, tol: float = TOLERANCE) -> float:
 
 
 def metrics(result: SimulationResult, tol: float = TOLERANCE, impacts: int | None = None) -> dict:
-    """Converged or not, time to reach ``|q - y| < tol`` in P and stay, final error, peak |u|, impacts.
+    """Converged or not, time to reach ``|q - y| < tol`` in P and stay, final error, peak ``|u|``, impacts.
 
     ``peak_u`` is ``max_t max_j |u_j(t)|`` (the bound a saturation acts on);
     ``impacts`` defaults to ``len(result.impacts)``.
@@ -62,7 +62,7 @@ def metrics(result: SimulationResult, tol: float = TOLERANCE, impacts: int | Non
 
 
 def compare_summary(table, by: str = "controller"):
-    """Per value of ``by``: runs, success rate, median / 95th-percentile convergence time, peak |u|.
+    """Per value of ``by``: runs, success rate, median / 95th-percentile convergence time, peak ``|u|``.
 
     Convergence-time percentiles are over all runs, a run that does not converge counting
     as never (``inf``): a percentile is finite only if at least that share of runs converged.
