@@ -303,3 +303,36 @@ def test_cli_sweep_and_compare_on_a_running_scheduler(client, tmp_path):
     bad.write_text("[grid]\nrestitution = [1.5]\n")
     res = runner.invoke(main, ["sweep", str(bad), "--out", str(tmp_path / "x")])
     assert res.exit_code == 2 and "restitution e must be in (0, 1]" in res.output
+
+
+def test_spec_name_is_the_file_stem_with_random_parameters(tmp_path):
+    from billiard_unfolding.studies import load_spec
+
+    p = tmp_path / "my_sweep.toml"
+    p.write_text('[sweep]\nsamples = 2\n[random]\nball = [[0.5, 2.5], [0.2, 0.8], [-1, 1], [-1, 1]]\n')
+    assert load_spec(p).name == "my_sweep"  # not the last random column (it was "dq2")
+
+
+def test_sweep_report_is_offline_and_groups_by_the_other_parameter(tmp_path):
+    import re
+
+    from billiard_unfolding.plotting import plot_convergence_vs
+    from billiard_unfolding.studies.report import write_sweep_report
+
+    # e = 1 converges at every h, e = 0.9 never (Remark 3): pooled, the rate would read 50 %
+    rows = [{"sid": i, "sample": i % 2, "e": e, "h": h, "q1": 0.5 + i % 2, "method": "sampled", "error": "",
+             "converged": e == 1.0, "t_conv": 20.0 + h if e == 1.0 else np.nan,
+             "final_error": 1e-9 if e == 1.0 else 0.1}
+            for i, (e, h) in enumerate((e, h) for e in (1.0, 0.9) for h in (0.0, 0.05) for _ in range(2))]
+    table = pd.DataFrame(rows)
+    fig = plot_convergence_vs(table, "h", tmp_path / "convergence_vs_h.png")
+    path = write_sweep_report(table, tmp_path, [fig], title="t")
+    text = path.read_text()
+    assert "http" not in text and "<script" not in text
+    srcs = re.findall(r"src='([^']+)'", text)
+    assert srcs == ["convergence_vs_h.png"] and all((tmp_path / s).is_file() for s in srcs)
+    section = text.split("Against <code>h</code>")[1].split("</table>")[0]
+    cells = [re.findall(r"<td>([^<]*)</td>", row) for row in section.split("<tr")[2:]]
+    # columns e, h, runs, success_rate, ...: one row per (e, h), never pooled over e
+    assert [c[:4] for c in cells] == [["0.9", "0", "2", "0"], ["0.9", "0.05", "2", "0"],
+                                      ["1", "0", "2", "1"], ["1", "0.05", "2", "1"]]

@@ -36,7 +36,8 @@ result = simulate(scenario, method="hybrid")
 # ``q`` in P, ``q_inf`` unfolded, the reference ``y`` and ``y_inf``, the force ``u``, the
 # observer state) and the list of impacts, each with its time, edge and velocities.
 
-print(result.summary())
+for key, value in result.summary().items():
+    print(f"{key:26s} {value}")
 for imp in result.impacts[:4]:
     print(f"t = {imp.time:7.4f}  edge {imp.wall}  v before {np.round(imp.v_before, 4)}  "
           f"after {np.round(imp.v_after, 4)}")

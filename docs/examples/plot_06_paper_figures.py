@@ -8,6 +8,7 @@ ones ``billiard-unfolding reproduce`` runs) imported by
 the numbers behind the figure.
 """
 
+import textwrap
 from pathlib import Path
 
 from billiard_unfolding.repro import FIGURES, load_figure
@@ -17,9 +18,10 @@ out = Path("out") / "paper"
 
 def show(name, **options):
     res = load_figure(name).main(out, **options)
-    print(res["figure"], "-", res["caption"])
+    print(textwrap.fill(f"{res['figure']} - {res['caption']}", 100))
     for key, value in res["numbers"].items():
-        print(f"  {key}: {value}")
+        text = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(textwrap.fill(f"{key}: {text}", 100, initial_indent="  ", subsequent_indent="    "))
 
 
 # %%

@@ -89,9 +89,12 @@ def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, no_plots)
     out = out if out is not None else Path("out") / "sweeps" / spec.name
     run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress)
     _report_run(run)
-    if not no_plots:
-        for p in _sweep_figures(run.table, out):
-            click.echo(f"wrote {p}")
+    figures = [] if no_plots else _sweep_figures(run.table, out)
+    for p in figures:
+        click.echo(f"wrote {p}")
+    from .report import write_sweep_report
+
+    click.echo(f"wrote {write_sweep_report(run.table, out, figures, title=spec.name)}")
 
 
 def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed: int = 1):

@@ -177,10 +177,10 @@ class SweepSpec:
             grid[tuple(expanded[0])] = [tuple(e.values()) for e in expanded]
         random: dict = {}
         for k, v in data.get("random", {}).items():
-            for name, r in _expand("random", k, v).items():
-                if name in _STRINGS or name in _INTS:
-                    raise ValueError(f"[random] {name} cannot be drawn at random; put it in [grid]")
-                random[name] = _check_range("random", name, r)
+            for col, r in _expand("random", k, v).items():
+                if col in _STRINGS or col in _INTS:
+                    raise ValueError(f"[random] {col} cannot be drawn at random; put it in [grid]")
+                random[col] = _check_range("random", col, r)
         return cls(seed=seed, samples=sw.get("samples", 1), batch_size=sw.get("batch_size", 20),
                    tolerance=float(tol), base=base, grid=grid, random=random,
                    name=str(sw.get("name", name)))
