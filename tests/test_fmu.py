@@ -614,3 +614,24 @@ def test_source_fmu_rebuilds_with_fmpy_compile(fmu_dir, tmp_path, version, model
     b = simulate_fmu(str(fmu_path(fmu_dir, version, model)), fmi_type="CoSimulation", stop_time=3.0)
     for name in a.dtype.names:
         assert np.allclose(a[name], b[name], rtol=0, atol=1e-12), name
+
+
+def test_cosim_cli_user_ball_starts_in_p00(fmu_dir, tmp_path):
+    """cosim follows simulate: a ball given with --ball starts in P_00 unless --copy; the summary says which."""
+    from billiard_unfolding import CSV_COLUMNS
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    out = tmp_path / "c.csv"
+    args = ["cosim", "--fmu-dir", str(fmu_dir), "--table", "2.5", "1.7", "--ball", "0.3", "1.2", "0.9", "-0.7",
+            "--horizon", "1", "--points", "11", "--step", "0.1", "--out", str(out)]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 0, res.output
+    assert "start copy        P_{0,0}" in res.output and "q_inf(0) = (0.3, 1.2)" in res.output
+    row = dict(zip(CSV_COLUMNS, np.loadtxt(out, delimiter=",", skiprows=1)[0], strict=True))
+    assert (row["qinf1"], row["qinf2"]) == (0.3, 1.2)
+    res = CliRunner().invoke(main, [*args, "--copy", "0", "1"])
+    assert res.exit_code == 0, res.output
+    assert "P_{0,1}" in res.output and "q_inf(0) = (0.3, 2.2)" in res.output
+    res = CliRunner().invoke(main, ["cosim", "--fmu-dir", str(fmu_dir), "--horizon", "1", "--points", "3"])
+    assert "start copy        P_{0,2}" in res.output  # no option: the paper scenario
