@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import multiprocessing
 import sys
 from collections.abc import Callable
 from functools import lru_cache
@@ -264,7 +265,9 @@ def _integrator(*args):
     """``casadi.integrator(*args)``, letting CasADi's ``EVENT_NOTE`` through once per process.
 
     CasADi prints the note (a C++ warning routed to Python's ``sys.stderr``) every time an
-    integrator with events is built, i.e. for every model and chunk grid; whatever else it
+    integrator with events is built, i.e. for every model and chunk grid.  It is shown once,
+    in the user's own process; a worker process (a Dask worker of a sweep, started by
+    ``multiprocessing``) does not repeat it between the progress lines.  Whatever else CasADi
     prints while building is passed on unchanged.
     """
     global _event_note_shown
@@ -275,7 +278,7 @@ def _integrator(*args):
     finally:
         for line in buf.getvalue().splitlines(keepends=True):
             if EVENT_NOTE in line:
-                if _event_note_shown:
+                if _event_note_shown or multiprocessing.parent_process() is not None:
                     continue
                 _event_note_shown = True
             sys.stderr.write(line)
