@@ -36,6 +36,7 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 myst_heading_anchors = 3
 templates_path = ["_templates"]
 nitpicky = False
+smartquotes = False  # "--scenario" in help texts stays two hyphens
 
 # --- API reference: autosummary pages for the whole public API (numpydoc docstrings)
 autosummary_generate = True

@@ -33,6 +33,7 @@ for (version, name), path in sorted(fmus.items()):
 scenario = paper_example(copy=(0, 0), horizon=40.0, points=401)
 cs = cosimulate(scenario, step=0.01, fmi=2, plant="fmu", fmu_dir=out)
 ct = simulate(scenario, method="exact")
-print({k: round(v, 6) if isinstance(v, float) else v for k, v in cs.summary().items()})
+for key, value in cs.summary().items():
+    print(f"{key:26s} {value:.3g}" if isinstance(value, float) else f"{key:26s} {value}")
 print(f"max |q_inf(cosim) - q_inf(continuous)| = {np.max(np.abs(cs.q_inf - ct.q_inf)):.3f}  (order h, ZOH)")
 print("wrote", plot_run(cs, out / "cosim.png"))

@@ -36,7 +36,7 @@ def example_data() -> ClaimResult:
     start_in_P = 0 <= y0[0] <= L1 and 0 <= y0[1] <= L2
     q0 = PRINTED["q0"]
     q0_in_P = 0 <= q0[0] <= L1 and 0 <= q0[1] <= L2
-    # correction (the README's reading): q_inf(0) = (1, 2) in P_{0,2}, so q(0) = fold(1, 2) = (1, 0)
+    # correction (the scenario 'paper' of the user guide): q_inf(0) = (1, 2) in P_{0,2}, so q(0) = fold(1, 2) = (1, 0)
     qinf0 = sp.Matrix(q0)
     fold0 = forms.per_axis(forms.fold, qinf0, (L1, L2))
     copy0 = forms.per_axis(forms.copy_index, qinf0, (L1, L2))
@@ -85,7 +85,7 @@ def example_data() -> ClaimResult:
         },
         correction=(
             "read q(0) = (1, 2) as the unfolded q_inf(0) in copy P_{0,2}: the ball starts in P at "
-            "fold(1, 2) = (1, 0) with dq_inf(0) = (-1, 1), all eight gains 1 (the README's reading, "
+            "fold(1, 2) = (1, 0) with dq_inf(0) = (-1, 1), all eight gains 1 (the scenario 'paper', "
             "paper_example()); then all data are consistent and the error system is Hurwitz"
         ),
         correction_verified=corr_ok,
