@@ -18,10 +18,10 @@ out = Path("out") / "paper"
 
 def show(name, **options):
     res = load_figure(name).main(out, **options)
-    print(textwrap.fill(f"{res['figure']} - {res['caption']}", 100))
+    print(textwrap.fill(f"{res['figure']} - {res['caption']}", 86))
     for key, value in res["numbers"].items():
         text = f"{value:.6g}" if isinstance(value, float) else str(value)
-        print(textwrap.fill(f"{key}: {text}", 100, initial_indent="  ", subsequent_indent="    "))
+        print(textwrap.fill(f"{key}: {text}", 86, initial_indent="  ", subsequent_indent="    "))
 
 
 # %%
