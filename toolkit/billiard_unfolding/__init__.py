@@ -20,13 +20,14 @@ from .exact import simulate_exact
 from .hybrid import HeldForcePlant, HybridModel, simulate_hybrid, simulate_plant
 from .reference import FreeBallReference, Reference, SampledUnfolding, UnfoldedReference, unfold_sampled
 from .result import CSV_COLUMNS, Impact, SimulationResult, validate_result
-from .scenario import Scenario, paper_example
+from .scenario import SCENARIOS, Scenario, named_scenario, paper_example
 from .table import EDGES, Table
 from .torus import torus_implicit, torus_inverse, torus_map
 
 __all__ = [
     "CSV_COLUMNS",
     "EDGES",
+    "SCENARIOS",
     "FreeBallReference",
     "Gains",
     "HeldForcePlant",
@@ -39,6 +40,7 @@ __all__ = [
     "Table",
     "UnfoldedReference",
     "controller_function",
+    "named_scenario",
     "paper_example",
     "sigma_function",
     "simulate",
