@@ -67,7 +67,7 @@ def cosim(out, step, fmi, plant, observer_kind, saturation, fmu_dir, ssp, **kw) 
                             observer=observer_kind)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
-    report_run(result, time.perf_counter() - t0, out)
+    report_run(result, time.perf_counter() - t0, out, scenario)
     if ssp is not None:
         from .ssp import run_ssp, write_ssp
 

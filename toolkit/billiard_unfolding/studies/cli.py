@@ -117,8 +117,8 @@ def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, 
     """Run the scenarios of SPEC.toml on Dask and write the metrics table and figures.
 
     A grid and/or a seeded random sample over table size, gains, reference, initial
-    states, restitution, measurement noise, saturation and sampling period (format: the
-    README section "Studies").  Finished batches are kept in OUT/parts; re-running the
+    states, restitution, measurement noise, saturation and sampling period (format: the user
+    guide, docs/guide/studies.md).  Finished batches are kept in OUT/parts; re-running the
     same command resumes an interrupted sweep.
     """
     from .spec import load_spec
@@ -134,9 +134,12 @@ def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, 
     out = out if out is not None else Path("out") / "sweeps" / spec.name
     run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress)
     _report_run(run)
-    if not no_plots:
-        for p in _sweep_figures(run.table, out):
-            click.echo(f"wrote {p}")
+    figures = [] if no_plots else _sweep_figures(run.table, out)
+    for p in figures:
+        click.echo(f"wrote {p}")
+    from .report import write_sweep_report
+
+    click.echo(f"wrote {write_sweep_report(run.table, out, figures, title=spec.name)}")
 
 
 def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed: int = 1):
