@@ -150,6 +150,8 @@ def fmu_page() -> list[str]:
 #: The public API: each package and what its ``__all__`` exports (the pages follow the code).
 API_PACKAGES = (
     ("billiard_unfolding", "The toolkit: table, references, controller, hybrid and closed-form closed loop"),
+    ("billiard_unfolding.sampled", "The sampled-data controllers and the zero-order-hold plant (CasADi Functions)"),
+    ("billiard_unfolding.native", "The sampled-data loop compiled (the generated steps in a C loop)"),
     ("billiard_unfolding.studies", "Studies: sampled-data loop, controllers, sweeps on Dask"),
     ("billiard_unfolding.fmu", "FMU build"),
     ("billiard_unfolding.cosim", "Co-simulation with fmpy"),

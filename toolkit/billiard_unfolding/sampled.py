@@ -32,15 +32,15 @@ integrated exactly over the period with ``m`` and ``a`` held (``observer = 1``, 
 it lags a moving ball by ``~ |dq| h / 2``).  The law is the PD law of (4)
 ``a = ddr + k1 (dr - vh) + k2 (r - qh)``.  Three controllers share this form:
 
-``controller_step`` (``"unfolding"``) - controller (4) of the paper, sampled: ``m = q_inf``
-    rebuilt from the sample by the copy-index estimator :func:`copy_estimate_function`,
-    ``r = y_inf``, ``u = sigma(q_inf) a``.
-``naive_controller_step`` (``"naive"``) - the same observer and law in P, no unfolding.
-``mirror_controller_step`` (``"mirror"``) - after Forni, Teel and Zaccarian (2013): the
-    reference or its mirror image about an edge, chosen per axis by an automaton that
-    toggles at the impacts of the ball (detected with the same copy-index estimator) and
-    of the reference; the observer in P jumps with the ball.  See
-    :mod:`billiard_unfolding.studies.controllers` for what is reconstructed.
+* ``controller_step`` (``"unfolding"``): controller (4) of the paper, sampled: ``m = q_inf``
+  rebuilt from the sample by the copy-index estimator :func:`copy_estimate_function`,
+  ``r = y_inf``, ``u = sigma(q_inf) a``.
+* ``naive_controller_step`` (``"naive"``): the same observer and law in P, no unfolding.
+* ``mirror_controller_step`` (``"mirror"``): after Forni, Teel and Zaccarian (2013): the
+  reference or its mirror image about an edge, chosen per axis by an automaton that
+  toggles at the impacts of the ball (detected with the same copy-index estimator) and
+  of the reference; the observer in P jumps with the ball.  See
+  :mod:`billiard_unfolding.studies.controllers` for what is reconstructed.
 
 Copy-index estimator
 --------------------
