@@ -135,3 +135,20 @@ def test_batched_sweep_equals_one_scenario_at_a_time():
     assert batched["impacts"].tolist() == [o["impacts"] for o in single]
     assert (batched["error"] == "").all()
     assert set(batched["method"]) == {"sampled"}
+
+
+def test_free_flight_branch_is_the_full_segment_bit_for_bit(rng):
+    """The generated segment skips the impact search when no edge is reachable: same bits."""
+    from billiard_unfolding.sampled import zoh_impact_function, zoh_segment_function
+
+    seg, full = zoh_segment_function(), zoh_impact_function()
+    n_free = 0
+    for _ in range(300):
+        L = rng.uniform(0.5, 3.0, 2)
+        x = np.r_[rng.uniform(0, 1, 2) * L, rng.uniform(-2, 2, 2)]
+        args = (x, [0, 0], [0, 0], rng.uniform(-2, 2, 2), [*L, 0.9, 1e-6], rng.uniform(0.001, 0.3))
+        a = [np.array(o) for o in seg(*args)]
+        b = [np.array(o) for o in full(*args)]
+        assert all(np.array_equal(p, q) for p, q in zip(a, b, strict=True))
+        n_free += float(a[3]) == args[5] and not a[4].any()
+    assert 50 < n_free < 300  # both branches were exercised

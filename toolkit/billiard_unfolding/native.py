@@ -74,6 +74,7 @@ def _generated_c() -> str:
 
 def _sources() -> dict[str, bytes]:
     from .fmu.build import source_dir
+    from .fmu.equations import layout_header
 
     src = source_dir()
     return {
@@ -81,12 +82,12 @@ def _sources() -> dict[str, bytes]:
         "zoh.c": (src / "RectangularBilliard" / "zoh.c").read_bytes(),
         "sampled_loop.c": (src / "studies" / "sampled_loop.c").read_bytes(),
         "sampled_casadi.c": _generated_c().encode(),
+        "sampled_layout.h": layout_header().encode(),
     }
 
 
 def _defines() -> list[str]:
-    return [f"-DSAMPLED_NX={S.NX}", f"-DSAMPLED_NP={S.NP}", f"-DSAMPLED_ND={S.ND}",
-            f"-DZOH_MAX_SEGMENTS={S.MAX_SEGMENTS}L", "-DCASADI_SYMBOL_EXPORT="]
+    return ["-DCASADI_SYMBOL_EXPORT="]
 
 
 def _build(where: Path, files: dict[str, bytes]) -> Path:

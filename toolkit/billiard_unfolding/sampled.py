@@ -488,9 +488,49 @@ def _first_root(a2, b, c):
     return ca.if_else(a2 == 0, lin, quad)
 
 
+_ZOH_IN = ["x", "k", "c", "u", "par", "rem"]
+_ZOH_OUT = ["x_next", "k_next", "c_next", "tau", "hit", "v_before"]
+
+
 @lru_cache(maxsize=1)
 def zoh_segment_function() -> ca.Function:
-    """``billiard_zoh_segment(x, k, c, u, par, rem) -> (x, k, c, tau, hit, v_before)`` (module docstring)."""
+    """``billiard_zoh_segment(x, k, c, u, par, rem) -> (x, k, c, tau, hit, v_before)`` (module docstring).
+
+    Two branches, chosen in the generated code (CasADi's conditional Function, so only one
+    is evaluated): a free flight when neither axis can reach an edge within ``rem``
+    (``|v| rem + |a| rem^2 / 2`` less than the distance to both edges, not resting) and the
+    full segment (:func:`zoh_impact_function`) otherwise.  The free branch computes the
+    full segment's no-impact expressions, so the two agree to the bit there (tested).
+    """
+    full = zoh_impact_function()
+    x, k, c, u, par, rem = (ca.SX.sym(n, full.size1_in(i)) for i, n in enumerate(_ZOH_IN))
+    free_out, ok = [None] * 4, 1
+    for j in (0, 1):
+        q, v, a, L = x[j], x[2 + j], u[j], par[j]
+        reach = ca.fabs(v) * rem + 0.5 * ca.fabs(a) * rem * rem
+        ok = ca.logic_and(ok, ca.logic_and(k[j] == 0, ca.logic_and(q - reach > 0, q + reach < L)))
+        free_out[j] = ca.fmin(ca.fmax(q + v * rem + 0.5 * a * rem * rem, 0), L)
+        free_out[2 + j] = v + a * rem
+    vfree = ca.vertcat(free_out[2], free_out[3])
+    free = ca.Function("billiard_zoh_free", [x, k, c, u, par, rem],
+                       [ca.vertcat(*free_out), k, c, rem, ca.SX.zeros(4), vfree], _ZOH_IN, _ZOH_OUT)
+    cond = ca.Function("billiard_zoh_is_free", [x, k, c, u, par, rem], [ok], _ZOH_IN, ["free"])
+    branch = ca.Function.if_else("billiard_zoh_branch", free, full)
+    mx = [ca.MX.sym(n, full.size1_in(i)) for i, n in enumerate(_ZOH_IN)]
+    outs = branch(cond(*mx), *mx)
+    return ca.Function("billiard_zoh_segment", mx, outs, _ZOH_IN, _ZOH_OUT)
+
+
+def zoh_work_defines(prefix: str, sep: str) -> list[str]:
+    """The work sizes of ``billiard_zoh_segment`` as C defines (``ZOH_SZ_ARG`` ...), for its callers."""
+    f = zoh_segment_function()
+    sizes = {"ARG": f.sz_arg(), "RES": f.sz_res(), "IW": f.sz_iw(), "W": f.sz_w()}
+    return [f"{prefix}ZOH_SZ_{k}{sep}{v}" for k, v in sizes.items()]
+
+
+@lru_cache(maxsize=1)
+def zoh_impact_function() -> ca.Function:
+    """The full segment of :func:`zoh_segment_function` (impacts, contact), ``billiard_zoh_impact``."""
     x = ca.SX.sym("x", 4)
     k = ca.SX.sym("k", 2)
     c = ca.SX.sym("c", 2)
@@ -540,9 +580,7 @@ def zoh_segment_function() -> ca.Function:
         hits[j] = ca.logic_and(impact, side[j] > 0)  # R (j = 0), T (j = 1)
         hits[2 + j] = ca.logic_and(impact, side[j] <= 0)  # L, B
     outs = ca.cse([ca.vertcat(*xn), ca.vertcat(*kn), ca.vertcat(*cn), tmin, ca.vertcat(*hits), ca.vertcat(*vb)])
-    return ca.Function(
-        "billiard_zoh_segment", [x, k, c, u, par, rem], outs,
-        ["x", "k", "c", "u", "par", "rem"], ["x_next", "k_next", "c_next", "tau", "hit", "v_before"])
+    return ca.Function("billiard_zoh_impact", [x, k, c, u, par, rem], outs, _ZOH_IN, _ZOH_OUT)
 
 
 # ------------------------------------------------------------------------ scenario data
