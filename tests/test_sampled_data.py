@@ -150,5 +150,6 @@ def test_free_flight_branch_is_the_full_segment_bit_for_bit(rng):
         a = [np.array(o) for o in seg(*args)]
         b = [np.array(o) for o in full(*args)]
         assert all(np.array_equal(p, q) for p, q in zip(a, b, strict=True))
-        n_free += float(a[3]) == args[5] and not a[4].any()
-    assert 50 < n_free < 300  # both branches were exercised
+        reach = np.abs(x[2:]) * args[5] + 0.5 * np.abs(args[3]) * args[5] ** 2
+        n_free += bool(np.all((x[:2] - reach > 0) & (x[:2] + reach < L)))
+    assert 50 < n_free < 250  # both branches were exercised
