@@ -12,8 +12,8 @@ position noise 0.02, saturation 1.0, h = 0.01, T = 60 s (6000 samples), unfoldin
     called from Python sample by sample, as a user without the compiled loop would (on a
     few scenarios: it is slow).
 
-Prints the per-scenario CPU time of each (process time: robust to other load on the
-machine) and the ratios a/b (target <= 3) and c/a (target >= 30).
+Prints the per-scenario CPU time of each (process time, the best of ``--repeats`` alternated
+runs: other load on the machine only adds to it) and the ratios a/b (target <= 3) and c/a (target >= 30).
 Run: ``.venv/bin/python bench/bench_sampled.py [--scenarios N]``.
 """
 
@@ -66,16 +66,18 @@ def python_loop(row: dict) -> float:
     return float(np.linalg.norm(np.array(px).ravel()[:2] - sc.table.fold(sc.reference.y_inf(sc.horizon))))
 
 
-def main(n: int = 200, n_python: int = 3) -> dict:
+def main(n: int = 200, n_python: int = 3, repeats: int = 3) -> dict:
     rs, rc = rows(n, True), rows(n, False)
     run_batch(rs[:2])  # warm-up: builds/loads the compiled library, imports
     run_batch(rc[:2])
-    t0 = time.process_time()
-    a = run_batch(rs)
-    t_a = (time.process_time() - t0) / n
-    t0 = time.process_time()
-    b = run_batch(rc)
-    t_b = (time.process_time() - t0) / n
+    t_a = t_b = float("inf")
+    for _ in range(repeats):  # alternated, the best of each: other load on the machine only adds
+        t0 = time.process_time()
+        a = run_batch(rs)
+        t_a = min(t_a, (time.process_time() - t0) / n)
+        t0 = time.process_time()
+        b = run_batch(rc)
+        t_b = min(t_b, (time.process_time() - t0) / n)
     t0 = time.process_time()
     finals = [python_loop(r) for r in rs[:n_python]]
     t_c = (time.process_time() - t0) / n_python
@@ -95,5 +97,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", type=int, default=200)
     ap.add_argument("--python-runs", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    main(args.scenarios, args.python_runs)
+    main(args.scenarios, args.python_runs, args.repeats)

@@ -154,14 +154,21 @@ def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0
         return []
     scenarios, h, out, _ = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer,
                                   light=True)
+    # |q - y| in P for the whole batch at once: the elementwise operations of
+    # FreeBallReference.y_inf, Table.fold and SimulationResult.tracking_error, broadcast
+    t = out.t[None, :, None]
+    start = np.array([sc.reference.start for sc in scenarios])[:, None, :]
+    vel = np.array([sc.reference.velocity for sc in scenarios])[:, None, :]
+    L = np.array([sc.table.lengths for sc in scenarios])[:, None, :]
+    y = L - np.abs(np.mod(start + vel * t, 2.0 * L) - L)
+    errors = np.linalg.norm(out.rec[:, :, 0:2] - y, axis=-1)
     res: list[dict | str] = []
-    for i, sc in enumerate(scenarios):
+    for i, _ in enumerate(scenarios):
         err = out.error(i)
         if err:
             res.append(err)
             continue
-        y = sc.table.fold(sc.reference.y_inf(out.t))
-        e = np.linalg.norm(out.rec[i, :, 0:2] - y, axis=-1)
+        e = errors[i]
         tc = convergence_time(out.t, e, tol)
         res.append({"converged": bool(not math.isnan(tc)), "t_conv": tc, "final_error": float(e[-1]),
                     "peak_u": float(np.max(np.abs(out.rec[i, :, 2:4]))), "impacts": len(out.events[i])})
