@@ -4,9 +4,30 @@ In P_inf the plant is ``ddq_inf = sigma u`` (2) and controller (4) applies
 ``u = sigma w`` with ``w = ddy + k1 (dy - vh) + k2 (y - qh)``; with ``sigma^2 = 1`` the
 loop is linear.  For the free-ball reference ``y_inf = y0 + v t`` each axis is the
 time-invariant system ``z' = M z`` in ``z = (q, dq, qh, vh, t, 1)``, so
-``z(t) = expm(M t) z(0)``, evaluated for the whole grid at once.  The result is folded back
-to P.  Impacts are the crossings of ``q_inf_j`` with the lattice ``k L_j``, located by
-root finding on the closed form.
+``z(t) = expm(M t) z(0)``.  The result is folded back to P.
+
+How it is evaluated, at a cost linear in the number of output points for any grid:
+the states at anchors ``tau_m = t_0 + m H`` (``H = 1 / (2 |A|)``, ``A`` the 4x4 block of
+``M`` without the reference; a few anchors per second for the paper's gains) are powers
+of ``expm(M H)`` applied to ``z(t_0)``; between anchors ``z`` is its Taylor series (``NT``
+terms, remainder below rounding because ``|A H| <= 1/2``), evaluated at the output times
+by Horner's rule.  On a uniform grid (the scenario's own grid) the states are
+``E^k z(0)`` with ``E = expm(M h)``, the powers cached (sweeps) and applied in blocks.
+
+Impacts are the crossings of ``q_inf_j`` with the lattice lines ``k L_j``, from the
+closed form: each anchor interval is split where ``dq_inf_j`` changes sign (a bound on the
+Taylor series proves most intervals monotone; the others get the real roots of the
+series of ``dq``), and on each monotone piece every lattice line between the end values
+is a crossing, located by safeguarded Newton on the series.  Several crossings within
+one output interval are all found, whatever the grid.  Impacts lie in ``[t_0, t_end)``:
+one exactly at the end of the grid belongs to a longer run.
+
+**Starts on an edge** (the same rule as :func:`~billiard_unfolding.simulate_hybrid`): a
+ball that starts on an edge of P (``q_j = 0`` or ``q_j = L_j``) moving out of P along
+that axis has an impact at ``t = 0``; moving in or along the edge it has none.  At a
+corner each axis follows the rule on its own.  Two crossings of different axes at the
+same point (a corner) are recorded like the hybrid model records them: both entries
+carry the velocity before and after both reflections.
 """
 
 from __future__ import annotations
@@ -16,11 +37,21 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
+from ._validate import time_grid
 from .reference import FreeBallReference, wall_name
 from .result import Impact, SimulationResult
 from .scenario import Scenario
 
-__all__ = ["axis_matrix", "simulate_exact"]
+__all__ = ["MAX_ANCHORS", "axis_matrix", "simulate_exact"]
+
+#: Taylor terms between anchors (|A H| <= 1/2: the remainder is far below rounding)
+NT = 20
+#: at most this many anchors (a horizon longer than ``MAX_ANCHORS * H`` is refused)
+MAX_ANCHORS = 20_000_000
+#: anchors processed at once (bounds the memory of the Taylor coefficients)
+_BLOCK = 4096
+#: a uniform grid is evaluated in blocks of this many powers of ``expm(M h)`` (cached)
+_UNIFORM_BLOCK = 4096
 
 
 def axis_matrix(l1: float, l2: float, k1: float, k2: float, y0: float, v: float) -> np.ndarray:
@@ -64,6 +95,22 @@ def _powers(M_bytes: bytes, h: float, n: int) -> np.ndarray:
     return out
 
 
+def _orbit(M: np.ndarray, z0: np.ndarray, h: float, n: int) -> np.ndarray:
+    """``[expm(M h k) z0]`` for k < n: (n, 6), by doubling on vectors (O(n) memory)."""
+    if n <= 4096:
+        return _powers(np.ascontiguousarray(M).tobytes(), h, n) @ z0
+    out = np.empty((n, 6))
+    out[0] = z0
+    E = _propagator(np.ascontiguousarray(M).tobytes(), h)
+    k = 1
+    while k < n:
+        m = min(k, n - k)
+        np.matmul(out[:m], E.T, out=out[k : k + m])
+        k += m
+        E = E @ E
+    return out
+
+
 @lru_cache(maxsize=256)
 def _axis_matrices(gains: bytes, start: bytes, velocity: bytes) -> np.ndarray:
     """``M`` of both axes (2, 6, 6), cached per gains and reference."""
@@ -73,25 +120,96 @@ def _axis_matrices(gains: bytes, start: bytes, velocity: bytes) -> np.ndarray:
     return Ms
 
 
-def _states(M: np.ndarray, z0: np.ndarray, t: np.ndarray, uniform: bool | None = None) -> np.ndarray:
-    """``expm(M_a t_k) z0_a`` for every axis a and time ``t_k``: (A, N, 6) for M (A, 6, 6).
+def _anchor_step(Ms: np.ndarray) -> float:
+    """``H`` with ``|A H|_inf <= 1/2`` for both axes (``A = M[:4, :4]``), at most 1 s."""
+    a = max(float(np.abs(M[:4, :4]).sum(axis=1).max()) for M in Ms)
+    return min(1.0, 0.5 / a) if a > 0 else 1.0
 
-    ``uniform`` says whether ``t`` is ``linspace(0, T, N)`` (checked when None).
-    """
-    t = np.asarray(t, dtype=float)
-    M, z0 = np.atleast_3d(M).reshape(-1, 6, 6), np.asarray(z0, dtype=float).reshape(-1, 6)
-    if uniform is None:
-        dt = np.diff(t)
-        uniform = t.size > 2 and t[0] == 0.0 and np.ptp(dt) <= 1e-11 * dt[0]
-    if uniform and t.size > 2:
-        # uniform grid: z_k = E^k z0 with E = expm(M h), E^k cached per (M, h, N)
-        h = float(t[1] - t[0])
-        out = np.empty((M.shape[0], t.size, 6))
-        for a in range(M.shape[0]):
-            Phi = _powers(np.ascontiguousarray(M[a]).tobytes(), h, t.size)
-            np.matmul(Phi.reshape(-1, 6), z0[a], out=out[a].reshape(-1))
+
+class _Series:
+    """The closed form of both axes on ``[t0, t1]``: anchors and their Taylor series."""
+
+    def __init__(self, Ms: np.ndarray, z0s: np.ndarray, t0: float, t1: float):
+        self.Ms, self.t0, self.t1 = Ms, t0, t1
+        span = t1 - t0
+        self.H = H = _anchor_step(Ms)
+        n = max(1, int(np.ceil(span / H)))
+        if n > MAX_ANCHORS:
+            raise ValueError(
+                f"horizon T = {t1:.6g} is too long for the closed form with these gains: it needs "
+                f"{n:.3g} Taylor anchors {H:.3g} s apart, at most {MAX_ANCHORS:.0e} "
+                f"(T <= {t0 + MAX_ANCHORS * H:.6g}); shorten the horizon"
+            )
+        self.n = n
+        zs = [expm(M * t0) @ z for M, z in zip(Ms, z0s, strict=True)] if t0 != 0.0 else list(z0s)
+        # anchor states (n + 1, 6) per axis; the last anchor is t1 itself
+        self.Z = np.stack([_orbit(M, z, H, n + 1) for M, z in zip(Ms, zs, strict=True)])
+        # the last anchor is t1: the series of anchor n - 1 there (not another expm)
+        self.h = np.full(n, H)
+        self.h[-1] = span - (n - 1) * H
+        for a in (0, 1):
+            c = self.coefficients(n - 1, n, (a,))[a][:, 0]  # (NT, 6)
+            self.Z[a, n] = (c * (self.h[-1] ** np.arange(NT))[:, None]).sum(axis=0)
+        if not np.all(np.isfinite(self.Z)):
+            raise ValueError(
+                "the closed-form state is not finite (float overflow): the velocities, gains or "
+                f"horizon T = {t1:.6g} are too large for double precision"
+            )
+
+    def coefficients(self, lo: int, hi: int, axes=(0, 1)) -> np.ndarray:
+        """Taylor coefficients ``M^n z_m / n!`` of anchors ``lo:hi``: (2, NT, hi - lo, 6)."""
+        C = np.empty((2, NT, hi - lo, 6))
+        for a in axes:
+            C[a, 0] = self.Z[a, lo:hi]
+            MT = self.Ms[a].T / 1.0
+            for k in range(1, NT):
+                np.matmul(C[a, k - 1], MT, out=C[a, k])
+                C[a, k] *= 1.0 / k
+        return C
+
+    def states(self, t: np.ndarray) -> np.ndarray:
+        """``z(t_k)`` of both axes: (2, N, 6), by Horner on the anchor series."""
+        m = np.clip(np.floor((t - self.t0) / self.H).astype(np.int64), 0, self.n - 1)
+        out = np.empty((2, t.size, 6))
+        bounds = np.searchsorted(m, np.arange(0, self.n + _BLOCK, _BLOCK))
+        for b, lo in enumerate(range(0, self.n, _BLOCK)):
+            i0, i1 = bounds[b], bounds[b + 1]
+            if i0 == i1:
+                continue
+            hi = min(lo + _BLOCK, self.n)
+            C = self.coefficients(lo, hi)
+            for c0 in range(i0, i1, 8192):  # chunks that stay in cache
+                c1 = min(c0 + 8192, i1)
+                mi = m[c0:c1] - lo
+                d = (t[c0:c1] - (self.t0 + m[c0:c1] * self.H))[:, None]
+                buf = np.empty((c1 - c0, 6))
+                for a in (0, 1):
+                    acc = np.take(C[a, NT - 1], mi, axis=0)
+                    for k in range(NT - 2, -1, -1):
+                        acc *= d
+                        acc += np.take(C[a, k], mi, axis=0, out=buf)
+                    out[a, c0:c1] = acc
         return out
-    return np.einsum("anij,aj->ani", expm(M[:, None] * t[None, :, None, None]), z0)
+
+
+def _states(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, uniform: bool) -> np.ndarray:
+    """``z(t_k)`` of both axes for a grid ``t`` starting at or after 0: (2, N, 6)."""
+    if t.size == 1:
+        return np.stack([expm(M * t[0]) @ z for M, z in zip(Ms, z0s, strict=True)])[:, None]
+    if uniform and t[0] == 0.0:
+        # z_k = E^k z0 with E = expm(M h), E^k cached per (M, h, N); on a long grid in two
+        # levels: block starts E^(B b) z0, then the cached E^k (k < B) within each block
+        h = float(t[1] - t[0])
+        out = np.empty((2, t.size, 6))
+        B = min(t.size, _UNIFORM_BLOCK)
+        nb = -(-t.size // B)
+        for a in (0, 1):
+            Phi = _powers(np.ascontiguousarray(Ms[a]).tobytes(), h, B)  # (B, 6, 6)
+            starts = _orbit(Ms[a], z0s[a], h * B, nb) if nb > 1 else z0s[a][None]
+            full = (Phi.reshape(-1, 6) @ starts.T).reshape(B, 6, nb).transpose(2, 0, 1).reshape(-1, 6)
+            out[a] = full[: t.size]
+        return out
+    return _Series(Ms, z0s, float(t[0]), float(t[-1])).states(t)
 
 
 def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> SimulationResult:
@@ -101,8 +219,8 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     ----------
     scenario : Scenario
         Must have a :class:`FreeBallReference` and ``restitution == 1``.
-    t : optional output grid (default ``scenario.t``).
-    impacts : locate the impacts (root finding on the closed form).
+    t : optional output grid (default ``scenario.t``): finite, increasing, ``t[0] >= 0``.
+    impacts : locate the impacts (crossings of the lattice lines, from the closed form).
 
     Examples
     --------
@@ -120,17 +238,20 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     if scenario.restitution != 1.0:
         raise ValueError("method 'exact' needs restitution e = 1; use method 'hybrid' for e < 1")
     table = scenario.table
-    uniform = None
+    uniform = False
     if t is None:
         t, uniform = scenario.t, True
     else:
-        t = np.array(t, dtype=float)
-        if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)):
-            raise ValueError("t (output grid) must be a 1-D array of finite times")
+        t = time_grid("t (output grid)", t, min_size=1)
     q0, dq0 = scenario.q0_inf, scenario.dq0_inf
     Ms = _axis_matrices(scenario.gains.vector().tobytes(), ref.start.tobytes(), ref.velocity.tobytes())
     z0s = np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in (0, 1)])
     Z = _states(Ms, z0s, t, uniform)  # (2, N, 6)
+    if not np.all(np.isfinite(Z)):
+        raise ValueError(
+            "the closed-form state is not finite (float overflow): the velocities, gains or "
+            f"horizon T = {t[-1]:.6g} are too large for double precision"
+        )
     q_inf, dq_inf, qhat, vhat = (Z[:, :, i].T for i in range(4))
     w = np.column_stack([Z[a] @ Ms[a, 1] for a in (0, 1)])  # unfolded acceleration of each axis
     L = table.lengths
@@ -138,8 +259,8 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     sigma = np.where(m4 <= L, 1.0, -1.0)
     y_inf = ref.y_inf(t)
     imp: tuple[Impact, ...] = ()
-    if impacts:
-        imp = _impacts(scenario, Ms, z0s, t)
+    if impacts and t.size > 1:
+        imp = _impacts(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1])))
     return SimulationResult(
         t=t,
         q=L - np.abs(m4 - L),
@@ -159,62 +280,185 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     )
 
 
-_TAYLOR = 14  # terms of the series of expm(M d) for d <= 0.01 s (remainder far below rounding)
+def start_impacts(q0, dq0, lengths) -> list[tuple[int, int]]:
+    """The impacts at ``t = 0`` of a ball that starts on an edge: ``[(axis, side)]``.
 
-
-def _taylor(M: np.ndarray, z: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """``expm(M d_i) z_i`` for rows ``z_i`` and small ``d_i`` (its column 1 is dq/dt of column 0)."""
-    terms = [z]
-    for n in range(1, _TAYLOR):
-        terms.append(terms[-1] @ M.T / n)
-    V = np.stack(terms)  # V[n] = M^n z / n!
-    powers = d[None, :, None] ** np.arange(_TAYLOR)[:, None, None]
-    return (V * powers).sum(axis=0)
-
-
-def _impacts(scenario: Scenario, Ms, z0s, t) -> tuple[Impact, ...]:
-    """Crossings of ``q_inf_j = k L_j``: bracketed on a 0.01 s grid, then Newton on the series."""
-    table = scenario.table
-    span = t[-1] - t[0]
-    n_fine = int(max(len(t), np.ceil(span / 0.01))) + 1
-    tf = np.linspace(t[0], t[-1], n_fine)
-    Z = _states(Ms, z0s, tf)  # (2, n_fine, 6)
-    hits = []  # (time, axis, index of the grid point before, offset)
-    for j in (0, 1):
-        L = table.lengths[j]
-        cell = np.floor(Z[j, :, 0] / L)
-        idx = np.nonzero(np.diff(cell))[0]
-        if idx.size == 0:
-            continue
-        b = np.maximum(cell[idx], cell[idx + 1]) * L
-        z = Z[j, idx]
-        h = tf[idx + 1] - tf[idx]
-        q0, q1 = Z[j, idx, 0], Z[j, idx + 1, 0]
-        d = np.clip(np.where(q1 != q0, (b - q0) / np.where(q1 != q0, q1 - q0, 1.0), 0.0), 0.0, 1.0) * h
-        for _ in range(8):  # Newton on q(d) = b
-            st = _taylor(Ms[j], z, d)
-            step = (st[:, 0] - b) / np.where(st[:, 1] != 0, st[:, 1], 1.0)
-            d = np.clip(d - step, 0.0, h)
-        hits.extend(zip(tf[idx] + d, [j] * idx.size, idx, d, strict=True))
-        # a touch of an edge that starts and ends in the same cell within 0.01 s is not seen
-    hits.sort()
+    The rule shared by both solvers: on an edge of P (``q_j = 0``, side 0, or
+    ``q_j = L_j``, side 1) and moving out of P along that axis: an impact at t = 0;
+    moving in or along the edge: none.
+    """
     out = []
-    for ti, j, i, d in hits:
-        st = [_taylor(Ms[a], Z[a, i][None], np.array([d]))[0] for a in (0, 1)]
-        qv = np.array([st[0][0], st[1][0]])
-        dv = np.array([st[0][1], st[1][1]])
-        L = table.lengths[j]
-        k = round(qv[j] / L)
-        before = qv.copy()
-        after = qv.copy()
-        before[j] = k * L - np.sign(dv[j]) * 1e-9 * L
-        after[j] = k * L + np.sign(dv[j]) * 1e-9 * L
-        out.append(
-            Impact(
-                time=float(ti),
-                wall=wall_name(j, k % 2),
-                v_before=tuple(table.fold_velocity(before, dv).tolist()),
-                v_after=tuple(table.fold_velocity(after, dv).tolist()),
-            )
-        )
+    for j in (0, 1):
+        if q0[j] <= 0.0 and dq0[j] < 0.0:
+            out.append((j, 0))
+        elif q0[j] >= lengths[j] and dq0[j] > 0.0:
+            out.append((j, 1))
+    return out
+
+
+def _edge_line(q0: float, L: float, copy: int) -> int | None:
+    """Index ``k`` of the lattice line ``k L`` an edge start sits on (None: not on an edge)."""
+    if q0 <= 0.0:
+        return copy + (copy % 2)
+    if q0 >= L:
+        return copy + 1 - (copy % 2)
+    return None
+
+
+def _polyval(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Rows ``c`` (n, K) of coefficients (ascending) at ``s`` (n,)."""
+    acc = c[:, -1].copy()
+    for k in range(c.shape[1] - 2, -1, -1):
+        acc = acc * s + c[:, k]
+    return acc
+
+
+def _dq_roots(b: np.ndarray) -> np.ndarray:
+    """Real roots in (0, 1) of the polynomial with ascending coefficients ``b`` (scaled)."""
+    scale = np.abs(b).max()
+    if scale == 0.0:
+        return np.empty(0)
+    keep = np.nonzero(np.abs(b) > 1e-17 * scale)[0]
+    c = b[: keep[-1] + 1]
+    if c.size < 2:
+        return np.empty(0)
+    r = np.polynomial.polynomial.polyroots(c)
+    r = r[(np.abs(r.imag) < 1e-6) & (r.real > -1e-9) & (r.real < 1 + 1e-9)].real
+    dc = c[1:] * np.arange(1, c.size)
+    for _ in range(4):  # polish
+        fp = np.polynomial.polynomial.polyval(r, dc)
+        r = r - np.polynomial.polynomial.polyval(r, c) / np.where(fp != 0, fp, 1.0)
+    return np.unique(np.clip(r[(r > 0.0) & (r < 1.0)], 0.0, 1.0))
+
+
+def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
+    """Crossings of axis ``j`` with the lines ``k L`` in ``(t0, t1]``: arrays (time, k, dir)."""
+    times, lines, dirs = [], [], []
+    first = True
+    for lo in range(0, ser.n, _BLOCK):
+        hi = min(lo + _BLOCK, ser.n)
+        C = ser.coefficients(lo, hi, (j,))[j]  # (NT, B, 6)
+        h = ser.h[lo:hi]
+        powers = h[:, None] ** np.arange(NT)[None, :]
+        a = C[:, :, 0].T * powers  # q(s) = sum a_k s^k, s = (t - tau_m) / h_m in [0, 1]
+        b = C[:, :, 1].T * powers  # dq in the same variable
+        # monotone where |dq(0)| exceeds the sum of the other terms of its series
+        free = np.abs(b[:, 0]) > np.abs(b[:, 1:]).sum(axis=1)
+        # pieces: (interval, s_a, s_b, q_a, q_b); anchors' values keep the counts telescoping
+        qa_anchor, qb_anchor = ser.Z[j, lo:hi, 0], ser.Z[j, lo + 1 : hi + 1, 0]
+        iv = [np.nonzero(free)[0]]
+        sa, sb = [np.zeros(iv[0].size)], [np.ones(iv[0].size)]
+        qa, qb = [qa_anchor[iv[0]]], [qb_anchor[iv[0]]]
+        for i in np.nonzero(~free)[0]:
+            r = _dq_roots(b[i])
+            edges = np.concatenate([[0.0], r, [1.0]])
+            vals = np.concatenate([[qa_anchor[i]], _polyval(np.repeat(a[i][None], r.size, 0), r), [qb_anchor[i]]])
+            iv.append(np.full(r.size + 1, i))
+            sa.append(edges[:-1])
+            sb.append(edges[1:])
+            qa.append(vals[:-1])
+            qb.append(vals[1:])
+        iv, sa, sb, qa, qb = (np.concatenate(x) for x in (iv, sa, sb, qa, qb))
+        order = np.lexsort((sa, iv))
+        iv, sa, sb, qa, qb = iv[order], sa[order], sb[order], qa[order], qb[order]
+        inc = qb > qa
+        # lines reached in (a, b]: inc k in [floor(qa/L)+1, floor(qb/L)]; dec in [ceil(qb/L), ceil(qa/L)-1]
+        k_lo = np.where(inc, np.floor(qa / L) + 1, np.ceil(qb / L))
+        k_hi = np.where(inc, np.floor(qb / L), np.ceil(qa / L) - 1)
+        if first and exclude_first is not None and iv.size:
+            # the edge the ball starts on is not crossed again at t = 0
+            if inc[0] and k_lo[0] == exclude_first:
+                k_lo[0] += 1
+            elif not inc[0] and k_hi[0] == exclude_first:
+                k_hi[0] -= 1
+        first = False
+        count = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64)
+        count[qb == qa] = 0
+        total = int(count.sum())
+        if total == 0:
+            continue
+        p = np.repeat(np.arange(iv.size), count)
+        k = k_lo[p] + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
+        target = k * L
+        lo_s, hi_s = sa[p].copy(), sb[p].copy()
+        rows = a[iv[p]]
+        sgn = np.where(inc[p], 1.0, -1.0)
+        # initial guess: linear between the piece's end values
+        span_q = np.where(qb[p] != qa[p], qb[p] - qa[p], 1.0)
+        s = np.clip(lo_s + (target - qa[p]) / span_q * (hi_s - lo_s), lo_s, hi_s)
+        drows = rows[:, 1:] * np.arange(1, NT)
+        for _it in range(60):
+            f = sgn * (_polyval(rows, s) - target)
+            fp = sgn * _polyval(drows, s)
+            past = f > 0
+            hi_s = np.where(past, s, hi_s)
+            lo_s = np.where(past, lo_s, s)
+            step = f / np.where(fp > 0, fp, 1.0)
+            s_new = s - step
+            bad = (fp <= 0) | (s_new < lo_s) | (s_new > hi_s)
+            s_new = np.where(bad, 0.5 * (lo_s + hi_s), s_new)
+            done = np.abs(s_new - s) <= 1e-15
+            s = s_new
+            if done.all():
+                break
+        m = lo + iv[p]
+        times.append(ser.t0 + m * ser.H + s * ser.h[m])
+        lines.append(k.astype(np.int64))
+        dirs.append(sgn.astype(np.int64))
+    if not times:
+        return np.empty(0), np.empty(0, np.int64), np.empty(0, np.int64)
+    return np.concatenate(times), np.concatenate(lines), np.concatenate(dirs)
+
+
+def _parity(cell) -> float:
+    return 1.0 if int(cell) % 2 == 0 else -1.0
+
+
+def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
+    """Every crossing of ``q_inf_j`` with a line ``k L_j`` in ``(t0, t1]``, and the edge starts."""
+    table = scenario.table
+    L = table.lengths
+    at_start = ser.t0 == 0.0
+    starts = start_impacts(scenario.q0, scenario.dq0, L) if at_start else []
+    hits = []  # (time, axis, k, direction)
+    for j in (0, 1):
+        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j]) if at_start else None
+        tj, kj, dj = _crossings(ser, j, L[j], excl)
+        hits.extend(zip(tj.tolist(), [j] * tj.size, kj.tolist(), dj.tolist(), strict=True))
+    for j, _side in starts:
+        k = _edge_line(scenario.q0[j], L[j], scenario.copy0[j])
+        d = 1 if scenario.dq0_inf[j] > 0 else -1
+        hits.append((0.0, j, k, d))
+    # an impact exactly at the horizon belongs to the run after it (as in the hybrid model,
+    # whose events trigger just past the edge): impacts lie in [t0, t1)
+    t_end = ser.t1 - 8 * np.finfo(float).eps * max(1.0, abs(ser.t1))
+    hits = [h for h in hits if h[0] < t_end]
+    if not hits:
+        return ()
+    hits.sort()
+    times = np.array([h[0] for h in hits])
+    st = ser.states(times)  # (2, n, 6)
+    q, v = st[:, :, 0].T, st[:, :, 1].T
+    # corners: crossings of both axes within 1e-9 L of the same point
+    partner = [-1] * len(hits)
+    for i in range(len(hits) - 1):
+        for i2 in range(i + 1, len(hits)):
+            if times[i2] - times[i] > 1e-6:
+                break
+            ja, jb = hits[i][1], hits[i2][1]
+            close = abs(times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= 1e-9 * min(L)
+            if ja != jb and partner[i] < 0 and partner[i2] < 0 and close:
+                partner[i], partner[i2] = i2, i
+    out = []
+    for i, (ti, j, k, _d) in enumerate(hits):
+        before = [np.floor(q[i, a] / L[a]) for a in (0, 1)]
+        after = list(before)
+        for idx in (i, partner[i]):
+            if idx < 0:
+                continue
+            _, jj, kk, dd = hits[idx]
+            before[jj], after[jj] = (kk - 1, kk) if dd > 0 else (kk, kk - 1)
+        vb = tuple(_parity(before[a]) * float(v[i, a]) for a in (0, 1))
+        va = tuple(_parity(after[a]) * float(v[i, a]) for a in (0, 1))
+        out.append(Impact(time=float(ti), wall=wall_name(j, int(k) % 2), v_before=vb, v_after=va))
     return tuple(out)

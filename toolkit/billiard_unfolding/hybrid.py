@@ -404,7 +404,7 @@ def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
                 # the time to where the motion crossed the edge, to first order
                 q_pre, v_pre = pre[_SL["q"]][j], pre[_SL["dq"]][j]
                 overshoot = (q_pre - L) if side else -q_pre
-                t_hit = tt - overshoot / abs(v_pre) if v_pre != 0 else tt
+                t_hit = max(0.0, tt - overshoot / abs(v_pre)) if v_pre != 0 else tt
                 out.append(Impact(float(t_hit), wall_name(j, side), tuple(pre[_SL["dq"]]),
                                   tuple(post[_SL["dq"]])))
     out.sort(key=lambda i: i.time)
