@@ -126,6 +126,19 @@ def _anchor_step(Ms: np.ndarray) -> float:
     return min(1.0, 0.5 / a) if a > 0 else 1.0
 
 
+def _check_span(Ms: np.ndarray, t0: float, t1: float) -> int:
+    """Number of anchors on ``[t0, t1]``; ``ValueError`` naming the horizon past :data:`MAX_ANCHORS`."""
+    H = _anchor_step(Ms)
+    n = max(1.0, np.ceil((t1 - t0) / H))
+    if n > MAX_ANCHORS or t1 + H == t1:
+        raise ValueError(
+            f"horizon T = {t1:.6g} is too long for the closed form with these gains: it needs "
+            f"{n:.3g} Taylor anchors {H:.3g} s apart, at most {MAX_ANCHORS:.0e} "
+            f"(T <= {t0 + MAX_ANCHORS * H:.6g}); shorten the horizon"
+        )
+    return int(n)
+
+
 class _Series:
     """The closed form of both axes on ``[t0, t1]``: anchors and their Taylor series."""
 
@@ -133,13 +146,7 @@ class _Series:
         self.Ms, self.t0, self.t1 = Ms, t0, t1
         span = t1 - t0
         self.H = H = _anchor_step(Ms)
-        n = max(1, int(np.ceil(span / H)))
-        if n > MAX_ANCHORS:
-            raise ValueError(
-                f"horizon T = {t1:.6g} is too long for the closed form with these gains: it needs "
-                f"{n:.3g} Taylor anchors {H:.3g} s apart, at most {MAX_ANCHORS:.0e} "
-                f"(T <= {t0 + MAX_ANCHORS * H:.6g}); shorten the horizon"
-            )
+        n = _check_span(Ms, t0, t1)
         self.n = n
         zs = [expm(M * t0) @ z for M, z in zip(Ms, z0s, strict=True)] if t0 != 0.0 else list(z0s)
         # anchor states (n + 1, 6) per axis; the last anchor is t1 itself
@@ -246,6 +253,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     q0, dq0 = scenario.q0_inf, scenario.dq0_inf
     Ms = _axis_matrices(scenario.gains.vector().tobytes(), ref.start.tobytes(), ref.velocity.tobytes())
     z0s = np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in (0, 1)])
+    _check_span(Ms, float(t[0]), float(t[-1]))
     Z = _states(Ms, z0s, t, uniform)  # (2, N, 6)
     if not np.all(np.isfinite(Z)):
         raise ValueError(
@@ -307,9 +315,15 @@ def _edge_line(q0: float, L: float, copy: int) -> int | None:
 
 def _polyval(c: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Rows ``c`` (n, K) of coefficients (ascending) at ``s`` (n,)."""
-    acc = c[:, -1].copy()
-    for k in range(c.shape[1] - 2, -1, -1):
-        acc = acc * s + c[:, k]
+    return _polyval_t(np.ascontiguousarray(c.T), s)
+
+
+def _polyval_t(ct: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Columns ``ct`` (K, n) of coefficients (ascending) at ``s`` (n,)."""
+    acc = ct[-1].copy()
+    for k in range(ct.shape[0] - 2, -1, -1):
+        acc *= s
+        acc += ct[k]
     return acc
 
 
@@ -386,10 +400,12 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
         # initial guess: linear between the piece's end values
         span_q = np.where(qb[p] != qa[p], qb[p] - qa[p], 1.0)
         s = np.clip(lo_s + (target - qa[p]) / span_q * (hi_s - lo_s), lo_s, hi_s)
-        drows = rows[:, 1:] * np.arange(1, NT)
+        rows_t = np.ascontiguousarray(rows.T)
+        drows_t = rows_t[1:] * np.arange(1, NT)[:, None]
+        tol_f = 8 * np.finfo(float).eps * np.maximum(np.abs(target), L)
         for _it in range(60):
-            f = sgn * (_polyval(rows, s) - target)
-            fp = sgn * _polyval(drows, s)
+            f = sgn * (_polyval_t(rows_t, s) - target)
+            fp = sgn * _polyval_t(drows_t, s)
             past = f > 0
             hi_s = np.where(past, s, hi_s)
             lo_s = np.where(past, lo_s, s)
@@ -397,7 +413,7 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
             s_new = s - step
             bad = (fp <= 0) | (s_new < lo_s) | (s_new > hi_s)
             s_new = np.where(bad, 0.5 * (lo_s + hi_s), s_new)
-            done = np.abs(s_new - s) <= 1e-15
+            done = (np.abs(s_new - s) <= 1e-15) | (np.abs(f) <= tol_f)
             s = s_new
             if done.all():
                 break

@@ -51,7 +51,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ._validate import positive
+from ._validate import finite_number, positive, time_grid
+from ._validate import finite_vector as finite_vector_of
 from .controller import controller_function
 from .reference import FreeBallReference, Reference, wall_name
 from .result import Impact, SimulationResult
@@ -229,8 +230,20 @@ def _model(force, reference, rest_velocity: float, rest_time: float) -> HybridMo
     return HybridModel(force, reference, rest_velocity, rest_time)
 
 
+#: at most this many internal output intervals (horizon / h_max) in one run
+MAX_INTERVALS = 50_000_000
+
+
 def _internal_grid(t: np.ndarray, h_max: float) -> tuple[np.ndarray, np.ndarray]:
     """Output grid refined so no gap exceeds ``h_max``; indices of the user's points."""
+    need = float(np.sum(np.diff(t)) / h_max)
+    if not need <= MAX_INTERVALS:
+        raise ValueError(
+            f"horizon T = {t[-1]:.6g} needs {need:.3g} internal steps of h_max = {h_max:g} s; at most "
+            f"{MAX_INTERVALS:.0e} are supported (T <= {t[0] + MAX_INTERVALS * h_max:.6g} at this h_max)"
+        )
+    if t[-1] + h_max == t[-1]:
+        raise ValueError(f"times up to t = {t[-1]:.6g} do not resolve h_max = {h_max:g} s in double precision")
     m = np.maximum(1, np.ceil(np.diff(t) / h_max - 1e-9).astype(int))
     idx = np.concatenate([[0], np.cumsum(m)])
     start = np.repeat(t[:-1], m)
@@ -358,7 +371,7 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False):
     if missed is None:
         raise RuntimeError(
             f"the hybrid integration failed between t = {seg[0]:.6g} and {seg[-1]:.6g} even on a "
-            f"{3**RETRIES}x finer grid (CasADi event location); try a smaller h_max"
+            f"{3**RETRIES}x finer grid (CasADi event location): " + _cause(model, x0, p, seg)
         )
     xf, log, (i, index) = missed
     t_i = seg[i + 1]
@@ -377,6 +390,46 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False):
         head.extend(tail)
         events.extend(tail_events)
     return np.array(head), events
+
+
+def _cause(model, x0, p, seg) -> str:
+    """The likely cause of an integration failure from the state ``x0`` at ``seg[0]``."""
+    x0 = np.asarray(x0, dtype=float)
+    if not np.all(np.isfinite(x0)):
+        return "the state is not finite (NaN or inf)"
+    u = np.array(model.force_fn(0.0, x0, p)).ravel()
+    if not np.all(np.isfinite(u)):
+        return f"the force u = {u.tolist()} is not finite (check the force or the reference)"
+    L = np.asarray(p[0:2], dtype=float)
+    q_inf = x0[_SL["c"]] + x0[_SL["s"]] * x0[_SL["q"]]
+    gap = np.abs(q_inf - x0[_SL["qh"]])
+    if np.max(gap / L) > 1e3:
+        return (f"the observer state qhat = {x0[_SL['qh']].tolist()} is {gap.max():.3g} away from the ball "
+                f"at q_inf = {q_inf.tolist()} (copy index about {np.round(q_inf / L).astype(int).tolist()}): "
+                "the transient drives impacts faster than they can be located; start the ball in a "
+                "copy near the observer and the reference (copy0, observer state)")
+    # the time between impacts under this force from rest: sqrt(2 L / |u|)
+    fast = np.sqrt(2 * L / np.maximum(np.abs(u), 1e-300))
+    speed = np.abs(x0[_SL["dq"]])
+    flight = np.minimum(fast, np.where(speed > 0, L / np.maximum(speed, 1e-300), np.inf))
+    if np.min(flight) < 1e-4:
+        return (f"the force |u| = {np.abs(u).max():.3g} and speed {speed.max():.3g} give an impact every "
+                f"{np.min(flight):.2g} s (the ball is at q_inf = {q_inf.tolist()}, far from the reference "
+                "or with too large gains or initial velocity); reduce the initial distance to the "
+                "reference (copy0, q0, observer state) or the gains")
+    return "try a smaller h_max or a looser tol"
+
+
+def _check_force(model: HybridModel, x0, p, t, what: str) -> None:
+    """Raise ``ValueError`` if the force at the initial state is not finite on the grid ``t``."""
+    n = len(t)
+    X = np.tile(np.asarray(x0, dtype=float)[:, None], n)
+    u = np.array(model.force_fn.map(n)(np.asarray(t, dtype=float) - p[15], X, np.tile(p[:, None], n)))
+    bad = np.nonzero(~np.all(np.isfinite(u), axis=0))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{what} is not finite at t = {t[i]:.6g} (u = {u[:, i].tolist()}); "
+                         "it must be finite at every time")
 
 
 def _integrate(model: HybridModel, x0, p, t, tol, h_max):
@@ -446,6 +499,8 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     positive("h_max", h_max)
     ref = scenario.reference
     key = None if isinstance(ref, FreeBallReference) else ref
+    if key is not None:
+        _check_reference(ref, scenario.t)
     model = _model("controller", key, float(rest_velocity), float(rest_time))
     table = scenario.table
     c0, s0 = table.offsets(scenario.copy0)
@@ -453,8 +508,18 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
                          _arm(table)])
     p = _params(scenario)
     t = scenario.t
+    _check_force(model, x0, p, t, "the controller's force (from the reference)")
     xs, log = _integrate(model, x0, p, t, tol, h_max)
     return _result(table, model, ref, t, xs, p, log, "hybrid")
+
+
+def _check_reference(ref: Reference, t: np.ndarray) -> None:
+    """Raise ``ValueError`` if the reference or its derivatives are not finite on ``t``."""
+    for name, fn in (("y_inf", ref.y_inf), ("dy_inf", ref.dy_inf), ("ddy_inf", ref.ddy_inf)):
+        v = np.asarray(fn(t), dtype=float)
+        bad = np.nonzero(~np.all(np.isfinite(v.reshape(len(t), -1)), axis=1))[0]
+        if bad.size:
+            raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
 def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
@@ -503,13 +568,14 @@ def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, rest
     e = check_e(restitution)
     q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, 2))
     dq0 = finite_vector("initial ball velocity dq0", dq0, 2)
-    t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
-        raise ValueError("t must be an increasing grid of at least 2 times")
+    t = time_grid("t (time grid)", t)
+    positive("tol", tol)
+    positive("h_max", h_max)
     f = force if force is not None else (lambda tt: [0.0, 0.0])
     model = HybridModel(f, None, rest_velocity, rest_time)
     p = np.concatenate([table.lengths, [e], np.ones(8), np.zeros(NP - 11)])
     x0 = np.concatenate([q0, dq0, np.zeros(4), [0, 0], [1, 1], [0, 0], _arm(table)])
+    _check_force(model, x0, p, t, "force(t)")
     xs, log = _integrate(model, x0, p, t, tol, h_max)
     return _result(table, model, None, t, xs, p, log, "plant")
 
@@ -575,10 +641,13 @@ class HeldForcePlant:
 
     def step(self, t: float, h: float, u) -> None:
         """Advance from ``t`` to ``t + h`` under the force ``u`` (in P) held constant."""
-        u = np.asarray(u, dtype=float).reshape(2)
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"force u must be finite, got {u.tolist()}")
-        positive("step h", h)
+        u = finite_vector_of("force u", u, 2)
+        t = finite_number("step start t", t)
+        if t < 0:
+            raise ValueError(f"step start t must be >= 0, got {t}")
+        h = positive("step h", h)
+        if not t + h > t:
+            raise ValueError(f"step h = {h:g} is below the time resolution at t = {t:g}")
         self.p[16:18] = u
         seg = np.array([t, t + h])
         xf, events = _advance(self._model, self.x, self.p, seg, self.tol)

@@ -67,9 +67,13 @@ class Scenario:
         set_(self, "dq0", finite_vector("initial ball velocity dq0", self.dq0, 2))
         set_(self, "qhat0", finite_vector("observer qhat0", self.qhat0, 2))
         set_(self, "vhat0", finite_vector("observer vhat0", self.vhat0, 2))
-        c = tuple(self.copy0)
-        if len(c) != 2 or any(not float(v).is_integer() for v in c):
+        try:
+            c = tuple(self.copy0)
+        except TypeError:
+            raise ValueError(f"copy0 must be two integers, got {self.copy0!r}") from None
+        if len(c) != 2:
             raise ValueError(f"copy0 must be two integers, got {self.copy0!r}")
+        c = self.table.check_copy("copy0", c)
         set_(self, "copy0", (int(c[0]), int(c[1])))
         set_(self, "horizon", positive("horizon T", self.horizon))
         if isinstance(self.points, bool) or not float(self.points).is_integer() or self.points < 2:

@@ -22,7 +22,22 @@ import numpy as np
 
 from ._validate import positive
 
-__all__ = ["EDGES", "Table"]
+__all__ = ["EDGES", "MAX_COPY", "Table"]
+
+#: Largest ``|j|`` of a copy index: beyond it ``q_inf = j L + q`` no longer resolves the
+#: position in P to ``1e-9 L`` in double precision (``(|j| + 1) eps <= 1e-9``).
+MAX_COPY = int(1e-9 / np.finfo(float).eps) - 1
+
+
+def _finite(name: str, x) -> np.ndarray:
+    """``x`` as a float array; ``ValueError`` naming ``name`` if an entry is not finite."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be finite numbers, got {x!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
 
 #: Edge names as in the paper, with (axis, side): side 0 is ``q_j = 0``, 1 is ``q_j = L_j``.
 EDGES: dict[str, tuple[int, int]] = {"R": (0, 1), "T": (1, 1), "L": (0, 0), "B": (1, 0)}
@@ -80,7 +95,7 @@ class Table:
     # ---------------------------------------------------------------- sign, copy
     def sigma(self, q_inf) -> np.ndarray:
         """Sign functions ``sigma_j(q_inf_j)`` of Section 2.1 (+1 on closed even copies)."""
-        m = np.mod(np.asarray(q_inf, dtype=float), 2.0 * self.lengths)
+        m = np.mod(_finite("q_inf", q_inf), 2.0 * self.lengths)
         return np.where(m <= self.lengths, 1.0, -1.0)
 
     def copy_index(self, q_inf) -> np.ndarray:
@@ -88,13 +103,17 @@ class Table:
 
         On a shared edge the copy with the larger index is returned (``floor``).
         """
-        return np.floor(np.asarray(q_inf, dtype=float) / self.lengths).astype(int)
+        j = np.floor(_finite("q_inf", q_inf) / self.lengths)
+        if np.any(np.abs(j) > MAX_COPY):
+            raise ValueError(f"q_inf = {np.asarray(q_inf).tolist()} lies beyond the copies |j| <= {MAX_COPY} "
+                             "whose positions double precision resolves")
+        return j.astype(np.int64)
 
     # --------------------------------------------------------------------- maps
     def fold(self, q_inf) -> np.ndarray:
         """``P_inf -> P``: the triangle wave ``L - |mod(q_inf, 2L) - L|``."""
         L = self.lengths
-        return L - np.abs(np.mod(np.asarray(q_inf, dtype=float), 2.0 * L) - L)
+        return L - np.abs(np.mod(_finite("q_inf", q_inf), 2.0 * L) - L)
 
     def fold_velocity(self, q_inf, dq_inf) -> np.ndarray:
         """Velocity in P of a point moving with ``dq_inf`` at ``q_inf``: ``sigma * dq_inf``."""
@@ -102,7 +121,7 @@ class Table:
 
     def to_four(self, q_inf) -> np.ndarray:
         """``P_inf -> P4``: ``mod(q_inf, 2L)`` (claim ``four_table_map``)."""
-        return np.mod(np.asarray(q_inf, dtype=float), 2.0 * self.lengths)
+        return np.mod(_finite("q_inf", q_inf), 2.0 * self.lengths)
 
     def four_to_table(self, q4) -> np.ndarray:
         """``P4 -> P``: identity on P00, reflection about ``q_j = L_j`` on the odd copies."""
@@ -112,23 +131,34 @@ class Table:
 
     def unfold(self, q, copy) -> np.ndarray:
         """``P -> P_inf`` given the copy index: ``jL + q`` (j even), ``(j+1)L - q`` (j odd)."""
-        q = np.asarray(q, dtype=float)
-        j = np.asarray(copy)
-        if not np.all(j == np.round(j)):
-            raise ValueError(f"copy index must be integers, got {j.tolist()}")
-        j = np.round(j).astype(int)
+        q = _finite("q", q)
+        j = self.check_copy("copy", copy)
         odd = (j % 2) == 1
         L = self.lengths
         return np.where(odd, (j + 1) * L - q, j * L + q)
 
     def unfold_velocity(self, dq, copy) -> np.ndarray:
         """Velocity in P_inf of a point of P moving with ``dq`` in copy ``copy``."""
-        j = np.round(np.asarray(copy)).astype(int)
-        return np.where((j % 2) == 1, -1.0, 1.0) * np.asarray(dq, dtype=float)
+        j = self.check_copy("copy", copy)
+        return np.where((j % 2) == 1, -1.0, 1.0) * _finite("dq", dq)
 
     def offsets(self, copy) -> tuple[np.ndarray, np.ndarray]:
         """``(c, s)`` with ``q_inf = c + s * q`` in copy ``copy`` (used by the hybrid model)."""
-        j = np.round(np.asarray(copy)).astype(int)
+        j = self.check_copy("copy", copy)
         odd = (j % 2) == 1
         L = self.lengths
         return np.where(odd, (j + 1) * L, j * L).astype(float), np.where(odd, -1.0, 1.0)
+
+    @staticmethod
+    def check_copy(name: str, copy) -> np.ndarray:
+        """``copy`` as an int array of copy indices, each an integer with ``|j| <= MAX_COPY``."""
+        try:
+            j = np.asarray(copy, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} (copy index) must be integers, got {copy!r}") from None
+        if np.asarray(copy).dtype == bool or not np.all(np.isfinite(j)) or not np.all(j == np.round(j)):
+            raise ValueError(f"{name} (copy index) must be integers, got {np.asarray(copy).tolist()}")
+        if np.any(np.abs(j) > MAX_COPY):
+            raise ValueError(f"{name} (copy index) must lie in [-{MAX_COPY}, {MAX_COPY}] (beyond, the "
+                             f"unfolded position j L + q does not resolve q to 1e-9 L), got {j.tolist()}")
+        return j.astype(np.int64)
