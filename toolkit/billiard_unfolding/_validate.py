@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["finite_number", "finite_vector", "positive", "restitution", "time_grid"]
+__all__ = ["finite_number", "finite_vector", "positive", "restitution", "time_grid", "writable_dir", "writable_file"]
 
 
 def _real(name: str, value, what: str) -> float:
@@ -76,3 +76,63 @@ def time_grid(name: str, t, min_size: int = 2) -> np.ndarray:
         raise ValueError(f"{name} must be strictly increasing; entry {i + 1} ({arr[i + 1]}) "
                          f"is not after entry {i} ({arr[i]})")
     return arr
+
+
+def writable_file(name: str, path, suffixes: Sequence[str] | None = None):
+    """``path`` as a :class:`~pathlib.Path` that can be written, checked before any work.
+
+    Its suffix must be one of ``suffixes`` (lower case, with the dot) when given; it must
+    not be a directory; its directory must exist or be creatable and accept a file (probed
+    with a temporary file; directories the probe created are removed again).
+    """
+    from pathlib import Path
+
+    p = Path(path)
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise ValueError(f"{name} must end in {' or '.join(suffixes)}, got {p.name!r}")
+    if p.is_dir():
+        raise ValueError(f"{name} {str(p)!r} is a directory; give a file name")
+    if p.exists():
+        try:
+            with open(p, "ab"):
+                pass
+        except OSError as exc:
+            raise ValueError(f"{name} {str(p)!r} is not writable: {exc.strerror or exc}") from None
+        return p
+    writable_dir(name, p.parent)
+    return p
+
+
+def writable_dir(name: str, path):
+    """``path`` as a :class:`~pathlib.Path` of a directory that exists or can be created and written.
+
+    Probed by creating the missing directories and a temporary file in it; what the probe
+    created is removed again.
+    """
+    import tempfile
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{name} {str(p)!r} is not a directory")
+    created = []
+    probe = p.absolute()
+    missing = []
+    while not probe.exists() and probe.parent != probe:
+        missing.append(probe)
+        probe = probe.parent
+    try:
+        for d in reversed(missing):
+            d.mkdir()
+            created.append(d)
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{name} {str(p)!r} is not writable: {exc.strerror or exc}") from None
+    finally:
+        for d in reversed(created):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+    return p

@@ -106,6 +106,22 @@ def print_summary(result, seconds: float) -> None:
     click.echo(f"time taken        {seconds:.3f} s")
 
 
+#: figure formats ``--figure`` accepts
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def check_out(path, param_hint: str = "--out", suffixes=(".csv", ".npz")):
+    """Check before any work that ``path`` can be written (``click.BadParameter`` if not)."""
+    from ._validate import writable_file
+
+    if path is None:
+        return None
+    try:
+        return writable_file("output path", path, suffixes)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint=param_hint) from None
+
+
 def report_run(result, seconds: float, out) -> None:
     """Print the summary of a run and save it to ``out`` (``.csv``/``.npz``) if given."""
     print_summary(result, seconds)
@@ -114,6 +130,8 @@ def report_run(result, seconds: float, out) -> None:
             path = result.save(out)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--out") from None
+        except OSError as exc:
+            raise click.ClickException(f"could not write --out {out}: {exc.strerror or exc}") from None
         click.echo(f"wrote {path}")
 
 
@@ -128,11 +146,15 @@ def simulate(out, method, figure, **kw) -> None:
     from . import simulate as run
 
     scenario = scenario_from_options(**kw)
+    check_out(out)
+    check_out(figure, "--figure", FIGURE_SUFFIXES)
     t0 = time.perf_counter()
     try:
         result = run(scenario, method=method)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    except RuntimeError as exc:  # the integrator gave up; the message names the cause
+        raise click.ClickException(f"the simulation failed: {exc}") from None
     report_run(result, time.perf_counter() - t0, out)
     if figure is not None:
         from .plotting import plot_run

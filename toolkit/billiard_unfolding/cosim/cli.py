@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ..cli import report_run, scenario_from_options, scenario_options
+from ..cli import check_out, report_run, scenario_from_options, scenario_options
 
 __all__ = ["cosim"]
 
@@ -48,13 +48,22 @@ def cosim(out, step, fmi, plant, fmu_dir, ssp, **kw) -> None:
     from .loop import cosimulate
 
     scenario = scenario_from_options(**kw)
-    if not step > 0:
-        raise click.BadParameter(f"must be > 0, got {step}", param_hint="--step")
+    if not 0 < step <= scenario.horizon:
+        raise click.BadParameter(f"must be in (0, T] with T = --horizon {scenario.horizon:g}, got {step}",
+                                 param_hint="--step")
+    check_out(out)
+    spacing = scenario.horizon / (scenario.points - 1)
+    if step > spacing * (1 + 1e-9):
+        # the output times are communication points too: say so instead of reporting --step
+        click.echo(f"note: the {scenario.points} output points are also communication points, so the "
+                   f"steps are at most T/(N-1) = {spacing:.6g} s, not --step {step:g}")
     t0 = time.perf_counter()
     try:
         result = cosimulate(scenario, step=step, fmi=int(fmi), plant=plant, fmu_dir=fmu_dir)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    except RuntimeError as exc:
+        raise click.ClickException(f"the co-simulation failed: {exc}") from None
     report_run(result, time.perf_counter() - t0, out)
     if ssp is not None:
         from .ssp import run_ssp, write_ssp

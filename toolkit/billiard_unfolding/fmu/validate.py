@@ -10,7 +10,8 @@ __all__ = ["validate"]
 def validate(path: str | Path, stop_time: float = 2.0) -> list[str]:
     """Problems found in the FMU at ``path`` (empty list: none).
 
-    Runs :func:`fmpy.validation.validate_fmu`, then simulates every interface type the
+    A file that is not a zip archive is one problem (no exception).  Runs
+    :func:`fmpy.validation.validate_fmu`, then simulates every interface type the
     FMU declares (Model Exchange with fmpy's CVode, Co-Simulation) to ``stop_time`` with
     the default start values, and checks that the outputs are finite.
     """
@@ -18,8 +19,15 @@ def validate(path: str | Path, stop_time: float = 2.0) -> list[str]:
     from fmpy import read_model_description, simulate_fmu
     from fmpy.validation import validate_fmu
 
+    import zipfile
+
     path = str(path)
-    problems = list(validate_fmu(path))
+    if not zipfile.is_zipfile(path):
+        return [f"{path} is not an FMU: not a zip archive"]
+    try:
+        problems = list(validate_fmu(path))
+    except (zipfile.BadZipFile, OSError, KeyError) as exc:
+        return [f"{path} is not a readable FMU: {exc}"]
     if problems:
         return problems
     md = read_model_description(path)

@@ -12,14 +12,31 @@ __all__ = ["compare", "compare_spec", "sweep"]
 _OUT_HELP = "Output directory (part files, table, figures)."
 
 
-def _run(spec, out, scheduler, workers, fmt, fresh, progress):
-    from .engine import run_sweep
+def _run(spec, out, scheduler, workers, fmt, fresh, progress, connect_timeout=5.0):
+    from .._validate import writable_dir
+    from .engine import SchedulerError, run_sweep
 
     try:
+        writable_dir("--out", out)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--out") from None
+    try:
         return run_sweep(spec, out, scheduler=scheduler, workers=workers, fmt=fmt, fresh=fresh,
-                         progress=progress)
+                         progress=progress, connect_timeout=connect_timeout)
+    except SchedulerError as exc:
+        raise click.ClickException(str(exc)) from None
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+
+
+def _failed(run) -> None:
+    """Exit non-zero (after the outputs are written) if any scenario of ``run`` raised."""
+    t = run.table
+    bad = t[t["error"] != ""]
+    if len(bad):
+        causes = bad["error"].value_counts()
+        lines = [f"  {n} x {msg}" for msg, n in causes.head(3).items()]
+        raise click.ClickException(f"{len(bad)} of {len(t)} scenario(s) failed; causes:\n" + "\n".join(lines))
 
 
 def _report_run(run) -> None:
@@ -56,6 +73,8 @@ _common = [
                  show_default=True, help="Format of the assembled table."),
     click.option("--fresh", is_flag=True, help="Discard part files of an earlier run in --out."),
     click.option("--no-progress", is_flag=True, help="No progress bar."),
+    click.option("--connect-timeout", type=click.FloatRange(0.1, 3600), default=5.0, show_default=True,
+                 metavar="SECONDS", help="How long to wait for the --scheduler to answer."),
 ]
 
 
@@ -72,7 +91,7 @@ def _common_options(f):
               help=_OUT_HELP + "  [default: out/sweeps/<spec name>]")
 @_common_options
 @click.option("--no-plots", is_flag=True, help="Do not draw the figures.")
-def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, no_plots) -> None:
+def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, connect_timeout, no_plots) -> None:
     """Run the scenarios of SPEC.toml on Dask and write the metrics table and figures.
 
     A grid and/or a seeded random sample over table size, gains, reference, initial
@@ -87,11 +106,12 @@ def sweep(spec_path, out, scheduler, workers, fmt, fresh, no_progress, no_plots)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="SPEC.toml") from None
     out = out if out is not None else Path("out") / "sweeps" / spec.name
-    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress)
+    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress, connect_timeout)
     _report_run(run)
-    if not no_plots:
+    if not no_plots and (run.table["error"] == "").any():
         for p in _sweep_figures(run.table, out):
             click.echo(f"wrote {p}")
+    _failed(run)
 
 
 def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed: int = 1):
@@ -134,7 +154,8 @@ def _fmt_t(x: float) -> str:
 @click.option("--horizon", type=float, default=60.0, show_default=True,
               help="Horizon T of the default set (ignored with SPEC.toml).")
 @_common_options
-def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress) -> None:
+def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress,
+            connect_timeout) -> None:
     """Run the unfolding, naive and mirror controllers on the same scenarios and compare them.
 
     Without SPEC.toml: the paper's example from --samples random initial ball states,
@@ -146,19 +167,20 @@ def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh,
     """
     from ..plotting import plot_compare
     from .metrics import compare_summary
-    from .spec import load_spec, method_for
+    from .spec import check_scenarios, load_spec
 
     try:
         if spec_path is None:
             spec = compare_spec(samples=samples, h=h, horizon=horizon)
         else:
             spec = _with_controllers(load_spec(spec_path))
-        for row in spec.scenarios():
-            method_for(row)
+        check_scenarios(spec)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
-    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress)
+    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress, connect_timeout)
     _report_run(run)
+    if not (run.table["error"] == "").any():
+        _failed(run)
     summary = compare_summary(run.table)
     click.echo("")
     click.echo(f"{'controller':<10s} {'runs':>5s} {'success':>8s} {'t_conv median':>14s} {'t_conv p95':>11s} "
@@ -170,3 +192,4 @@ def compare(spec_path, out, samples, h, horizon, scheduler, workers, fmt, fresh,
     summary.to_csv(out / "summary.csv", index=False)
     click.echo(f"wrote {out / 'summary.csv'}")
     click.echo(f"wrote {plot_compare(run.table, out / 'compare.png')}")
+    _failed(run)

@@ -33,7 +33,7 @@ from .metrics import metrics
 from .sampled import simulate_sampled
 from .spec import SweepSpec, build_scenario, method_for
 
-__all__ = ["Batch", "SweepRun", "batch_table", "local_cluster", "run_batch", "run_scenario", "run_sweep",
+__all__ = ["Batch", "SchedulerError", "SweepRun", "batch_table", "connect", "local_cluster", "run_batch", "run_scenario", "run_sweep",
            "simulate_row"]
 
 
@@ -194,9 +194,78 @@ def local_cluster(workers: int = 2):
                             dashboard_address=None, silence_logs=logging.ERROR)
 
 
+class SchedulerError(RuntimeError):
+    """The Dask scheduler at the given address could not be reached (message: address and cause)."""
+
+
+def connect(address: str, timeout: float = 5.0):
+    """A :class:`dask.distributed.Client` of the scheduler at ``address``, or :class:`SchedulerError`.
+
+    Fails within about ``timeout`` seconds (a refused or unreachable address, a wrong
+    protocol) with the address and the cause, instead of Dask's retries and raw ``OSError``.
+    """
+    from dask.distributed import Client
+
+    from distributed.comm.addressing import parse_address
+    from distributed.comm.registry import get_backend
+
+    timeout = float(timeout)
+    if not timeout > 0:
+        raise ValueError(f"connect_timeout must be > 0 seconds, got {timeout!r}")
+    try:  # a wrong scheme or a malformed address, before Dask tries (and leaves a Client behind)
+        scheme, loc = parse_address(str(address))
+        get_backend(scheme)
+        if not loc:
+            raise ValueError("no host in the address")
+    except (ValueError, TypeError) as exc:
+        raise SchedulerError(f"bad Dask scheduler address {address!r}: {exc}") from None
+    import asyncio
+
+    try:
+        asyncio.get_running_loop()
+        in_loop = True  # (a notebook): no probe, Dask's own timeout applies
+    except RuntimeError:
+        in_loop = False
+    if scheme == "tcp":  # a refused port fails at once here; Dask would retry until the timeout
+        import socket
+
+        from distributed.comm.addressing import parse_host_port
+
+        try:
+            socket.create_connection(parse_host_port(loc), timeout=timeout).close()
+        except (OSError, ValueError, TypeError) as exc:
+            cause = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+            raise SchedulerError(f"could not connect to the Dask scheduler at {address!r}: {cause}") from None
+    if not in_loop:
+        try:  # Dask's own handshake, without a Client (a failed Client lingers and blocks at exit)
+            ident = asyncio.run(_identity(str(address), timeout))
+        except Exception as exc:  # refused, unreachable, timed out, not speaking Dask's protocol
+            text = str(exc).splitlines()[0] if str(exc) else ""
+            cause = getattr(exc, "strerror", None) or text or type(exc).__name__
+            raise SchedulerError(f"could not connect to the Dask scheduler at {address!r} within "
+                                 f"{timeout:g} s: {cause}") from None
+        if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
+            raise SchedulerError(f"{address!r} answered, but not as a Dask scheduler")
+    return Client(address, timeout=timeout)
+
+
+async def _identity(address: str, timeout: float):
+    """The ``identity`` reply of the Dask server at ``address``."""
+    import asyncio
+
+    from distributed.comm import connect as comm_connect
+
+    comm = await comm_connect(address, timeout=f"{timeout}s")
+    try:
+        await asyncio.wait_for(comm.write({"op": "identity", "reply": True}), timeout)
+        return await asyncio.wait_for(comm.read(), timeout)
+    finally:
+        comm.abort()
+
+
 def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None, client=None,
               workers: int = 2, in_process: bool = False, progress: bool = True,
-              fresh: bool = False, fmt: str = "parquet") -> SweepRun:
+              fresh: bool = False, fmt: str = "parquet", connect_timeout: float = 5.0) -> SweepRun:
     """Run ``spec`` into the directory ``out`` and return the assembled table.
 
     Parameters
@@ -210,11 +279,24 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
     progress : show a progress bar (tqdm over ``as_completed``).
     fresh : delete the part files of an earlier run first.
     fmt : ``"parquet"`` or ``"csv"`` for the assembled table.
+    connect_timeout : seconds to wait for ``scheduler``; past it :class:`SchedulerError`
+        is raised before anything is written to ``out``.
     """
     if fmt not in ("parquet", "csv"):
         raise ValueError(f"fmt must be 'parquet' or 'csv', got {fmt!r}")
     out = Path(out)
     batches = spec.batches()
+    own = None
+    if scheduler is not None and client is None and not in_process:
+        client = own = connect(scheduler, connect_timeout)  # before anything is written
+    try:
+        return _sweep(spec, out, batches, client, workers, in_process, progress, fresh, fmt)
+    finally:
+        if own is not None:
+            own.close()
+
+
+def _sweep(spec, out, batches, client, workers, in_process, progress, fresh, fmt) -> SweepRun:
     _check_out(spec, out, len(batches), fresh)
     todo = [b for b in range(len(batches)) if not _part(out, b).exists()]
     skipped = tuple(b for b in range(len(batches)) if b not in set(todo))
@@ -228,7 +310,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
                 bar.update(1)
             bar.close()
         else:
-            _run_dask(batches, todo, spec.tolerance, out, scheduler, client, workers, progress, frames)
+            _run_dask(batches, todo, spec.tolerance, out, client, workers, progress, frames)
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -250,17 +332,14 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, unit="batch", desc="sweep", disable=not enabled, leave=True)
 
 
-def _run_dask(batches, todo, tolerance, out, scheduler, client, workers, progress, frames) -> None:
+def _run_dask(batches, todo, tolerance, out, client, workers, progress, frames) -> None:
     from dask.distributed import Client, as_completed
 
     own_cluster = own_client = None
     try:
         if client is None:
-            if scheduler is not None:
-                client = own_client = Client(scheduler)
-            else:
-                own_cluster = local_cluster(workers)
-                client = own_client = Client(own_cluster)
+            own_cluster = local_cluster(workers)
+            client = own_client = Client(own_cluster)
         futures = {client.submit(batch_table, Batch(batches[b]), tolerance, pure=False): b for b in todo}
         bar = _bar(len(todo), progress)
         try:

@@ -60,7 +60,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-__all__ = ["PARAMETERS", "SweepSpec", "build_scenario", "load_spec", "method_for"]
+__all__ = ["PARAMETERS", "SweepSpec", "build_scenario", "check_scenarios", "load_spec", "method_for"]
 
 _VECTORS = {
     "table": ("L1", "L2"),
@@ -267,6 +267,9 @@ def method_for(row: dict) -> str:
         raise ValueError(f"noise_std must be >= 0, got {row['noise_std']!r}")
     if not row["saturation"] > 0.0:
         raise ValueError(f"saturation must be > 0 (inf = none), got {row['saturation']!r}")
+    if row["horizon"] > 0.0 and row["h"] > row["horizon"]:
+        raise ValueError(f"sampling period h = {row['h']!r} must not exceed the horizon T = {row['horizon']!r} "
+                         "(h in [0, T]; 0 = continuous time)")
     if row["h"] > 0.0:
         return "sampled"
     if row["controller"] != "unfolding":
@@ -305,10 +308,15 @@ def load_spec(path: str | Path) -> SweepSpec:
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
     spec = SweepSpec.from_dict(data, name=path.stem)
+    check_scenarios(spec, where=f"{path}: ")
+    return spec
+
+
+def check_scenarios(spec: SweepSpec, where: str = "") -> None:
+    """Validate every scenario of ``spec`` before anything runs (``ValueError`` naming the first bad one)."""
     for row in spec.scenarios():
         try:
             method_for(row)
             build_scenario(row)
         except ValueError as exc:
-            raise ValueError(f"{path}: scenario {row['sid']}: {exc}") from None
-    return spec
+            raise ValueError(f"{where}scenario {row['sid']}: {exc}") from None
