@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 
@@ -131,8 +132,6 @@ def writable_dir(name: str, path):
         raise ValueError(f"{name} {str(p)!r} is not writable: {exc.strerror or exc}") from None
     finally:
         for d in reversed(created):
-            try:
+            with contextlib.suppress(OSError):
                 d.rmdir()
-            except OSError:
-                pass
     return p

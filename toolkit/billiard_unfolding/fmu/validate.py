@@ -15,11 +15,11 @@ def validate(path: str | Path, stop_time: float = 2.0) -> list[str]:
     FMU declares (Model Exchange with fmpy's CVode, Co-Simulation) to ``stop_time`` with
     the default start values, and checks that the outputs are finite.
     """
+    import zipfile
+
     import numpy as np
     from fmpy import read_model_description, simulate_fmu
     from fmpy.validation import validate_fmu
-
-    import zipfile
 
     path = str(path)
     if not zipfile.is_zipfile(path):

@@ -33,8 +33,8 @@ from .metrics import metrics
 from .sampled import simulate_sampled
 from .spec import SweepSpec, build_scenario, method_for
 
-__all__ = ["Batch", "SchedulerError", "SweepRun", "batch_table", "connect", "local_cluster", "run_batch", "run_scenario", "run_sweep",
-           "simulate_row"]
+__all__ = ["Batch", "SchedulerError", "SweepRun", "batch_table", "connect", "local_cluster", "run_batch",
+           "run_scenario", "run_sweep", "simulate_row"]
 
 
 def simulate_row(row: dict):
@@ -205,7 +205,6 @@ def connect(address: str, timeout: float = 5.0):
     protocol) with the address and the cause, instead of Dask's retries and raw ``OSError``.
     """
     from dask.distributed import Client
-
     from distributed.comm.addressing import parse_address
     from distributed.comm.registry import get_backend
 
