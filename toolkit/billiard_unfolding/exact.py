@@ -98,7 +98,7 @@ def _powers(M_bytes: bytes, h: float, n: int) -> np.ndarray:
 def _orbit(M: np.ndarray, z0: np.ndarray, h: float, n: int) -> np.ndarray:
     """``[expm(M h k) z0]`` for k < n: (n, 6), by doubling on vectors (O(n) memory)."""
     if n <= 4096:
-        return _powers(np.ascontiguousarray(M).tobytes(), h, n) @ z0
+        return (_powers(np.ascontiguousarray(M).tobytes(), h, n).reshape(-1, 6) @ z0).reshape(n, 6)
     out = np.empty((n, 6))
     out[0] = z0
     E = _propagator(np.ascontiguousarray(M).tobytes(), h)
@@ -219,7 +219,7 @@ def _states(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, uniform: bool) -> np
     return _Series(Ms, z0s, float(t[0]), float(t[-1])).states(t)
 
 
-def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> SimulationResult:
+def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> SimulationResult:
     """Closed-form closed loop for a free-ball reference with e = 1.
 
     Parameters
@@ -227,7 +227,8 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     scenario : Scenario
         Must have a :class:`FreeBallReference` and ``restitution == 1``.
     t : optional output grid (default ``scenario.t``): finite, increasing, ``t[0] >= 0``.
-    impacts : locate the impacts (crossings of the lattice lines, from the closed form).
+    impacts : locate the impacts (crossings of the lattice lines, from the closed form);
+        ``"count"``: only their number, in ``info["impact_count"]`` (sweeps).
 
     Examples
     --------
@@ -267,7 +268,10 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
     sigma = np.where(m4 <= L, 1.0, -1.0)
     y_inf = ref.y_inf(t)
     imp: tuple[Impact, ...] = ()
-    if impacts and t.size > 1:
+    info = {}
+    if impacts == "count":
+        info["impact_count"] = _count(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1]))) if t.size > 1 else 0
+    elif impacts and t.size > 1:
         imp = _impacts(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1])))
     return SimulationResult(
         t=t,
@@ -284,6 +288,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool = True) -> Simulati
         impacts=imp,
         contact=np.zeros((t.size, 2), dtype=int),
         method="exact",
+        info=info,
         owned=True,
     )
 
@@ -327,27 +332,49 @@ def _polyval_t(ct: np.ndarray, s: np.ndarray) -> np.ndarray:
     return acc
 
 
-def _dq_roots(b: np.ndarray) -> np.ndarray:
-    """Real roots in (0, 1) of the polynomial with ascending coefficients ``b`` (scaled)."""
-    scale = np.abs(b).max()
-    if scale == 0.0:
-        return np.empty(0)
-    keep = np.nonzero(np.abs(b) > 1e-17 * scale)[0]
-    c = b[: keep[-1] + 1]
-    if c.size < 2:
-        return np.empty(0)
-    r = np.polynomial.polynomial.polyroots(c)
-    r = r[(np.abs(r.imag) < 1e-6) & (r.real > -1e-9) & (r.real < 1 + 1e-9)].real
-    dc = c[1:] * np.arange(1, c.size)
-    for _ in range(4):  # polish
-        fp = np.polynomial.polynomial.polyval(r, dc)
-        r = r - np.polynomial.polynomial.polyval(r, c) / np.where(fp != 0, fp, 1.0)
-    return np.unique(np.clip(r[(r > 0.0) & (r < 1.0)], 0.0, 1.0))
+def _dq_roots(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Real roots in (0, 1) of the rows of ``b`` (ascending coefficients): (row, root) arrays.
+
+    The roots of each row come from its companion matrix; all are then polished together
+    by Newton steps.
+    """
+    rows, roots = [], []
+    for i, c in enumerate(b):
+        scale = np.abs(c).max()
+        if scale == 0.0:
+            continue
+        keep = np.nonzero(np.abs(c) > 1e-17 * scale)[0]
+        c = c[: keep[-1] + 1]
+        if c.size < 2:
+            continue
+        r = np.polynomial.polynomial.polyroots(c)
+        r = r[(np.abs(r.imag) < 1e-6) & (r.real > -1e-9) & (r.real < 1 + 1e-9)].real
+        rows.extend([i] * r.size)
+        roots.extend(r.tolist())
+    if not rows:
+        return np.empty(0, np.int64), np.empty(0)
+    rows, r = np.array(rows), np.array(roots)
+    ct = np.ascontiguousarray(b[rows].T)
+    dct = ct[1:] * np.arange(1, ct.shape[0])[:, None]
+    for _ in range(3):  # polish
+        fp = _polyval_t(dct, r)
+        r = r - _polyval_t(ct, r) / np.where(fp != 0, fp, 1.0)
+    ok = (r > 0.0) & (r < 1.0)
+    rows, r = rows[ok], r[ok]
+    order = np.lexsort((r, rows))
+    rows, r = rows[order], r[order]
+    keep = np.ones(r.size, bool)
+    keep[1:] = (rows[1:] != rows[:-1]) | (r[1:] != r[:-1])
+    return rows[keep], r[keep]
 
 
-def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
-    """Crossings of axis ``j`` with the lines ``k L`` in ``(t0, t1]``: arrays (time, k, dir)."""
+def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate: bool = True):
+    """Crossings of axis ``j`` with the lines ``k L`` in ``(t0, t1]``: arrays (time, k, dir).
+
+    With ``locate=False`` only their number.
+    """
     times, lines, dirs = [], [], []
+    n_total = 0
     first = True
     for lo in range(0, ser.n, _BLOCK):
         hi = min(lo + _BLOCK, ser.n)
@@ -363,15 +390,23 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
         iv = [np.nonzero(free)[0]]
         sa, sb = [np.zeros(iv[0].size)], [np.ones(iv[0].size)]
         qa, qb = [qa_anchor[iv[0]]], [qb_anchor[iv[0]]]
-        for i in np.nonzero(~free)[0]:
-            r = _dq_roots(b[i])
-            edges = np.concatenate([[0.0], r, [1.0]])
-            vals = np.concatenate([[qa_anchor[i]], _polyval(np.repeat(a[i][None], r.size, 0), r), [qb_anchor[i]]])
-            iv.append(np.full(r.size + 1, i))
-            sa.append(edges[:-1])
-            sb.append(edges[1:])
-            qa.append(vals[:-1])
-            qb.append(vals[1:])
+        flagged = np.nonzero(~free)[0]
+        if flagged.size:
+            # flagged intervals split at the roots of dq: pieces between consecutive breaks
+            rr, r = _dq_roots(b[flagged])
+            rows = flagged[rr]
+            q_r = _polyval_t(np.ascontiguousarray(a[rows].T), r)
+            brk_iv = np.concatenate([flagged, rows, flagged])
+            brk_s = np.concatenate([np.zeros(flagged.size), r, np.ones(flagged.size)])
+            brk_q = np.concatenate([qa_anchor[flagged], q_r, qb_anchor[flagged]])
+            o = np.lexsort((brk_s, brk_iv))
+            brk_iv, brk_s, brk_q = brk_iv[o], brk_s[o], brk_q[o]
+            same = brk_iv[1:] == brk_iv[:-1]
+            iv.append(brk_iv[:-1][same])
+            sa.append(brk_s[:-1][same])
+            sb.append(brk_s[1:][same])
+            qa.append(brk_q[:-1][same])
+            qb.append(brk_q[1:][same])
         iv, sa, sb, qa, qb = (np.concatenate(x) for x in (iv, sa, sb, qa, qb))
         order = np.lexsort((sa, iv))
         iv, sa, sb, qa, qb = iv[order], sa[order], sb[order], qa[order], qb[order]
@@ -389,7 +424,8 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
         count = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64)
         count[qb == qa] = 0
         total = int(count.sum())
-        if total == 0:
+        n_total += total
+        if total == 0 or not locate:
             continue
         p = np.repeat(np.arange(iv.size), count)
         k = k_lo[p] + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
@@ -421,9 +457,22 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None):
         times.append(ser.t0 + m * ser.H + s * ser.h[m])
         lines.append(k.astype(np.int64))
         dirs.append(sgn.astype(np.int64))
+    if not locate:
+        return n_total
     if not times:
         return np.empty(0), np.empty(0, np.int64), np.empty(0, np.int64)
     return np.concatenate(times), np.concatenate(lines), np.concatenate(dirs)
+
+
+def _count(scenario: Scenario, ser: _Series) -> int:
+    """The number of impacts :func:`_impacts` would list (without locating them)."""
+    L = scenario.table.lengths
+    at_start = ser.t0 == 0.0
+    n = len(start_impacts(scenario.q0, scenario.dq0, L)) if at_start else 0
+    for j in (0, 1):
+        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j]) if at_start else None
+        n += _crossings(ser, j, L[j], excl, locate=False)
+    return n
 
 
 def _parity(cell) -> float:

@@ -24,7 +24,6 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ..exact import simulate_exact
@@ -42,10 +41,9 @@ def simulate_row(row: dict):
     method = method_for(row)
     sc = build_scenario(row)
     if method == "exact":
-        r = simulate_exact(sc, impacts=False)
-        # impacts are the crossings of q_inf with the lattice k L on the output grid
-        cells = np.floor(r.q_inf / sc.table.lengths)
-        return method, r, int(np.abs(np.diff(cells, axis=0)).sum())
+        # impacts are the crossings of q_inf with the lattice k L, counted on the closed form
+        r = simulate_exact(sc, impacts="count")
+        return method, r, r.info["impact_count"]
     if method == "hybrid":
         r = simulate_hybrid(sc)
         return method, r, len(r.impacts)
