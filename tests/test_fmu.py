@@ -334,13 +334,19 @@ def harness(fmu_dir, tmp_path, version, model):
 
 
 @pytest.mark.parametrize(("version", "model"), ALL)
-@pytest.mark.parametrize("mode", ["cycles", "bad"])
+@pytest.mark.parametrize("mode", ["cycles", "bad", "overflow"])
 def test_c_harness(fmu_dir, tmp_path, version, model, mode):
     cmd = [*harness(fmu_dir, tmp_path, version, model), mode]
     vg = shutil.which("valgrind")
     if vg:
         cmd = [vg, "-q", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite", *cmd]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    env = dict(os.environ)
+    if model == "UnfoldingController":  # the overflow cases also set the copy index copy0_1
+        from fmpy import read_model_description
+
+        md = read_model_description(str(fmu_path(fmu_dir, version, model)))
+        env["HARNESS_INT_VR"] = str(next(v.valueReference for v in md.modelVariables if v.name == "copy0_1"))
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "FAIL" not in proc.stdout and "failures: 0" in proc.stdout
     if vg:

@@ -209,11 +209,31 @@ static Status checkSettable(ModelInstance *comp, uint32_t vr) {
                     v->name, (unsigned)vr);
 }
 
+/* Never an OK status with a non-finite value: after the model computed its variables (or
+ * stepped), every Real variable must be finite; the first one that is not is named. */
+Status checkFinite(ModelInstance *comp, const char *where) {
+    for (uint32_t vr = 1; vr < NR; ++vr) {
+        if (VARS[vr].type == TYPE_REAL && !isfinite(comp->s.M.r[vr]))
+            return logError(comp, "%s: %s = %g is not finite (float overflow or invalid operation at t = %g); "
+                                  "the parameters or inputs are out of the range this model can represent.",
+                            where, VARS[vr].name, comp->s.M.r[vr], comp->s.time);
+    }
+    return OK;
+}
+
+/* calculateValues, then the finiteness check */
+static Status calculateChecked(ModelInstance *comp, const char *where) {
+    Status st = calculateValues(comp);
+    if (st > Warning) return st;
+    Status st2 = checkFinite(comp, where);
+    return st2 > st ? st2 : st;
+}
+
 Status getReal(ModelInstance *comp, uint32_t vr, double *value) {
     if (vr >= NV || VARS[vr].type != TYPE_REAL)
         return checkVrType(comp, "GetReal", vr, TYPE_REAL);
     if (comp->s.isDirtyValues) {
-        Status st = calculateValues(comp);
+        Status st = calculateChecked(comp, "GetReal");
         if (st > Warning) return st;
         comp->s.isDirtyValues = false;
     }
@@ -235,7 +255,7 @@ Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value) {
     Status st = checkVrType(comp, "GetInteger", vr, TYPE_INT);
     if (st != OK) return st;
     if (comp->s.isDirtyValues) {
-        st = calculateValues(comp);
+        st = calculateChecked(comp, "GetInteger");
         if (st > Warning) return st;
         comp->s.isDirtyValues = false;
     }
@@ -265,7 +285,7 @@ Status exitInitialization(ModelInstance *comp) {
     Status st = initializeModel(comp);
     if (st > Warning) return st;
     comp->s.isDirtyValues = true;
-    Status st2 = calculateValues(comp);
+    Status st2 = calculateChecked(comp, "ExitInitializationMode");
     if (st2 > Warning) return st2;
     comp->s.isDirtyValues = false;
     comp->s.state = (comp->type == ModelExchange) ? EventMode : StepMode;
@@ -291,6 +311,10 @@ Status commonDoStep(ModelInstance *comp, double currentCommunicationPoint, doubl
     }
     Status st = doStep(comp, h);
     comp->s.isDirtyValues = true;
+    if (st > Warning) return st;
+    Status st2 = calculateChecked(comp, "DoStep");
+    if (st2 > Warning) return st2;
+    comp->s.isDirtyValues = false;
     return st;
 }
 
@@ -332,14 +356,26 @@ Status commonGetContinuousStates(ModelInstance *comp, double x[], size_t nx) {
 Status commonGetDerivatives(ModelInstance *comp, double dx[], size_t nx) {
     if (nx != NX) return logError(comp, "GetDerivatives: nx = %zu, but the model has %d states.", nx, NX);
     if (NX > 0 && !dx) return logError(comp, "GetDerivatives: derivatives is NULL.");
-    return getDerivatives(comp, dx);
+    Status st = getDerivatives(comp, dx);
+    if (st > Warning) return st;
+    for (size_t i = 0; i < nx; ++i)
+        if (!isfinite(dx[i]))
+            return logError(comp, "GetDerivatives: derivative %zu = %g is not finite at t = %g.", i, dx[i],
+                            comp->s.time);
+    return st;
 }
 
 Status commonGetEventIndicators(ModelInstance *comp, double z[], size_t nz) {
     if (nz != NZ)
         return logError(comp, "GetEventIndicators: ni = %zu, but the model has %d event indicators.", nz, NZ);
     if (NZ > 0 && !z) return logError(comp, "GetEventIndicators: eventIndicators is NULL.");
-    return getEventIndicators(comp, z);
+    Status st = getEventIndicators(comp, z);
+    if (st > Warning) return st;
+    for (size_t i = 0; i < nz; ++i)
+        if (!isfinite(z[i]))
+            return logError(comp, "GetEventIndicators: indicator %zu = %g is not finite at t = %g.", i, z[i],
+                            comp->s.time);
+    return st;
 }
 
 Status commonDirectionalDerivative(ModelInstance *comp, const uint32_t unknowns[], size_t nU,
@@ -355,7 +391,7 @@ Status commonDirectionalDerivative(ModelInstance *comp, const uint32_t unknowns[
             return logError(comp, "GetDirectionalDerivative: seed[%zu] = %g is not finite.", i, seed[i]);
     }
     if (comp->s.isDirtyValues) {
-        Status st = calculateValues(comp);
+        Status st = calculateChecked(comp, "GetDirectionalDerivative");
         if (st > Warning) return st;
         comp->s.isDirtyValues = false;
     }

@@ -108,6 +108,8 @@ FMU_INTERNAL Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value);
 FMU_INTERNAL Status setInt(ModelInstance *comp, uint32_t vr, int32_t value);
 FMU_INTERNAL Status checkRange(ModelInstance *comp, uint32_t vr, double value);
 FMU_INTERNAL Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type);
+/* Error (naming the variable) if a Real variable is not finite */
+FMU_INTERNAL Status checkFinite(ModelInstance *comp, const char *where);
 
 FMU_INTERNAL Status enterInitialization(ModelInstance *comp);
 FMU_INTERNAL Status exitInitialization(ModelInstance *comp);

@@ -8,6 +8,10 @@
  *           single-instance run, save/restore/serialize the FMU state, free)
  *   bad     bad inputs and illegal call sequences: each must return an error status with a
  *           log message naming the variable (the checks print "ok" / "FAIL")
+ *   overflow  parameters and inputs at the edge of double precision (L1 = 1e308, inputs
+ *           1e300): every call either returns an error status with a message (a variable
+ *           that is not finite is named), or OK with every Real variable finite (never OK
+ *           with NaN or inf)
  *   bench n time n steps (set input, doStep, get output) and print ns per step
  * Exit status 0 when every check passed.
  */
@@ -75,6 +79,7 @@ static fmi3SerializedFMUStateSizeTYPE *serSize;
 static fmi3SerializeFMUStateTYPE *serialize;
 static fmi3DeserializeFMUStateTYPE *deserialize;
 static fmi3TerminateTYPE *terminate_;
+static fmi3SetInt32TYPE *setInt;
 
 static Inst inst_new(const char *name, const char *tok) {
     return instantiateCS(name, tok, NULL, fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL, logger, NULL);
@@ -82,6 +87,7 @@ static Inst inst_new(const char *name, const char *tok) {
 static int init(Inst c) { return enterInit(c, fmi3False, 0, 0.0, fmi3False, 0) != OKST; }
 static int set1(Inst c, VR vr, double v) { return setReal(c, &vr, 1, &v, 1); }
 static int get1(Inst c, VR vr, double *v) { return getReal(c, &vr, 1, v, 1); }
+static int seti(Inst c, VR vr, int v) { fmi3Int32 x = v; return setInt(c, &vr, 1, &x, 1); }
 static int step(Inst c, double t, double h) {
     fmi3Boolean a, b, e;
     fmi3Float64 last;
@@ -103,6 +109,7 @@ static fmi2SerializedFMUstateSizeTYPE *serSize;
 static fmi2SerializeFMUstateTYPE *serialize;
 static fmi2DeSerializeFMUstateTYPE *deserialize;
 static fmi2TerminateTYPE *terminate_;
+static fmi2SetIntegerTYPE *setInt;
 
 static Inst inst_new(const char *name, const char *tok) {
     return instantiate2(name, fmi2CoSimulation, tok, NULL, &callbacks, fmi2False, fmi2False);
@@ -110,6 +117,7 @@ static Inst inst_new(const char *name, const char *tok) {
 static int init(Inst c) { return setup(c, fmi2False, 0, 0.0, fmi2False, 0) != OKST || enterInit(c) != OKST; }
 static int set1(Inst c, VR vr, double v) { return setReal(c, &vr, 1, &v); }
 static int get1(Inst c, VR vr, double *v) { return getReal(c, &vr, 1, v); }
+static int seti(Inst c, VR vr, int v) { fmi2Integer x = v; return setInt(c, &vr, 1, &x); }
 static int step(Inst c, double t, double h) { return doStepF(c, t, h, fmi2True); }
 #endif
 
@@ -129,6 +137,7 @@ static void load(void) {
     serialize = dlsym(lib, "fmi3SerializeFMUState");
     deserialize = dlsym(lib, "fmi3DeserializeFMUState");
     terminate_ = dlsym(lib, "fmi3Terminate");
+    setInt = dlsym(lib, "fmi3SetInt32");
     if (!instantiateCS || !deserialize || !terminate_) { fprintf(stderr, "missing FMI 3 symbols\n"); exit(2); }
 #else
     instantiate2 = dlsym(lib, "fmi2Instantiate");
@@ -146,6 +155,7 @@ static void load(void) {
     serialize = dlsym(lib, "fmi2SerializeFMUstate");
     deserialize = dlsym(lib, "fmi2DeSerializeFMUstate");
     terminate_ = dlsym(lib, "fmi2Terminate");
+    setInt = dlsym(lib, "fmi2SetInteger");
     if (!instantiate2 || !deserialize || !terminate_) { fprintf(stderr, "missing FMI 2 symbols\n"); exit(2); }
 #endif
 }
@@ -294,6 +304,89 @@ static int bad(void) {
     return failures != 0;
 }
 
+/* every Real variable readable with status OK is finite (value references 1..499) */
+static int reals_finite(Inst c) {
+    for (VR vr = 1; vr < 500; ++vr) {
+        double v = 0;
+        if (get1(c, vr, &v) == OKST && !isfinite(v)) {
+            printf("     value reference %u = %g returned with status OK\n", (unsigned)vr, v);
+            return 0;
+        }
+    }
+    last_msg[0] = '\0';
+    return 1;
+}
+
+/* an Integer parameter set before initialization in the overflow cases (env HARNESS_INT_VR, -1: none) */
+static long int_vr = -1;
+static int int_value = 0;
+
+/* one hostile configuration: L1 (and the inputs) as given; OK implies finite */
+static void hostile(const char *what, double L1, double input) {
+    char label[256];
+    Inst c = inst_new("overflow", token);
+    if (!c) { check(0, "instantiate"); return; }
+    last_msg[0] = '\0';
+    int st = set1(c, vr_L1, L1);
+    if (st == OKST && int_vr >= 0) st = seti(c, (VR)int_vr, int_value);
+    if (st == OKST) {
+        st = init(c) ? ERRST : OKST;
+        if (st == OKST) st = exitInit(c);
+    }
+    if (st != OKST) {
+        snprintf(label, sizeof(label), "%s: refused at initialization with a message", what);
+        check(st == ERRST && last_msg[0] != '\0', label);
+        printf("     log: %s\n", last_msg);
+        freeInstance(c);
+        return;
+    }
+    snprintf(label, sizeof(label), "%s: initialized, every Real output finite", what);
+    check(reals_finite(c), label);
+    for (int i = 0; i < 20; ++i) {
+        last_msg[0] = '\0';
+        int s1 = set1(c, vr_in[0], input);
+        int s2 = set1(c, vr_in[1], -input);
+        if (s1 != OKST || s2 != OKST) {
+            snprintf(label, sizeof(label), "%s: input %g refused with a message", what, input);
+            check((s1 == ERRST || s2 == ERRST) && last_msg[0] != '\0', label);
+            break;
+        }
+        st = step(c, i * 0.1, 0.1);
+        if (st != OKST) {
+            snprintf(label, sizeof(label), "%s: step %d refused with a message", what, i);
+            check(st == ERRST && last_msg[0] != '\0', label);
+            printf("     log: %s\n", last_msg);
+            break;
+        }
+        if (!reals_finite(c)) {
+            snprintf(label, sizeof(label), "%s: step %d returned OK with a non-finite variable", what, i);
+            check(0, label);
+            break;
+        }
+    }
+    freeInstance(c);
+}
+
+static int overflow(void) {
+    hostile("L1 = 1e308", 1e308, 0.5);
+    hostile("L1 = 1e308, inputs 1e300", 1e308, 1e300);
+    hostile("L1 = 3, inputs 1e300", 3.0, 1e300);
+    hostile("L1 = 1e-300, inputs 1e300", 1e-300, 1e300);
+    const char *iv = getenv("HARNESS_INT_VR");
+    if (iv && *iv) {
+        int_vr = atol(iv);
+        int_value = 1;
+        hostile("L1 = 1e308, integer parameter 1", 1e308, 0.5);
+        int_value = 2147483647;
+        hostile("L1 = 3, integer parameter 2147483647", 3.0, 0.5);
+        int_value = -2147483647 - 1;
+        hostile("L1 = 3, integer parameter -2147483648", 3.0, 0.5);
+        int_vr = -1;
+    }
+    check(1, "overflow cases done");
+    return failures != 0;
+}
+
 static double now(void) {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -335,6 +428,7 @@ int main(int argc, char **argv) {
     int rc;
     if (!strcmp(argv[10], "cycles")) rc = cycles();
     else if (!strcmp(argv[10], "bad")) rc = bad();
+    else if (!strcmp(argv[10], "overflow")) rc = overflow();
     else if (!strcmp(argv[10], "bench")) rc = bench(argc > 11 ? atol(argv[11]) : 100000);
     else { fprintf(stderr, "unknown mode %s\n", argv[10]); rc = 2; }
     dlclose(lib);
