@@ -17,7 +17,7 @@ def _run(spec, out, scheduler, workers, fmt, fresh, progress, connect_timeout=5.
     from .engine import SchedulerError, run_sweep
 
     try:
-        writable_dir("--out", out)
+        writable_dir("output directory", out)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--out") from None
     try:

@@ -1,0 +1,254 @@
+"""Hostile input, table-driven: each bad input raises the named error class quickly, with a
+message naming the parameter (Python API), or exits non-zero with that message and no
+traceback (command line).  The cases include every example of issue 10."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from billiard_unfolding import (
+    FreeBallReference,
+    Gains,
+    HeldForcePlant,
+    Table,
+    UnfoldedReference,
+    paper_example,
+    simulate,
+    simulate_exact,
+    simulate_hybrid,
+    simulate_plant,
+)
+from billiard_unfolding.cli import main
+from click.testing import CliRunner
+
+NAN, INF = math.nan, math.inf
+T31 = Table(3, 1)
+
+
+def _plant():
+    return HeldForcePlant(T31, [1.0, 0.5], [0.0, 0.0])
+
+
+def _nan_reference():
+    return paper_example(horizon=2.0, points=5).replace(
+        reference=UnfoldedReference(T31, lambda t: [t * NAN, 0 * t], lambda t: [0 * t, 0 * t],
+                                    lambda t: [0 * t, 0 * t]))
+
+
+API = [
+    # (id, call, error class, words the message must contain)
+    # class 1: non-finite and non-monotone times never hang
+    ("plant t nan", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, NAN, 1]), ValueError, ["t (time grid)", "finite"]),
+    ("plant t inf", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1, INF]), ValueError, ["t (time grid)", "finite"]),
+    ("plant t backwards", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 2, 1]), ValueError, ["strictly increasing"]),
+    ("plant t repeated", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1, 1]), ValueError, ["strictly increasing"]),
+    ("plant t negative", lambda: simulate_plant(T31, [1, .5], [0, 0], [-1, 1]), ValueError, ["t >= 0"]),
+    ("plant t one point", lambda: simulate_plant(T31, [1, .5], [0, 0], [0]), ValueError, ["at least 2"]),
+    ("plant h_max 0", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1], h_max=0), ValueError, ["h_max", "> 0"]),
+    ("plant tol nan", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1], tol=NAN), ValueError, ["tol", "> 0"]),
+    ("step t nan", lambda: _plant().step(NAN, 0.1, [0, 0]), ValueError, ["step start t", "finite"]),
+    ("step t negative", lambda: _plant().step(-1.0, 0.1, [0, 0]), ValueError, ["step start t", ">= 0"]),
+    ("step h nan", lambda: _plant().step(0.0, NAN, [0, 0]), ValueError, ["step h", "> 0"]),
+    ("step h inf", lambda: _plant().step(0.0, INF, [0, 0]), ValueError, ["step h", "> 0"]),
+    ("step h 0", lambda: _plant().step(0.0, 0.0, [0, 0]), ValueError, ["step h", "> 0"]),
+    ("step h below resolution", lambda: _plant().step(1e20, 1e-3, [0, 0]), ValueError, ["step h", "resolution"]),
+    ("step u nan", lambda: _plant().step(0.0, 0.1, [NAN, 0]), ValueError, ["force u", "finite"]),
+    ("step u size", lambda: _plant().step(0.0, 0.1, [0, 0, 0]), ValueError, ["force u", "2 components"]),
+    ("exact t backwards", lambda: simulate_exact(paper_example(), t=[0, 2, 1]), ValueError,
+     ["t (output grid)", "strictly increasing"]),
+    ("exact t nan", lambda: simulate_exact(paper_example(), t=[0, NAN]), ValueError, ["t (output grid)", "finite"]),
+    ("hybrid h_max nan", lambda: simulate_hybrid(paper_example(), h_max=NAN), ValueError, ["h_max"]),
+    # class 7 and horizons: the message names the actual cause
+    ("hybrid horizon 1e300", lambda: simulate_hybrid(paper_example(horizon=1e300)), ValueError,
+     ["horizon T", "h_max", "at most"]),
+    ("exact horizon 1e300", lambda: simulate_exact(paper_example(horizon=1e300)), ValueError,
+     ["horizon T", "at most"]),
+    ("hybrid copy 1e6", lambda: simulate_hybrid(paper_example(copy=(10**6, 0), horizon=1.0, points=3)),
+     RuntimeError, ["observer", "copy"]),
+    ("plant force nan", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1], force=lambda t: [t * NAN, 0 * t]),
+     ValueError, ["force(t)", "not finite"]),
+    ("hybrid reference nan", lambda: simulate_hybrid(_nan_reference()), ValueError, ["reference", "not finite"]),
+    # class 6, Python part: non-finite positions, unrepresentable copies, bools
+    ("sigma nan", lambda: T31.sigma(NAN), ValueError, ["q_inf", "finite"]),
+    ("copy_index nan inf", lambda: T31.copy_index([NAN, INF]), ValueError, ["q_inf", "finite"]),
+    ("copy_index huge", lambda: T31.copy_index([1e300, 0]), ValueError, ["q_inf", "copies"]),
+    ("fold inf", lambda: T31.fold([INF, 0]), ValueError, ["q_inf", "finite"]),
+    ("to_four nan", lambda: T31.to_four([NAN, 0]), ValueError, ["q_inf", "finite"]),
+    ("unfold copy 0.5", lambda: T31.unfold([1, 0.5], [0.5, 0]), ValueError, ["copy", "integers"]),
+    ("unfold copy int32 max", lambda: T31.unfold([1, 0.5], [2**31 - 1, 0]), ValueError, ["copy", "resolve"]),
+    ("Table(True, 1)", lambda: Table(True, 1), ValueError, ["L1", "> 0"]),
+    ("Table(1, '2')", lambda: Table(1, "2"), ValueError, ["L2", "> 0"]),
+    ("Table(0, 1)", lambda: Table(0, 1), ValueError, ["L1", "> 0"]),
+    ("Table(inf, 1)", lambda: Table(INF, 1), ValueError, ["L1", "> 0"]),
+    ("Table(1, nan)", lambda: Table(1, NAN), ValueError, ["L2", "> 0"]),
+    # scenario parameters at their boundaries
+    ("copy0 int32 max", lambda: paper_example().replace(copy0=(2**31 - 1, 0)), ValueError, ["copy0", "resolve"]),
+    ("copy0 0.5", lambda: paper_example().replace(copy0=(0.5, 0)), ValueError, ["copy0", "integers"]),
+    ("copy0 three", lambda: paper_example().replace(copy0=(0, 0, 0)), ValueError, ["copy0", "two integers"]),
+    ("horizon 0", lambda: paper_example(horizon=0.0), ValueError, ["horizon T", "> 0"]),
+    ("horizon nan", lambda: paper_example(horizon=NAN), ValueError, ["horizon T", "> 0"]),
+    ("points 1", lambda: paper_example(points=1), ValueError, ["points", ">= 2"]),
+    ("points True", lambda: paper_example(points=True), ValueError, ["points", ">= 2"]),
+    ("points 2.5", lambda: paper_example(points=2.5), ValueError, ["points", ">= 2"]),
+    ("restitution 0", lambda: paper_example(restitution=0.0), ValueError, ["restitution e", "(0, 1]"]),
+    ("restitution 1.5", lambda: paper_example(restitution=1.5), ValueError, ["restitution e", "(0, 1]"]),
+    ("restitution True", lambda: paper_example(restitution=True), ValueError, ["restitution e"]),
+    ("q0 outside", lambda: paper_example(q0=np.array([5.0, 0.0])), ValueError, ["q0", "outside the table"]),
+    ("q0 nan", lambda: paper_example(q0=np.array([NAN, 0.0])), ValueError, ["q0", "finite"]),
+    ("dq0 inf", lambda: paper_example(dq0=np.array([INF, 0.0])), ValueError, ["dq0", "finite"]),
+    ("qhat0 nan", lambda: paper_example(qhat0=np.array([NAN, 0.0])), ValueError, ["qhat0", "finite"]),
+    ("vhat0 size", lambda: paper_example(vhat0=np.array([0.0])), ValueError, ["vhat0", "2 components"]),
+    ("gain 0", lambda: Gains((0.0, 1, 1, 1), (1, 1, 1, 1)), ValueError, ["gain", "> 0"]),
+    ("gain nan", lambda: Gains((1, 1, 1, 1), (1, NAN, 1, 1)), ValueError, ["gain", "> 0"]),
+    ("reference start outside", lambda: FreeBallReference(T31, [4, 0], [1, 0]), ValueError,
+     ["reference start", "outside"]),
+    ("reference velocity nan", lambda: FreeBallReference(T31, [1, 0], [NAN, 0]), ValueError,
+     ["reference velocity", "finite"]),
+    ("method", lambda: simulate(paper_example(), method="euler"), ValueError, ["method", "'hybrid' or 'exact'"]),
+    ("exact with e < 1", lambda: simulate_exact(paper_example(restitution=0.9)), ValueError, ["restitution"]),
+]
+
+
+@pytest.mark.parametrize(("call", "error", "words"), [c[1:] for c in API], ids=[c[0] for c in API])
+def test_api_rejects_bad_input_naming_the_parameter(call, error, words):
+    with pytest.raises(error) as info:
+        call()
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+
+
+def test_save_checks_format_and_path(tmp_path):
+    r = simulate_exact(paper_example(horizon=1.0, points=3))
+    with pytest.raises(ValueError, match=r"output path must end in \.csv or \.npz"):
+        r.save(tmp_path / "run.txt")
+
+
+def test_writable_checks_leave_nothing_behind(tmp_path):
+    from billiard_unfolding._validate import writable_dir, writable_file
+
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="not a directory"):
+        writable_file("--out", tmp_path / "file" / "run.csv", (".csv",))
+    (tmp_path / "d.csv").mkdir()
+    with pytest.raises(ValueError, match="is a directory"):
+        writable_file("--out", tmp_path / "d.csv", (".csv",))
+    (tmp_path / "d.csv").rmdir()
+    writable_dir("--out", tmp_path / "a" / "b")  # creatable: probed, then removed
+    writable_file("--out", tmp_path / "c" / "run.csv", (".csv",))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_spec_sampling_period_above_horizon_is_refused_before_work():
+    from billiard_unfolding.studies.spec import SweepSpec, check_scenarios
+
+    spec = SweepSpec.from_dict({"base": {"horizon": 2.0, "sampling_period": 5.0}})
+    with pytest.raises(ValueError, match=r"scenario 0: sampling period h = 5.0 must not exceed the horizon T = 2.0"):
+        check_scenarios(spec)
+
+
+@pytest.mark.parametrize(("address", "words"), [
+    ("tcp://127.0.0.1:1", ["tcp://127.0.0.1:1", "refused"]),
+    ("nonsense://x", ["nonsense://x", "unknown address scheme"]),
+    ("tcp://", ["tcp://"]),
+])
+def test_scheduler_address_fails_fast_and_names_the_cause(address, words, tmp_path):
+    from billiard_unfolding.studies.cli import compare_spec
+    from billiard_unfolding.studies.engine import SchedulerError, run_sweep
+
+    with pytest.raises(SchedulerError) as info:
+        run_sweep(compare_spec(samples=1, horizon=1.0), tmp_path / "out", scheduler=address, connect_timeout=2)
+    for w in words:
+        assert w in str(info.value)
+    assert not (tmp_path / "out").exists()  # no sweep.json or parts left behind
+
+
+def test_fmu_validate_on_a_file_that_is_not_a_zip(tmp_path):
+    from billiard_unfolding.fmu.validate import validate
+
+    f = tmp_path / "x.fmu"
+    f.write_text("not a zip")
+    assert validate(f) == [f"{f} is not an FMU: not a zip archive"]
+
+
+# ------------------------------------------------------------------------- command line
+def _spec(tmp_path, text):
+    p = tmp_path / "spec.toml"
+    p.write_text(text)
+    return str(p)
+
+
+CLI = [
+    # (id, args (callable of tmp_path), exit code, words in the output)
+    ("simulate --out unwritable", lambda d: ["simulate", "--out", "/proc/no/such/run.csv"], 2,
+     ["--out", "not writable"]),
+    ("simulate --out under a file", lambda d: ["simulate", "--out", str(d / "f" / "run.csv")], 2,
+     ["--out", "not a directory"]),
+    ("simulate --out format", lambda d: ["simulate", "--out", str(d / "run.txt")], 2, ["--out", ".csv or .npz"]),
+    ("simulate --figure format", lambda d: ["simulate", "--figure", str(d / "x.txt")], 2, ["--figure", ".png"]),
+    ("simulate --horizon -1", lambda d: ["simulate", "--horizon", "-1"], 2, ["horizon T", "> 0"]),
+    ("simulate --horizon nan", lambda d: ["simulate", "--horizon", "nan"], 2, ["horizon T", "> 0"]),
+    ("simulate exact --horizon 1e300", lambda d: ["simulate", "--method", "exact", "--horizon", "1e300"], 2,
+     ["horizon T", "at most"]),
+    ("simulate hybrid --horizon 1e300", lambda d: ["simulate", "--horizon", "1e300"], 2, ["horizon T", "h_max"]),
+    ("simulate --copy 1e6", lambda d: ["simulate", "--copy", "1000000", "0", "--horizon", "1", "--points", "3"], 1,
+     ["simulation failed", "observer"]),
+    ("simulate --copy int32", lambda d: ["simulate", "--copy", "2147483647", "0"], 2, ["copy", "resolve"]),
+    ("simulate --table 0 1", lambda d: ["simulate", "--table", "0", "1"], 2, ["L1", "> 0"]),
+    ("simulate --table 3 inf", lambda d: ["simulate", "--table", "3", "inf"], 2, ["L2", "> 0"]),
+    ("simulate --points 1", lambda d: ["simulate", "--points", "1"], 2, ["points", ">= 2"]),
+    ("simulate --restitution 0", lambda d: ["simulate", "--restitution", "0"], 2, ["restitution e"]),
+    ("simulate --ball nan", lambda d: ["simulate", "--ball", "nan", "0", "0", "0"], 2, ["q0", "finite"]),
+    ("simulate --ball outside", lambda d: ["simulate", "--ball", "1", "2", "0", "0"], 2, ["q0", "outside"]),
+    ("simulate --ball dq inf", lambda d: ["simulate", "--ball", "1", "0", "inf", "0"], 2, ["dq0", "finite"]),
+    ("simulate --observer nan", lambda d: ["simulate", "--observer", "nan", "0", "0", "0"], 2, ["qhat0"]),
+    ("simulate --observer-gains 0", lambda d: ["simulate", "--observer-gains", "0", "1", "1", "1"], 2, ["gain"]),
+    ("simulate --controller-gains nan", lambda d: ["simulate", "--controller-gains", "1", "nan", "1", "1"], 2,
+     ["gain"]),
+    ("simulate --reference outside", lambda d: ["simulate", "--reference", "9", "0", "1", "0"], 2,
+     ["reference start"]),
+    ("simulate exact e < 1", lambda d: ["simulate", "--method", "exact", "--restitution", "0.5"], 2,
+     ["restitution"]),
+    ("compare --horizon -1", lambda d: ["compare", "--horizon", "-1", "--out", str(d / "c")], 2, ["horizon T"]),
+    ("compare h > horizon", lambda d: ["compare", "--sampling-period", "5", "--horizon", "2", "--out", str(d / "c")],
+     2, ["sampling period h", "horizon T"]),
+    ("compare --out under a file", lambda d: ["compare", "--out", str(d / "f" / "c"), "--samples", "1"], 2,
+     ["--out", "not writable"]),
+    ("compare refused scheduler", lambda d: ["compare", "--scheduler", "tcp://127.0.0.1:1", "--out", str(d / "c")], 1,
+     ["tcp://127.0.0.1:1", "refused"]),
+    ("sweep h > horizon", lambda d: ["sweep", _spec(d, "[base]\nhorizon = 2.0\nsampling_period = 3.0\n"),
+                                     "--out", str(d / "s")], 2, ["sampling period h"]),
+    ("sweep bad toml", lambda d: ["sweep", _spec(d, "[base\n"), "--out", str(d / "s")], 2, ["not valid TOML"]),
+    ("sweep unknown parameter", lambda d: ["sweep", _spec(d, "[base]\nfoo = 1\n"), "--out", str(d / "s")], 2,
+     ["unknown parameter 'foo'"]),
+    ("fmu validate not a zip", lambda d: ["fmu", "validate", _spec(d, "x")], 1, ["not a zip archive"]),
+    ("cosim --step > horizon", lambda d: ["cosim", "--step", "5", "--horizon", "2"], 2, ["--step", "(0, T]"]),
+    ("cosim --step 0", lambda d: ["cosim", "--step", "0"], 2, ["--step", "(0, T]"]),
+    ("cosim --step nan", lambda d: ["cosim", "--step", "nan"], 2, ["--step"]),
+]
+
+
+@pytest.mark.parametrize(("args", "code", "words"), [c[1:] for c in CLI], ids=[c[0] for c in CLI])
+def test_cli_rejects_bad_input_without_traceback(args, code, words, tmp_path):
+    (tmp_path / "f").write_text("a file, not a directory")
+    res = CliRunner().invoke(main, args(tmp_path))
+    assert res.exit_code == code, res.output
+    assert isinstance(res.exception, SystemExit), res.exception  # not a raw exception
+    assert "Traceback" not in res.output
+    for w in words:
+        assert w in res.output, (w, res.output)
+    # nothing was written for a rejected run
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name not in ("f", "spec.toml")) == []
+
+
+def test_sweep_with_a_failing_scenario_exits_non_zero_saying_how_many_and_why(tmp_path):
+    # valid parameters, but the hybrid model cannot integrate: the ball starts 3e6 from the observer
+    spec = _spec(tmp_path, "[sweep]\nbatch_size = 2\n[base]\nhorizon = 1.0\npoints = 3\nrestitution = 0.9\n"
+                           "[grid]\ncopy = [[0, 0], [1000000, 0]]\n")
+    res = CliRunner().invoke(main, ["sweep", spec, "--out", str(tmp_path / "s"), "--workers", "1",
+                                    "--no-progress", "--no-plots"])
+    assert res.exit_code == 1, res.output
+    assert "Traceback" not in res.output
+    assert "1 of 2 scenario(s) failed" in res.output and "observer" in res.output
+    assert (tmp_path / "s" / "results.parquet").exists()  # the table of the run is still written
