@@ -33,6 +33,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
 	$(BIN)/python bench/bench_sweep.py
+	$(BIN)/python bench/bench_exact_grids.py
 
 clean:
 	rm -rf $(OUT) build .pytest_cache
