@@ -120,6 +120,21 @@ def _axis_matrices(gains: bytes, start: bytes, velocity: bytes) -> np.ndarray:
     return Ms
 
 
+@lru_cache(maxsize=256)
+def _taylor_matrices(M_bytes: bytes) -> np.ndarray:
+    """``[M^n / n!]`` for n < NT, transposed and stacked: (6, NT * 6), cached per M.
+
+    ``z @ K`` gives every Taylor coefficient of ``expm(M d) z`` at once.
+    """
+    M = np.frombuffer(M_bytes).reshape(6, 6)
+    T = [np.eye(6)]
+    for k in range(1, NT):
+        T.append(T[-1] @ M / k)
+    K = np.concatenate([t.T for t in T], axis=1)
+    K.setflags(write=False)
+    return K
+
+
 def _anchor_step(Ms: np.ndarray) -> float:
     """``H`` with ``|A H|_inf <= 1/2`` for both axes (``A = M[:4, :4]``), at most 1 s."""
     a = max(float(np.abs(M[:4, :4]).sum(axis=1).max()) for M in Ms)
@@ -167,12 +182,16 @@ class _Series:
         """Taylor coefficients ``M^n z_m / n!`` of anchors ``lo:hi``: (2, NT, hi - lo, 6)."""
         C = np.empty((2, NT, hi - lo, 6))
         for a in axes:
-            C[a, 0] = self.Z[a, lo:hi]
-            MT = self.Ms[a].T / 1.0
-            for k in range(1, NT):
-                np.matmul(C[a, k - 1], MT, out=C[a, k])
-                C[a, k] *= 1.0 / k
+            K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
+            C[a] = (self.Z[a, lo:hi] @ K).reshape(hi - lo, NT, 6).transpose(1, 0, 2)
         return C
+
+    def qdq(self, lo: int, hi: int, a: int) -> tuple[np.ndarray, np.ndarray]:
+        """Taylor coefficients of ``q`` and ``dq`` only (rows: anchors ``lo:hi``): two (B, NT)."""
+        K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
+        C = self.Z[a, lo:hi] @ K.reshape(6, NT, 6)[:, :, :2].reshape(6, 2 * NT)
+        C = C.reshape(hi - lo, NT, 2)
+        return C[:, :, 0], C[:, :, 1]
 
     def states(self, t: np.ndarray) -> np.ndarray:
         """``z(t_k)`` of both axes: (2, N, 6), by Horner on the anchor series."""
@@ -293,27 +312,28 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     )
 
 
-def start_impacts(q0, dq0, lengths) -> list[tuple[int, int]]:
+def start_impacts(q0, dq0, lengths, tol=(0.0, 0.0)) -> list[tuple[int, int]]:
     """The impacts at ``t = 0`` of a ball that starts on an edge: ``[(axis, side)]``.
 
     The rule shared by both solvers: on an edge of P (``q_j = 0``, side 0, or
     ``q_j = L_j``, side 1) and moving out of P along that axis: an impact at t = 0;
-    moving in or along the edge: none.
+    moving in or along the edge: none.  ``tol``: per axis, the distance that counts as on
+    the edge (the closed form's rounding of the lines).
     """
     out = []
     for j in (0, 1):
-        if q0[j] <= 0.0 and dq0[j] < 0.0:
+        if q0[j] <= tol[j] and dq0[j] < 0.0:
             out.append((j, 0))
-        elif q0[j] >= lengths[j] and dq0[j] > 0.0:
+        elif q0[j] >= lengths[j] - tol[j] and dq0[j] > 0.0:
             out.append((j, 1))
     return out
 
 
-def _edge_line(q0: float, L: float, copy: int) -> int | None:
+def _edge_line(q0: float, L: float, copy: int, tol: float = 0.0) -> int | None:
     """Index ``k`` of the lattice line ``k L`` an edge start sits on (None: not on an edge)."""
-    if q0 <= 0.0:
+    if q0 <= tol:
         return copy + (copy % 2)
-    if q0 >= L:
+    if q0 >= L - tol:
         return copy + 1 - (copy % 2)
     return None
 
@@ -356,9 +376,11 @@ def _dq_roots(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rows, r = np.array(rows), np.array(roots)
     ct = np.ascontiguousarray(b[rows].T)
     dct = ct[1:] * np.arange(1, ct.shape[0])[:, None]
-    for _ in range(3):  # polish
-        fp = _polyval_t(dct, r)
-        r = r - _polyval_t(ct, r) / np.where(fp != 0, fp, 1.0)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for _ in range(3):  # polish, staying in [0, 1]
+            fp = _polyval_t(dct, r)
+            step = _polyval_t(ct, r) / np.where(fp != 0, fp, 1.0)
+            r = np.clip(np.where(np.isfinite(step), r - step, r), 0.0, 1.0)
     ok = (r > 0.0) & (r < 1.0)
     rows, r = rows[ok], r[ok]
     order = np.lexsort((r, rows))
@@ -368,6 +390,17 @@ def _dq_roots(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows[keep], r[keep]
 
 
+def _snap(q: np.ndarray, L: float, tol: float) -> np.ndarray:
+    """``q`` with the values within ``tol`` of a line ``k L`` set to ``k L``."""
+    k = np.round(q / L)
+    return np.where(np.abs(q - k * L) <= tol, k * L, q)
+
+
+def _line_tol(ser: _Series, j: int, L: float) -> float:
+    """Distance from a line ``k L`` of axis ``j`` that counts as on it (rounding of the closed form)."""
+    return 64 * np.finfo(float).eps * max(L, float(np.abs(ser.Z[j, :, 0]).max()))
+
+
 def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate: bool = True):
     """Crossings of axis ``j`` with the lines ``k L`` in ``(t0, t1]``: arrays (time, k, dir).
 
@@ -375,14 +408,15 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate
     """
     times, lines, dirs = [], [], []
     n_total = 0
+    snap_tol = _line_tol(ser, j, L)
     first = True
     for lo in range(0, ser.n, _BLOCK):
         hi = min(lo + _BLOCK, ser.n)
-        C = ser.coefficients(lo, hi, (j,))[j]  # (NT, B, 6)
+        cq, cdq = ser.qdq(lo, hi, j)  # (B, NT)
         h = ser.h[lo:hi]
         powers = h[:, None] ** np.arange(NT)[None, :]
-        a = C[:, :, 0].T * powers  # q(s) = sum a_k s^k, s = (t - tau_m) / h_m in [0, 1]
-        b = C[:, :, 1].T * powers  # dq in the same variable
+        a = cq * powers  # q(s) = sum a_k s^k, s = (t - tau_m) / h_m in [0, 1]
+        b = cdq * powers  # dq in the same variable
         # monotone where |dq(0)| exceeds the sum of the other terms of its series
         free = np.abs(b[:, 0]) > np.abs(b[:, 1:]).sum(axis=1)
         # pieces: (interval, s_a, s_b, q_a, q_b); anchors' values keep the counts telescoping
@@ -410,6 +444,9 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate
         iv, sa, sb, qa, qb = (np.concatenate(x) for x in (iv, sa, sb, qa, qb))
         order = np.lexsort((sa, iv))
         iv, sa, sb, qa, qb = iv[order], sa[order], sb[order], qa[order], qb[order]
+        # values within rounding of a line are on it: a ball resting on (or sliding along)
+        # a line does not cross it back and forth on rounding noise
+        qa, qb = _snap(qa, L, snap_tol), _snap(qb, L, snap_tol)
         inc = qb > qa
         # lines reached in (a, b]: inc k in [floor(qa/L)+1, floor(qb/L)]; dec in [ceil(qb/L), ceil(qa/L)-1]
         k_lo = np.where(inc, np.floor(qa / L) + 1, np.ceil(qb / L))
@@ -468,9 +505,10 @@ def _count(scenario: Scenario, ser: _Series) -> int:
     """The number of impacts :func:`_impacts` would list (without locating them)."""
     L = scenario.table.lengths
     at_start = ser.t0 == 0.0
-    n = len(start_impacts(scenario.q0, scenario.dq0, L)) if at_start else 0
+    tol = [_line_tol(ser, j, L[j]) for j in (0, 1)]
+    n = len(start_impacts(scenario.q0, scenario.dq0, L, tol)) if at_start else 0
     for j in (0, 1):
-        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j]) if at_start else None
+        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
         n += _crossings(ser, j, L[j], excl, locate=False)
     return n
 
@@ -484,14 +522,15 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     table = scenario.table
     L = table.lengths
     at_start = ser.t0 == 0.0
-    starts = start_impacts(scenario.q0, scenario.dq0, L) if at_start else []
+    tol = [_line_tol(ser, j, L[j]) for j in (0, 1)]
+    starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
     hits = []  # (time, axis, k, direction)
     for j in (0, 1):
-        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j]) if at_start else None
+        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
         tj, kj, dj = _crossings(ser, j, L[j], excl)
         hits.extend(zip(tj.tolist(), [j] * tj.size, kj.tolist(), dj.tolist(), strict=True))
     for j, _side in starts:
-        k = _edge_line(scenario.q0[j], L[j], scenario.copy0[j])
+        k = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j])
         d = 1 if scenario.dq0_inf[j] > 0 else -1
         hits.append((0.0, j, k, d))
     # an impact exactly at the horizon belongs to the run after it (as in the hybrid model,
@@ -515,7 +554,15 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
             if ja != jb and partner[i] < 0 and partner[i2] < 0 and close:
                 partner[i], partner[i2] = i2, i
     out = []
+    start_axes = {j for j, _ in starts}
     for i, (ti, j, k, _d) in enumerate(hits):
+        if ti == 0.0 and j in start_axes:
+            # an edge start: the velocity in P is dq0; the axes that start moving out reflect
+            flip = set(start_axes) | ({hits[partner[i]][1]} if partner[i] >= 0 else set())
+            vb = tuple(float(x) for x in scenario.dq0)
+            va = tuple(-vb[a] if a in flip else vb[a] for a in (0, 1))
+            out.append(Impact(time=0.0, wall=wall_name(j, int(k) % 2), v_before=vb, v_after=va))
+            continue
         before = [np.floor(q[i, a] / L[a]) for a in (0, 1)]
         after = list(before)
         for idx in (i, partner[i]):
