@@ -52,14 +52,21 @@ class BuildError(RuntimeError):
     """The FMUs cannot be built (no C compiler, compile error, sources missing)."""
 
 
+#: The package the repository's ``fmu/`` folder is mapped to (pyproject.toml).
+SOURCES_PACKAGE = "billiard_unfolding.fmu.sources"
+
+
 def source_dir() -> Path:
-    """The repository's ``fmu/`` folder (C sources)."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        cand = parent / "fmu" / "common" / "model.h"
-        if cand.is_file():
-            return cand.parent.parent
-    raise BuildError("cannot find the FMU C sources (fmu/common/model.h) above " + str(here))
+    """The FMU C sources: the repository's ``fmu/``, installed as ``billiard_unfolding.fmu.sources``."""
+    from .._resources import resource_dir
+
+    try:
+        d = resource_dir(SOURCES_PACKAGE, "the FMU C sources")
+    except FileNotFoundError as exc:
+        raise BuildError(str(exc)) from None
+    if not (d / "common" / "model.h").is_file():
+        raise BuildError(f"cannot find the FMU C sources: {d / 'common' / 'model.h'} is missing")
+    return d
 
 
 def find_compiler() -> str:
@@ -389,7 +396,8 @@ def _token(name: str) -> str:
     src = source_dir()
     here = Path(__file__).parent  # the generators are part of what defines the FMU
     files = sorted([*(src / "common").glob("*"), *(src / name).glob("*")])
-    for p in [*files, here / "build.py", here / "equations.py"]:
+    for p in [*files, here / "build.py", here / "equations.py", here.parent / "sampled.py",
+              here.parent / "controller.py"]:
         if p.is_file():
             h.update(p.name.encode())
             h.update(p.read_bytes())
@@ -407,15 +415,20 @@ def stage_sources(name: str, version: int, work: Path) -> tuple[Path, list[str],
     token = _token(name)
     for f in ("model.h", "instance.c", f"fmi{version}Functions.c"):
         shutil.copy(src / "common" / f, sources / f)
-    for f in ("config.h", "model.c"):
+    own = sorted(p.name for p in (src / name).iterdir() if p.suffix in (".c", ".h"))  # config.h, model.c, ...
+    for f in own:
         shutil.copy(src / name / f, sources / f)
     hdr = fmi_headers()
     for h in hdr.glob(f"fmi{version}*.h"):
         shutil.copy(h, sources / h.name)
     (sources / "variables.h").write_text(variables_h(spec, token))
     (sources / "variables.c").write_text(variables_c(spec))
+    from .equations import layout_header
+
+    (sources / "sampled_layout.h").write_text(layout_header())
     generated = generate_casadi(name, sources)
-    cfiles = ["model.c", "instance.c", f"fmi{version}Functions.c", "variables.c", generated[0].name]
+    extra = [f for f in own if f.endswith(".c") and f != "model.c"]
+    cfiles = ["model.c", *extra, "instance.c", f"fmi{version}Functions.c", "variables.c", generated[0].name]
     (sources / "buildDescription.xml").write_text(build_description(name, cfiles))
     return sources, cfiles, token
 
