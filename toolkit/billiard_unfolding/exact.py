@@ -16,11 +16,12 @@ by Horner's rule.  On a uniform grid (the scenario's own grid) the states are
 
 Impacts are the crossings of ``q_inf_j`` with the lattice lines ``k L_j``, from the
 closed form: each anchor interval is split where ``dq_inf_j`` changes sign (a bound on the
-Taylor series proves most intervals monotone; the others get the real roots of the
-series of ``dq``), and on each monotone piece every lattice line between the end values
-is a crossing, located by safeguarded Newton on the series.  Several crossings within
-one output interval are all found, whatever the grid.  Impacts lie in ``[t_0, t_end)``:
-one exactly at the end of the grid belongs to a longer run.
+Taylor series proves most intervals monotone; in the others the series of ``dq`` is
+sampled on 32 sub-intervals and each sign change refined by Newton), and on each piece
+every lattice line between the end values is a crossing, located by safeguarded Newton
+on the series.  Several crossings within one output interval are all found, whatever the
+grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end of the grid belongs to a
+longer run.
 
 **Starts on an edge** (the same rule as :func:`~billiard_unfolding.simulate_hybrid`): a
 ball that starts on an edge of P (``q_j = 0`` or ``q_j = L_j``) moving out of P along
@@ -194,27 +195,22 @@ class _Series:
         return C[:, :, 0], C[:, :, 1]
 
     def states(self, t: np.ndarray) -> np.ndarray:
-        """``z(t_k)`` of both axes: (2, N, 6), by Horner on the anchor series."""
+        """``z(t_k)`` of both axes: (2, N, 6), by Horner on the series of each point's anchor."""
         m = np.clip(np.floor((t - self.t0) / self.H).astype(np.int64), 0, self.n - 1)
+        d = t - (self.t0 + m * self.H)
         out = np.empty((2, t.size, 6))
-        bounds = np.searchsorted(m, np.arange(0, self.n + _BLOCK, _BLOCK))
-        for b, lo in enumerate(range(0, self.n, _BLOCK)):
-            i0, i1 = bounds[b], bounds[b + 1]
-            if i0 == i1:
-                continue
-            hi = min(lo + _BLOCK, self.n)
-            C = self.coefficients(lo, hi)
-            for c0 in range(i0, i1, 8192):  # chunks that stay in cache
-                c1 = min(c0 + 8192, i1)
-                mi = m[c0:c1] - lo
-                d = (t[c0:c1] - (self.t0 + m[c0:c1] * self.H))[:, None]
-                buf = np.empty((c1 - c0, 6))
-                for a in (0, 1):
-                    acc = np.take(C[a, NT - 1], mi, axis=0)
-                    for k in range(NT - 2, -1, -1):
-                        acc *= d
-                        acc += np.take(C[a, k], mi, axis=0, out=buf)
-                    out[a, c0:c1] = acc
+        for c0 in range(0, t.size, 8192):  # chunks that stay in cache
+            c1 = min(c0 + 8192, t.size)
+            u, inv = np.unique(m[c0:c1], return_inverse=True)
+            dc = d[c0:c1, None]
+            for a in (0, 1):
+                K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
+                C = (self.Z[a, u] @ K).reshape(u.size, NT, 6)
+                acc = C[inv, NT - 1]
+                for k in range(NT - 2, -1, -1):
+                    acc *= dc
+                    acc += C[inv, k]
+                out[a, c0:c1] = acc
         return out
 
 
@@ -352,42 +348,65 @@ def _polyval_t(ct: np.ndarray, s: np.ndarray) -> np.ndarray:
     return acc
 
 
-def _dq_roots(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Real roots in (0, 1) of the rows of ``b`` (ascending coefficients): (row, root) arrays.
+def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sgn: np.ndarray,
+           s: np.ndarray, tol_f: np.ndarray) -> np.ndarray:
+    """Roots of ``poly_i(s) = target_i`` bracketed in ``[lo_i, hi_i]`` (``sgn_i`` = slope sign).
 
-    The roots of each row come from its companion matrix; all are then polished together
-    by Newton steps.
+    ``c`` (n, K): ascending coefficients per row; safeguarded Newton from ``s``: a step
+    that leaves the bracket is a bisection.
     """
-    rows, roots = [], []
-    for i, c in enumerate(b):
-        scale = np.abs(c).max()
-        if scale == 0.0:
-            continue
-        keep = np.nonzero(np.abs(c) > 1e-17 * scale)[0]
-        c = c[: keep[-1] + 1]
-        if c.size < 2:
-            continue
-        r = np.polynomial.polynomial.polyroots(c)
-        r = r[(np.abs(r.imag) < 1e-6) & (r.real > -1e-9) & (r.real < 1 + 1e-9)].real
-        rows.extend([i] * r.size)
-        roots.extend(r.tolist())
-    if not rows:
-        return np.empty(0, np.int64), np.empty(0)
-    rows, r = np.array(rows), np.array(roots)
-    ct = np.ascontiguousarray(b[rows].T)
+    ct = np.ascontiguousarray(c.T)
     dct = ct[1:] * np.arange(1, ct.shape[0])[:, None]
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        for _ in range(3):  # polish, staying in [0, 1]
-            fp = _polyval_t(dct, r)
-            step = _polyval_t(ct, r) / np.where(fp != 0, fp, 1.0)
-            r = np.clip(np.where(np.isfinite(step), r - step, r), 0.0, 1.0)
-    ok = (r > 0.0) & (r < 1.0)
-    rows, r = rows[ok], r[ok]
-    order = np.lexsort((r, rows))
-    rows, r = rows[order], r[order]
-    keep = np.ones(r.size, bool)
-    keep[1:] = (rows[1:] != rows[:-1]) | (r[1:] != r[:-1])
-    return rows[keep], r[keep]
+    lo, hi = lo.copy(), hi.copy()
+    for _ in range(60):
+        f = sgn * (_polyval_t(ct, s) - target)
+        fp = sgn * _polyval_t(dct, s)
+        past = f > 0
+        hi = np.where(past, s, hi)
+        lo = np.where(past, lo, s)
+        s_new = s - f / np.where(fp > 0, fp, 1.0)
+        bad = (fp <= 0) | (s_new < lo) | (s_new > hi)
+        s_new = np.where(bad, 0.5 * (lo + hi), s_new)
+        done = (np.abs(s_new - s) <= 1e-15) | (np.abs(f) <= tol_f)
+        s = s_new
+        if done.all():
+            break
+    return s
+
+
+#: sub-grid on which the series of dq is sampled in intervals not proven monotone
+_SUB = np.linspace(0.0, 1.0, 33)
+_SUB_V = _SUB[None, :] ** np.arange(NT)[:, None]  # (NT, 33)
+
+
+def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sign changes in (0, 1) of the rows of ``b`` (series of dq, ascending): (row, root) arrays.
+
+    Each row is sampled on 32 sub-intervals (``|A H| <= 1/2`` keeps dq smooth on that
+    scale); a sign change is refined by safeguarded Newton.  A pair of roots inside one
+    sub-interval (dq dipping through zero and back within 1/32 of an anchor interval, a
+    near-grazing turn) is not split; the ball's excursion there is below that scale.
+    """
+    D = b @ _SUB_V  # (F, 33)
+    sg = np.sign(D)
+    zero_r, zero_c = np.nonzero(sg[:, 1:-1] == 0)
+    zero_c = zero_c + 1
+    # a sign change between sub-points (zeros at sub-points are roots themselves)
+    left = sg[:, :-1]
+    right = sg[:, 1:]
+    br_r, br_c = np.nonzero(left * right < 0)
+    rows = np.concatenate([zero_r, br_r])
+    if br_r.size:
+        lo, hi = _SUB[br_c], _SUB[br_c + 1]
+        sgn = right[br_r, br_c]
+        scale = np.abs(b[br_r]).sum(axis=1)
+        r = _solve(b[br_r], np.zeros(br_r.size), lo, hi, sgn, 0.5 * (lo + hi),
+                   8 * np.finfo(float).eps * scale)
+    else:
+        r = np.empty(0)
+    roots = np.concatenate([_SUB[zero_c], r])
+    keep = (roots > 0.0) & (roots < 1.0)
+    return rows[keep], roots[keep]
 
 
 def _snap(q: np.ndarray, L: float, tol: float) -> np.ndarray:
@@ -427,7 +446,7 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate
         flagged = np.nonzero(~free)[0]
         if flagged.size:
             # flagged intervals split at the roots of dq: pieces between consecutive breaks
-            rr, r = _dq_roots(b[flagged])
+            rr, r = _dq_roots_grid(b[flagged])
             rows = flagged[rr]
             q_r = _polyval_t(np.ascontiguousarray(a[rows].T), r)
             brk_iv = np.concatenate([flagged, rows, flagged])
@@ -467,29 +486,12 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate
         p = np.repeat(np.arange(iv.size), count)
         k = k_lo[p] + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
         target = k * L
-        lo_s, hi_s = sa[p].copy(), sb[p].copy()
-        rows = a[iv[p]]
+        lo_s, hi_s = sa[p], sb[p]
         sgn = np.where(inc[p], 1.0, -1.0)
         # initial guess: linear between the piece's end values
         span_q = np.where(qb[p] != qa[p], qb[p] - qa[p], 1.0)
-        s = np.clip(lo_s + (target - qa[p]) / span_q * (hi_s - lo_s), lo_s, hi_s)
-        rows_t = np.ascontiguousarray(rows.T)
-        drows_t = rows_t[1:] * np.arange(1, NT)[:, None]
-        tol_f = 8 * np.finfo(float).eps * np.maximum(np.abs(target), L)
-        for _it in range(60):
-            f = sgn * (_polyval_t(rows_t, s) - target)
-            fp = sgn * _polyval_t(drows_t, s)
-            past = f > 0
-            hi_s = np.where(past, s, hi_s)
-            lo_s = np.where(past, lo_s, s)
-            step = f / np.where(fp > 0, fp, 1.0)
-            s_new = s - step
-            bad = (fp <= 0) | (s_new < lo_s) | (s_new > hi_s)
-            s_new = np.where(bad, 0.5 * (lo_s + hi_s), s_new)
-            done = (np.abs(s_new - s) <= 1e-15) | (np.abs(f) <= tol_f)
-            s = s_new
-            if done.all():
-                break
+        s0 = np.clip(lo_s + (target - qa[p]) / span_q * (hi_s - lo_s), lo_s, hi_s)
+        s = _solve(a[iv[p]], target, lo_s, hi_s, sgn, s0, 8 * np.finfo(float).eps * np.maximum(np.abs(target), L))
         m = lo + iv[p]
         times.append(ser.t0 + m * ser.H + s * ser.h[m])
         lines.append(k.astype(np.int64))
