@@ -204,8 +204,9 @@ def well_posed(sc, exact) -> bool:
             return False
     same_wall = {}
     for i in exact.impacts:  # a shallow excursion past an edge (two crossings of one line
-        # within 0.1 s): CasADi 3.8 locates such near-grazing events less precisely
-        if i.time - same_wall.get(i.wall, -1.0) < 0.1:
+        # within 0.2 s): CasADi 3.8 locates such near-grazing events less precisely on a
+        # coarse output grid (measured: 4e-4 in the velocity at 2 points, 1e-9 at 3001)
+        if i.time - same_wall.get(i.wall, -1.0) < 0.2:
             return False
         same_wall[i.wall] = i.time
     # starts on (or within 1e-9 L of) an edge with no normal velocity, sliding along it: the

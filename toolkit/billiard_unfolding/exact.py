@@ -201,7 +201,9 @@ class _Series:
         out = np.empty((2, t.size, 6))
         for c0 in range(0, t.size, 8192):  # chunks that stay in cache
             c1 = min(c0 + 8192, t.size)
-            u, inv = np.unique(m[c0:c1], return_inverse=True)
+            mc = m[c0:c1]  # sorted (t is increasing): unique anchors without a sort
+            new_anchor = np.concatenate([[True], mc[1:] != mc[:-1]])
+            u, inv = mc[new_anchor], np.cumsum(new_anchor) - 1
             dc = d[c0:c1, None]
             for a in (0, 1):
                 K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
