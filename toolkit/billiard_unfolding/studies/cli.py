@@ -52,14 +52,31 @@ def _example_option(hint: str):
 _OUT_HELP = "Output directory (part files, table, figures)."
 
 
-def _run(spec, out, scheduler, workers, fmt, fresh, progress):
-    from .engine import run_sweep
+def _run(spec, out, scheduler, workers, fmt, fresh, progress, connect_timeout=5.0):
+    from .._validate import writable_dir
+    from .engine import SchedulerError, run_sweep
 
     try:
+        writable_dir("output directory", out)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--out") from None
+    try:
         return run_sweep(spec, out, scheduler=scheduler, workers=workers, fmt=fmt, fresh=fresh,
-                         progress=progress)
+                         progress=progress, connect_timeout=connect_timeout)
+    except SchedulerError as exc:
+        raise click.ClickException(str(exc)) from None
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+
+
+def _failed(run) -> None:
+    """Exit non-zero (after the outputs are written) if any scenario of ``run`` raised."""
+    t = run.table
+    bad = t[t["error"] != ""]
+    if len(bad):
+        causes = bad["error"].value_counts()
+        lines = [f"  {n} x {msg}" for msg, n in causes.head(3).items()]
+        raise click.ClickException(f"{len(bad)} of {len(t)} scenario(s) failed; causes:\n" + "\n".join(lines))
 
 
 def _report_run(run) -> None:
@@ -96,6 +113,8 @@ _common = [
                  show_default=True, help="Format of the assembled table."),
     click.option("--fresh", is_flag=True, help="Discard part files of an earlier run in --out."),
     click.option("--no-progress", is_flag=True, help="No progress bar."),
+    click.option("--connect-timeout", type=click.FloatRange(0.1, 3600), default=5.0, show_default=True,
+                 metavar="SECONDS", help="How long to wait for the --scheduler to answer."),
 ]
 
 
@@ -113,7 +132,8 @@ def _common_options(f):
               help=_OUT_HELP + "  [default: out/sweeps/<spec name>]")
 @_common_options
 @click.option("--no-plots", is_flag=True, help="Do not draw the figures.")
-def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, no_plots) -> None:
+def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, connect_timeout,
+          no_plots) -> None:
     """Run the scenarios of SPEC.toml on Dask and write the metrics table and figures.
 
     A grid and/or a seeded random sample over table size, gains, reference, initial
@@ -132,14 +152,16 @@ def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, 
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="SPEC.toml") from None
     out = out if out is not None else Path("out") / "sweeps" / spec.name
-    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress)
+    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress, connect_timeout)
     _report_run(run)
-    figures = [] if no_plots else _sweep_figures(run.table, out)
+    ok = (run.table["error"] == "").any()
+    figures = _sweep_figures(run.table, out) if not no_plots and ok else []
     for p in figures:
         click.echo(f"wrote {p}")
     from .report import write_sweep_report
 
     click.echo(f"wrote {write_sweep_report(run.table, out, figures, title=spec.name)}")
+    _failed(run)
 
 
 def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed: int = 1):
@@ -183,7 +205,8 @@ def _fmt_t(x: float) -> str:
 @click.option("--horizon", type=float, default=60.0, show_default=True,
               help="Horizon T of the default set (ignored with SPEC.toml).")
 @_common_options
-def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress) -> None:
+def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress,
+            connect_timeout) -> None:
     """Run the unfolding, naive and mirror controllers on the same scenarios and compare them.
 
     Without SPEC.toml: the paper's example from --samples random initial ball states,
@@ -195,7 +218,7 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
     """
     from ..plotting import plot_compare
     from .metrics import compare_summary
-    from .spec import load_spec, method_for
+    from .spec import check_scenarios, load_spec
 
     spec_path = _spec_path(spec_path, example)
     require_studies_extra("compare")
@@ -204,12 +227,13 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
             spec = compare_spec(samples=samples, h=h, horizon=horizon)
         else:
             spec = _with_controllers(load_spec(spec_path))
-        for row in spec.scenarios():
-            method_for(row)
+        check_scenarios(spec)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
-    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress)
+    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress, connect_timeout)
     _report_run(run)
+    if not (run.table["error"] == "").any():
+        _failed(run)
     summary = compare_summary(run.table)
     click.echo("")
     click.echo(f"{'controller':<10s} {'runs':>5s} {'success':>8s} {'t_conv median':>14s} {'t_conv p95':>11s} "
@@ -221,7 +245,7 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
     summary.to_csv(out / "summary.csv", index=False)
     click.echo(f"wrote {out / 'summary.csv'}")
     click.echo(f"wrote {plot_compare(run.table, out / 'compare.png')}")
-
+    _failed(run)
 
 
 @click.command()
