@@ -365,10 +365,10 @@ def test_c_harness(fmu_dir, tmp_path, version, model, mode):
     if vg:
         cmd = [vg, "-q", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite", *cmd]
     env = dict(os.environ)
-    if model == "UnfoldingController":  # the overflow cases also set the copy index copy0_1
-        from fmpy import read_model_description
+    from fmpy import read_model_description  # the overflow cases also set copy0_1 (both models have it)
 
-        md = read_model_description(str(fmu_path(fmu_dir, version, model)))
+    md = read_model_description(str(fmu_path(fmu_dir, version, model)))
+    if any(v.name == "copy0_1" for v in md.modelVariables):
         env["HARNESS_INT_VR"] = str(next(v.valueReference for v in md.modelVariables if v.name == "copy0_1"))
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -122,6 +122,11 @@ Status initializeModel(ModelInstance *comp) {
             return logError(comp, "%s = %g lies outside the table: valid range is [0, L%d] = [0, %g].", qn[j], q0,
                             j + 1, L);
     }
+    const int32_t c0[2] = {I(copy0_1), I(copy0_2)};
+    for (int j = 0; j < 2; ++j)
+        if (fabs((double)c0[j]) > 4000000.0)
+            return logError(comp, "copy0_%d = %d: valid range is [-4000000, 4000000] (beyond it the unfolded position "
+                                  "copy L + q no longer resolves q to 9 digits).", j + 1, (int)c0[j]);
     R(q1) = R(q0_1);
     R(q2) = R(q0_2);
     R(dq1) = R(dq0_1);

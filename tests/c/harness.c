@@ -320,6 +320,7 @@ static int reals_finite(Inst c) {
 /* an Integer parameter set before initialization in the overflow cases (env HARNESS_INT_VR, -1: none) */
 static long int_vr = -1;
 static int int_value = 0;
+static int must_refuse = 0; /* the configuration is out of range: initialization must fail */
 
 /* one hostile configuration: L1 (and the inputs) as given; OK implies finite */
 static void hostile(const char *what, double L1, double input) {
@@ -337,6 +338,12 @@ static void hostile(const char *what, double L1, double input) {
         snprintf(label, sizeof(label), "%s: refused at initialization with a message", what);
         check(st == ERRST && last_msg[0] != '\0', label);
         printf("     log: %s\n", last_msg);
+        freeInstance(c);
+        return;
+    }
+    if (must_refuse) {
+        snprintf(label, sizeof(label), "%s: out of range, yet initialized", what);
+        check(0, label);
         freeInstance(c);
         return;
     }
@@ -377,10 +384,12 @@ static int overflow(void) {
         int_vr = atol(iv);
         int_value = 1;
         hostile("L1 = 1e308, integer parameter 1", 1e308, 0.5);
+        must_refuse = 1; /* copy0_1 beyond +-4e6: q_inf = copy L + q is not resolved */
         int_value = 2147483647;
         hostile("L1 = 3, integer parameter 2147483647", 3.0, 0.5);
         int_value = -2147483647 - 1;
         hostile("L1 = 3, integer parameter -2147483648", 3.0, 0.5);
+        must_refuse = 0;
         int_vr = -1;
     }
     check(1, "overflow cases done");
