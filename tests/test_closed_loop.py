@@ -8,7 +8,9 @@ from billiard_unfolding import (
     Scenario,
     Table,
     controller_function,
+    paper_example,
     simulate,
+    simulate_hybrid,
     simulate_plant,
 )
 from billiard_unfolding.controller import error_dynamics_matrix
@@ -187,3 +189,14 @@ def test_pushed_ball_never_leaves_the_table(seed):
         if r.contact[-1, j]:
             assert r.contact[-1, j] == np.sign(g[j])
             assert r.q[-1, j] == pytest.approx(table.lengths[j] if g[j] > 0 else 0.0, abs=1e-12)
+
+
+def test_a_runaway_loop_is_stopped_with_its_cause():
+    """Bounded work: after max_events impacts the run stops and says so (a diverging loop
+    would otherwise be followed for ever, impacts coming ever faster)."""
+    s = paper_example(horizon=20.0, points=201)
+    assert len(simulate_hybrid(s).impacts) > 3
+    with pytest.raises(RuntimeError, match=r"more than max_events = 3 impacts by t = .*diverges or chatters"):
+        simulate_hybrid(s, max_events=3)
+    with pytest.raises(ValueError, match="max_events"):
+        simulate_hybrid(s, max_events=0)

@@ -203,6 +203,8 @@ class _Recorder(ca.Callback):
         ca.Callback.__init__(self)
         self._tr = transition
         self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.limit = None  # stop the integration after this many events (a runaway loop)
+        self.overflow = False
         self.construct("transition_recorder", {})
 
     def get_n_in(self):
@@ -224,6 +226,9 @@ class _Recorder(ca.Callback):
         return self._tr.sparsity_out(i)
 
     def eval(self, arg):
+        if self.limit is not None and len(self.log) >= self.limit:
+            self.overflow = True
+            raise RuntimeError("too many events")
         out = self._tr.call(arg)
         self.log.append((float(arg[1]), np.array(arg[2]).ravel(), np.array(out[0]).ravel()))
         return out
@@ -353,7 +358,11 @@ def _rest_near_edges(model, x, p, reach: float = 1e-3):
     return x if changed else None
 
 
-def _advance(model, x0, p, seg, tol, _rested: bool = False):
+class _TooManyEvents(Exception):
+    """More events in a chunk than the run's budget (see ``max_events``)."""
+
+
+def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = None):
     """Integrate over the grid ``seg`` from ``x0``; returns states at ``seg[1:]`` and events.
 
     CasADi 3.8 locates an event by interpolating in the last CVODES step only: when the
@@ -377,9 +386,12 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False):
         grid = _refine(rel, n)
         F, rec = _chunk_integrator(model, tuple(np.round(grid[1:], 14)), tol)
         rec.log = []
+        rec.limit, rec.overflow = limit, False
         try:
             xf = np.array(F(x0=x0, p=p)["xf"]).T
         except RuntimeError:
+            if rec.overflow:
+                raise _TooManyEvents(rec.log[-1] if rec.log else (seg[0], x0, x0)) from None
             continue
         xf = xf[n - 1 :: n]
         log = [(seg[0] + tt, pre, post) for tt, pre, post in rec.log]
@@ -390,8 +402,8 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False):
     if missed is None and len(seg) > 2:
         # CVODES failed on every grid: split the chunk (the failure is local to one event)
         mid = len(seg) // 2
-        xa, ea = _advance(model, x0, p, seg[: mid + 1], tol, _rested)
-        xb, eb = _advance(model, xa[-1], p, seg[mid:], tol, _rested)
+        xa, ea = _advance(model, x0, p, seg[: mid + 1], tol, _rested, limit)
+        xb, eb = _advance(model, xa[-1], p, seg[mid:], tol, _rested, None if limit is None else limit - len(ea))
         return np.vstack([xa, xb]), ea + eb
     if missed is None and not _rested:
         # one output interval that CVODES cannot pass on any grid: seen only in the tail of a
@@ -399,7 +411,7 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False):
         # axis that is near an edge and pushed into it starts resting there, then retry once.
         x_rest = _rest_near_edges(model, x0, p)
         if x_rest is not None:
-            return _advance(model, x_rest, p, seg, tol, _rested=True)
+            return _advance(model, x_rest, p, seg, tol, _rested=True, limit=limit)
     if missed is None:
         raise RuntimeError(
             f"the hybrid integration failed between t = {seg[0]:.6g} and {seg[-1]:.6g} even on a "
@@ -418,7 +430,7 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False):
     head = [*xf[:i], post]
     events = [e for e in log if e[0] < t_i] + [(t_i, pre, post)]
     if i + 2 < len(seg):
-        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol)
+        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol, limit=limit)
         head.extend(tail)
         events.extend(tail_events)
     return np.array(head), events
@@ -464,13 +476,25 @@ def _check_force(model: HybridModel, x0, p, t, what: str) -> None:
                          "it must be finite at every time")
 
 
-def _integrate(model: HybridModel, x0, p, t, tol, h_max):
+#: Default bound on the events of one run (a runaway closed loop is stopped, not followed).
+MAX_EVENTS = 50_000
+
+
+def _integrate(model: HybridModel, x0, p, t, tol, h_max, max_events: int = MAX_EVENTS):
     tin, idx = _internal_grid(np.asarray(t, dtype=float), h_max)
     xs = [np.asarray(x0, dtype=float)]
     log = []
     for k in range(0, len(tin) - 1, CHUNK):
         seg = tin[k : k + CHUNK + 1]
-        xf, events = _advance(model, xs[-1], p, seg, tol)
+        try:
+            xf, events = _advance(model, xs[-1], p, seg, tol, limit=max_events - len(log) + 1)
+        except _TooManyEvents as exc:
+            t_last, pre, _ = exc.args[0]
+            speed = float(np.max(np.abs(np.asarray(pre)[_SL["dq"]])))
+            raise RuntimeError(
+                f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} there): "
+                "the closed loop diverges or chatters (check the gains and the force); raise max_events for a "
+                "run that really has that many impacts") from None
         xs.extend(xf)
         log.extend(events)
     return np.array(xs)[idx], log
@@ -510,7 +534,8 @@ def _params(scenario: Scenario) -> np.ndarray:
 
 
 def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1,
-                    rest_velocity: float = 1e-6, rest_time: float = 5e-2) -> SimulationResult:
+                    rest_velocity: float = 1e-6, rest_time: float = 5e-2,
+                    max_events: int = MAX_EVENTS) -> SimulationResult:
     """Simulate the closed loop in the table with CasADi/CVODES and event location.
 
     Parameters
@@ -519,6 +544,8 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     tol : CVODES absolute and relative tolerance.
     h_max : the integrator reports (internally) at least every ``h_max`` seconds.
     rest_velocity, rest_time : when an impact turns into resting contact (see :class:`HybridModel`).
+    max_events : the run stops with ``RuntimeError`` after this many impacts (a diverging or
+        chattering loop), instead of following it for ever.
 
     Examples
     --------
@@ -541,7 +568,9 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     p = _params(scenario)
     t = scenario.t
     _check_force(model, x0, p, t, "the controller's force (from the reference)")
-    xs, log = _integrate(model, x0, p, t, tol, h_max)
+    if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
+        raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
+    xs, log = _integrate(model, x0, p, t, tol, h_max, int(max_events))
     return _result(table, model, ref, t, xs, p, log, "hybrid")
 
 
