@@ -364,7 +364,7 @@ def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-1
     >>> from billiard_unfolding.shapes import EquilateralTriangle
     >>> r = simulate_shape_free(EquilateralTriangle(1.0), [0.5, 0.2], [1.0, 0.0], [0.0, 0.4, 0.8])
     >>> [(round(i.time, 9), i.edge) for i in r.impacts]
-    [(0.384529946, 'R')]
+    [(0.384529946, 'R'), (0.615470054, 'B')]
     """
     from .._validate import finite_vector
 
