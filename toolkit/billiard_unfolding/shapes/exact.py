@@ -137,4 +137,5 @@ def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
             out.append(ShapeImpact(float(ti), table.edge_names[i], tuple(R.T @ dv), tuple(R_new.T @ dv)))
             R, c, t_lo = R_new, c_new, ti
     out.sort(key=lambda m: m.time)
-    return tuple(out)
+    # a crossing at the final time is not reported (as by the hybrid model, where it is no event)
+    return tuple(m for m in out if m.time < T * (1 - 1e-12))

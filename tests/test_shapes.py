@@ -1,0 +1,238 @@
+"""Tables beyond the rectangle (issue 13): the three triangles that tile the plane and boxes.
+
+Independent references: a ray-casting billiard in P itself (impact times, no unfolding),
+the straight line in P_inf (free ball, vertex hits), the eigenvalues of the error
+dynamics (decay rate), the rectangle's own solvers (for ``Box(L1, L2)``), and the closed
+form against the CasADi hybrid model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from billiard_unfolding import CSV_COLUMNS, Table, paper_example, simulate_exact
+from billiard_unfolding.shapes import (
+    Box,
+    EquilateralTriangle,
+    RightIsoscelesTriangle,
+    ShapeScenario,
+    TableProtocol,
+    Triangle306090,
+    as_shape,
+    csv_columns,
+    free_ball_impacts,
+    make_shape,
+    shape_torus_map,
+    simulate_shape_exact,
+    simulate_shape_free,
+    simulate_shape_hybrid,
+    unfold_sampled_shape,
+)
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+TRIANGLES = [EquilateralTriangle(1.0), RightIsoscelesTriangle(1.3), Triangle306090(0.8)]
+TABLES = [*TRIANGLES, Box(1.0, 0.7, 0.5)]
+IDS = ["equilateral", "right-isosceles", "30-60-90", "box3"]
+
+#: (reference start, reference velocity, q0, dq0) per table for the closed-loop runs
+RUNS = {
+    "equilateral": ([0.3, 0.2], [0.7, 0.3], [0.5, 0.5], [-0.4, 0.9]),
+    "right-isosceles": ([0.2, 0.1], [0.6, 0.25], [0.5, 0.3], [0.0, 0.0]),
+    "30-60-90": ([0.4, 0.2], [0.5, 0.4], [0.2, 0.5], [1.0, -0.3]),
+    "box3": ([0.2, 0.3, 0.1], [0.5, 0.3, 0.35], [0.6, 0.1, 0.4], [0.0, 0.2, -0.5]),
+}
+
+
+# ---------------------------------------------------------------- geometry
+@pytest.mark.parametrize("table", TABLES, ids=IDS)
+def test_protocol_and_group(table):
+    assert isinstance(table, TableProtocol)
+    G = table.point_group()
+    assert len(G) == table.point_group_order
+    assert np.allclose(np.einsum("kji,kjl->kil", G, G), np.eye(table.dim))  # orthogonal
+    # |G0| copies of P fill one lattice cell: equal volumes
+    assert abs(np.linalg.det(table.lattice_basis)) == pytest.approx(len(G) * table.area(), rel=1e-12)
+
+
+@pytest.mark.parametrize("table", TABLES, ids=IDS)
+def test_fold_with_copy_is_a_left_inverse_of_unfold(table):
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-30, 30, (4000, table.dim))
+    q, R, c = table.fold_with_copy(x)
+    assert np.all(table.contains(q, 1e-12 * table.scale))
+    assert np.allclose(np.einsum("kij,kj->ki", R, q) + c, x, atol=1e-12 * 30)
+    # the copy is an element of W: its linear part is in the point group
+    G = table.point_group().reshape(len(table.point_group()), -1)
+    assert np.all(np.min(np.abs(R.reshape(len(R), 1, -1) - G[None]).max(axis=-1), axis=1) < 1e-12)
+    # the fold needs at most fold_bound reflections from the cell
+    cell = rng.random((4000, table.dim)) @ table.lattice_basis.T
+    assert table.fold_steps(cell).max() <= table.fold_bound
+
+
+@settings(max_examples=60, deadline=None)
+@given(which=st.integers(0, 3), word=st.lists(st.integers(0, 5), max_size=12),
+       w=st.lists(st.floats(0.05, 0.95), min_size=3, max_size=3))
+def test_fold_unfold_roundtrip(which, word, w):
+    table = TABLES[which]
+    word = [i % len(table.edge_names) for i in word]
+    if table.dim == 2:
+        b = np.array(w) / np.sum(w)
+        q = b @ table.vertices  # an interior point (barycentric)
+    else:
+        q = np.array(w) * table.lengths
+    g = table.copy_of_word(word)
+    x = table.unfold(q, g)
+    q2, R, c = table.fold_with_copy(x)
+    assert np.allclose(q2, q, atol=1e-10)
+    assert np.allclose(R, g[0], atol=1e-10) and np.allclose(c, g[1], atol=1e-9)
+
+
+def test_rectangle_through_the_protocol_is_the_table():
+    tab = Table(3.0, 1.0)
+    s = as_shape(tab)
+    rng = np.random.default_rng(2)
+    x = rng.uniform(-20, 20, (500, 2))
+    assert np.array_equal(s.fold(x), tab.fold(x))
+    _, R, c = s.fold_with_copy(x)
+    c_t, s_t = tab.offsets(tab.copy_index(x))
+    inside = np.all(np.abs(x / tab.lengths - np.round(x / tab.lengths)) > 1e-9, axis=1)
+    assert np.allclose(np.diagonal(R, axis1=1, axis2=2)[inside], s_t[inside])
+    assert np.allclose(c[inside], c_t[inside])
+
+
+def test_box2_closed_loop_is_the_rectangles():
+    """The generic closed form on Box(3, 1) equals the rectangle's own solver (paper example)."""
+    sc = paper_example(horizon=40.0, points=401)
+    ref = simulate_exact(sc)
+    # copy P_{0,2} of the rectangle is the word T, B (edges L, R, B, T = 0..3)
+    ss = ShapeScenario(as_shape(sc.table), sc.reference.start, sc.reference.velocity, gains=sc.gains, q0=sc.q0,
+                       dq0=sc.dq0, copy0=(3, 2), horizon=40.0, points=401)
+    assert np.allclose(ss.q0_inf, sc.q0_inf)
+    r = simulate_shape_exact(ss)
+    assert np.max(np.abs(r.q_inf - ref.q_inf)) < 1e-10
+    assert np.max(np.abs(r.q - ref.q)) < 1e-10
+    assert np.max(np.abs(r.u - ref.u)) < 1e-9
+    assert [i.wall for i in ref.impacts] == [i.edge for i in r.impacts]
+    assert np.allclose([i.time for i in ref.impacts], [i.time for i in r.impacts], atol=1e-9)
+
+
+# ------------------------------------------------------ hybrid vs closed form
+@pytest.mark.parametrize("name", IDS)
+def test_hybrid_matches_exact_over_100s(name):
+    table = TABLES[IDS.index(name)]
+    y0, v, q0, dq0 = RUNS[name]
+    sc = ShapeScenario(table, y0, v, q0=q0, dq0=dq0, horizon=100.0, points=1001)
+    ex, hy = simulate_shape_exact(sc), simulate_shape_hybrid(sc)
+    assert len(ex.impacts) >= 24
+    assert np.max(np.abs(hy.q_inf - ex.q_inf)) <= 1e-8
+    assert np.max(np.abs(hy.q - ex.q)) <= 1e-8
+    assert np.all(table.contains(hy.q, 1e-12))
+    assert [i.edge for i in hy.impacts] == [i.edge for i in ex.impacts]
+    assert np.max(np.abs(np.subtract([i.time for i in hy.impacts], [i.time for i in ex.impacts]))) < 1e-7
+    assert ex.tracking_error[-1] < 1e-8
+
+
+# ------------------------------------------------------------ free ball
+@pytest.mark.parametrize("table", TABLES, ids=IDS)
+def test_free_ball_impact_times_are_the_ray_cast_ones(table):
+    rng = np.random.default_rng(5)
+    q0 = table.sample(rng, 1)[0] * 0.8 + 0.2 * table.centroid
+    v = rng.normal(size=table.dim)
+    v *= 1.7 / np.linalg.norm(v)
+    t = np.linspace(0.0, 20.0, 201)
+    r = simulate_shape_free(table, q0, v, t)
+    ray = free_ball_impacts(table, q0, v, 20.0)
+    assert len(ray) >= 15
+    assert [e for _, e in ray] == [i.edge for i in r.impacts]
+    assert np.max(np.abs(np.subtract([tt for tt, _ in ray], [i.time for i in r.impacts]))) < 1e-9
+    # and the unfolded motion is the straight line
+    assert np.max(np.abs(r.q_inf - (q0 + t[:, None] * v))) < 1e-9
+
+
+@pytest.mark.parametrize("table", TRIANGLES, ids=IDS[:3])
+@pytest.mark.parametrize("vertex", [0, 1, 2])
+def test_vertex_hit_continues_straight(table, vertex):
+    """A ball aimed at a vertex: the copy changes by both edges at once, q_inf stays straight."""
+    q0 = table.centroid
+    target = table.vertices[vertex]
+    v = (target - q0) / np.linalg.norm(target - q0)
+    t_hit = np.linalg.norm(target - q0)
+    t = np.linspace(0.0, 3 * t_hit, 61)
+    r = simulate_shape_free(table, q0, v, t)
+    assert np.max(np.abs(r.q_inf - (q0 + t[:, None] * v))) < 1e-9
+    assert np.all(table.contains(r.q, 1e-12))
+    first = [i for i in r.impacts if abs(i.time - t_hit) < 1e-9]
+    assert len(first) >= 2  # both edges of the vertex (more at a 30 or 45 degree vertex)
+    # after the vertex the ball comes back out of it, moving away: q = vertex + (t - t_hit) w
+    k = np.searchsorted(t, 1.5 * t_hit)
+    assert np.linalg.norm(r.q[k] - target) == pytest.approx(0.5 * t_hit, abs=1e-9)
+    # the closed-loop exact solver folds the same straight line through the vertex
+    assert np.allclose(table.fold(q0 + t[:, None] * v), r.q, atol=1e-9)
+
+
+# ------------------------------------------------------------ decay rate
+@pytest.mark.parametrize("name", ["equilateral", "30-60-90", "box3"])
+def test_decay_rate_matches_the_eigenvalues(name):
+    table = TABLES[IDS.index(name)]
+    y0, v, q0, dq0 = RUNS[name]
+    # per axis: observer s^2 + 3 s + 2 (-1, -2), controller s^2 + 5 s + 6 (-2, -3): rate 1, simple
+    sc = ShapeScenario(table, y0, v, gains=[3.0, 2.0, 5.0, 6.0], q0=q0, dq0=dq0, horizon=20.0, points=401)
+    assert sc.decay_rate() == pytest.approx(1.0)
+    r = simulate_shape_hybrid(sc)
+    assert len(r.impacts) >= 10
+    win = (r.t >= 8.0) & (r.t <= 18.0)
+    slope = np.polyfit(r.t[win], np.log(r.tracking_error_inf[win]), 1)[0]
+    assert -slope == pytest.approx(1.0, rel=0.02)
+    # in the table the error is no larger (fold is 1-Lipschitz)
+    assert np.all(r.tracking_error[win] <= r.tracking_error_inf[win] * (1 + 1e-9) + 1e-12)
+
+
+# -------------------------------------------------------------- the rest
+def test_sampled_trajectory_unfolds_to_the_straight_line():
+    table = Triangle306090(1.0)
+    q0, v = np.array([0.3, 0.4]), np.array([0.9, -0.55])
+    t = np.linspace(0.0, 10.0, 2001)
+    y = simulate_shape_free(table, q0, v, t).q
+    u = unfold_sampled_shape(table, t, y)
+    assert np.max(np.abs(u.y_inf - (q0 + t[:, None] * v))) < 1e-9
+
+
+@pytest.mark.parametrize("table", TABLES, ids=IDS)
+def test_torus_map_is_periodic_and_one_to_one_on_the_cell(table):
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-5, 5, (300, table.dim))
+    B = table.lattice_basis
+    k = rng.integers(-3, 4, (300, table.dim))
+    assert np.allclose(shape_torus_map(table, x), shape_torus_map(table, x + k @ B.T), atol=1e-12)
+    cell = rng.random((400, table.dim)) @ B.T
+    X = shape_torus_map(table, cell)
+    d_img = np.linalg.norm(X[:, None] - X[None], axis=-1)
+    d_src = np.linalg.norm(cell[:, None] - cell[None], axis=-1)
+    off = ~np.eye(len(cell), dtype=bool)
+    assert np.all(d_img[off] > 0.01 * np.minimum(d_src[off], 1e-3))  # distinct points stay distinct
+
+
+def test_csv_columns_generalise_the_rectangles(tmp_path):
+    assert csv_columns(2) == CSV_COLUMNS
+    cols = csv_columns(3)
+    assert cols[:4] == ("t", "q1", "q2", "q3") and cols[-1] == "vhat3" and len(cols) == 1 + 8 * 3
+    sc = ShapeScenario(Box(1.0, 0.7, 0.5), *RUNS["box3"][:2], horizon=2.0, points=21)
+    path = simulate_shape_exact(sc).save(tmp_path / "run.csv")
+    head = path.read_text().splitlines()[0]
+    assert head == ",".join(cols)
+
+
+def test_bad_input_names_the_parameter():
+    with pytest.raises(ValueError, match="side length a"):
+        EquilateralTriangle(-1.0)
+    with pytest.raises(ValueError, match="short leg a"):
+        make_shape("30-60-90", 0.0)
+    with pytest.raises(ValueError, match="shape must be one of"):
+        make_shape("pentagon", 1.0)
+    with pytest.raises(ValueError, match="box side L2"):
+        Box(1.0, float("nan"))
+    with pytest.raises(ValueError, match=r"q0 .* outside"):
+        ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [1, 0], q0=[0.9, 0.9])
+    with pytest.raises(ValueError, match="edge index"):
+        ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [1, 0], copy0=(3,))
