@@ -236,3 +236,50 @@ def test_bad_input_names_the_parameter():
         ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [1, 0], q0=[0.9, 0.9])
     with pytest.raises(ValueError, match="edge index"):
         ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [1, 0], copy0=(3,))
+
+
+# ------------------------------------------------------------------ claims
+@pytest.fixture(scope="module")
+def shape_claims():
+    from billiard_unfolding.derivations import run_shape_claims
+
+    return {r.id: r for r in run_shape_claims()}
+
+
+def test_every_shape_claim_holds(shape_claims):
+    from billiard_unfolding.derivations import shape_claim_ids
+
+    assert list(shape_claims) == list(shape_claim_ids())
+    assert len(shape_claims) == 20
+    assert {r.verdict for r in shape_claims.values()} == {"holds"}
+
+
+def test_a_wrong_lattice_fails_its_claims(monkeypatch):
+    """The claims are not vacuous: halve the equilateral triangle's lattice basis."""
+    import sympy as sp
+    from billiard_unfolding.derivations import shapes as dshapes
+
+    class Wrong(EquilateralTriangle):
+        def exact_lattice_basis(self, params=None):
+            return super().exact_lattice_basis(params) / 2
+
+    _, params, label = dshapes.TABLES["equilateral"]
+    monkeypatch.setitem(dshapes.TABLES, "equilateral", (Wrong(1.0), params, label))
+    dshapes._exact.cache_clear()
+    try:
+        assert dshapes.equilateral_group().verdict == "fails"
+        assert dshapes.equilateral_torus().verdict == "holds"  # any lattice gives a torus
+    finally:
+        dshapes._exact.cache_clear()
+    assert sp.Symbol("a", positive=True) in params
+
+
+def test_verify_cli_runs_the_shape_claims():
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    out = CliRunner().invoke(main, ["verify", "--shapes", "--only", "box3_group", "--only", "impact_law"])
+    assert out.exit_code == 0, out.output
+    assert "box3_group" in out.output and "impact_law" in out.output and "2 claims" in out.output
+    bad = CliRunner().invoke(main, ["verify", "--only", "box3_group"])
+    assert bad.exit_code != 0 and "unknown claim id" in bad.output

@@ -35,17 +35,31 @@ def results_json(results, timings=None) -> list[dict]:
               help="Check only this claim id (repeatable); default: all claims.")
 @click.option("--width", type=int, default=None, metavar="N",
               help="Truncate table rows to N characters.")
-def verify(json_path, only, width) -> None:
+@click.option("--shapes", is_flag=True, default=False,
+              help="Also check the claims of the tables beyond the rectangle (triangles, boxes).")
+def verify(json_path, only, width, shapes) -> None:
     """Check every claim of the paper symbolically and print the verdicts."""
     from .derivations import CLAIM_IDS, format_table, run_claims
 
-    bad = [i for i in only if i not in CLAIM_IDS]
+    valid = list(CLAIM_IDS)
+    if shapes:
+        from .derivations import shape_claim_ids
+
+        valid += list(shape_claim_ids())
+    bad = [i for i in only if i not in valid]
     if bad:
-        raise click.BadParameter(f"unknown claim id(s) {bad}; valid ids: {', '.join(CLAIM_IDS)}",
+        raise click.BadParameter(f"unknown claim id(s) {bad}; valid ids: {', '.join(valid)}",
                                  param_hint="--only")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    results = run_claims(only=only or None, timings=timings)
+    paper_only = [i for i in only if i in CLAIM_IDS]
+    results = run_claims(only=paper_only or None, timings=timings) if paper_only or not only else []
+    if shapes:
+        from .derivations import run_shape_claims
+
+        shape_only = [i for i in only if i not in CLAIM_IDS]
+        if shape_only or not only:
+            results += run_shape_claims(only=shape_only or None, timings=timings)
     dt = time.perf_counter() - t0
     click.echo(format_table(results, width=width))
     doc = results_json(results, timings)

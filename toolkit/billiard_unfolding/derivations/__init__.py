@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable
 from ._claim import VERDICTS, ClaimResult
 
 __all__ = ["CLAIM_IDS", "GROUPS", "VERDICTS", "ClaimResult", "claim_functions", "format_table",
-           "print_results", "run_claims"]
+           "print_results", "run_claims", "run_shape_claims", "shape_claim_ids"]
 
 #: group module -> claim ids it checks, in the order of the paper
 GROUPS: dict[str, tuple[str, ...]] = {
@@ -71,6 +71,35 @@ def run_claims(only: Iterable[str] | None = None, timings: dict | None = None) -
             if res.id != cid:
                 raise RuntimeError(f"claim function {cid} returned id {res.id!r}")
             out.append(res)
+    return out
+
+
+def shape_claim_ids() -> tuple[str, ...]:
+    """Ids of the claims of issue 13 (tables beyond the rectangle; not claims of the paper)."""
+    from .shapes import SHAPE_CLAIM_IDS
+
+    return SHAPE_CLAIM_IDS
+
+
+def run_shape_claims(only: Iterable[str] | None = None, timings: dict | None = None) -> list[ClaimResult]:
+    """Run the claims of :mod:`.shapes` (all, or the ids in ``only``), in their order.
+
+    They are kept apart from :data:`CLAIM_IDS` (the paper's claims, which the errata list);
+    ``billiard-unfolding verify --shapes`` runs both.
+    """
+    from . import shapes
+
+    ids = list(shapes.SHAPE_CLAIM_IDS) if only is None else list(only)
+    unknown = [i for i in ids if i not in shapes.SHAPE_CLAIM_IDS]
+    if unknown:
+        raise ValueError(f"unknown shape claim id(s) {unknown}; valid ids: {', '.join(shapes.SHAPE_CLAIM_IDS)}")
+    out = []
+    for claim in shapes.CLAIMS:
+        if claim.__name__ in ids:
+            t0 = time.perf_counter()
+            out.append(claim())
+            if timings is not None:
+                timings[claim.__name__] = time.perf_counter() - t0
     return out
 
 

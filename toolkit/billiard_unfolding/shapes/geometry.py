@@ -104,15 +104,20 @@ class ReflectionTable:
     name: str = "table"
 
     # ------------------------------------------------------------ exact data
-    def exact_halfspaces(self) -> tuple[sp.Matrix, sp.Matrix]:  # pragma: no cover - interface
+    def exact_params(self) -> tuple[sp.Expr, ...]:  # pragma: no cover - interface
+        """The table's parameters as exact numbers (every ``exact_*`` method takes others,
+        e.g. SymPy symbols, as ``params``)."""
+        raise NotImplementedError
+
+    def exact_halfspaces(self, params=None) -> tuple[sp.Matrix, sp.Matrix]:  # pragma: no cover - interface
         """``(N, h)``: rows of N the outward unit normals, exact."""
         raise NotImplementedError
 
-    def exact_lattice_basis(self) -> sp.Matrix:  # pragma: no cover - interface
+    def exact_lattice_basis(self, params=None) -> sp.Matrix:  # pragma: no cover - interface
         """Columns: a basis of the translation lattice, exact."""
         raise NotImplementedError
 
-    def exact_vertices(self) -> list[sp.Matrix]:  # pragma: no cover - interface
+    def exact_vertices(self, params=None) -> list[sp.Matrix]:  # pragma: no cover - interface
         raise NotImplementedError
 
     #: the size of the point group, as documented (claim ``<shape>_group`` checks it)
@@ -324,7 +329,7 @@ class ReflectionTable:
         """Area (volume) of P."""
         return float(self.exact_area())
 
-    def exact_area(self) -> sp.Expr:  # pragma: no cover - interface
+    def exact_area(self, params=None) -> sp.Expr:  # pragma: no cover - interface
         raise NotImplementedError
 
     def sample(self, rng: np.random.Generator, size: int) -> np.ndarray:
@@ -378,11 +383,15 @@ class _Triangle(ReflectionTable):
     def _A(self) -> sp.Expr:
         return sp.nsimplify(self.a) if float(self.a).is_integer() else sp.Float(self.a, 17)
 
-    def exact_halfspaces(self):
-        return _triangle_halfspaces(self.exact_vertices())
+    def exact_params(self) -> tuple[sp.Expr, ...]:
+        """The parameters as exact numbers (the claims pass symbols instead)."""
+        return (self._A,)
 
-    def exact_area(self):
-        V = self.exact_vertices()
+    def exact_halfspaces(self, params=None):
+        return _triangle_halfspaces(self.exact_vertices(params))
+
+    def exact_area(self, params=None):
+        V = self.exact_vertices(params)
         return sp.Abs(sp.Matrix.hstack(V[1] - V[0], V[2] - V[0]).det()) / 2
 
 
@@ -406,12 +415,12 @@ class EquilateralTriangle(_Triangle):
     point_group_order = 6
     fold_bound = 5
 
-    def exact_vertices(self):
-        a = self._A
+    def exact_vertices(self, params=None):
+        (a,) = params or self.exact_params()
         return [sp.Matrix([0, 0]), sp.Matrix([a, 0]), sp.Matrix([a / 2, a * sp.sqrt(3) / 2])]
 
-    def exact_lattice_basis(self):
-        a = self._A
+    def exact_lattice_basis(self, params=None):
+        (a,) = params or self.exact_params()
         return sp.Matrix([[3 * a / 2, 0], [a * sp.sqrt(3) / 2, sp.sqrt(3) * a]])
 
 
@@ -433,12 +442,12 @@ class RightIsoscelesTriangle(_Triangle):
     point_group_order = 8
     fold_bound = 4
 
-    def exact_vertices(self):
-        a = self._A
+    def exact_vertices(self, params=None):
+        (a,) = params or self.exact_params()
         return [sp.Matrix([0, 0]), sp.Matrix([a, 0]), sp.Matrix([0, a])]
 
-    def exact_lattice_basis(self):
-        a = self._A
+    def exact_lattice_basis(self, params=None):
+        (a,) = params or self.exact_params()
         return sp.Matrix([[2 * a, 0], [0, 2 * a]])
 
 
@@ -462,12 +471,12 @@ class Triangle306090(_Triangle):
     point_group_order = 12
     fold_bound = 8
 
-    def exact_vertices(self):
-        a = self._A
+    def exact_vertices(self, params=None):
+        (a,) = params or self.exact_params()
         return [sp.Matrix([0, 0]), sp.Matrix([sp.sqrt(3) * a, 0]), sp.Matrix([0, a])]
 
-    def exact_lattice_basis(self):
-        a = self._A
+    def exact_lattice_basis(self, params=None):
+        (a,) = params or self.exact_params()
         return sp.Matrix([[2 * sp.sqrt(3) * a, sp.sqrt(3) * a], [0, 3 * a]])
 
 
@@ -511,28 +520,28 @@ class Box(ReflectionTable):
     def __hash__(self) -> int:
         return hash(("Box", tuple(self.lengths)))
 
-    def _exact_lengths(self):
-        return [sp.nsimplify(v) if float(v).is_integer() else sp.Float(v, 17) for v in self.lengths]
+    def exact_params(self) -> tuple[sp.Expr, ...]:
+        return tuple(sp.nsimplify(v) if float(v).is_integer() else sp.Float(v, 17) for v in self.lengths)
 
-    def exact_halfspaces(self):
+    def exact_halfspaces(self, params=None):
         rows, hs = [], []
-        for j, Lj in enumerate(self._exact_lengths()):
+        for j, Lj in enumerate(params or self.exact_params()):
             e = sp.zeros(1, self.dim)
             e[j] = 1
             rows += [-e, e]
             hs += [0, Lj]
         return sp.Matrix.vstack(*rows), sp.Matrix(hs)
 
-    def exact_lattice_basis(self):
-        return sp.diag(*[2 * v for v in self._exact_lengths()])
+    def exact_lattice_basis(self, params=None):
+        return sp.diag(*[2 * v for v in (params or self.exact_params())])
 
-    def exact_vertices(self):
-        L = self._exact_lengths()
+    def exact_vertices(self, params=None):
+        L = params or self.exact_params()
         corners = np.array(np.meshgrid(*[[0, 1]] * self.dim, indexing="ij")).reshape(self.dim, -1).T
         return [sp.Matrix([L[j] * int(b[j]) for j in range(self.dim)]) for b in corners]
 
-    def exact_area(self):
-        return sp.prod(self._exact_lengths())
+    def exact_area(self, params=None):
+        return sp.prod(params or self.exact_params())
 
     @cached_property
     def centroid(self) -> np.ndarray:
