@@ -283,3 +283,31 @@ def test_verify_cli_runs_the_shape_claims():
     assert "box3_group" in out.output and "impact_law" in out.output and "2 claims" in out.output
     bad = CliRunner().invoke(main, ["verify", "--only", "box3_group"])
     assert bad.exit_code != 0 and "unknown claim id" in bad.output
+
+
+def test_box_edge_crossing_on_an_output_time_counts_both_faces():
+    """The reference of the box example crosses the edge x2 = L2, x3 = 0 at t = 34 (a grid time)."""
+    from billiard_unfolding.shapes import shape_example
+
+    sc = shape_example("box", gains=(3.0, 2.0, 5.0, 6.0), horizon=40.0, points=801)
+    hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
+    at34 = sorted(i.edge for i in ex.impacts if abs(i.time - 34.0) < 1e-6)
+    assert at34 == ["x2=L2", "x3=0"]
+    assert [i.edge for i in hy.impacts] == [i.edge for i in ex.impacts]
+
+
+def test_figure_scripts_write_their_pngs(tmp_path, monkeypatch):
+    import importlib
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1]))
+    from shape_figures.run_all import SCRIPTS
+
+    options = {"triangle_tilings": {"shapes": ["30-60-90"]}, "triangle_tori": {"shapes": ["equilateral"]},
+               "triangle_tracking": {"shapes": ["right-isosceles"], "horizon": 12.0, "points": 241},
+               "box3d_run": {"horizon": 12.0, "points": 241}}
+    assert set(options) == set(SCRIPTS)
+    for name in SCRIPTS:
+        res = importlib.import_module(f"shape_figures.{name}").main(tmp_path, **options[name])
+        assert res["files"] and all((tmp_path / f).stat().st_size > 5000 for f in res["files"])
+    assert len(list(tmp_path.glob("*.png"))) == 4

@@ -34,6 +34,7 @@ from .scenario import (
     ShapeScenario,
     csv_columns,
     free_ball_impacts,
+    shape_example,
     unfold_sampled_shape,
 )
 from .torus import shape_torus_map
@@ -55,6 +56,7 @@ __all__ = [
     "free_ball_impacts",
     "make_shape",
     "shape_controller_function",
+    "shape_example",
     "shape_torus_map",
     "simulate_shape",
     "simulate_shape_exact",

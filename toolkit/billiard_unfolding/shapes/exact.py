@@ -111,12 +111,15 @@ def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
         R, c = Rf[k], cf[k]
         t_lo, t_hi = tf[k], tf[k + 1]
         V = _series(Ms, Z[:, k])
+        last = -1  # the edge just reflected: the ball leaves it (it sits on it to rounding)
         for _ in range(4 * table.fold_bound + 4):
             if np.allclose(R, Rf[k + 1], atol=1e-9) and np.allclose(c, cf[k + 1], atol=1e-9 * table.scale):
                 break
             viol = N @ (R.T @ (X[k + 1] - c)) - h
             best = None
             for i in np.nonzero(viol > -tol)[0]:
+                if i == last:
+                    continue
                 def f(tt, i=i, R=R, c=c, V=V, t0=tf[k]):
                     return N[i] @ (R.T @ (_local(V, tt - t0)[:, 0] - c)) - h[i]
 
@@ -135,7 +138,7 @@ def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
             S, s = table.reflection(i)
             R_new, c_new = R @ S, R @ s + c
             out.append(ShapeImpact(float(ti), table.edge_names[i], tuple(R.T @ dv), tuple(R_new.T @ dv)))
-            R, c, t_lo = R_new, c_new, ti
+            R, c, t_lo, last = R_new, c_new, ti, i
     out.sort(key=lambda m: m.time)
     # a crossing at the final time is not reported (as by the hybrid model, where it is no event)
     return tuple(m for m in out if m.time < T * (1 - 1e-12))

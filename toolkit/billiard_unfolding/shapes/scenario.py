@@ -37,6 +37,7 @@ __all__ = [
     "axis_gains",
     "csv_columns",
     "free_ball_impacts",
+    "shape_example",
     "unfold_sampled_shape",
 ]
 
@@ -311,3 +312,34 @@ def unfold_sampled_shape(table: ReflectionTable, t, y) -> SampledShapeUnfolding:
         Rs.append(g[0])
         cs.append(g[1])
     return SampledShapeUnfolding(t, np.array(Y), np.array(Rs), np.array(cs))
+
+
+#: the canonical run of each table (``simulate --shape NAME`` without options):
+#: (parameters, reference start, reference velocity, q0, dq0)
+EXAMPLES: dict[str, tuple] = {
+    "equilateral": ((1.0,), (0.3, 0.2), (0.7, 0.3), (0.5, 0.5), (-0.4, 0.9)),
+    "right-isosceles": ((1.0,), (0.2, 0.1), (0.6, 0.25), (0.5, 0.3), (0.0, 0.0)),
+    "30-60-90": ((1.0,), (0.4, 0.2), (0.5, 0.4), (0.2, 0.5), (1.0, -0.3)),
+    "box": ((1.0, 0.7, 0.5), (0.2, 0.3, 0.1), (0.5, 0.3, 0.35), (0.6, 0.1, 0.4), (0.0, 0.2, -0.5)),
+}
+
+
+def shape_example(shape: str, **changes) -> ShapeScenario:
+    """The canonical closed-loop run on ``shape`` (a key of :data:`EXAMPLES`): a free-ball
+    reference, all gains 1 (as the paper's example), observer at 0, T = 100 s.
+
+    Examples
+    --------
+    >>> s = shape_example("30-60-90")
+    >>> s.table, s.q0.tolist()
+    (Triangle306090(1.0), [0.2, 0.5])
+    """
+    from .geometry import make_shape
+
+    if shape not in EXAMPLES:
+        raise ValueError(f"shape must be one of {', '.join(EXAMPLES)}, got {shape!r}")
+    params, y0, v, q0, dq0 = EXAMPLES[shape]
+    base = {"table": make_shape(shape, *params), "reference_start": y0, "reference_velocity": v,
+            "q0": q0, "dq0": dq0}
+    base.update(changes)
+    return ShapeScenario(**base)

@@ -1,0 +1,26 @@
+"""A closed loop in the 3-D box Box(1, 0.7, 0.5): the ball in the box and the errors."""
+
+from pathlib import Path
+
+from billiard_unfolding.plotting import save_figure
+from billiard_unfolding.shapes import shape_example
+from billiard_unfolding.shapes.figures_data import tracking_study
+from billiard_unfolding.shapes.plotting import figure_box_run
+
+from ._common import TRACKING_GAINS
+
+
+def main(out_dir, show=False, horizon=40.0, points=801):
+    stem = Path(__file__).stem
+    sc = shape_example("box", gains=TRACKING_GAINS, horizon=horizon, points=points)
+    st = tracking_study(sc)
+    files = save_figure(figure_box_run(st, sc.table, f"controller (4) in {sc.table!r}, gains {TRACKING_GAINS}"),
+                        out_dir, stem, show)
+    numbers = {"impacts (hybrid)": len(st["hybrid"].impacts), "impacts (exact)": len(st["exact"].impacts),
+               "max |q_inf hybrid - exact|": st["max_dev"], "predicted rate": st["rate"],
+               "fitted rate": st["fit"]["rate"], "final |q - y| (hybrid)": float(st["hybrid"].tracking_error[-1])}
+    return {"figure": "box3d", "numbers": numbers, "files": [f.name for f in files]}
+
+
+if __name__ == "__main__":
+    print(main(Path("out/shapes"), show=True))

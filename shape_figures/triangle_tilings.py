@@ -1,0 +1,27 @@
+"""For each triangle: the tiled plane with a straight line, and its fold back into the table (as Figs. 2-3)."""
+
+from pathlib import Path
+
+from billiard_unfolding.plotting import save_figure
+from billiard_unfolding.shapes.figures_data import line_unfolding
+from billiard_unfolding.shapes.plotting import figure_tiling
+
+from ._common import LINES, table
+
+
+def main(out_dir, show=False, shapes=None):
+    stem = Path(__file__).stem
+    numbers, files = {}, []
+    for name in shapes or LINES:
+        q0, v, T = LINES[name]
+        tab = table(name)
+        unf = line_unfolding(tab, q0, v, T)
+        fig = figure_tiling(tab, unf, title=f"{tab!r}: the line from {q0} with velocity {v}, 0 <= t <= {T}")
+        files += save_figure(fig, out_dir, f"{stem}_{name}", show)
+        numbers[name] = {"copies crossed": len(unf["segments"]), "impacts (ray cast in P)": len(unf["impacts"]),
+                         "edges hit": "".join(e for _, e in unf["impacts"])}
+    return {"figure": "tilings", "numbers": numbers, "files": [f.name for f in files]}
+
+
+if __name__ == "__main__":
+    print(main(Path("out/shapes"), show=True))

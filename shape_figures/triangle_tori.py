@@ -1,0 +1,27 @@
+"""For each triangle: the torus P_inf / Lambda (|G0| copies) with the line of the tiling figure on it."""
+
+from pathlib import Path
+
+from billiard_unfolding.plotting import save_figure
+from billiard_unfolding.shapes.figures_data import line_unfolding, torus_curve
+from billiard_unfolding.shapes.plotting import figure_shape_torus
+
+from ._common import LINES, table
+
+
+def main(out_dir, show=False, shapes=None):
+    stem = Path(__file__).stem
+    numbers, files = {}, []
+    for name in shapes or LINES:
+        q0, v, T = LINES[name]
+        tab = table(name)
+        unf = line_unfolding(tab, q0, v, 6 * T)
+        tor = torus_curve(tab, unf["q_inf"])
+        files += save_figure(figure_shape_torus(tor, start=tor["curve"][0]), out_dir, f"{stem}_{name}", show)
+        numbers[name] = {"copies in the torus": tab.point_group_order, "R": tor["R"], "r": tor["r"],
+                         "lattice basis (columns)": tab.lattice_basis.round(6).tolist()}
+    return {"figure": "tori", "numbers": numbers, "files": [f.name for f in files]}
+
+
+if __name__ == "__main__":
+    print(main(Path("out/shapes"), show=True))

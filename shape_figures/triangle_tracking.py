@@ -1,0 +1,31 @@
+"""For each triangle: controller (4) in closed loop (as Fig. 6), hybrid model and closed form."""
+
+from pathlib import Path
+
+from billiard_unfolding.plotting import save_figure
+from billiard_unfolding.shapes import shape_example
+from billiard_unfolding.shapes.figures_data import tracking_study
+from billiard_unfolding.shapes.plotting import figure_tracking
+
+from ._common import TRACKING_GAINS, TRIANGLES
+
+
+def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
+    stem = Path(__file__).stem
+    numbers, files = {}, []
+    for name in shapes or TRIANGLES:
+        sc = shape_example(name, gains=TRACKING_GAINS, horizon=horizon, points=points)
+        st = tracking_study(sc)
+        title = (f"{sc.table!r}: reference from {sc.reference_start.tolist()} with velocity "
+                 f"{sc.reference_velocity.tolist()}, ball from {sc.q0.tolist()} with velocity {sc.dq0.tolist()},\n"
+                 f"observer at 0, gains (l1, l2, k1, k2) = {TRACKING_GAINS} on each axis (eigenvalues -1, -2, -2, -3)")
+        files += save_figure(figure_tracking(st, sc.table, title), out_dir, f"{stem}_{name}", show)
+        numbers[name] = {"impacts (hybrid)": len(st["hybrid"].impacts), "impacts (exact)": len(st["exact"].impacts),
+                         "max |q_inf hybrid - exact|": st["max_dev"], "predicted rate": st["rate"],
+                         "fitted rate": st["fit"]["rate"],
+                         "final |q - y| (hybrid)": float(st["hybrid"].tracking_error[-1])}
+    return {"figure": "tracking", "numbers": numbers, "files": [f.name for f in files]}
+
+
+if __name__ == "__main__":
+    print(main(Path("out/shapes"), show=True))
