@@ -311,3 +311,42 @@ def test_figure_scripts_write_their_pngs(tmp_path, monkeypatch):
         res = importlib.import_module(f"shape_figures.{name}").main(tmp_path, **options[name])
         assert res["files"] and all((tmp_path / f).stat().st_size > 5000 for f in res["files"])
     assert len(list(tmp_path.glob("*.png"))) == 4
+
+
+# ------------------------------------------------------------------- CLI
+def test_simulate_shape_cli_writes_the_runs_columns(tmp_path):
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.shapes import shape_example
+    from click.testing import CliRunner
+
+    run = CliRunner()
+    out = tmp_path / "box.csv"
+    res = run.invoke(main, ["simulate", "--shape", "box", "--size", "1", "--size", "0.7", "--size", "0.5",
+                            "--method", "exact", "--horizon", "10", "--points", "101", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert out.read_text().splitlines()[0] == ",".join(csv_columns(3)) and data.shape == (101, 25)
+    ref = simulate_shape_exact(shape_example("box", horizon=10.0, points=101))
+    assert np.allclose(data, ref.table_columns(), rtol=0, atol=1e-15)
+    out2 = tmp_path / "tri.csv"
+    res = run.invoke(main, ["simulate", "--shape", "30-60-90", "--size", "2", "--start", "0.5", "--start", "0.5",
+                            "--ref-start", "1", "--ref-start", "0.2", "--ref-velocity", "0.5", "--ref-velocity", "0.4",
+                            "--axis-gains", "3", "2", "5", "6", "--horizon", "10", "--points", "101",
+                            "--out", str(out2)])
+    assert res.exit_code == 0, res.output
+    assert "impacts" in res.output and out2.read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
+
+
+def test_simulate_shape_cli_refuses_options_of_the_other_kind():
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    run = CliRunner()
+    res = run.invoke(main, ["simulate", "--shape", "equilateral", "--table", "3", "1"])
+    assert res.exit_code == 2 and "--table applies to --shape rectangle only" in res.output
+    res = run.invoke(main, ["simulate", "--size", "2"])
+    assert res.exit_code == 2 and "--size applies to the shapes other than the rectangle" in res.output
+    res = run.invoke(main, ["simulate", "--shape", "equilateral", "--size", "0"])
+    assert res.exit_code == 2 and "side length a must be a finite number > 0" in res.output
+    res = run.invoke(main, ["simulate", "--shape", "box", "--size", "1", "--size", "2"])
+    assert res.exit_code == 2 and "--ref-start" in res.output

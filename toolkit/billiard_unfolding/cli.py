@@ -15,6 +15,7 @@ import numpy as np
 from .controller import Gains
 from .reference import FreeBallReference
 from .scenario import Scenario, paper_example
+from .shape_cli import run_shape_simulation, shape_options, split_shape_options
 from .table import Table
 
 __all__ = ["main", "scenario_from_options", "scenario_options"]
@@ -123,10 +124,17 @@ def report_run(result, seconds: float, out) -> None:
               help="hybrid: CasADi model in P with impacts as events; exact: closed form in P_inf.")
 @click.option("--figure", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also draw the run (P_inf, P, inputs, errors) to this PNG/PDF.")
-def simulate(out, method, figure, **kw) -> None:
+@shape_options
+@click.pass_context
+def simulate(ctx, out, method, figure, **kw) -> None:
     """Simulate the closed loop with controller (4) and print a summary."""
     from . import simulate as run
 
+    shape_kw = split_shape_options(ctx, kw)
+    if shape_kw["shape"] != "rectangle":  # the tables beyond the rectangle (shape_cli.py)
+        run_shape_simulation(shape_kw, method=method, horizon=kw["horizon"], points=kw["points"], out=out,
+                             figure=figure)
+        return
     scenario = scenario_from_options(**kw)
     t0 = time.perf_counter()
     try:

@@ -29,6 +29,7 @@ from .geometry import (
 )
 from .hybrid import ShapeHybridModel, shape_controller_function, simulate_shape_free, simulate_shape_hybrid
 from .scenario import (
+    EXAMPLES,
     ShapeImpact,
     ShapeResult,
     ShapeScenario,
@@ -40,6 +41,7 @@ from .scenario import (
 from .torus import shape_torus_map
 
 __all__ = [
+    "EXAMPLES",
     "SHAPES",
     "Box",
     "EquilateralTriangle",
