@@ -24,6 +24,10 @@ from .scenario import Scenario, paper_example
 from .table import EDGES, Table
 from .torus import torus_implicit, torus_inverse, torus_map
 
+#: tables beyond the rectangle (issue 13), imported on first use from :mod:`.shapes` (SymPy)
+_SHAPE_NAMES = ("Box", "EquilateralTriangle", "RightIsoscelesTriangle", "ShapeScenario", "Triangle306090",
+                "as_shape", "make_shape", "shape_example", "simulate_shape")
+
 __all__ = [
     "CSV_COLUMNS",
     "EDGES",
@@ -50,6 +54,7 @@ __all__ = [
     "torus_map",
     "unfold_sampled",
     "validate_result",
+    *_SHAPE_NAMES,
 ]
 
 __version__ = "0.1.0"
@@ -62,3 +67,11 @@ def simulate(scenario: Scenario, method: str = "hybrid", **options) -> Simulatio
     if method == "exact":
         return simulate_exact(scenario, **options)
     raise ValueError(f"method must be 'hybrid' or 'exact', got {method!r}")
+
+
+def __getattr__(name: str):
+    if name in _SHAPE_NAMES:
+        from . import shapes
+
+        return getattr(shapes, name)
+    raise AttributeError(f"module 'billiard_unfolding' has no attribute {name!r}")
