@@ -6,7 +6,9 @@ With ``u = R^T a`` each unfolded axis j is the rectangle's linear system
 enters only through the fold back to P.  Impacts are the crossings of ``q_inf`` with the
 mirror lines of the tiling: wherever the copy of two points of a 0.01 s grid differs, the
 crossing of the edge the ball leaves its copy by is located with Brent's method on the
-closed form (repeated for each edge crossed inside the interval, e.g. at a vertex).
+closed form (repeated for each edge crossed inside the interval, e.g. at a vertex).  A
+mirror line crossed and crossed back within one 0.01 s interval (a graze) is not seen, as
+in the rectangle's closed form; a crossing at the final time is not reported.
 """
 
 from __future__ import annotations
