@@ -19,7 +19,12 @@ def main(out_dir, show=False, horizon=40.0, points=801):
     numbers = {"impacts (hybrid)": len(st["hybrid"].impacts), "impacts (exact)": len(st["exact"].impacts),
                "max |q_inf hybrid - exact|": st["max_dev"], "predicted rate": st["rate"],
                "fitted rate": st["fit"]["rate"], "final |q - y| (hybrid)": float(st["hybrid"].tracking_error[-1])}
-    return {"figure": "box3d", "numbers": numbers, "files": [f.name for f in files]}
+    caption = ("Controller (4) in the box [0, 1] x [0, 0.7] x [0, 0.5]: (a) the ball and the reference in "
+               "the box (CasADi hybrid model, one event per face), (b) the errors (closed form, hybrid) and the "
+               "hybrid - closed form deviation, against the predicted rate 1.")
+    return {"figure": "box3d", "caption": caption, "parameters": {"gains per axis": TRACKING_GAINS,
+                                                                 "horizon": horizon, "points": points},
+            "numbers": numbers, "files": [f.name for f in files]}
 
 
 if __name__ == "__main__":

@@ -20,7 +20,13 @@ def main(out_dir, show=False, shapes=None):
         files += save_figure(fig, out_dir, f"{stem}_{name}", show)
         numbers[name] = {"copies crossed": len(unf["segments"]), "impacts (ray cast in P)": len(unf["impacts"]),
                          "edges hit": "".join(e for _, e in unf["impacts"])}
-    return {"figure": "tilings", "numbers": numbers, "files": [f.name for f in files]}
+    caption = ("For each triangle that tiles the plane by reflections: (a) the copies of P in P_inf "
+               "(light blue: R a rotation, orange: a reflection), the table P bold, and a straight line of P_inf "
+               "coloured by the copy it crosses; (b) the same line folded back into P, segment by segment in the "
+               "same colours, with the impacts (ray cast in P, independently of the fold) as dots. As Figs. 2-3.")
+    return {"figure": "tilings", "caption": caption, "parameters": {k: {"start": v[0], "velocity": v[1], "T": v[2]}
+                                                                   for k, v in LINES.items()},
+            "numbers": numbers, "files": [f.name for f in files]}
 
 
 if __name__ == "__main__":

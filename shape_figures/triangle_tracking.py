@@ -24,7 +24,13 @@ def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
                          "max |q_inf hybrid - exact|": st["max_dev"], "predicted rate": st["rate"],
                          "fitted rate": st["fit"]["rate"],
                          "final |q - y| (hybrid)": float(st["hybrid"].tracking_error[-1])}
-    return {"figure": "tracking", "numbers": numbers, "files": [f.name for f in files]}
+    caption = ("Controller (4) on each triangle, u = R^T a with a the observer-based PD law per unfolded "
+               "axis: (a) ball and reference in P_inf, (b) the ball in P (CasADi hybrid model, one event per "
+               "edge), (c) the force in P, (d) the errors (closed form solid, hybrid dotted) against the "
+               "predicted rate -max Re(eigenvalues) = 1 (gains 3 2 5 6: a simple dominant eigenvalue).")
+    return {"figure": "tracking", "caption": caption, "parameters": {"gains per axis": TRACKING_GAINS,
+                                                                    "horizon": horizon, "points": points},
+            "numbers": numbers, "files": [f.name for f in files]}
 
 
 if __name__ == "__main__":
