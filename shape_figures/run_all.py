@@ -6,6 +6,7 @@ the SymPy claims of the new tables) written by :func:`billiard_unfolding.repro.w
 """
 
 import importlib
+import re
 import sys
 import time
 from pathlib import Path
@@ -30,7 +31,15 @@ def main(out_dir="out/shapes", show=False, report=True):
         held = sum(c.verdict == "holds" for c in claims)
         note = (f"Not claims of the paper: the {len(claims)} SymPy claims of the tables beyond the rectangle "
                 f"(billiard-unfolding verify --shapes); {held} hold.")
-        print(f"wrote {write_report(out_dir, results, claims, note, time.perf_counter() - t_all)}")
+        path = write_report(out_dir, results, claims, note, time.perf_counter() - t_all)
+        # the shared writer titles the page for the paper's figures: retitle it for these
+        text = re.sub(r"<h1>.*?</h1>", "<h1>Beyond the rectangle: the triangles that tile the plane, and a 3-D "
+                      "box</h1>", path.read_text(encoding="utf-8"), count=1)
+        text = text.replace("<title>billiard-unfolding: paper figures</title>",
+                            "<title>billiard-unfolding: tables beyond the rectangle</title>")
+        text = text.replace("<code>billiard-unfolding reproduce</code>", "<code>python -m shape_figures.run_all</code>")
+        path.write_text(text, encoding="utf-8")
+        print(f"wrote {path}")
     return results
 
 
