@@ -9,7 +9,13 @@ import sys
 import time
 
 import numpy as np
-from billiard_unfolding.shapes import ShapeScenario, make_shape, simulate_shape_exact, simulate_shape_hybrid
+from billiard_unfolding.shapes import (
+    ShapeScenario,
+    impacts_agree,
+    make_shape,
+    simulate_shape_exact,
+    simulate_shape_hybrid,
+)
 
 
 def run(n: int = 20, seed: int = 13) -> dict:
@@ -29,7 +35,7 @@ def run(n: int = 20, seed: int = 13) -> dict:
             ex = simulate_shape_exact(sc)
             devs.append(float(np.max(np.abs(hy.q_inf - ex.q_inf))))
             imps.append(len(ex.impacts))
-            if [i.edge for i in hy.impacts] != [i.edge for i in ex.impacts]:
+            if not impacts_agree(hy.impacts, ex.impacts):
                 bad.append(k)
         out[name] = {"runs": n, "impacts": (min(imps), max(imps)), "max |q_inf hybrid - exact|": max(devs),
                      "runs whose impact lists differ": bad, "hybrid seconds per run": secs / n}

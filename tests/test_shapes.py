@@ -21,6 +21,7 @@ from billiard_unfolding.shapes import (
     as_shape,
     csv_columns,
     free_ball_impacts,
+    impacts_agree,
     make_shape,
     shape_torus_map,
     simulate_shape_exact,
@@ -128,8 +129,8 @@ def test_hybrid_matches_exact_over_100s(name):
     assert np.max(np.abs(hy.q_inf - ex.q_inf)) <= 1e-8
     assert np.max(np.abs(hy.q - ex.q)) <= 1e-8
     assert np.all(table.contains(hy.q, 1e-12))
-    assert [i.edge for i in hy.impacts] == [i.edge for i in ex.impacts]
-    assert np.max(np.abs(np.subtract([i.time for i in hy.impacts], [i.time for i in ex.impacts]))) < 1e-7
+    assert impacts_agree(hy.impacts, ex.impacts, atol=1e-7)
+    assert [i.edge for i in hy.impacts] == [i.edge for i in ex.impacts]  # no simultaneous ones here
     assert ex.tracking_error[-1] < 1e-8
 
 
@@ -162,13 +163,26 @@ def test_vertex_hit_continues_straight(table, vertex):
     r = simulate_shape_free(table, q0, v, t)
     assert np.max(np.abs(r.q_inf - (q0 + t[:, None] * v))) < 1e-9
     assert np.all(table.contains(r.q, 1e-12))
+    # straight through a vertex of angle pi/m the line crosses the m mirrors through it: m impacts
+    a, b = table.vertices[vertex - 1] - target, table.vertices[(vertex + 1) % 3] - target
+    m = round(np.pi / np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
     first = [i for i in r.impacts if abs(i.time - t_hit) < 1e-9]
-    assert len(first) >= 2  # both edges of the vertex (more at a 30 or 45 degree vertex)
+    assert len(first) == m
+    assert [tt for tt, _ in free_ball_impacts(table, q0, v, t[-1])].count(first[0].time) <= m
     # after the vertex the ball comes back out of it, moving away: q = vertex + (t - t_hit) w
     k = np.searchsorted(t, 1.5 * t_hit)
     assert np.linalg.norm(r.q[k] - target) == pytest.approx(0.5 * t_hit, abs=1e-9)
     # the closed-loop exact solver folds the same straight line through the vertex
     assert np.allclose(table.fold(q0 + t[:, None] * v), r.q, atol=1e-9)
+    # and in closed loop (ball on the reference, observer exact) both solvers pass the vertex
+    # with the same number of impacts (the order around a vertex is either way round)
+    sc = ShapeScenario(table, q0, v, q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=t[-1], points=61)
+    hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
+    assert np.max(np.abs(hy.q_inf - (q0 + t[:, None] * v))) < 1e-12
+    assert np.max(np.abs(ex.q_inf - (q0 + t[:, None] * v))) < 1e-12
+    assert sum(abs(i.time - t_hit) < 1e-9 for i in hy.impacts) == m
+    assert sum(abs(i.time - t_hit) < 1e-9 for i in ex.impacts) == m
+    assert np.allclose(hy.q, ex.q, atol=1e-12) and np.allclose(hy.c, ex.c, atol=1e-12)
 
 
 # ------------------------------------------------------------ decay rate
@@ -293,7 +307,7 @@ def test_box_edge_crossing_on_an_output_time_counts_both_faces():
     hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
     at34 = sorted(i.edge for i in ex.impacts if abs(i.time - 34.0) < 1e-6)
     assert at34 == ["x2=L2", "x3=0"]
-    assert [i.edge for i in hy.impacts] == [i.edge for i in ex.impacts]
+    assert impacts_agree(hy.impacts, ex.impacts)  # simultaneous reflections commute: any order
 
 
 def test_figure_scripts_write_their_pngs(tmp_path, monkeypatch):
@@ -350,3 +364,13 @@ def test_simulate_shape_cli_refuses_options_of_the_other_kind():
     assert res.exit_code == 2 and "side length a must be a finite number > 0" in res.output
     res = run.invoke(main, ["simulate", "--shape", "box", "--size", "1", "--size", "2"])
     assert res.exit_code == 2 and "--ref-start" in res.output
+
+
+def test_impacts_agree_is_strict_about_times_and_edges():
+    from billiard_unfolding.shapes import ShapeImpact
+
+    a = [ShapeImpact(1.0, "B", (0, 0), (0, 0)), ShapeImpact(1.0, "R", (0, 0), (0, 0))]
+    assert impacts_agree(a, a[::-1])
+    assert not impacts_agree(a, [a[0], ShapeImpact(1.0, "L", (0, 0), (0, 0))])
+    assert not impacts_agree(a, [a[0], ShapeImpact(1.1, "R", (0, 0), (0, 0))])
+    assert not impacts_agree(a, a[:1])

@@ -35,6 +35,7 @@ from .scenario import (
     ShapeScenario,
     csv_columns,
     free_ball_impacts,
+    impacts_agree,
     shape_example,
     unfold_sampled_shape,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "as_shape",
     "csv_columns",
     "free_ball_impacts",
+    "impacts_agree",
     "make_shape",
     "shape_controller_function",
     "shape_example",

@@ -98,6 +98,7 @@ def _local(V, d: float) -> np.ndarray:
 
 
 def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
+    """Mirror crossings of the closed form, carrying the copy from interval to interval."""
     table = scenario.table
     T = scenario.horizon
     tf = np.linspace(0.0, T, int(np.ceil(T / 0.01)) + 1)
@@ -106,41 +107,53 @@ def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
     _, Rf, cf = table.fold_with_copy(X)
     changed = np.nonzero(np.any(np.abs(np.diff(Rf, axis=0)) > 1e-9, axis=(1, 2))
                          | np.any(np.abs(np.diff(cf, axis=0)) > 1e-9 * table.scale, axis=1))[0]
+    # the intervals where the copy changes, and the next ones (an interval can end on an edge)
+    todo = sorted({int(k) for k in changed} | {int(k) + 1 for k in changed if k + 1 < len(tf) - 1})
     N, h = table.normals, table.offsets
-    tol = 1e-9 * table.scale
+    out_tol = 1e-12 * table.scale
+    R, c = (np.asarray(a, dtype=float) for a in scenario.copy)
     out = []
-    for k in changed:
-        R, c = Rf[k], cf[k]
+
+    def impact(ti, j, dv):
+        nonlocal R, c
+        S, s = table.reflection(j)
+        R_new, c_new = R @ S, R @ s + c
+        out.append(ShapeImpact(float(ti), table.edge_names[j], tuple(R.T @ dv), tuple(R_new.T @ dv)))
+        R, c = R_new, c_new
+
+    for k in todo:
         t_lo, t_hi = tf[k], tf[k + 1]
         V = _series(Ms, Z[:, k])
-        last = -1  # the edge just reflected: the ball leaves it (it sits on it to rounding)
         for _ in range(4 * table.fold_bound + 4):
-            if np.allclose(R, Rf[k + 1], atol=1e-9) and np.allclose(c, cf[k + 1], atol=1e-9 * table.scale):
-                break
             viol = N @ (R.T @ (X[k + 1] - c)) - h
-            best = None
-            for i in np.nonzero(viol > -tol)[0]:
-                if i == last:
-                    continue
+            crossing = []
+            for i in np.nonzero(viol > out_tol)[0]:
                 def f(tt, i=i, R=R, c=c, V=V, t0=tf[k]):
                     return N[i] @ (R.T @ (_local(V, tt - t0)[:, 0] - c)) - h[i]
 
-                if f(t_lo) >= 0:  # on the edge already (a vertex pass)
-                    ti = t_lo
-                elif f(t_hi) <= 0:  # ends on the edge within rounding
-                    ti = t_hi
-                else:
-                    ti = brentq(f, t_lo, t_hi, xtol=1e-15, rtol=1e-15, maxiter=200)
-                if best is None or ti < best[0]:
-                    best = (ti, i)
-            if best is None:  # pragma: no cover - the end copy is always reachable
+                ti = t_lo if f(t_lo) >= 0 else brentq(f, t_lo, t_hi, xtol=1e-15, rtol=1e-15, maxiter=200)
+                crossing.append((ti, int(i)))
+            if not crossing:
                 break
-            ti, i = best
+            ti, i = min(crossing)
             dv = _local(V, ti - tf[k])[:, 1]
-            S, s = table.reflection(i)
-            R_new, c_new = R @ S, R @ s + c
-            out.append(ShapeImpact(float(ti), table.edge_names[i], tuple(R.T @ dv), tuple(R_new.T @ dv)))
-            R, c, t_lo, last = R_new, c_new, ti, i
+            if sum(tj - ti < 1e-9 for tj, _ in crossing) == 1:
+                impact(ti, i, dv)
+                t_lo = ti
+                continue
+            # a vertex: all its mirrors at once.  The copy just past it by the greedy fold (each
+            # reflection about a violated edge removes one mirror, so this is a shortest word)
+            t_past = ti + 1e-7
+            p = R.T @ (_local(V, t_past - tf[k])[:, 0] - c)
+            for _ in range(table.fold_bound + 2):
+                vj = N @ p - h
+                j = int(np.argmax(vj))
+                if vj[j] <= out_tol:
+                    break
+                S, s = table.reflection(j)
+                p = S @ p + s
+                impact(ti, j, dv)
+            t_lo = min(t_past, t_hi)
     out.sort(key=lambda m: m.time)
     # a crossing at the final time is not reported (as by the hybrid model, where it is no event)
     return tuple(m for m in out if m.time < T * (1 - 1e-12))

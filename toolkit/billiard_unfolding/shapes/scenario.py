@@ -37,6 +37,7 @@ __all__ = [
     "axis_gains",
     "csv_columns",
     "free_ball_impacts",
+    "impacts_agree",
     "shape_example",
     "unfold_sampled_shape",
 ]
@@ -241,6 +242,23 @@ class ShapeResult:
         return path
 
 
+def impacts_agree(a, b, atol: float = 1e-7) -> bool:
+    """True if two impact lists agree: the same times to ``atol`` and, at each time, the same
+    edges in any order (simultaneous reflections, at a vertex or a box edge, have no order)."""
+
+    def clusters(imps):
+        out = []
+        for i in sorted(imps, key=lambda m: m.time):
+            if out and i.time - out[-1][0] <= atol:
+                out[-1][1].append(i.edge)
+            else:
+                out.append((i.time, [i.edge]))
+        return [(t, sorted(e)) for t, e in out]
+
+    ca, cb = clusters(a), clusters(b)
+    return len(ca) == len(cb) and all(abs(x[0] - y[0]) <= atol and x[1] == y[1] for x, y in zip(ca, cb, strict=True))
+
+
 def free_ball_impacts(table: ReflectionTable, q0, v, t_end: float) -> list[tuple[float, str]]:
     """Impacts ``(time, edge)`` of a free ball in P, by ray casting in P itself.
 
@@ -264,14 +282,23 @@ def free_ball_impacts(table: ReflectionTable, q0, v, t_end: float) -> list[tuple
         t += first
         q = q + first * v
         hit = [i for i in k if dt[i] - first <= 1e-12 * (1 + first)]
-        out.extend((t, table.edge_names[i]) for i in hit)
         if len(hit) == 1:
+            out.append((t, table.edge_names[hit[0]]))
             v = v - 2.0 * (N[hit[0]] @ v) * N[hit[0]]
-        else:  # a vertex: continue straight in the unfolded plane
-            step = 1e-6 * table.scale / np.linalg.norm(v)
-            q_new, R, _ = table.fold_with_copy(q + step * v)
-            v = R.T @ v
-            q = q_new - step * v
+            continue
+        # a vertex: continue straight in the unfolded plane, reflecting about every mirror
+        # through the vertex that the straight line crosses (the greedy fold of a point just past it)
+        step = 1e-7 * table.scale / np.linalg.norm(v)
+        p = q + step * v
+        for _ in range(table.fold_bound + 2):
+            viol = N @ p - h
+            i = int(np.argmax(viol))
+            if viol[i] <= 1e-12 * table.scale:
+                break
+            out.append((t, table.edge_names[i]))
+            p = p - 2.0 * viol[i] * N[i]
+            v = v - 2.0 * (N[i] @ v) * N[i]
+        q = p - step * v
 
 
 @dataclass(frozen=True)
