@@ -4,6 +4,8 @@ A toolkit around Menini, Possieri and Tornambe, "Trajectory tracking in rectangu
 billiards by unfolding the billiard table": geometry of the table and its unfoldings,
 admissible references, controller (4) as CasADi Functions, the closed loop as a hybrid
 CasADi model with impacts as integrator events, and its closed-form twin in P_inf.
+The same on the three triangles that tile the plane and on boxes in n dimensions:
+:mod:`billiard_unfolding.shapes` (its main names are also importable from here).
 
 The whole public API:
 
