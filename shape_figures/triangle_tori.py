@@ -19,7 +19,7 @@ def main(out_dir, show=False, shapes=None):
         tor = torus_curve(tab, unf["q_inf"])
         files += save_figure(figure_shape_torus(tor, start=tor["curve"][0]), out_dir, f"{stem}_{name}", show)
         numbers[name] = {"copies in the torus": tab.point_group_order, "R": tor["R"], "r": tor["r"],
-                         "lattice basis (columns)": tab.lattice_basis.round(6).tolist()}
+                         "lattice basis b1, b2": tab.lattice_basis.T.round(6).tolist()}
     caption = ("The torus P_inf / Lambda of each triangle, made of |G0| = 6, 8, 12 copies: lattice "
                "coordinates s = B^-1 q, then the map (5) of the rectangle whose lattice is the image of Lambda "
                "(R = |b1|/pi, r = |b2|/(2 pi)), with the line of the tiling figure (six times longer) on it.")
