@@ -20,8 +20,8 @@ __all__ = ["SHAPE_NAMES", "run_shape_simulation", "shape_options"]
 
 SHAPE_NAMES = ("rectangle", "equilateral", "right-isosceles", "30-60-90", "box")
 #: the rectangle's options that a non-rectangular shape refuses
-RECTANGLE_ONLY = ("table", "ball", "copy", "reference", "observer_gains", "controller_gains", "observer",
-                  "restitution")
+RECTANGLE_ONLY = ("scenario", "table", "ball", "copy", "reference", "observer_gains", "controller_gains",
+                  "observer", "restitution")
 SHAPE_ONLY = ("size", "start", "velocity", "ref_start", "ref_velocity", "axis_gains")
 
 
@@ -99,8 +99,11 @@ def run_shape_simulation(shape_kw: dict, *, method: str, horizon: float, points:
 
         changes = {"table": table, "reference_start": vec("ref_start", y0, "--ref-start"),
                    "reference_velocity": vec("ref_velocity", v, "--ref-velocity"),
-                   "q0": vec("start", q0, "--start"), "dq0": vec("velocity", dq0, "--velocity"),
-                   "horizon": horizon, "points": points}
+                   "q0": vec("start", q0, "--start"), "dq0": vec("velocity", dq0, "--velocity")}
+        if horizon is not None:
+            changes["horizon"] = horizon
+        if points is not None:
+            changes["points"] = points
         if shape_kw["axis_gains"]:
             changes["gains"] = tuple(shape_kw["axis_gains"])
         scenario = shape_example(name, **changes)

@@ -90,7 +90,7 @@ class TableProtocol(Protocol):
 
 
 class ReflectionTable:
-    """A convex polytope ``{q : n_i . q <= h_i}`` whose reflections tile R^n.
+    """A convex polytope ``{q : dot(n_i, q) <= h_i}`` whose reflections tile R^n.
 
     Subclasses give the exact (SymPy) vertices or half-spaces, the edge names and the
     exact lattice basis; every numeric quantity is derived from those.
@@ -164,7 +164,7 @@ class ReflectionTable:
 
     # ----------------------------------------------------------- membership
     def signed_distance(self, q) -> np.ndarray:
-        """``h_i - n_i . q`` for every edge (last axis m): >= 0 on the inside of edge i."""
+        """``h_i - dot(n_i, q)`` for every edge (last axis m): >= 0 on the inside of edge i."""
         return self.offsets - np.asarray(q, dtype=float) @ self.normals.T
 
     def contains(self, q, tol: float = 0.0) -> np.ndarray:
@@ -194,8 +194,9 @@ class ReflectionTable:
         return g[0] @ h[0], g[0] @ h[1] + g[1]
 
     def copy_of_word(self, word) -> tuple[np.ndarray, np.ndarray]:
-        """The copy reached by reflecting about the edges ``word[0], word[1], ...`` of the
-        current copy in turn: ``s_{w0} o s_{w1} o ...`` (right multiplication)."""
+        """The copy reached by reflecting about the edges in ``word``, each an edge of the copy reached so far.
+
+        That is ``s_{w0} o s_{w1} o ...`` (right multiplication)."""
         g = self.identity()
         for i in word:
             i = int(i)
@@ -481,7 +482,9 @@ class Triangle306090(_Triangle):
 
 
 class Box(ReflectionTable):
-    """The box ``[0, L1] x ... x [0, Ln]``: the rectangle's rules axis by axis.
+    """The box of sides ``L1, L2, L3`` (any number): the rectangle's rules axis by axis.
+
+    ``[0, L1] x ... x [0, Ln]``.
 
     Faces ``x{j}=0`` and ``x{j}=L{j}`` (for n = 2 :func:`as_shape` names them L, R, B, T).
 
