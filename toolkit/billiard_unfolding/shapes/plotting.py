@@ -73,16 +73,17 @@ def figure_tiling(table: ReflectionTable, unf: dict, title: str = "") -> plt.Fig
             b.plot(q[i0:i1, 0], q[i0:i1, 1], color=col, lw=1.4, zorder=3)
         a.plot(*x[0], "ko", ms=4, zorder=4)
         a.annotate("", xy=x[40], xytext=x[0], arrowprops={"arrowstyle": "-|>", "color": "k"}, zorder=4)
-        pad = 0.15 * table.scale
-        a.set_xlim(x[:, 0].min() - pad, x[:, 0].max() + pad)
-        a.set_ylim(x[:, 1].min() - pad, x[:, 1].max() + pad)
+        pad = 0.1 * table.scale
+        box = np.vstack([x, table.vertices])
+        a.set_xlim(box[:, 0].min() - pad, box[:, 0].max() + pad)
+        a.set_ylim(box[:, 1].min() - pad, box[:, 1].max() + pad)
         a.set_aspect("equal")
         a.set_title(f"(a) copies of P in P_inf and the line q0 + v t ({len(unf['segments'])} copies)")
         draw_tile(b, table, table.identity(), fc="#f4f8fc", lw=1.4, ec="k")
         for name, (p0, p1) in zip(table.edge_names, _edges(table), strict=True):
             m = (p0 + p1) / 2
             n = table.normals[table.edge_names.index(name)]
-            b.text(*(m + 0.06 * table.scale * n), name, ha="center", va="center", fontsize=10, color="0.3")
+            b.text(*(m - 0.05 * table.scale * n), name, ha="center", va="center", fontsize=10, color="0.3")
         for tt, _ in unf["impacts"]:
             k = min(int(np.searchsorted(unf["t"], tt)), len(q) - 1)
             b.plot(*q[k], ".", color="k", ms=4, zorder=4)
