@@ -374,3 +374,31 @@ def test_impacts_agree_is_strict_about_times_and_edges():
     assert not impacts_agree(a, [a[0], ShapeImpact(1.0, "L", (0, 0), (0, 0))])
     assert not impacts_agree(a, [a[0], ShapeImpact(1.1, "R", (0, 0), (0, 0))])
     assert not impacts_agree(a, a[:1])
+
+
+# ------------------------------------------------------- a curved reference
+@pytest.mark.parametrize("name", ["equilateral", "box3"])
+def test_a_curved_reference_is_tracked_at_the_predicted_rate(name):
+    """reference_fn: y_inf curved (its second derivative enters the law as feedforward)."""
+    table = TABLES[IDS.index(name)]
+    n = table.dim
+
+    import casadi as ca
+
+    def ref(t):  # CasADi's functions work on numbers, arrays and symbols
+        return [0.3 + 0.3 * t + 0.2 * ca.sin(t), 0.2 + 0.2 * t + 0.1 * ca.cos(2 * t), 0.25 + 0.1 * ca.sin(3 * t)][:n]
+
+    q0 = table.centroid
+    sc = ShapeScenario(table, gains=[3.0, 2.0, 5.0, 6.0], q0=q0, reference_fn=ref, horizon=30.0, points=601)
+    assert np.allclose(sc.y_inf([0.0, 1.0])[1], [float(c) for c in ref(1.0)])
+    r = simulate_shape_hybrid(sc)
+    assert len(r.impacts) >= 10
+    win = (r.t >= 8.0) & (r.t <= 18.0)
+    assert -np.polyfit(r.t[win], np.log(r.tracking_error_inf[win]), 1)[0] == pytest.approx(1.0, rel=0.02)
+    assert r.tracking_error_inf[-1] < 1e-9
+    with pytest.raises(ValueError, match="method 'exact' needs a free-ball reference"):
+        simulate_shape_exact(sc)
+    with pytest.raises(ValueError, match="reference_fn replaces"):
+        ShapeScenario(table, q0, q0, reference_fn=ref)
+    with pytest.raises(ValueError, match="give reference_start and reference_velocity"):
+        ShapeScenario(table, q0)

@@ -66,6 +66,9 @@ def simulate_shape_exact(scenario: ShapeScenario, impacts: bool = True) -> Shape
     >>> bool(r.tracking_error[-1] < 1e-4), len(r.impacts) > 20
     (True, True)
     """
+    if scenario.reference_fn is not None:
+        raise ValueError("method 'exact' needs a free-ball reference (reference_start, reference_velocity); "
+                         "use method 'hybrid' for reference_fn")
     table, t = scenario.table, scenario.t
     Ms, z0 = axis_matrices(scenario), _z0(scenario)
     Z = _states(Ms, z0, t)

@@ -77,9 +77,11 @@ class ShapeHybridModel:
     table : the table (its normals and offsets enter as constants).
     force : ``"controller"`` (controller (4), parameters ``gains, y0, v, t0``) or ``"free"``
         (no force: the free ball).
+    reference_fn : a smooth unfolded reference ``f(t) -> n components`` built into the
+        expressions (then ``y0, v`` are unused); its derivatives are symbolic.
     """
 
-    def __init__(self, table: ReflectionTable, force: str = "controller"):
+    def __init__(self, table: ReflectionTable, force: str = "controller", reference_fn=None):
         if force not in ("controller", "free"):
             raise ValueError(f"force must be 'controller' or 'free', got {force!r}")
         self.table = table
@@ -97,8 +99,13 @@ class ShapeHybridModel:
         q, dq, qh, vh, Rv, c, b = (x[self.sl[k]] for k in ("q", "dq", "qh", "vh", "R", "c", "b"))
         R = ca.reshape(Rv, n, n)
         if force == "controller":
-            out = shape_controller_function(n)(ca.mtimes(R, q) + c, R, y0 + v * t, v + 0 * t,
-                                                ca.SX.zeros(n) + 0 * t, qh, vh, gains)
+            if reference_fn is None:
+                y, dy, ddy = y0 + v * t, v + 0 * t, ca.SX.zeros(n) + 0 * t
+            else:
+                y = ca.vertcat(*[ca.SX(comp) for comp in reference_fn(t)])
+                dy = ca.jacobian(y, tau)
+                ddy = ca.jacobian(dy, tau)
+            out = shape_controller_function(n)(ca.mtimes(R, q) + c, R, y, dy, ddy, qh, vh, gains)
             u, dqh, dvh = out
         else:
             u, dqh, dvh = ca.SX.zeros(n) + 0 * t, ca.SX.zeros(n), ca.SX.zeros(n)
@@ -188,8 +195,8 @@ class _Recorder(ca.Callback):
 
 
 @lru_cache(maxsize=16)
-def _model(table: ReflectionTable, force: str) -> ShapeHybridModel:
-    return ShapeHybridModel(table, force)
+def _model(table: ReflectionTable, force: str, reference_fn=None) -> ShapeHybridModel:
+    return ShapeHybridModel(table, force, reference_fn)
 
 
 @lru_cache(maxsize=64)
@@ -310,15 +317,14 @@ def _x0(model: ShapeHybridModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
     return np.concatenate([q0, dq0, qh0, vh0, np.asarray(copy[0]).reshape(-1, order="F"), copy[1], b])
 
 
-def _result(model, t, xs, p, log, y0, v, method) -> ShapeResult:
+def _result(model, t, xs, p, log, y_inf, method) -> ShapeResult:
     table, sl, n = model.table, model.sl, model.n
     q_raw, dq = xs[:, sl["q"]], xs[:, sl["dq"]]
     R = model.R_of(xs)
     c = xs[:, sl["c"]]
     q_inf = np.einsum("kij,kj->ki", R, q_raw) + c
     u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T.reshape(len(t), n)
-    y_inf = y0 + t[:, None] * v
-    y = table.fold(y_inf) if np.all(np.isfinite(y0)) else y_inf
+    y = table.fold(y_inf) if np.all(np.isfinite(y_inf)) else y_inf
     q, Rf, cf = table.fold_with_copy(q_inf)
     return ShapeResult(
         t=t, q=q, dq=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, dq)), q_inf=q_inf,
@@ -348,12 +354,15 @@ def simulate_shape_hybrid(scenario: ShapeScenario, *, tol: float = 1e-12, h_max:
     """
     positive("tol", tol)
     positive("h_max", h_max)
-    model = _model(scenario.table, "controller")
+    model = _model(scenario.table, "controller", scenario.reference_fn)
     x0 = _x0(model, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy)
-    y0, v = scenario.reference_start, scenario.reference_velocity
+    n = scenario.dim
+    free = scenario.reference_fn is None
+    y0 = scenario.reference_start if free else np.zeros(n)
+    v = scenario.reference_velocity if free else np.zeros(n)
     p = np.concatenate([scenario.gains.reshape(-1), y0, v, [0.0]])
     xs, log = _integrate(model, x0, p, scenario.t, tol, h_max)
-    return _result(model, scenario.t, xs, p, log, y0, v, "hybrid")
+    return _result(model, scenario.t, xs, p, log, scenario.y_inf(scenario.t), "hybrid")
 
 
 def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12, h_max: float = 0.1) -> ShapeResult:
@@ -378,4 +387,4 @@ def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-1
     x0 = _x0(model, q0, dq0, np.zeros(n), np.zeros(n), table.identity())
     p = np.zeros(model.np)
     xs, log = _integrate(model, x0, p, t, tol, h_max)
-    return _result(model, t, xs, p, log, np.full(n, np.nan), np.zeros(n), "free")
+    return _result(model, t, xs, p, log, np.full((len(t), n), np.nan), "free")

@@ -19,6 +19,7 @@ unfolded); for n = 2 they are the rectangle's :data:`~billiard_unfolding.CSV_COL
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -73,7 +74,7 @@ def axis_gains(gains, n: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ShapeScenario:
-    """A closed-loop run on a reflection table with a free-ball reference.
+    """A closed-loop run on a reflection table with a free-ball (or any smooth) reference.
 
     Parameters
     ----------
@@ -85,11 +86,16 @@ class ShapeScenario:
     q0, dq0 : the ball in P.  copy0 : the edge word of its initial copy
         (:meth:`ReflectionTable.copy_of_word`; ``()`` is P itself).
     qhat0, vhat0 : the observer (unfolded).  horizon, points : the grid ``linspace(0, T, N)``.
+    reference_fn : instead of the free ball, any smooth unfolded reference: ``f(t)`` returns
+        the n components of ``y_inf(t)``, written with CasADi's functions (``casadi.sin``,
+        ``+``, ``*``, ...), which work on arrays and on symbols; its derivatives are taken
+        symbolically.  Then ``reference_start`` and ``reference_velocity`` stay ``None``;
+        only the hybrid model runs it (the closed form needs the free ball).
     """
 
     table: ReflectionTable
-    reference_start: np.ndarray
-    reference_velocity: np.ndarray
+    reference_start: np.ndarray | None = None
+    reference_velocity: np.ndarray | None = None
     gains: object = 1.0
     q0: np.ndarray | None = None
     dq0: np.ndarray | None = None
@@ -98,20 +104,35 @@ class ShapeScenario:
     vhat0: np.ndarray | None = None
     horizon: float = 100.0
     points: int = 1001
+    reference_fn: Callable | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "table", as_shape(self.table))
         n = self.table.dim
         zero = np.zeros(n)
-        set_(self, "reference_start",
-             self.table.check_in_table("reference start", finite_vector("reference start", self.reference_start, n)))
-        set_(self, "reference_velocity", finite_vector("reference velocity", self.reference_velocity, n))
+        if self.reference_fn is None:
+            if self.reference_start is None or self.reference_velocity is None:
+                raise ValueError("give reference_start and reference_velocity (a free ball) or reference_fn")
+            set_(self, "reference_start", self.table.check_in_table(
+                "reference start", finite_vector("reference start", self.reference_start, n)))
+            set_(self, "reference_velocity", finite_vector("reference velocity", self.reference_velocity, n))
+        else:
+            if self.reference_start is not None or self.reference_velocity is not None:
+                raise ValueError("reference_fn replaces reference_start and reference_velocity: leave them None")
+            if not callable(self.reference_fn):
+                raise ValueError("reference_fn must be a function t -> n components of y_inf(t)")
+            try:
+                y0 = self.y_inf(np.zeros(1))[0]
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"reference_fn must return the {n} components of y_inf(t): {exc}") from None
+            y0 = finite_vector("reference_fn(0)", y0, n)
+            set_(self, "reference_start", self.table.fold(y0))
         g = self.gains
         if isinstance(g, (int, float)):
             g = [float(g)] * 4
         set_(self, "gains", axis_gains(g, n))
-        q0 = self.reference_start if self.q0 is None else self.q0
+        q0 = self.reference_start if self.q0 is None else self.q0  # (fold of y_inf(0) for reference_fn)
         set_(self, "q0", self.table.check_in_table("initial ball position q0", finite_vector("q0", q0, n)))
         set_(self, "dq0", zero if self.dq0 is None else finite_vector("initial ball velocity dq0", self.dq0, n))
         set_(self, "qhat0", zero if self.qhat0 is None else finite_vector("observer qhat0", self.qhat0, n))
@@ -147,7 +168,15 @@ class ShapeScenario:
         return self.table.unfold_velocity(self.dq0, self.copy)
 
     def y_inf(self, t) -> np.ndarray:
+        """The unfolded reference on the times ``t`` (shape ``t.shape + (n,)``)."""
         t = np.asarray(t, dtype=float)
+        if self.reference_fn is not None:
+            tt = t.reshape(-1)
+            comps = self.reference_fn(tt)
+            cols = [np.asarray(c, dtype=float) for c in comps]  # a CasADi DM becomes a column
+            y = np.stack([np.broadcast_to(c.reshape(-1) if c.size == tt.size else c, tt.shape) for c in cols],
+                         axis=-1)
+            return y.reshape(*t.shape, self.dim)
         return self.reference_start + t[..., None] * self.reference_velocity
 
     def decay_rate(self) -> float:
