@@ -74,7 +74,7 @@ def split_shape_options(ctx: click.Context, kw: dict) -> dict:
 
 def run_shape_simulation(shape_kw: dict, *, method: str, horizon: float, points: int, out, figure) -> None:
     """Build the scenario of a non-rectangular table, simulate it and report as ``simulate`` does."""
-    from .cli import report_run
+    from .cli import FIGURE_SUFFIXES, check_out, report_run
     from .shapes import make_shape, shape_example, simulate_shape
     from .shapes.plotting import plot_shape_run
     from .shapes.scenario import EXAMPLES
@@ -109,8 +109,15 @@ def run_shape_simulation(shape_kw: dict, *, method: str, horizon: float, points:
         scenario = shape_example(name, **changes)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
+    check_out(out)
+    check_out(figure, "--figure", FIGURE_SUFFIXES)
     t0 = time.perf_counter()
-    result = simulate_shape(scenario, method=method)
+    try:
+        result = simulate_shape(scenario, method=method)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    except RuntimeError as exc:  # the integrator gave up; the message names the cause
+        raise click.ClickException(f"the simulation failed: {exc}") from None
     report_run(result, time.perf_counter() - t0, out)
     if figure is not None:
         click.echo(f"wrote {plot_shape_run(result, table, figure)}")
