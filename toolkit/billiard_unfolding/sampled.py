@@ -94,6 +94,8 @@ from .scenario import Scenario
 __all__ = [
     "CONTROLLERS",
     "DIAG",
+    "ESTIMATOR",
+    "ESTIMATORS",
     "MAX_SEGMENTS",
     "OBSERVERS",
     "PARAMS",
@@ -114,6 +116,9 @@ __all__ = [
 CONTROLLERS = {"unfolding": "controller_step", "naive": "naive_controller_step", "mirror": "mirror_controller_step"}
 #: Observer discretisations, by the code of ``p[observer]``.
 OBSERVERS = ("discrete", "hold")
+#: Copy-index estimators for noisy samples, by the code of ``p[estimator]``
+#: (:func:`copy_estimate_function`; both are the exact rule without noise).
+ESTIMATORS = ("filter", "two-sample")
 #: Bound on the segments of one plant step (each is one impact, or the rest of the step).
 MAX_SEGMENTS = 1_000_000
 
@@ -132,6 +137,9 @@ STATE = _layout(
     "qinfpp1", "qinfpp2", "t_pp",  # the sample before the last one (unfolded)
     "acc1", "acc2", "accpp1", "accpp2",  # unfolded acceleration applied after the last / the one before
     "samples",  # samples seen (0, 1, 2: the estimator's velocity needs two)
+    # the estimator's own filter (used when noise_std > 0): unfolded position and velocity
+    # after the last sample, and their covariance (see copy_estimate_function)
+    "kq1", "kq2", "kv1", "kv2", "kp11_1", "kp11_2", "kp12_1", "kp12_2", "kp22_1", "kp22_2",
 )
 #: Controller parameters ``p``.
 PARAMS = _layout(
@@ -141,6 +149,7 @@ PARAMS = _layout(
     "observer",  # 0 discrete (pole-matched), 1 hold
     "external",  # 1: the reference comes from the input ``ref``
     "noise_std",  # standard deviation of the position noise the estimator assumes
+    "estimator",  # copy-index estimator with noise: 0 its filter, 1 the rule before it (ESTIMATORS)
 )
 #: Diagnostics ``diag``.
 DIAG = _layout("qinf1", "qinf2", "copy1", "copy2", "yinf1", "yinf2", "err1", "err2", "sigma1", "sigma2",
@@ -237,45 +246,140 @@ def observer_step_matrices(l1: float, l2: float, h: float,
 
 
 _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp", "samples", "vhat",
-           "noise_std", "L")
+           "noise_std", "L", "kq", "kv", "kp11", "kp12", "kp22", "rule")
+_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next")
+#: Tuning of the noisy branch of the copy-index estimator (see :func:`copy_estimate_function`).
+ESTIMATOR = {
+    "accel_std": 1e-4,  # white acceleration the filter allows for (model error), per unit force
+    "accel_floor": 1e-4,  # and without force
+    "gate": 5.0,  # innovations are clipped at gate * sqrt(S)
+    "hysteresis": 1.0,  # a copy change needs the prediction this many of its std beyond the edge
+    "settle": 400.0,  # samples are folded into P while the prediction's variance exceeds noise^2 / settle
+}
+
+
+def _filter_predict(kq, kv, u, dt, L):
+    """The ball's unfolded motion over ``dt`` from ``(kq, kv)`` under the force ``u`` held in P.
+
+    In P_inf the acceleration is ``sigma(q_inf) u``: it flips where the motion crosses an
+    edge line (``e = 1``), at the first root of the quadratic.
+    """
+    c0 = ca.floor(kq / L)
+    a0 = _parity_sign(c0) * u
+    qf = kq + kv * dt + 0.5 * a0 * dt * dt
+    vf = kv + a0 * dt
+    lo, hi = c0 * L, (c0 + 1) * L
+    E = ca.if_else(qf < lo, lo, hi)
+    tau = _first_root(0.5 * a0, kv, kq - E)
+    cross = ca.logic_and(ca.logic_or(qf < lo, qf >= hi), tau <= dt)
+    tau = ca.if_else(cross, tau, 0)
+    vt = kv + a0 * tau
+    rest = dt - tau
+    qx = E + vt * rest - 0.5 * a0 * rest * rest
+    vx = vt - a0 * rest
+    return ca.if_else(cross, qx, qf), ca.if_else(cross, vx, vf)
 
 
 @lru_cache(maxsize=1)
 def copy_estimate_function() -> ca.Function:
-    """``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat, noise_std, L)``.
+    """``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat, noise_std, L,
+    kq, kv, kp11, kp12, kp22)``.
 
-    One axis: returns ``(copy_next, qinf, pred)``.  The prediction of the unfolded position
-    at this sample is ``pred = qinf_prev + v dt + acc_prev dt^2 / 2`` with ``v`` the
-    velocity at the last sample from the last two rebuilt samples under the force held
-    between them, ``(qinf_prev - qinf_pp) / dtp + acc_pp dtp / 2`` (exact for the
-    zero-order-hold plant with ``e = 1``, whose unfolding is C^1 through impacts), or the
-    observer's ``vhat`` while fewer than two samples are known, or when the samples are
-    noisy (``noise_std > 0``: a difference of two noisy samples amplifies the noise by
-    ``sqrt(2) / dt``, the observer filters it); the copy is the one among ``c - 1, c, c + 1``
-    whose unfolding of ``q`` is nearest to ``pred`` (ties keep ``c``).  The first sample
-    (``samples = 0``) keeps the copy.
+    One axis: returns ``(copy_next, qinf, pred, kq_next, kv_next, kp11_next, kp12_next,
+    kp22_next)``.  The first sample (``samples = 0``) keeps the copy.
+
+    **Without noise** (``noise_std = 0``) the prediction of the unfolded position at this
+    sample is ``pred = qinf_prev + v dt + acc_prev dt^2 / 2`` with ``v`` the velocity at the
+    last sample from the last two rebuilt samples under the force held between them,
+    ``(qinf_prev - qinf_pp) / dtp + acc_pp dtp / 2`` (exact for the zero-order-hold plant
+    with ``e = 1``, whose unfolding is C^1 through impacts), or the observer's ``vhat``
+    while fewer than two samples are known; the copy is the one among ``c - 1, c, c + 1``
+    whose unfolding of ``q`` is nearest to ``pred`` (ties keep ``c``).  The filter outputs
+    are computed but not used.
+
+    **With noise** (``noise_std > 0``) a difference of two noisy samples amplifies the
+    noise by ``sqrt(2) / dt`` and a wrong pick anchors the next prediction (the old rule
+    random-walks).  Instead the estimator runs its own Kalman filter of the unfolded
+    motion, state ``(kq, kv)`` after the last sample with covariance ``kp``: the double
+    integrator under the force held in P, whose unfolded acceleration flips where the
+    motion crosses an edge line (``e = 1``; a small white acceleration, ``ESTIMATOR``,
+    stands for what the model misses), measured with variance ``noise_std^2``.  The
+    sample is folded into ``[0, L]`` and unfolded into the copy of the filter's
+    prediction (``floor(pred / L)``, within one of ``c``): among the unfoldings of a
+    sample in ``[0, L]`` that copy's is the nearest to ``pred``.  The innovation is
+    clipped at ``gate`` standard deviations.  Because the filter's memory grows (its gain
+    falls like ``1 / n`` while the model holds), its prediction error ``sigma_k`` falls far
+    below the noise, and the pick is right exactly when ``pred`` lies in the ball's true
+    copy: the probability of a wrong pick at a sample where the ball is at distance
+    ``d`` from the nearest edge line is ``Phi(-d / sigma_k)`` (``Phi`` the normal CDF),
+    about ``sqrt(2 / pi) sigma_k / L`` per sample for a ball spread over the table.  The
+    first sample initialises the filter at ``(unfold(q, c), vhat)`` with covariance
+    ``diag(noise_std^2, L^2)``.
     """
-    q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L = (ca.SX.sym(n) for n in _EST_IN)
+    q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule = (ca.SX.sym(n) for n in _EST_IN)
+    # ---- the exact rule (noise_std = 0)
     v_fd = (qp - qpp) / ca.if_else(dtp > 0, dtp, 1) + 0.5 * app * dtp
     v = ca.if_else(ca.logic_and(ca.logic_and(n >= 2, dtp > 0), sn == 0), v_fd, vh)
-    pred = qp + v * dt + 0.5 * ap * dt * dt
-    d0 = ca.fabs(_unfold(q, c, L) - pred)
-    dm = ca.fabs(_unfold(q, c - 1, L) - pred)
-    dp = ca.fabs(_unfold(q, c + 1, L) - pred)
-    best = ca.if_else(dm < d0, c - 1, c)
-    best = ca.if_else(dp < ca.fmin(dm, d0), c + 1, best)
+    pred0 = qp + v * dt + 0.5 * ap * dt * dt
+    d0 = ca.fabs(_unfold(q, c, L) - pred0)
+    dm = ca.fabs(_unfold(q, c - 1, L) - pred0)
+    dp = ca.fabs(_unfold(q, c + 1, L) - pred0)
+    best0 = ca.if_else(dm < d0, c - 1, c)
+    best0 = ca.if_else(dp < ca.fmin(dm, d0), c + 1, best0)
+    # ---- the filter (noise_std > 0)
+    u = _parity_sign(c) * ap  # the force held in P since the last sample
+    qpr, vpr = _filter_predict(kq, kv, u, dt, L)
+    F = ca.jacobian(ca.vertcat(qpr, vpr), ca.vertcat(kq, kv))  # linearised (the crossing time moves)
+    sa = ESTIMATOR["accel_std"] * ca.fabs(u) + ESTIMATOR["accel_floor"]
+    qa = sa * sa
+    f11, f12, f21, f22 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
+    m11 = f11 * (f11 * p11 + f12 * p12) + f12 * (f11 * p12 + f12 * p22) + qa * dt ** 4 / 4
+    m12 = f21 * (f11 * p11 + f12 * p12) + f22 * (f11 * p12 + f12 * p22) + qa * dt ** 3 / 2
+    m22 = f21 * (f21 * p11 + f22 * p12) + f22 * (f21 * p12 + f22 * p22) + qa * dt * dt
+    young = m11 * ESTIMATOR["settle"] > sn * sn  # the filter has not settled yet
+    band = ESTIMATOR["hysteresis"] * ca.sqrt(m11)  # leave the copy c only this far beyond its edges
+    cell = ca.if_else(qpr < c * L - band, c - 1, ca.if_else(qpr > (c + 1) * L + band, c + 1, c))
+    best1 = ca.if_else(dt > 0, cell, c)  # the same instant again: keep the copy
+    qf, _, _ = _fold(q, L)
+    z = _unfold(ca.if_else(young, qf, q), best1, L)
+    r = sn * sn
+    S_ = ca.fmax(m11 + r, 1e-300)
+    g = ESTIMATOR["gate"] * ca.sqrt(S_)
+    nu = ca.fmin(ca.fmax(z - qpr, -g), g)
+    k1, k2 = m11 / S_, m12 / S_
+    first = n <= 0
+    kq_n = ca.if_else(first, _unfold(qf, c, L), qpr + k1 * nu)
+    kv_n = ca.if_else(first, vh, vpr + k2 * nu)
+    p11_n = ca.if_else(first, r, m11 - k1 * m11)
+    p12_n = ca.if_else(first, 0, m12 - k1 * m12)
+    p22_n = ca.if_else(first, L * L, m22 - k2 * m12)
+    noisy = ca.logic_and(sn > 0, rule == 0)
+    best = ca.if_else(noisy, best1, best0)
     best = ca.if_else(n > 0, best, c)
-    return ca.Function("copy_estimate", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L],
-                       [best, _unfold(q, best, L), pred], list(_EST_IN), ["copy_next", "qinf", "pred"])
+    qinf = ca.if_else(ca.logic_and(noisy, n > 0), z, _unfold(q, best, L))
+    pred = ca.if_else(noisy, qpr, pred0)
+    return ca.Function("copy_estimate", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule],
+                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n], list(_EST_IN), list(_EST_OUT))
 
 
-def _estimate(q, x, t, p, j, vh_unfolded):
-    """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf)``."""
+_FILTER_STATE = ("kq1", "kv1", "kp11_1", "kp12_1", "kp22_1")
+
+
+def _estimate(q, x, t, p, j, vh_unfolded, xn=None):
+    """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf)``.
+
+    With ``xn`` (the next state), its filter's state is stored there (kept on a repeated
+    instant).
+    """
     X = STATE
-    c, qinf, _ = copy_estimate_function()(
+    c, qinf, _, *filt = copy_estimate_function()(
         q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
         t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
-        p[PARAMS["L1"] + j])
+        p[PARAMS["L1"] + j], *(x[X[k] + j] for k in _FILTER_STATE), p[PARAMS["estimator"]])
+    if xn is not None:
+        rep = _repeat(x, t)
+        for key, val in zip(_FILTER_STATE, filt, strict=True):
+            xn[X[key] + j] = ca.if_else(rep, x[X[key] + j], val)
     return c, qinf
 
 
@@ -368,7 +472,7 @@ def _unfolding_step():
     for j in (0, 1):
         _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
-        c, qinf = _estimate(q[j], x, t, p, j, vh)
+        c, qinf = _estimate(q[j], x, t, p, j, vh, xn)
         s = _parity_sign(c)
         y, dy, ddy = _reference(p, ref, t, j)
         a = ddy + k1 * (dy - vh) + k2 * (y - qh)
@@ -418,7 +522,7 @@ def _mirror_step():
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         mode, wall, rc0 = x[STATE["mode1"] + j], x[STATE["wall1"] + j], x[STATE["refcopy1"] + j]
         old = x[STATE["copy1"] + j]
-        new, qinf = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh)
+        new, qinf = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh, xn)
         # an impact of the ball between the copies old and new: the observer jumps with it
         hit = new != old
         w_hit = ca.if_else(_parity_sign(ca.fmax(old, new)) < 0, L, 0)
@@ -547,12 +651,17 @@ def zoh_segment_function() -> ca.Function:
 
 # ------------------------------------------------------------------------ scenario data
 def parameters(scenario: Scenario, saturation: float = math.inf, observer: str = "discrete",
-               noise_std: float = 0.0, external: bool = False) -> np.ndarray:
-    """The parameter vector ``p`` of the controller steps for a scenario (layout :data:`PARAMS`)."""
+               noise_std: float = 0.0, external: bool = False, estimator: str = "filter") -> np.ndarray:
+    """The parameter vector ``p`` of the controller steps for a scenario (layout :data:`PARAMS`).
+
+    ``estimator`` is the copy-index estimator for noisy samples (:data:`ESTIMATORS`).
+    """
     from .reference import FreeBallReference
 
     if observer not in OBSERVERS:
         raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
     ref = scenario.reference
     free = isinstance(ref, FreeBallReference)
     if not free and not external:
@@ -566,6 +675,7 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["observer"]] = OBSERVERS.index(observer)
     p[PARAMS["external"]] = float(external)
     p[PARAMS["noise_std"]] = noise_std
+    p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
     return p
 
 

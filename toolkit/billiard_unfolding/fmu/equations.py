@@ -64,7 +64,7 @@ def controller_me_function() -> ca.Function:
     xc = ca.SX(x)
     qinf, sig, copy, y, dy, ddy = ([None, None] for _ in range(6))
     for j in (0, 1):
-        copy[j], qinf[j] = S._estimate(q[j], x, t, p, j, vh[j])
+        copy[j], qinf[j] = S._estimate(q[j], x, t, p, j, vh[j], xc)
         sig[j] = 1 - 2 * (copy[j] - 2 * ca.floor(copy[j] / 2))
         ext = p[P["external"]] > 0
         y[j] = ca.if_else(ext, ref[j], p[P["y0_1"] + j] + p[P["vy1"] + j] * t)
