@@ -49,7 +49,10 @@ the sample ``q`` in the copies ``c - 1, c, c + 1`` of the last copy ``c``, the o
 to the prediction of ``q_inf`` from the last two rebuilt samples and the force held since
 (exact for the zero-order-hold plant with ``e = 1``; ties keep ``c``).  It is exact when
 at every sample the ball crossed at most one edge per axis (``|dq_j| h < L_j``) and the
-prediction lies in the ball's true copy.
+prediction lies in the ball's true copy.  With noisy samples (``p[noise_std] > 0``) it
+runs its own Kalman filter of the unfolded motion instead and picks the copy of the
+filter's prediction, with a hysteresis of one prediction standard deviation (the rule
+above random-walks there); the filter's state is at the end of :data:`STATE`.
 
 Plant step
 ----------
@@ -247,7 +250,7 @@ def observer_step_matrices(l1: float, l2: float, h: float,
 
 _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp", "samples", "vhat",
            "noise_std", "L", "kq", "kv", "kp11", "kp12", "kp22", "rule")
-_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next")
+_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "pred_std")
 #: Tuning of the noisy branch of the copy-index estimator (see :func:`copy_estimate_function`).
 ESTIMATOR = {
     "accel_std": 1e-4,  # white acceleration the filter allows for (model error), per unit force
@@ -283,38 +286,44 @@ def _filter_predict(kq, kv, u, dt, L):
 @lru_cache(maxsize=1)
 def copy_estimate_function() -> ca.Function:
     """``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat, noise_std, L,
-    kq, kv, kp11, kp12, kp22)``.
+    kq, kv, kp11, kp12, kp22, rule)``.
 
     One axis: returns ``(copy_next, qinf, pred, kq_next, kv_next, kp11_next, kp12_next,
-    kp22_next)``.  The first sample (``samples = 0``) keeps the copy.
+    kp22_next, pred_std)``.  The first sample (``samples = 0``) keeps the copy.
 
-    **Without noise** (``noise_std = 0``) the prediction of the unfolded position at this
-    sample is ``pred = qinf_prev + v dt + acc_prev dt^2 / 2`` with ``v`` the velocity at the
-    last sample from the last two rebuilt samples under the force held between them,
-    ``(qinf_prev - qinf_pp) / dtp + acc_pp dtp / 2`` (exact for the zero-order-hold plant
-    with ``e = 1``, whose unfolding is C^1 through impacts), or the observer's ``vhat``
-    while fewer than two samples are known; the copy is the one among ``c - 1, c, c + 1``
-    whose unfolding of ``q`` is nearest to ``pred`` (ties keep ``c``).  The filter outputs
-    are computed but not used.
+    **Without noise** (``noise_std = 0``, the rule of issue 9, unchanged) the prediction of
+    the unfolded position at this sample is ``pred = qinf_prev + v dt + acc_prev dt^2 / 2``
+    with ``v`` the velocity at the last sample from the last two rebuilt samples under the
+    force held between them, ``(qinf_prev - qinf_pp) / dtp + acc_pp dtp / 2`` (exact for the
+    zero-order-hold plant with ``e = 1``, whose unfolding is C^1 through impacts), or the
+    observer's ``vhat`` while fewer than two samples are known; the copy is the one among
+    ``c - 1, c, c + 1`` whose unfolding of ``q`` is nearest to ``pred`` (ties keep ``c``).
+    Exact when at every sample the ball crossed at most one edge per axis
+    (``|dq_j| h < L_j``).  The filter's outputs are computed but not used.
 
-    **With noise** (``noise_std > 0``) a difference of two noisy samples amplifies the
-    noise by ``sqrt(2) / dt`` and a wrong pick anchors the next prediction (the old rule
-    random-walks).  Instead the estimator runs its own Kalman filter of the unfolded
-    motion, state ``(kq, kv)`` after the last sample with covariance ``kp``: the double
-    integrator under the force held in P, whose unfolded acceleration flips where the
-    motion crosses an edge line (``e = 1``; a small white acceleration, ``ESTIMATOR``,
-    stands for what the model misses), measured with variance ``noise_std^2``.  The
-    sample is folded into ``[0, L]`` and unfolded into the copy of the filter's
-    prediction (``floor(pred / L)``, within one of ``c``): among the unfoldings of a
-    sample in ``[0, L]`` that copy's is the nearest to ``pred``.  The innovation is
-    clipped at ``gate`` standard deviations.  Because the filter's memory grows (its gain
-    falls like ``1 / n`` while the model holds), its prediction error ``sigma_k`` falls far
-    below the noise, and the pick is right exactly when ``pred`` lies in the ball's true
-    copy: the probability of a wrong pick at a sample where the ball is at distance
-    ``d`` from the nearest edge line is ``Phi(-d / sigma_k)`` (``Phi`` the normal CDF),
-    about ``sqrt(2 / pi) sigma_k / L`` per sample for a ball spread over the table.  The
-    first sample initialises the filter at ``(unfold(q, c), vhat)`` with covariance
-    ``diag(noise_std^2, L^2)``.
+    **With noise** (``noise_std > 0``, ``rule = 0``) that rule random-walks: a difference of
+    two noisy samples amplifies the noise by ``sqrt(2) / dt``, and a wrong pick anchors the
+    next prediction (``rule = 1`` keeps it, with the observer's ``vhat`` as velocity, for
+    comparison).  Instead the estimator runs its own Kalman filter of the unfolded motion,
+    state ``(kq, kv)`` after the last sample with covariance ``kp``: the sampled double
+    integrator under the force held in P, whose unfolded acceleration ``sigma(q_inf) u``
+    flips where the motion crosses an edge line (``e = 1``; the crossing time is the root
+    of a quadratic, and the covariance is propagated with the Jacobian of that map, since
+    the crossing time moves with the state), with a small white acceleration
+    (``ESTIMATOR["accel_std"] |u| + ESTIMATOR["accel_floor"]``) for what the model misses,
+    measured with variance ``noise_std^2``.  The copy is the copy of the prediction
+    ``pred``, kept while ``pred`` lies less than ``ESTIMATOR["hysteresis"]`` prediction
+    standard deviations ``pred_std`` beyond an edge of the current copy, and within one of
+    it; the sample is unfolded into that copy (folded into ``[0, L]`` first while the filter
+    settles, ``pred_std^2 > noise_std^2 / ESTIMATOR["settle"]``: together with the
+    hysteresis this keeps the known initial copy when the ball starts on an edge line); the
+    innovation is clipped at ``ESTIMATOR["gate"]`` standard deviations.  While the model
+    holds, the filter's memory grows and ``pred_std`` falls far below the noise (like
+    ``2 noise_std / sqrt(k)``, down to the floor the white acceleration sets).  The pick is
+    exact while the prediction error is below the ball's distance to the nearest edge line
+    minus the hysteresis band; the rate of wrong picks beyond that condition is
+    bounded in :mod:`billiard_unfolding.studies.robustness`.  The first sample initialises
+    the filter at ``(unfold(fold(q), c), vhat)`` with covariance ``diag(noise_std^2, L^2)``.
     """
     q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule = (ca.SX.sym(n) for n in _EST_IN)
     # ---- the exact rule (noise_std = 0)
@@ -359,7 +368,8 @@ def copy_estimate_function() -> ca.Function:
     qinf = ca.if_else(ca.logic_and(noisy, n > 0), z, _unfold(q, best, L))
     pred = ca.if_else(noisy, qpr, pred0)
     return ca.Function("copy_estimate", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule],
-                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n], list(_EST_IN), list(_EST_OUT))
+                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n, ca.sqrt(m11)], list(_EST_IN),
+                       list(_EST_OUT))
 
 
 _FILTER_STATE = ("kq1", "kv1", "kp11_1", "kp12_1", "kp22_1")
@@ -372,7 +382,7 @@ def _estimate(q, x, t, p, j, vh_unfolded, xn=None):
     instant).
     """
     X = STATE
-    c, qinf, _, *filt = copy_estimate_function()(
+    c, qinf, _, *filt, _ = copy_estimate_function()(
         q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
         t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
         p[PARAMS["L1"] + j], *(x[X[k] + j] for k in _FILTER_STATE), p[PARAMS["estimator"]])

@@ -76,7 +76,8 @@ def run_scenario(row: dict, tolerance: float = 1e-3) -> dict:
         out["error"] = ""
     except Exception as exc:  # recorded, not raised: one bad scenario must not stop a sweep
         out["method"] = ""
-        out.update(converged=False, t_conv=math.nan, final_error=math.nan, peak_u=math.nan, impacts=-1)
+        out.update(converged=False, t_conv=math.nan, final_error=math.nan, peak_u=math.nan, impacts=-1,
+                   tail_median=math.nan, tail_p95=math.nan)
         out["error"] = f"{type(exc).__name__}: {exc}"
         logging.getLogger(__name__).debug("scenario %s failed:\n%s", row.get("sid"), traceback.format_exc())
     return out
@@ -105,7 +106,8 @@ class Batch:
 def _failed(row: dict, exc: Exception) -> dict:
     out = dict(row)
     out["method"] = ""
-    out.update(converged=False, t_conv=math.nan, final_error=math.nan, peak_u=math.nan, impacts=-1)
+    out.update(converged=False, t_conv=math.nan, final_error=math.nan, peak_u=math.nan, impacts=-1,
+               tail_median=math.nan, tail_p95=math.nan)
     out["error"] = f"{type(exc).__name__}: {exc}"
     return out
 

@@ -8,13 +8,17 @@ import numpy as np
 
 from ..result import SimulationResult
 
-__all__ = ["METRIC_COLUMNS", "TOLERANCE", "compare_summary", "convergence_time", "metrics"]
+__all__ = ["METRIC_COLUMNS", "TAIL", "TOLERANCE", "compare_summary", "convergence_time", "metrics",
+           "tail_error"]
 
 #: Tracking error in P below which a run counts as converged.
 TOLERANCE = 1e-3
 
-#: The metric columns of a sweep table, in order.
-METRIC_COLUMNS = ("converged", "t_conv", "final_error", "peak_u", "impacts")
+#: Length of the end of a run over which the settled tracking error is measured.
+TAIL = 10.0
+
+#: The metric columns of a sweep table, in order (``tail_*``: |q - y| over the last TAIL of the run).
+METRIC_COLUMNS = ("converged", "t_conv", "final_error", "peak_u", "impacts", "tail_median", "tail_p95")
 
 
 def convergence_time(t, error, tol: float = TOLERANCE) -> float:
@@ -36,11 +40,28 @@ def convergence_time(t, error, tol: float = TOLERANCE) -> float:
     return float(t[0] if idx.size == 0 else t[idx[-1] + 1])
 
 
+def tail_error(t, error, tail: float = TAIL) -> tuple[float, float]:
+    """Median and 95th percentile of ``error`` over the last ``tail`` of the grid ``t`` (NaN counts as NaN).
+
+    Examples
+    --------
+    >>> tail_error([0, 1, 2, 3, 4], [9.0, 9.0, 1.0, 2.0, 3.0], tail=2.0)
+    (2.0, 2.9)
+    """
+    t = np.asarray(t, dtype=float)
+    err = np.asarray(error, dtype=float)
+    last = err[t >= t[-1] - tail - 1e-9 * max(1.0, abs(t[-1]))]
+    if np.isnan(last).any():
+        return math.nan, math.nan
+    return float(np.median(last)), float(np.quantile(last, 0.95))
+
+
 def metrics(result: SimulationResult, tol: float = TOLERANCE, impacts: int | None = None) -> dict:
     """Converged or not, time to reach ``|q - y| < tol`` in P and stay, final error, peak |u|, impacts.
 
     ``peak_u`` is ``max_t max_j |u_j(t)|`` (the bound a saturation acts on);
-    ``impacts`` defaults to ``len(result.impacts)``.
+    ``impacts`` defaults to ``len(result.impacts)``; ``tail_median``, ``tail_p95`` the
+    settled error, :func:`tail_error` of ``|q - y|``.
 
     Examples
     --------
@@ -57,6 +78,7 @@ def metrics(result: SimulationResult, tol: float = TOLERANCE, impacts: int | Non
         "final_error": float(err[-1]),
         "peak_u": float(np.max(np.abs(result.u))),
         "impacts": int(len(result.impacts) if impacts is None else impacts),
+        **dict(zip(("tail_median", "tail_p95"), tail_error(result.t, err), strict=True)),
     }
 
 

@@ -58,7 +58,7 @@ def check_sampled(scenario: Scenario, controller: str, h: float, noise_std: floa
     return h, sat, rest_v
 
 
-def _inputs(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer):
+def _inputs(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, estimator="filter"):
     n = max(1, round(scenarios[0].horizon / h))
     ns = len(scenarios)
     cpar = np.empty((ns, S.NP))
@@ -67,7 +67,7 @@ def _inputs(scenarios, controller, h, noise_std, saturation, seeds, rest_velocit
     ppar = np.empty((ns, 4))
     noise = np.zeros((ns, n + 1, 2))
     for i, sc in enumerate(scenarios):
-        cpar[i] = S.parameters(sc, saturation, observer, noise_std[i])
+        cpar[i] = S.parameters(sc, saturation, observer, noise_std[i], estimator=estimator)
         cx0[i] = S.initial_state(sc, controller)
         plant0[i, 0:2], plant0[i, 2:4], plant0[i, 6:8] = sc.q0, sc.dq0, sc.copy0
         ppar[i] = (*sc.table.lengths, sc.restitution, rest_velocity)
@@ -99,7 +99,8 @@ def _result(sc: Scenario, controller, h, observer, t, rec, events, noise, error)
     )
 
 
-def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, light=False):
+def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, light=False,
+           estimator="filter"):
     scenarios = list(scenarios)
     ns = len(scenarios)
     noise_std = list(noise_std) if np.ndim(noise_std) else [noise_std] * ns
@@ -112,25 +113,30 @@ def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity
     if any(max(1, round(sc.horizon / h)) != n for sc in scenarios):
         raise ValueError("the scenarios of a batch must have horizons of the same number of sampling periods")
     n, cpar, cx0, plant0, ppar, noise = _inputs(scenarios, controller, h, noise_std, saturation, seeds,
-                                                 rest_velocity, observer)
+                                                 rest_velocity, observer, estimator)
     return scenarios, h, run_sampled(controller, h, n, cpar, cx0, plant0, ppar, noise, light=light), noise
 
 
 def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 0.01, noise_std=0.0,
                            saturation: float = math.inf, seeds=None, rest_velocity: float = 1e-6,
-                           observer: str = "discrete", errors: str = "raise") -> list[SimulationResult]:
+                           observer: str = "discrete", errors: str = "raise",
+                           estimator: str = "filter") -> list[SimulationResult]:
     """:func:`simulate_sampled` of many scenarios at once (one compiled call).
 
     All scenarios share ``controller``, ``h``, ``saturation``, ``observer`` and the number of
     samples (their horizons must round to the same number of periods); ``noise_std`` and
     ``seeds`` may be one value or one per scenario.  ``errors="raise"`` raises on the first
     scenario that failed; ``"keep"`` returns its result (NaN after the failure) with the
-    reason in ``info["error"]``.
+    reason in ``info["error"]``.  ``estimator`` is the copy-index estimator for noisy
+    samples (:data:`billiard_unfolding.sampled.ESTIMATORS`; the default ``"filter"``, or
+    ``"two-sample"``, the rule before it, for comparison).
     """
+    if estimator not in S.ESTIMATORS:
+        raise ValueError(f"estimator must be one of {S.ESTIMATORS}, got {estimator!r}")
     if not list(scenarios):
         return []
     scenarios, h, out, noise = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity,
-                                      observer)
+                                      observer, estimator=estimator)
     results = []
     for i, sc in enumerate(scenarios):
         err = out.error(i)
@@ -148,7 +154,7 @@ def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0
     One entry per scenario: the dict of :func:`~billiard_unfolding.studies.metrics.metrics`
     (the same numbers as on the :class:`SimulationResult`), or the reason it stopped.
     """
-    from .metrics import convergence_time
+    from .metrics import convergence_time, tail_error
 
     if not list(scenarios):
         return []
@@ -163,8 +169,10 @@ def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0
         y = sc.table.fold(sc.reference.y_inf(out.t))
         e = np.linalg.norm(out.rec[i, :, 0:2] - y, axis=-1)
         tc = convergence_time(out.t, e, tol)
+        tm, tp = tail_error(out.t, e)
         res.append({"converged": bool(not math.isnan(tc)), "t_conv": tc, "final_error": float(e[-1]),
-                    "peak_u": float(np.max(np.abs(out.rec[i, :, 2:4]))), "impacts": len(out.events[i])})
+                    "peak_u": float(np.max(np.abs(out.rec[i, :, 2:4]))), "impacts": len(out.events[i]),
+                    "tail_median": tm, "tail_p95": tp})
     return res
 
 
