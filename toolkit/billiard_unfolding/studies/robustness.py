@@ -49,7 +49,7 @@ def copy_index_error(result: SimulationResult, scenario: Scenario) -> np.ndarray
 
 
 def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: float) -> dict[str, np.ndarray]:
-    """Re-run the copy-index estimator in Python on a recorded sampled run.
+    """Re-run the copy-index estimator (its filter rule, ``p[estimator] = 0``) in Python on a recorded noisy run.
 
     The inputs are what the controller saw and did (``info["q_meas"]``, ``u``, the first
     ``vhat``); returns ``copy`` (must equal ``info["copy_controller"]``: the compiled C and

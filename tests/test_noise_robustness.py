@@ -1,0 +1,151 @@
+"""The copy-index estimator with noisy samples (issue 11): no change without noise, the
+compiled estimator = its CasADi Function, wrong picks within the stated bound, no drift,
+and the unfolding controller at least as good as the mirror one up to 5 % noise."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, paper_example
+from billiard_unfolding import sampled as S
+from billiard_unfolding.studies import simulate_sampled, simulate_sampled_batch
+from billiard_unfolding.studies.robustness import (
+    copy_index_error,
+    replay_estimator,
+    robustness_summary,
+    wrong_pick_bound,
+)
+from test_sampled_data import random_scenario
+
+REFERENCE = Path(__file__).parent / "reference" / "sampled_noise_free.csv"
+
+
+def _noise_free_scenarios():
+    tab = Table(2.3, 1.4)
+    other = Scenario(tab, FreeBallReference(tab, [0.7, 0.4], [-0.45, 0.6]),
+                     Gains((1.3, 0.9, 2.1, 1.2), (1.1, 1.7, 0.9, 2.2)),
+                     q0=np.array([1.9, 1.1]), dq0=np.array([0.8, -0.5]), horizon=20.0, points=201)
+    return {"paper": paper_example(horizon=20.0, points=201), "other": other}
+
+
+def test_without_noise_nothing_changes():
+    """The zero-noise loop equals the one before the filter (recorded at commit 9cce7ad) to 1e-12."""
+    with REFERENCE.open() as f:
+        rows = list(csv.reader(line for line in f if not line.startswith("#")))[1:]
+    expected: dict[tuple, list] = {}
+    for r in rows:
+        expected.setdefault((r[0], r[1], float(r[2])), []).append([float(v) for v in r[3:]])
+    assert len(expected) == 12
+    for name, sc in _noise_free_scenarios().items():
+        for ctl in ("unfolding", "mirror", "naive"):
+            for sat in (math.inf, 0.3):
+                r = simulate_sampled(sc, ctl, h=0.01, saturation=sat)
+                k = slice(0, None, 100)
+                got = np.column_stack([r.t[k], r.q[k], r.u[k], r.info["q_inf_controller"][k],
+                                       r.info["copy_controller"][k]])
+                exp = np.array(expected[(name, ctl, sat)])
+                assert got.shape == exp.shape
+                assert np.abs(got - exp).max() <= 1e-12, (name, ctl, sat)
+
+
+def test_without_noise_the_filter_state_is_not_used():
+    sc = paper_example(horizon=10.0, points=101)
+    f = S.controller_step_function("unfolding")
+    p = S.parameters(sc)
+    obs = S.observer_coefficients_function()(p, 0.01)
+    x = S.initial_state(sc)
+    rng = np.random.default_rng(0)
+    for k in range(300):
+        xg = x.copy()
+        xg[S.STATE["kq1"]:] = rng.normal(0.0, 10.0, S.NX - S.STATE["kq1"])  # garbage filter state
+        q = sc.table.fold(sc.reference.y_inf(k * 0.01))
+        u, xn, d = f(q, x, k * 0.01, p, np.zeros(6), obs)
+        ug, xng, dg = f(q, xg, k * 0.01, p, np.zeros(6), obs)
+        assert np.array_equal(np.array(u), np.array(ug)) and np.array_equal(np.array(d), np.array(dg))
+        assert np.array_equal(np.array(xn)[: S.STATE["kq1"]], np.array(xng)[: S.STATE["kq1"]])
+        x = np.array(xn).ravel()
+
+
+@pytest.mark.parametrize("controller", ["unfolding", "mirror"])
+def test_compiled_estimator_is_the_casadi_function(controller):
+    """Replaying copy_estimate (CasADi, Python) on a recorded noisy run gives the C loop's copies."""
+    sc = paper_example(horizon=20.0)
+    r = simulate_sampled(sc, controller, h=0.01, noise_std=0.05, seed=3)
+    rp = replay_estimator(r, sc, 0.05)
+    assert np.array_equal(rp["copy"], r.info["copy_controller"])
+
+
+def test_wrong_picks_within_the_bound():
+    """Settled part (t >= 30 s) of 300 s runs, noise 5 % of the shorter side: the wrong picks
+    are at most sum_k Phi(kappa - d_k / sigma_k) (the exactness condition's Gaussian bound),
+    which is itself far below the rule before the filter."""
+    sc = paper_example(horizon=300.0)
+    for seed in (1, 2):
+        r = simulate_sampled(sc, "unfolding", h=0.01, noise_std=0.05, seed=seed)
+        rp = replay_estimator(r, sc, 0.05)
+        late = r.t >= 30.0
+        sigma = np.where(late[:, None], rp["sigma"], np.nan)
+        bound = wrong_pick_bound(r, sc, sigma)
+        wrong = int((copy_index_error(r, sc)[late] != 0).sum())
+        assert bound > 10  # enough samples near the edges for the comparison to mean something
+        assert wrong <= bound + 3 * math.sqrt(bound), (seed, wrong, bound)
+        # the rate formula (sqrt(2/pi) + kappa) sigma / L per axis, sigma the median prediction std
+        kappa = S.ESTIMATOR["hysteresis"]
+        rate = sum((math.sqrt(2 / math.pi) + kappa) * np.nanmedian(sigma[:, j]) / sc.table.lengths[j]
+                   for j in (0, 1))
+        assert bound / late.sum() == pytest.approx(rate, rel=0.5)
+
+
+def test_no_drift_over_1000_s():
+    """Paper's example, 1000 s at h = 0.01 (1e5 samples), noise 5 % of the shorter side: the
+    copy index is wrong in < 1 % of the samples and right at the end; the rule before the
+    filter is off by hundreds of copies."""
+    sc = paper_example(horizon=1000.0)
+    seeds = [1, 3, 4]
+    new = simulate_sampled_batch([sc] * 3, "unfolding", 0.01, 0.05, seeds=seeds)
+    old = simulate_sampled_batch([sc] * 3, "unfolding", 0.01, 0.05, seeds=seeds, estimator="two-sample")
+    for rn, ro in zip(new, old, strict=True):
+        en, eo = copy_index_error(rn, sc), copy_index_error(ro, sc)
+        assert (en != 0).any(axis=1).mean() < 0.01
+        assert not en[-1].any()
+        assert np.abs(eo[-1]).max() > 100
+        assert np.median(rn.tracking_error[-1000:]) < 0.02 < np.median(ro.tracking_error[-1000:])
+
+
+def _tail(results):
+    return np.array([np.median(r.tracking_error[-1000:]) for r in results])
+
+
+@pytest.mark.parametrize("frac", [0.01, 0.02, 0.05])
+def test_unfolding_at_least_as_good_as_mirror_under_noise(frac):
+    """Paper's example and 7 random tables, gains and initial states, T = 60: the median settled
+    error (last 10 s) of the unfolding controller is <= the mirror one's (equal to rounding
+    where the two are the same law) and below the noise's standard deviation."""
+    rng = np.random.default_rng(0)
+    scs = [paper_example(horizon=60.0)] + [random_scenario(rng, 60.0) for _ in range(7)]
+    sds = [frac * min(sc.table.lengths) for sc in scs]
+    seeds = list(range(100, 108))
+    unf = _tail(simulate_sampled_batch(scs, "unfolding", 0.01, sds, seeds=seeds))
+    mir = _tail(simulate_sampled_batch(scs, "mirror", 0.01, sds, seeds=seeds))
+    assert np.median(unf) <= np.median(mir) * (1 + 1e-6)  # the same law in P_inf and in P: rounding
+    assert np.median(unf) < min(sds)
+    assert np.all(unf < 0.5 * np.array(sds))
+    if frac == 0.05:  # the rule before the filter: worse than the mirror controller there
+        old = _tail(simulate_sampled_batch(scs, "unfolding", 0.01, sds, seeds=seeds, estimator="two-sample"))
+        assert np.median(old) > 2 * np.median(mir)
+
+
+def test_robustness_summary_aggregates_runs():
+    import pandas as pd
+
+    t = pd.DataFrame({"noise_std": [0.1, 0.1, 0.1, 0.0], "L1": [3.0] * 4, "L2": [1.0, 1.0, 2.0, 1.0],
+                      "saturation": [math.inf] * 4, "controller": ["unfolding"] * 4,
+                      "tail_median": [1.0, 3.0, np.nan, 0.5], "tail_p95": [2.0, 4.0, 5.0, 0.6]})
+    s = robustness_summary(t)
+    row = s[s["noise_std"] == 0.1].iloc[0]
+    assert row["runs"] == 3 and row["tail_median"] == 3.0 and row["tail_p95"] == 5.0
+    assert row["noise_frac"] == pytest.approx(0.1)
