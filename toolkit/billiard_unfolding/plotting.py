@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -27,6 +28,7 @@ __all__ = [
     "figure_unfolding",
     "plot_compare",
     "plot_convergence_vs",
+    "plot_robustness",
     "plot_run",
     "plot_success_map",
     "save",
@@ -524,5 +526,43 @@ def plot_compare(table, path) -> Path:
         c.set_yscale("log")
         c.axhline(1e-3, ls=":", color="k", lw=0.8)
         c.set(title="(c) final $|q-y|$", xticks=range(len(names)), xticklabels=names)
+        fig.tight_layout()
+        return save(fig, path)[0]
+
+
+def plot_robustness(summary, copy_runs, path, title: str = "") -> Path:
+    """Noise robustness: settled error vs noise per saturation, and the copy-index error of one run.
+
+    ``summary`` is :func:`billiard_unfolding.studies.robustness.robustness_summary`'s table
+    (median solid, 95th percentile dashed, against the noise over the shorter side);
+    ``copy_runs`` is ``{estimator: (t, copy_index_error)}``
+    (:func:`~billiard_unfolding.studies.robustness.copy_error_runs`), drawn per axis.
+    """
+    sats = sorted(set(summary["saturation"]), key=lambda v: -v)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, len(sats) + 1, figsize=(4.0 * (len(sats) + 1), 3.4))
+        for ax, sat in zip(axes, sats, strict=False):
+            g = summary[summary["saturation"] == sat]
+            for k, name in enumerate(dict.fromkeys(g["controller"])):
+                h = g[g["controller"] == name].sort_values("noise_frac")
+                col = CONTROLLER_COLORS.get(name)
+                x = 100 * h["noise_frac"].to_numpy(float) + 0.12 * (k - 1)  # side by side where they coincide
+                ax.plot(x, h["tail_median"], "o-", color=col, ms=3.5, label=f"{name} median")
+                ax.plot(x, h["tail_p95"], "s--", color=col, ms=3, lw=0.9, label=f"{name} p95")
+            ns = g[g["noise_std"] > 0].groupby("noise_frac")["noise_std"].median()
+            ax.plot(100 * ns.index.to_numpy(float), ns.to_numpy(float), ":", color="k", lw=0.8, label="noise std")
+            ax.set_yscale("log")
+            ax.set(xlabel="noise std / shorter side [%]", ylabel="|q - y| over the last 10 s",
+                   title="no saturation" if math.isinf(sat) else f"|u_j| <= {sat:g}")
+        axes[0].legend(fontsize=7, ncol=2)
+        ax = axes[-1]
+        styles = {"two-sample": ("tab:purple", "rule before (two samples / vhat)"), "filter": ("tab:blue", "filter")}
+        for est, (t, err) in copy_runs.items():
+            col, lab = styles.get(est, (None, est))
+            for j, ls in ((0, "-"), (1, "--")):
+                ax.plot(t, err[:, j], ls, color=col, lw=1.0, label=f"{lab}, axis {j + 1}")
+        ax.set_yscale("symlog", linthresh=1)
+        ax.set(xlabel="t", ylabel="copy index: controller - ball", title=title or "copy-index error, one noisy run")
+        ax.legend(fontsize=7, loc="upper left")
         fig.tight_layout()
         return save(fig, path)[0]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-__all__ = ["compare", "compare_spec", "example_specs", "examples", "sweep"]
+__all__ = ["compare", "compare_spec", "example_specs", "examples", "robustness_report", "sweep"]
 
 #: What the sweep engine imports from the ``studies`` extra.
 EXTRA_MODULES = ("pandas", "dask.distributed", "pyarrow", "tqdm")
@@ -218,6 +218,64 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
     summary.to_csv(out / "summary.csv", index=False)
     click.echo(f"wrote {out / 'summary.csv'}")
     click.echo(f"wrote {plot_compare(run.table, out / 'compare.png')}")
+    if run.table["noise_std"].nunique() > 1:
+        for line in robustness_report(run.table, out):
+            click.echo(line)
+
+
+def _cell(med: float, p95: float) -> str:
+    return f"{med:8.2g} {p95:8.2g}"
+
+
+def robustness_report(table, out: Path, max_frac: float = 0.05) -> list[str]:
+    """The noise x saturation table of a comparison, ``robustness.csv`` and ``robustness.png``.
+
+    Per noise level and saturation, per controller: the median over the runs of the
+    median ``|q - y|`` over the last 10 s, and the 95th percentile over the runs of its
+    95th percentile (:func:`~billiard_unfolding.studies.robustness.robustness_summary`).
+    The figure adds the copy-index error over time of one run (the table's first
+    unfolding scenario without saturation, at the largest noise up to ``max_frac`` of the
+    shorter side) with the rule before the filter and with the filter.
+    """
+    import numpy as np
+
+    from ..plotting import plot_robustness
+    from .robustness import copy_error_runs, robustness_summary
+    from .spec import build_scenario
+
+    rob = robustness_summary(table)
+    order = ("unfolding", "mirror", "naive")
+    ctls = sorted(dict.fromkeys(rob["controller"]), key=lambda c: order.index(c) if c in order else len(order))
+    lines = ["", "settled tracking error |q - y| over the last 10 s: median over runs, p95 over runs of each run's p95",
+             f"{'noise_std':>9s} {'/L_min':>6s} {'saturation':>10s}  "
+             + "  ".join(f"{c + ' median':>8s} {'p95':>8s}".rjust(17) for c in ctls)]
+    keys = sorted({(n, s) for n, s in zip(rob["noise_std"], rob["saturation"], strict=True)},
+                  key=lambda k: (k[0], -k[1]))  # per noise level: no saturation first
+    for noise, sat in keys:
+        g = rob[(rob["noise_std"] == noise) & (rob["saturation"] == sat)]
+        g = g.set_index("controller")
+        cells = "  ".join(_cell(g.loc[c, "tail_median"], g.loc[c, "tail_p95"]).rjust(17) if c in g.index
+                          else " " * 17 for c in ctls)
+        lines.append(f"{noise:9.3g} {g['noise_frac'].iloc[0]:6.1%} {'none' if math.isinf(sat) else f'{sat:g}':>10s}"
+                     f"  {cells}")
+    rob.to_csv(out / "robustness.csv", index=False)
+    lines.append(f"wrote {out / 'robustness.csv'}")
+    t = table[(table["controller"] == "unfolding") & ~np.isfinite(table["saturation"].to_numpy(float))].copy()
+    frac = t["noise_std"] / np.minimum(t["L1"], t["L2"])
+    t = t[frac <= max_frac + 1e-12]
+    if len(t):
+        row = t.loc[t["noise_std"].idxmax()].to_dict()
+        sc = build_scenario(row)
+        runs = copy_error_runs(sc, row["noise_std"], row["h"], seed=row["noise_seed"])
+        for est, (_, err) in runs.items():
+            lines.append(f"copy-index error, {est:10s} (sid {row['sid']}, noise_std {row['noise_std']:g}): "
+                         f"wrong in {np.mean(np.any(err != 0, axis=1)):.2%} of the samples, "
+                         f"at the end {err[-1].tolist()}, max |error| {np.abs(err).max(axis=0).tolist()}")
+        title = f"copy-index error, noise_std {row['noise_std']:g} (sid {row['sid']})"
+    else:
+        runs, title = {}, ""
+    lines.append(f"wrote {plot_robustness(rob, runs, out / 'robustness.png', title)}")
+    return lines
 
 
 
