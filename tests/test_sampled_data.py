@@ -127,7 +127,7 @@ def test_batched_sweep_equals_one_scenario_at_a_time():
     rows = spec.scenarios()
     batched = run_batch(rows)
     single = [run_scenario(r) for r in rows]
-    for col in ("final_error", "t_conv", "peak_u"):
+    for col in ("final_error", "t_conv", "peak_u", "tail_median", "tail_p95"):
         a = batched[col].to_numpy(float)
         b = np.array([o[col] for o in single], float)
         assert np.array_equal(np.isnan(a), np.isnan(b))

@@ -329,3 +329,29 @@ def test_cli_sweep_and_compare_on_a_running_scheduler(client, tmp_path):
     bad.write_text("[grid]\nrestitution = [1.5]\n")
     res = runner.invoke(main, ["sweep", str(bad), "--out", str(tmp_path / "x")])
     assert res.exit_code == 2 and "restitution e must be in (0, 1]" in res.output
+
+
+def test_cli_compare_robustness_report(client, tmp_path):
+    """A spec that varies the noise: compare prints the settled-error table (its numbers are the
+    robustness summary of the written table) and draws robustness.png."""
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.studies.robustness import robustness_summary
+    from click.testing import CliRunner
+
+    spec = tmp_path / "noise.toml"
+    spec.write_text('[sweep]\nseed = 3\nsamples = 2\nbatch_size = 4\n'
+                    '[base]\nhorizon = 15.0\nsampling_period = 0.01\ncopy = [0, 0]\n'
+                    '[grid]\nnoise_std = [0.0, 0.05]\nsaturation = [inf, 0.3]\n'
+                    '[random]\nq1 = [0.5, 2.5]\n')
+    res = CliRunner().invoke(main, ["compare", str(spec), "--out", str(tmp_path / "c"), "--scheduler",
+                                    client.scheduler.address, "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "c" / "robustness.png").exists()
+    rob = robustness_summary(pd.read_parquet(tmp_path / "c" / "results.parquet"))
+    row = [ln.split() for ln in res.output.splitlines() if ln.split()[:3] == ["0.05", "5.0%", "none"]]
+    assert len(row) == 1
+    want = rob[(rob["noise_std"] == 0.05) & np.isinf(rob["saturation"])].set_index("controller")
+    got = [float(v) for v in row[0][3:]]
+    assert got[0:2] == pytest.approx([want.loc["unfolding", "tail_median"], want.loc["unfolding", "tail_p95"]],
+                                     rel=0.06)
+    assert "copy-index error, filter" in res.output and "copy-index error, two-sample" in res.output
