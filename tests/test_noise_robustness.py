@@ -149,3 +149,34 @@ def test_robustness_summary_aggregates_runs():
     row = s[s["noise_std"] == 0.1].iloc[0]
     assert row["runs"] == 3 and row["tail_median"] == 3.0 and row["tail_p95"] == 5.0
     assert row["noise_frac"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_controller_fmu_with_noise_is_the_studies_controller(fmu_dir, fmi):
+    """The controller FMU (parameter noise_std) fed the noisy samples of a studies run returns
+    the same forces and copies: the filter state travels in the FMU's controller state."""
+    from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
+
+    sc = paper_example(horizon=15.0)
+    r = simulate_sampled(sc, h=0.01, noise_std=0.05, seed=3)
+    start, _ = fmu_parameters(sc)
+    # the start value of q must lie in the table (checked at initialisation); the noisy samples
+    # set afterwards need not
+    ctrl = _Slave(Path(fmu_dir) / f"fmi{fmi}" / "UnfoldingController.fmu", {**start, "noise_std": 0.05},
+                  "controller")
+    try:
+        qin = [ctrl.vr["q1"], ctrl.vr["q2"]]
+        uv = [ctrl.vr["u1"], ctrl.vr["u2"]]
+        cv = [ctrl.vr["copy1"], ctrl.vr["copy2"]]
+        u, copies = [], []
+        for k, t in enumerate(r.t):
+            ctrl.set_reals(qin, r.info["q_meas"][k])
+            u.append(ctrl.get_reals(uv))
+            copies.append(ctrl.get_ints(cv))
+            if k + 1 < len(r.t):
+                ctrl.step(t, 0.01)
+    finally:
+        ctrl.close()
+    assert np.abs(np.array(u) - r.u).max() < 1e-9
+    assert np.array_equal(np.array(copies), r.info["copy_controller"])
+    assert (copy_index_error(r, sc) != 0).any()  # the run has wrong picks near edges: a real test
