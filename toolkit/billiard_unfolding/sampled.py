@@ -257,7 +257,7 @@ ESTIMATOR = {
     "accel_floor": 1e-4,  # and without force
     "gate": 5.0,  # innovations are clipped at gate * sqrt(S)
     "hysteresis": 1.0,  # a copy change needs the prediction this many of its std beyond the edge
-    "settle": 400.0,  # samples are folded into P while the prediction's variance exceeds noise^2 / settle
+    "settle": 4.0,  # samples are folded into P while the prediction's variance exceeds noise^2 / settle
 }
 
 
