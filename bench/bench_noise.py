@@ -1,0 +1,73 @@
+"""The targets of issue 11 measured side by side: the copy-index estimator's filter against the rule before it.
+
+For noise 1, 2, 5 and 10 % of the shorter side, on the paper's example and ``--scenarios``
+random tables, gains and initial states (T = 60, h = 0.01), prints the median settled
+tracking error (|q - y| over the last 10 s) of the unfolding controller with the filter, with
+the rule before it (``estimator="two-sample"``) and of the mirror controller (filter), the
+ratio unfolding / mirror (target <= 1) and the share of runs whose copy index ends right.
+Then the drift target: the paper's example over 1000 s at noise 0.05, per seed, the share of
+samples with a wrong copy index (target < 0.1 %) and whether it is right at the end.
+
+Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, paper_example
+from billiard_unfolding.studies import simulate_sampled_batch
+from billiard_unfolding.studies.robustness import copy_index_error
+
+
+def random_scenario(rng, horizon=60.0):
+    L = rng.uniform(1.0, 3.0, 2)
+    tab = Table(*L)
+    ref = FreeBallReference(tab, rng.uniform(0.1, 0.9) * L, rng.uniform(-0.8, 0.8, 2))
+    return Scenario(tab, ref, Gains(tuple(rng.uniform(0.8, 2.5, 4)), tuple(rng.uniform(0.8, 2.5, 4))),
+                    q0=rng.uniform(0.05, 0.95, 2) * L, dq0=rng.uniform(-1, 1, 2), copy0=(0, 0), horizon=horizon,
+                    points=int(horizon / 0.1) + 1)
+
+
+def tails(results):
+    return np.array([np.median(r.tracking_error[-1000:]) for r in results])
+
+
+def main(n: int = 15, n_seeds: int = 4) -> dict:
+    rng = np.random.default_rng(11)
+    scs = [paper_example(horizon=60.0)] + [random_scenario(rng) for _ in range(n)]
+    seeds = list(range(200, 200 + len(scs)))
+    out = {}
+    print(f"{len(scs)} scenarios (paper's example + {n} random), T = 60, h = 0.01")
+    print(f"{'noise/L_min':>11s} {'filter':>9s} {'before':>9s} {'mirror':>9s} {'filter/mirror':>13s} "
+          f"{'copy right at end':>18s}")
+    for frac in (0.01, 0.02, 0.05, 0.1):
+        sds = [frac * min(sc.table.lengths) for sc in scs]
+        new = simulate_sampled_batch(scs, "unfolding", 0.01, sds, seeds=seeds, errors="keep")
+        old = simulate_sampled_batch(scs, "unfolding", 0.01, sds, seeds=seeds, errors="keep", estimator="two-sample")
+        mir = simulate_sampled_batch(scs, "mirror", 0.01, sds, seeds=seeds, errors="keep")
+        tn, to, tm = np.median(tails(new)), np.median(tails(old)), np.median(tails(mir))
+        right = np.mean([not copy_index_error(r, sc)[-1].any() for r, sc in zip(new, scs, strict=True)])
+        out[frac] = {"filter": tn, "before": to, "mirror": tm, "right_at_end": right}
+        print(f"{frac:11.0%} {tn:9.2g} {to:9.2g} {tm:9.2g} {tn / tm:13.3f} {right:18.0%}")
+    sc = paper_example(horizon=1000.0)
+    print("\npaper's example, 1000 s, noise 0.05: share of samples with a wrong copy index, right at the end")
+    for est in ("filter", "two-sample"):
+        rs = simulate_sampled_batch([sc] * n_seeds, "unfolding", 0.01, 0.05, seeds=list(range(1, n_seeds + 1)),
+                                    estimator=est, errors="keep")
+        errs = [copy_index_error(r, sc) for r in rs]
+        share = [float(np.mean(np.any(e != 0, axis=1))) for e in errs]
+        end = [not e[-1].any() for e in errs]
+        out[est] = share
+        print(f"  {est:10s} " + "  ".join(f"{s:7.2%} {'right' if ok else 'wrong'}" for s, ok in zip(share, end,
+                                                                                                   strict=True)))
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", type=int, default=15)
+    ap.add_argument("--seeds", type=int, default=4)
+    a = ap.parse_args()
+    main(a.scenarios, a.seeds)
