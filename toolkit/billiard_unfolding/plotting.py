@@ -573,7 +573,7 @@ def plot_robustness(summary, copy_runs, path, title: str = "") -> Path:
         axes[0].legend(fontsize=7, ncol=2)
         ax = axes[-1]
         styles = {"two-sample": ("tab:purple", "rule before (two samples / vhat)"), "filter": ("tab:blue", "filter")}
-        for est, (t, err) in copy_runs.items():
+        for est, (t, err) in sorted(copy_runs.items(), key=lambda kv: kv[0] == "filter"):  # the filter on top
             col, lab = styles.get(est, (None, est))
             for j, ls in ((0, "-"), (1, "--")):
                 ax.plot(t, err[:, j], ls, color=col, lw=1.0, label=f"{lab}, axis {j + 1}")
