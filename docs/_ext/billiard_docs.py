@@ -159,6 +159,7 @@ API_PACKAGES = (
     ("billiard_unfolding.plotting", "Drawing (matplotlib, Agg)"),
     ("billiard_unfolding.repro", "Paper figures and report.html"),
     ("billiard_unfolding.studies.report", "The report.html of a sweep"),
+    ("billiard_unfolding.studies.robustness", "Robustness to measurement noise: copy-index errors, their bound"),
 )
 
 
