@@ -153,3 +153,20 @@ def test_free_flight_branch_is_the_full_segment_bit_for_bit(rng):
         reach = np.abs(x[2:]) * args[5] + 0.5 * np.abs(args[3]) * args[5] ** 2
         n_free += bool(np.all((x[:2] - reach > 0) & (x[:2] + reach < L)))
     assert 50 < n_free < 250  # both branches were exercised
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_controller_fmu_accepts_a_noisy_first_sample(fmu_dir, fmi):
+    """Up to 5 noise_std outside P is a noisy sample, beyond it an error (initialization fails)."""
+    from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
+    from fmpy.fmi1 import FMICallException
+
+    ctrl, _ = fmu_parameters(paper_example(), noise_std=0.02)
+    path = fmu_dir / f"fmi{fmi}" / "UnfoldingController.fmu"
+    s = _Slave(path, {**ctrl, "q1": -0.05}, "noisy")
+    s.close()
+    with pytest.raises(FMICallException):
+        _Slave(path, {**ctrl, "q1": -0.2}, "too far")
+    ctrl0, _ = fmu_parameters(paper_example())  # without noise: P itself
+    with pytest.raises(FMICallException):
+        _Slave(path, {**ctrl0, "q1": -0.05}, "noise-free")

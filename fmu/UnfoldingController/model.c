@@ -137,10 +137,11 @@ Status initializeModel(ModelInstance *comp) {
     const double q[2] = {R(q1), R(q2)};
     const int32_t c0[2] = {I(copy0_1), I(copy0_2)};
     for (int j = 0; j < 2; ++j) {
-        double tol = 1e-9 * L[j];
+        /* a noisy first sample may lie slightly outside P: up to 5 noise_std is accepted */
+        double tol = fmax(1e-9 * L[j], 5.0 * R(noise_std));
         if (q[j] < -tol || q[j] > L[j] + tol)
-            return logError(comp, "q%d = %g lies outside the table: valid range is [0, L%d] = [0, %g].", j + 1, q[j],
-                            j + 1, L[j]);
+            return logError(comp, "q%d = %g lies outside the table: valid range is [-%g, L%d + %g] = [-%g, %g] "
+                                  "(P widened by 5 noise_std).", j + 1, q[j], tol, j + 1, tol, tol, L[j] + tol);
         if (fabs((double)c0[j]) > COPY_MAX)
             return logError(comp, "copy0_%d = %d: valid range is [-%.0f, %.0f] (beyond it the unfolded position "
                                   "q_inf = copy L + q no longer resolves q to 9 digits).",
