@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_exact_grids.py
+	$(BIN)/python bench/bench_sampled.py
 
 # The documentation site (Sphinx) into docs/_build/html, warnings as errors; the example
 # gallery is executed during the build (make docs SPHINXOPTS="-D plot_gallery=0" skips it).
