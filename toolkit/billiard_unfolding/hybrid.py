@@ -199,13 +199,13 @@ class HybridModel:
 class _Recorder(ca.Callback):
     """The ``transition`` Function wrapped so that every event is logged (time, pre, post)."""
 
-    def __init__(self, transition: ca.Function):
+    def __init__(self, transition: ca.Function, name: str = "transition_recorder"):
         ca.Callback.__init__(self)
         self._tr = transition
         self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.limit = None  # stop the integration after this many events (a runaway loop)
         self.overflow = False
-        self.construct("transition_recorder", {})
+        self.construct(name, {})
 
     def get_n_in(self):
         return self._tr.n_in()

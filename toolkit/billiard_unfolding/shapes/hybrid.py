@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .._validate import positive
+from ..hybrid import MAX_EVENTS, _internal_grid, _Recorder, _refine, _TooManyEvents
 from .geometry import ReflectionTable
 from .scenario import ShapeImpact, ShapeResult, ShapeScenario
 
@@ -161,39 +162,6 @@ def _slices(n: int, m: int) -> dict[str, slice]:
     return out
 
 
-class _Recorder(ca.Callback):
-    """The ``transition`` Function wrapped so that every event is logged (time, pre, post)."""
-
-    def __init__(self, transition: ca.Function):
-        ca.Callback.__init__(self)
-        self._tr = transition
-        self.log: list = []
-        self.construct("shape_transition_recorder", {})
-
-    def get_n_in(self):
-        return self._tr.n_in()
-
-    def get_n_out(self):
-        return self._tr.n_out()
-
-    def get_name_in(self, i):
-        return self._tr.name_in(i)
-
-    def get_name_out(self, i):
-        return self._tr.name_out(i)
-
-    def get_sparsity_in(self, i):
-        return self._tr.sparsity_in(i)
-
-    def get_sparsity_out(self, i):
-        return self._tr.sparsity_out(i)
-
-    def eval(self, arg):
-        out = self._tr.call(arg)
-        self.log.append((float(arg[1]), np.array(arg[2]).ravel(), np.array(out[0]).ravel()))
-        return out
-
-
 @lru_cache(maxsize=16)
 def _model(table: ReflectionTable, force: str, reference_fn=None) -> ShapeHybridModel:
     return ShapeHybridModel(table, force, reference_fn)
@@ -201,21 +169,13 @@ def _model(table: ReflectionTable, force: str, reference_fn=None) -> ShapeHybrid
 
 @lru_cache(maxsize=64)
 def _integrator(model: ShapeHybridModel, rel: tuple[float, ...], tol: float):
-    rec = _Recorder(model.transition)
+    rec = _Recorder(model.transition, "shape_transition_recorder")
     opts = {"transition": rec, "abstol": tol, "reltol": tol, "max_events": 100_000, "max_num_steps": 100_000,
             "disable_internal_warnings": True}
     return ca.integrator("shape_billiard", "cvodes", model.dae, 0.0, list(rel), opts), rec
 
 
-def _refine(rel: np.ndarray, n: int) -> np.ndarray:
-    if n == 1:
-        return rel
-    frac = np.arange(n) / n
-    inner = (rel[:-1, None] + np.diff(rel)[:, None] * frac[None, :]).reshape(-1)
-    return np.concatenate([inner, rel[-1:]])
-
-
-def _advance(model: ShapeHybridModel, x0, p, seg, tol):
+def _advance(model: ShapeHybridModel, x0, p, seg, tol, limit: int | None = None):
     """States at ``seg[1:]`` from ``x0``, and the events; retries on finer grids, applies
     a crossing CasADi did not report at the first output time past it."""
     p = np.array(p, dtype=float)
@@ -226,9 +186,12 @@ def _advance(model: ShapeHybridModel, x0, p, seg, tol):
         k = 3**attempt
         F, rec = _integrator(model, tuple(np.round(_refine(rel, k)[1:], 14)), tol)
         rec.log = []
+        rec.limit, rec.overflow = limit, False
         try:
             xf = np.array(F(x0=x0, p=p)["xf"]).T[k - 1 :: k]
         except RuntimeError:
+            if rec.overflow:
+                raise _TooManyEvents(rec.log[-1] if rec.log else (seg[0], x0, x0)) from None
             continue
         log = [(seg[0] + tt, pre, post) for tt, pre, post in rec.log]
         miss = model.first_miss(xf)
@@ -240,8 +203,8 @@ def _advance(model: ShapeHybridModel, x0, p, seg, tol):
     if missed is None:
         if len(seg) > 2:
             mid = len(seg) // 2
-            xa, ea = _advance(model, x0, p, seg[: mid + 1], tol)
-            xb, eb = _advance(model, xa[-1], p, seg[mid:], tol)
+            xa, ea = _advance(model, x0, p, seg[: mid + 1], tol, limit)
+            xb, eb = _advance(model, xa[-1], p, seg[mid:], tol, None if limit is None else limit - len(ea))
             return np.vstack([xa, xb]), ea + eb
         raise RuntimeError(f"the hybrid integration failed between t = {seg[0]:.6g} and {seg[-1]:.6g} "
                            f"even on a {3**RETRIES}x finer grid (CasADi event location)")
@@ -252,20 +215,23 @@ def _advance(model: ShapeHybridModel, x0, p, seg, tol):
     head = [*xf[:i], post]
     events = [e for e in log if e[0] < t_i] + [(t_i, pre, post)]
     if i + 2 < len(seg):
-        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol)
+        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol, limit)
         head.extend(tail)
         events.extend(tail_events)
     return np.array(head), events
 
 
-def _integrate(model, x0, p, t, tol, h_max):
-    m = np.maximum(1, np.ceil(np.diff(t) / h_max - 1e-9).astype(int))
-    idx = np.concatenate([[0], np.cumsum(m)])
-    tin = np.concatenate([t[:1], *[np.linspace(a, b, k + 1)[1:] for a, b, k in zip(t[:-1], t[1:], m, strict=True)]])
-    tin[idx] = t
+def _integrate(model, x0, p, t, tol, h_max, max_events: int = MAX_EVENTS):
+    tin, idx = _internal_grid(np.asarray(t, dtype=float), h_max)
     xs, log = [np.asarray(x0, dtype=float)], []
     for k in range(0, len(tin) - 1, CHUNK):
-        xf, events = _advance(model, xs[-1], p, tin[k : k + CHUNK + 1], tol)
+        seg = tin[k : k + CHUNK + 1]
+        try:
+            xf, events = _advance(model, xs[-1], p, seg, tol, limit=max_events - len(log) + 1)
+        except _TooManyEvents as exc:
+            t_last = exc.args[0][0]
+            raise RuntimeError(f"more than max_events = {max_events} impacts by t = {t_last:.6g}: the closed loop "
+                               "diverges or chatters") from None
         xs.extend(xf)
         log.extend(events)
     return np.array(xs)[idx], log
