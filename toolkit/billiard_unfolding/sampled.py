@@ -110,7 +110,6 @@ __all__ = [
     "max_stable_period",
     "observer_coefficients_function",
     "observer_step_matrices",
-    "observer_update_function",
     "parameters",
     "zoh_segment_function",
 ]
@@ -214,21 +213,12 @@ def _observer(qh, vh, m, a, l1, l2, h, kind):
     return ca.if_else(hold, qhold, qd), ca.if_else(hold, vhold, vd)
 
 
-@lru_cache(maxsize=1)
-def observer_update_function() -> ca.Function:
-    """``observer_update(qh, vh, m, a, l1, l2, h, kind) -> (qh, vh)``: one period, one axis."""
-    s = [ca.SX.sym(n) for n in ("qh", "vh", "m", "a", "l1", "l2", "h", "kind")]
-    qn, vn = _observer(*s)
-    return ca.Function("observer_update", s, [qn, vn], ["qh", "vh", "m", "a", "l1", "l2", "h", "kind"],
-                       ["qh_next", "vh_next"])
-
-
 def observer_step_matrices(l1: float, l2: float, h: float,
                            kind: str = "discrete") -> tuple[tuple[float, ...], tuple[float, ...]]:
     """One-period map of the observer of one axis, ``x+ = Phi x + Gamma (m, a)``, ``x = (qh, vh)``.
 
-    The Jacobians of :func:`observer_update_function` (the map is affine); both matrices
-    flattened row-major.  ``kind`` is ``"discrete"`` (default) or ``"hold"``.
+    The coefficients of :func:`observer_coefficients_function` for one axis (the map is
+    affine); both matrices flattened row-major.  ``kind`` is ``"discrete"`` (default) or ``"hold"``.
 
     Examples
     --------
@@ -241,11 +231,12 @@ def observer_step_matrices(l1: float, l2: float, h: float,
     """
     if kind not in OBSERVERS:
         raise ValueError(f"observer discretisation must be one of {OBSERVERS}, got {kind!r}")
-    f = observer_update_function()
-    z = ca.SX.sym("z", 4)
-    out = ca.vertcat(*f(z[0], z[1], z[2], z[3], l1, l2, h, OBSERVERS.index(kind)))
-    J = np.array(ca.evalf(ca.jacobian(out, z)))
-    return tuple(J[:, :2].ravel().tolist()), tuple(J[:, 2:].ravel().tolist())
+    f = observer_coefficients_function()
+    p = np.zeros(NP)
+    p[PARAMS["l11"]], p[PARAMS["l12"]] = l1, l2
+    p[PARAMS["observer"]] = OBSERVERS.index(kind)
+    o = np.array(f(p, h)).ravel()[:8].tolist()  # axis 1: qh+ = o0 qh + o1 vh + o2 m + o3 a, vh+ = o4 ...
+    return (o[0], o[1], o[4], o[5]), (o[2], o[3], o[6], o[7])
 
 
 _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp", "samples", "vhat",
@@ -423,7 +414,7 @@ def observer_coefficients_function() -> ca.Function:
 
     ``obs[8 j : 8 j + 8]`` are the coefficients of axis ``j``'s affine one-period map
     ``qh+ = o0 qh + o1 vh + o2 m + o3 a``, ``vh+ = o4 qh + o5 vh + o6 m + o7 a`` (the
-    Jacobian of :func:`observer_update_function`, exact since the map is affine), for the
+    Jacobian of the one-period observer map, exact since the map is affine), for the
     discretisation ``p[observer]``.  Computed once per period (the studies: once per run;
     the FMU: at every step, so any step size an importer asks for is handled).
     """
