@@ -30,13 +30,16 @@ def random_scenario(rng, horizon=40.0):
 def test_cosim_converges_to_the_continuous_loop_precision(fmu_dir, fmi, rng):
     """h = 0.01, plant FMU + controller FMU: no O(h) offset (the observer is discretised for the ZOH)."""
     cases = [paper_example(horizon=60.0, points=601)] + [random_scenario(rng, 60.0) for _ in range(2)]
+    checked = 0
     for s in cases:
         ex = simulate_exact(s, impacts=False)
         r = cosimulate(s, step=0.01, fmi=fmi, plant="fmu", fmu_dir=fmu_dir)
         late = r.t >= 50.0
         if ex.tracking_error[late].max() < 1e-7:  # the continuous loop is at its precision
+            checked += 1
             assert r.tracking_error[late].max() <= 1e-6, (s.table, r.tracking_error[late].max())
         assert np.all(np.abs(r.q_inf - ex.q_inf)[late] < 1e-5)
+    assert checked >= 2  # the paper's example and at least one random case
 
 
 def test_cosim_and_studies_run_the_same_code(fmu_dir, rng):
@@ -52,15 +55,33 @@ def test_cosim_and_studies_run_the_same_code(fmu_dir, rng):
                                                                         for i in r.impacts]
 
 
-def test_variable_step_size_rediscretises(fmu_dir):
-    """An importer may change the step: the observer is discretised for each h (the
-    sampled loop on the union grid equals the FMU loop on it)."""
-    s = paper_example(horizon=10.0, points=101)
-    # output grid 0.1 and step 0.03: communication points at 0.03 k and 0.1 k (unequal steps)
-    c = cosimulate(s, step=0.03, plant="fmu", fmu_dir=fmu_dir)
-    ex = simulate_exact(s, impacts=False)
-    assert c.info["communication_points"] > 334
-    assert np.abs(c.q_inf - ex.q_inf).max() < 0.05  # still tracks, no blow-up from odd steps
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_variable_step_size_rediscretises(fmu_dir, fmi):
+    """An importer may change the step at any point: the FMU discretises the observer for
+    each h it is given (its forces equal controller_step driven with those steps)."""
+    from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
+    from billiard_unfolding.sampled import (controller_step_function, initial_state, observer_coefficients_function,
+                                            parameters)
+
+    s = paper_example()
+    steps = np.tile([0.01, 0.03, 0.007, 0.05], 40)
+    t = np.concatenate([[0.0], np.cumsum(steps)])
+    q = s.table.fold(s.reference.y_inf(t) + 0.3 * np.sin(t)[:, None])  # a smooth path in P
+    ctrl, _ = fmu_parameters(s)
+    fmu = _Slave(fmu_dir / f"fmi{fmi}" / "UnfoldingController.fmu", {**ctrl, "q1": q[0, 0], "q2": q[0, 1]}, "vs")
+    vr = [fmu.vr[n] for n in ("q1", "q2")]
+    out = [fmu.vr[n] for n in ("u1", "u2")]
+    f, obs = controller_step_function("unfolding"), observer_coefficients_function()
+    x, p = initial_state(s), parameters(s)
+    try:
+        for k, h in enumerate(steps):
+            fmu.set_reals(vr, q[k])
+            u_fmu = fmu.get_reals(out)
+            u, x, _ = f(q[k], x, t[k], p, np.zeros(6), obs(p, h))
+            assert np.allclose(u_fmu, np.array(u).ravel(), rtol=0, atol=1e-12), k
+            fmu.step(t[k], h)
+    finally:
+        fmu.close()
 
 
 # -------------------------------------------------------------- the sampled error dynamics

@@ -199,8 +199,8 @@ def run_sampled(controller: str, h: float, n_steps: int, cpar: np.ndarray, cx0: 
         if n_ev.max(initial=0) <= max_events:
             break
         max_events = int(n_ev.max())
-    for s in np.nonzero(status)[0]:  # after a failure: nothing recorded
-        rec[s, int(np.floor(t_fail[s] / h + 1e-9)) + 1 if np.isfinite(t_fail[s]) else 0:] = np.nan
+    for s in np.nonzero(status)[0]:  # from the sample the failure happened at or after: nothing recorded
+        rec[s, int(np.ceil(t_fail[s] / h - 1e-9)) if np.isfinite(t_fail[s]) else 0:] = np.nan
     events = tuple(ev[s, : n_ev[s]].copy() for s in range(ns))
     return SampledRecord(np.arange(n_steps + 1) * h, rec, events, status, t_fail)
 
