@@ -60,8 +60,12 @@ def test_variable_step_size_rediscretises(fmu_dir, fmi):
     """An importer may change the step at any point: the FMU discretises the observer for
     each h it is given (its forces equal controller_step driven with those steps)."""
     from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
-    from billiard_unfolding.sampled import (controller_step_function, initial_state, observer_coefficients_function,
-                                            parameters)
+    from billiard_unfolding.sampled import (
+        controller_step_function,
+        initial_state,
+        observer_coefficients_function,
+        parameters,
+    )
 
     s = paper_example()
     steps = np.tile([0.01, 0.03, 0.007, 0.05], 40)
