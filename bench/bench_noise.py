@@ -8,7 +8,10 @@ ratio unfolding / mirror (target <= 1) and the share of runs whose copy index en
 Then the drift target: the paper's example over 1000 s at noise 0.05, per seed, the share of
 samples with a wrong copy index (target < 0.1 %) and whether it is right at the end.
 
-Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N]``.
+``--one-sided`` runs the filter's first version instead (its measurement update one-sided, no
+variance for the acceleration's sign near an edge line): run both to compare them.
+
+Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--one-sided]``.
 """
 
 from __future__ import annotations
@@ -69,5 +72,10 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", type=int, default=15)
     ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--one-sided", action="store_true", help="the filter's first version (one-sided update)")
     a = ap.parse_args()
+    if a.one_sided:  # before the estimator's Functions are built (they read ESTIMATOR once)
+        from billiard_unfolding import sampled
+
+        sampled.ESTIMATOR.update(two_sided=0.0, flip=0.0)
     main(a.scenarios, a.seeds)

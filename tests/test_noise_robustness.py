@@ -15,6 +15,7 @@ from billiard_unfolding import sampled as S
 from billiard_unfolding.studies import simulate_sampled, simulate_sampled_batch
 from billiard_unfolding.studies.robustness import (
     copy_index_error,
+    pick_kappa,
     replay_estimator,
     robustness_summary,
     wrong_pick_bound,
@@ -87,7 +88,7 @@ def test_wrong_picks_within_the_bound():
     the estimate in a reflected frame, a valid unfolding whose copy index then differs from the
     ball's at every sample.)"""
     sc = paper_example(horizon=300.0)
-    for seed in (1, 3):
+    for seed in (1, 2, 3):
         r = simulate_sampled(sc, "unfolding", h=0.01, noise_std=0.05, seed=seed)
         rp = replay_estimator(r, sc, 0.05)
         late = r.t >= 30.0
@@ -97,7 +98,7 @@ def test_wrong_picks_within_the_bound():
         assert bound > 10  # enough samples near the edges for the comparison to mean something
         assert wrong <= bound + 3 * math.sqrt(bound), (seed, wrong, bound)
         # the rate formula (sqrt(2/pi) + kappa) sigma / L per axis, sigma the median prediction std
-        kappa = S.ESTIMATOR["hysteresis"]
+        kappa = pick_kappa()
         rate = sum((math.sqrt(2 / math.pi) + kappa) * np.nanmedian(sigma[:, j]) / sc.table.lengths[j]
                    for j in (0, 1))
         assert bound / late.sum() == pytest.approx(rate, rel=0.5)
@@ -105,15 +106,16 @@ def test_wrong_picks_within_the_bound():
 
 def test_no_drift_over_1000_s():
     """Paper's example, 1000 s at h = 0.01 (1e5 samples), noise 5 % of the shorter side: the
-    copy index is wrong in < 1 % of the samples and right at the end; the rule before the
-    filter is off by hundreds of copies."""
+    copy index is wrong in < 0.4 % of the samples and right at the end, for every seed (seed 2
+    is one whose near-tangent crossing at ~9 s left the one-sided filter in the mirrored frame
+    for good); the rule before the filter is off by hundreds of copies."""
     sc = paper_example(horizon=1000.0)
-    seeds = [1, 3, 4]
-    new = simulate_sampled_batch([sc] * 3, "unfolding", 0.01, 0.05, seeds=seeds)
-    old = simulate_sampled_batch([sc] * 3, "unfolding", 0.01, 0.05, seeds=seeds, estimator="two-sample")
+    seeds = [1, 2, 3, 4]
+    new = simulate_sampled_batch([sc] * len(seeds), "unfolding", 0.01, 0.05, seeds=seeds)
+    old = simulate_sampled_batch([sc] * len(seeds), "unfolding", 0.01, 0.05, seeds=seeds, estimator="two-sample")
     for rn, ro in zip(new, old, strict=True):
         en, eo = copy_index_error(rn, sc), copy_index_error(ro, sc)
-        assert (en != 0).any(axis=1).mean() < 0.01
+        assert (en != 0).any(axis=1).mean() < 0.004
         assert not en[-1].any()
         assert np.abs(eo[-1]).max() > 100
         assert np.median(rn.tracking_error[-1000:]) < 0.02 < np.median(ro.tracking_error[-1000:])

@@ -50,9 +50,10 @@ to the prediction of ``q_inf`` from the last two rebuilt samples and the force h
 (exact for the zero-order-hold plant with ``e = 1``; ties keep ``c``).  It is exact when
 at every sample the ball crossed at most one edge per axis (``|dq_j| h < L_j``) and the
 prediction lies in the ball's true copy.  With noisy samples (``p[noise_std] > 0``) it
-runs its own Kalman filter of the unfolded motion instead and picks the copy of the
-filter's prediction, with a hysteresis of one prediction standard deviation (the rule
-above random-walks there); the filter's state is at the end of :data:`STATE`.
+runs its own Kalman filter of the unfolded motion instead (the rule above random-walks
+there), whose measurement update knows that a sample in P does not tell on which side of an
+edge line the ball is; the copy is the side of larger posterior mass.  The filter's state is
+at the end of :data:`STATE`.
 
 Plant step
 ----------
@@ -247,7 +248,10 @@ ESTIMATOR = {
     "accel_std": 1e-4,  # white acceleration the filter allows for (model error), per unit force
     "accel_floor": 1e-4,  # and without force
     "gate": 5.0,  # innovations are clipped at gate * sqrt(S)
-    "hysteresis": 1.0,  # a copy change needs the prediction this many of its std beyond the edge
+    "hysteresis": 1.0,  # one-sided rule / unsettled: a copy change needs the prediction this many std beyond
+    "switch": 0.5,  # settled: leave the current copy when the other side of the edge has this posterior mass
+    "two_sided": 1.0,  # the two-sided measurement update (0: one-sided, the first filter's rule)
+    "flip": 1.0,  # weight of the variance of the acceleration's sign near an edge line (0: none)
     "settle": 4.0,  # samples are folded into P while the prediction's variance exceeds noise^2 / settle
 }
 
@@ -272,6 +276,28 @@ def _filter_predict(kq, kv, u, dt, L):
     qx = E + vt * rest - 0.5 * a0 * rest * rest
     vx = vt - a0 * rest
     return ca.if_else(cross, qx, qf), ca.if_else(cross, vx, vf)
+
+
+def _tail_series(a):
+    """``Phi(a) (-a) / phi(a)`` for ``a <= -5`` (the asymptotic series, relative error < 1e-4)."""
+    b = 1 / (a * a)
+    return 1 - b + 3 * b * b - 15 * b ** 3 + 105 * b ** 4
+
+
+def _log_cdf(a):
+    """``log Phi(a)`` of the standard normal, accurate in the far left tail (the series below -5)."""
+    safe = ca.fmin(a, -5)  # keeps the unused branch finite
+    tail = -0.5 * safe * safe - ca.log(-safe) - 0.5 * math.log(2 * math.pi) + ca.log(_tail_series(safe))
+    return ca.if_else(a < -5, tail, ca.log(0.5 * (1 + ca.erf(ca.fmax(a, -5) / math.sqrt(2)))))
+
+
+def _mills(a):
+    """``phi(a) / Phi(a)`` of the standard normal (the series below -5)."""
+    safe = ca.fmin(a, -5)
+    tail = -safe / _tail_series(safe)
+    d = ca.fmax(a, -5)
+    direct = ca.exp(-0.5 * d * d) / math.sqrt(2 * math.pi) / (0.5 * (1 + ca.erf(d / math.sqrt(2))))
+    return ca.if_else(a < -5, tail, direct)
 
 
 @lru_cache(maxsize=1)
@@ -302,19 +328,38 @@ def copy_estimate_function() -> ca.Function:
     of a quadratic, and the covariance is propagated with the Jacobian of that map, since
     the crossing time moves with the state), with a small white acceleration
     (``ESTIMATOR["accel_std"] |u| + ESTIMATOR["accel_floor"]``) for what the model misses,
-    measured with variance ``noise_std^2``.  The copy is the copy of the prediction
-    ``pred``, kept while ``pred`` lies less than ``ESTIMATOR["hysteresis"]`` prediction
-    standard deviations ``pred_std`` beyond an edge of the current copy, and within one of
-    it; the sample is unfolded into that copy (folded into ``[0, L]`` first while the filter
-    settles, ``pred_std^2 > noise_std^2 / ESTIMATOR["settle"]``: together with the
-    hysteresis this keeps the known initial copy when the ball starts on an edge line); the
-    innovation is clipped at ``ESTIMATOR["gate"]`` standard deviations.  While the model
-    holds, the filter's memory grows and ``pred_std`` falls far below the noise (like
-    ``2 noise_std / sqrt(k)``, down to the floor the white acceleration sets).  The pick is
-    exact while the prediction error is below the ball's distance to the nearest edge line
-    minus the hysteresis band; the rate of wrong picks beyond that condition is
-    bounded in :mod:`billiard_unfolding.studies.robustness`.  The first sample initialises
-    the filter at ``(unfold(fold(q), c), vhat)`` with covariance ``diag(noise_std^2, L^2)``.
+    plus the variance of the acceleration's sign near an edge line: with probability ``pw``
+    (the filter's mass beyond the nearest edge line) the ball is on the other side than the
+    filter's mean, so its unfolded acceleration is ``-u`` rather than ``u``, a variance
+    ``4 u^2 pw (1 - pw)`` (weighted by ``ESTIMATOR["flip"]``).  Measured with variance
+    ``noise_std^2``.
+
+    *Settled* (``pred_std^2 <= noise_std^2 / ESTIMATOR["settle"]``), the update is
+    two-sided (``ESTIMATOR["two_sided"]``): a sample in P is the fold of the unfolded
+    position, so its likelihood is the same for the ball at distance ``delta`` before the
+    edge line ``E`` nearest to the prediction as for the ball ``delta`` beyond it.  The
+    posterior is the prior times the likelihood of the sample unfolded into the prediction's
+    copy ``cp`` on that side of ``E`` and times the likelihood of its reflection ``2E - z``
+    beyond it: two truncated Gaussians, whose masses ``w1, w2`` and moments are closed-form
+    (``log Phi`` and the inverse Mills ratio, series in the far tail), merged into one
+    Gaussian by their first two moments.  The copy is kept unless the other side's mass is
+    at least ``ESTIMATOR["switch"]``, and the sample is unfolded into it.  A one-sided update
+    (the sample unfolded into the copy picked, as if that side were known) pulls the filter
+    the wrong way whenever the pick is wrong, and builds a velocity bias at slow crossings
+    under a force, which then leaves the estimate in the mirrored frame.
+
+    *Unsettled*, the copy is the copy of the prediction ``pred``, kept while ``pred`` lies
+    less than ``ESTIMATOR["hysteresis"]`` prediction standard deviations ``pred_std`` beyond
+    an edge of the current copy, and within one of it; the sample is folded into ``[0, L]``
+    and unfolded into that copy (with the hysteresis this keeps the known initial copy when
+    the ball starts on an edge line) and the update is one-sided.  Innovations are clipped at
+    ``ESTIMATOR["gate"]`` standard deviations.  While the model holds, the filter's memory
+    grows and ``pred_std`` falls far below the noise (like ``2 noise_std / sqrt(k)``, down to
+    the floor the white acceleration and the sign variance set).  The pick is exact while the
+    prediction error is below the ball's distance to the nearest edge line (minus
+    ``pred_std Phi^-1(switch)``); the rate of wrong picks beyond that condition is bounded in
+    :mod:`billiard_unfolding.studies.robustness`.  The first sample initialises the filter
+    at ``(unfold(fold(q), c), vhat)`` with covariance ``diag(noise_std^2, L^2)``.
     """
     q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule = (ca.SX.sym(n) for n in _EST_IN)
     # ---- the exact rule (noise_std = 0)
@@ -331,7 +376,12 @@ def copy_estimate_function() -> ca.Function:
     qpr, vpr = _filter_predict(kq, kv, u, dt, L)
     F = ca.jacobian(ca.vertcat(qpr, vpr), ca.vertcat(kq, kv))  # linearised (the crossing time moves)
     sa = ESTIMATOR["accel_std"] * ca.fabs(u) + ESTIMATOR["accel_floor"]
-    qa = sa * sa
+    # near an edge line the sign of the unfolded acceleration is uncertain: with probability
+    # pw the ball is on the other side of it than the filter's mean, so the acceleration is
+    # +-u with variance 4 u^2 pw (1 - pw)
+    dE = ca.fabs(kq - L * ca.floor(kq / L + 0.5))
+    pw = 0.5 * (1 - ca.erf(dE / ca.sqrt(2 * ca.fmax(p11, 1e-300))))
+    qa = sa * sa + ESTIMATOR["flip"] * 4 * u * u * pw * (1 - pw)
     f11, f12, f21, f22 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
     m11 = f11 * (f11 * p11 + f12 * p12) + f12 * (f11 * p12 + f12 * p22) + qa * dt ** 4 / 4
     m12 = f21 * (f11 * p11 + f12 * p12) + f22 * (f11 * p12 + f12 * p22) + qa * dt ** 3 / 2
@@ -339,20 +389,63 @@ def copy_estimate_function() -> ca.Function:
     young = m11 * ESTIMATOR["settle"] > sn * sn  # the filter has not settled yet
     band = ESTIMATOR["hysteresis"] * ca.sqrt(m11)  # leave the copy c only this far beyond its edges
     cell = ca.if_else(qpr < c * L - band, c - 1, ca.if_else(qpr > (c + 1) * L + band, c + 1, c))
-    best1 = ca.if_else(dt > 0, cell, c)  # the same instant again: keep the copy
     qf, _, _ = _fold(q, L)
-    z = _unfold(ca.if_else(young, qf, q), best1, L)
     r = sn * sn
     S_ = ca.fmax(m11 + r, 1e-300)
     g = ESTIMATOR["gate"] * ca.sqrt(S_)
-    nu = ca.fmin(ca.fmax(z - qpr, -g), g)
     k1, k2 = m11 / S_, m12 / S_
+    # settled: the sample's likelihood is two-sided about the edge line E nearest to the
+    # prediction (the ball in the prediction's copy cp, sample z1, or beyond E in cn, sample
+    # z2 = 2E - z1): the posterior is the prior times either side, each a truncated Gaussian,
+    # moment-matched; the copy is the side of larger posterior mass
+    cp = ca.floor(qpr / L)
+    upper = qpr - cp * L > 0.5 * L  # E is the upper edge of cp
+    E = ca.if_else(upper, (cp + 1) * L, cp * L)
+    cn = ca.if_else(upper, cp + 1, cp - 1)
+    sg = ca.if_else(upper, 1, -1)  # side cp: sg (E - q) > 0
+    z1 = _unfold(q, cp, L)
+    z2 = 2 * E - z1
+    n1 = ca.fmin(ca.fmax(z1 - qpr, -g), g)
+    n2 = ca.fmin(ca.fmax(z2 - qpr, -g), g)
+    s11 = m11 - k1 * m11
+    s12 = m12 - k1 * m12
+    s22 = m22 - k2 * m12
+    sd = ca.sqrt(ca.fmax(s11, 1e-300))
+    beta = s12 / ca.fmax(s11, 1e-300)
+    comps = []
+    for nu_i, side in ((n1, sg), (n2, -sg)):
+        mu = qpr + k1 * nu_i
+        al = side * (E - mu) / sd  # standardised distance inside its side
+        lam = _mills(al)
+        lmass = -0.5 * nu_i * nu_i / S_ + _log_cdf(al)
+        mq = mu + side * sd * lam  # the truncated mean (towards the inside of the side)
+        vq = s11 * ca.fmax(1 - al * lam - lam * lam, 0)
+        mv = vpr + k2 * nu_i + beta * (mq - mu)
+        comps.append((lmass, mq, vq, mv))
+    (l1, mq1, vq1, mv1), (l2, mq2, vq2, mv2) = comps
+    w2 = 1 / (1 + ca.exp(ca.fmin(l1 - l2, 700)))  # posterior mass beyond E
+    w1 = 1 - w2
+    mq_ = w1 * mq1 + w2 * mq2
+    mv_ = w1 * mv1 + w2 * mv2
+    pq = w1 * (vq1 + (mq1 - mq_) ** 2) + w2 * (vq2 + (mq2 - mq_) ** 2)
+    pqv = w1 * (beta * vq1 + (mq1 - mq_) * (mv1 - mv_)) + w2 * (beta * vq2 + (mq2 - mq_) * (mv2 - mv_))
+    rv = s22 - beta * beta * s11
+    pv = w1 * (rv + beta * beta * vq1 + (mv1 - mv_) ** 2) + w2 * (rv + beta * beta * vq2 + (mv2 - mv_) ** 2)
+    pthr = ESTIMATOR["switch"]
+    stay = ca.if_else(cp == c, w2 < pthr, ca.if_else(cn == c, w1 < pthr, w1 >= w2))  # keep c unless beaten
+    pick = ca.if_else(stay, ca.if_else(cp == c, cp, ca.if_else(cn == c, cn, cp)),
+                      ca.if_else(cp == c, cn, ca.if_else(cn == c, cp, cn)))
+    two = ca.logic_and(ESTIMATOR["two_sided"] > 0, ca.logic_not(young))
+    best1 = ca.if_else(two, pick, cell)
+    best1 = ca.if_else(dt > 0, best1, c)  # the same instant again: keep the copy
+    z = _unfold(ca.if_else(young, qf, q), best1, L)
+    nu = ca.fmin(ca.fmax(z - qpr, -g), g)
     first = n <= 0
-    kq_n = ca.if_else(first, _unfold(qf, c, L), qpr + k1 * nu)
-    kv_n = ca.if_else(first, vh, vpr + k2 * nu)
-    p11_n = ca.if_else(first, r, m11 - k1 * m11)
-    p12_n = ca.if_else(first, 0, m12 - k1 * m12)
-    p22_n = ca.if_else(first, L * L, m22 - k2 * m12)
+    kq_n = ca.if_else(first, _unfold(qf, c, L), ca.if_else(two, mq_, qpr + k1 * nu))
+    kv_n = ca.if_else(first, vh, ca.if_else(two, mv_, vpr + k2 * nu))
+    p11_n = ca.if_else(first, r, ca.if_else(two, pq, s11))
+    p12_n = ca.if_else(first, 0, ca.if_else(two, pqv, s12))
+    p22_n = ca.if_else(first, L * L, ca.if_else(two, pv, s22))
     noisy = ca.logic_and(sn > 0, rule == 0)
     best = ca.if_else(noisy, best1, best0)
     best = ca.if_else(n > 0, best, c)

@@ -11,9 +11,9 @@
 * :func:`copy_error_runs` - one noisy run with the rule before the filter and with the filter.
 
 The exactness condition (see :func:`~billiard_unfolding.sampled.copy_estimate_function`):
-with noise, the pick at sample ``k`` is the copy of the filter's prediction ``pred_k``
+with noise, the pick at sample ``k`` is, in effect, the copy of the filter's prediction ``pred_k``
 (kept when it lies less than ``kappa sigma_k`` beyond an edge line of the current copy,
-``kappa = ESTIMATOR["hysteresis"]``), so it is right whenever the prediction error
+``kappa`` = :func:`pick_kappa`), so it is right whenever the prediction error
 ``|pred_k - q_inf(t_k)|`` is smaller than the ball's distance ``d_k`` to the nearest edge
 line minus ``kappa sigma_k`` (and ``|dq_j| h < L_j``: at most one crossing per period).  For
 a Gaussian prediction error of standard deviation ``sigma_k`` the probability of a wrong pick
@@ -30,7 +30,8 @@ from .. import sampled as S
 from ..result import SimulationResult
 from ..scenario import Scenario
 
-__all__ = ["copy_error_runs", "copy_index_error", "replay_estimator", "robustness_summary", "wrong_pick_bound"]
+__all__ = ["copy_error_runs", "copy_index_error", "pick_kappa", "replay_estimator", "robustness_summary",
+           "wrong_pick_bound"]
 
 
 def true_copy(result: SimulationResult, scenario: Scenario) -> np.ndarray:
@@ -94,10 +95,24 @@ def wrong_pick_bound(result: SimulationResult, scenario: Scenario, sigma: np.nda
     L = scenario.table.lengths
     q = result.q_inf
     d = np.abs(q - np.round(q / L) * L)
-    kappa = S.ESTIMATOR["hysteresis"]
+    kappa = pick_kappa()
     with np.errstate(divide="ignore", invalid="ignore"):
         p = norm.cdf(kappa - d[1:] / sigma[1:])
     return float(np.nansum(p))
+
+
+def pick_kappa() -> float:
+    """How many prediction standard deviations beyond an edge line the pick needs to leave a copy.
+
+    The two-sided update (``ESTIMATOR["two_sided"]``) leaves the copy when the other side
+    has posterior mass ``ESTIMATOR["switch"]``, about ``Phi^-1(switch)`` standard deviations
+    beyond the line; the one-sided rule needs ``ESTIMATOR["hysteresis"]``.
+    """
+    from scipy.stats import norm
+
+    if S.ESTIMATOR["two_sided"]:
+        return float(norm.ppf(S.ESTIMATOR["switch"]))
+    return float(S.ESTIMATOR["hysteresis"])
 
 
 def robustness_summary(table):
