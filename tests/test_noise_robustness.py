@@ -20,6 +20,8 @@ from billiard_unfolding.studies.robustness import (
     robustness_summary,
     wrong_pick_bound,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_sampled_data import random_scenario
 
 REFERENCE = Path(__file__).parent / "reference" / "sampled_noise_free.csv"
@@ -185,3 +187,59 @@ def test_controller_fmu_with_noise_is_the_studies_controller(fmu_dir, fmi):
     assert np.abs(np.array(u) - r.u).max() < 1e-9
     assert np.array_equal(np.array(copies), r.info["copy_controller"])
     assert (copy_index_error(r, sc) != 0).any()  # the run has wrong picks near edges: a real test
+
+
+# ------------------------------------------------------------------ the two-sided update, against quadrature
+def _posterior_by_quadrature(qpr, vpr, M, y, sn, L):
+    """Moments of the exact posterior of (q, v) for the Gaussian prior N((qpr, vpr), M) and one
+    sample y = fold(q) + noise (fold: the billiard's fold into [0, L]), by quadrature over q;
+    v given q is Gaussian and linear in q (the likelihood does not depend on v)."""
+    sq = math.sqrt(M[0, 0])
+    q = np.linspace(qpr - 12 * sq, qpr + 12 * sq, 40001)
+    c = np.floor(q / L)
+    fold = np.where(c % 2 == 0, q - c * L, (c + 1) * L - q)
+    logw = -0.5 * (q - qpr) ** 2 / M[0, 0] - 0.5 * (y - fold) ** 2 / sn**2
+    w = np.exp(logw - logw.max())
+    w /= w.sum()
+    mq = float(w @ q)
+    vq = float(w @ (q - mq) ** 2)
+    b = M[0, 1] / M[0, 0]
+    mv = vpr + b * (mq - qpr)
+    pv = M[1, 1] - b * M[0, 1] + b * b * vq
+    side = {int(k): float(w[c == k].sum()) for k in np.unique(c)}
+    return mq, vq, mv, b * vq, pv, side
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-4.0, 4.0), st.floats(-0.3, 0.3), st.floats(-3.0, 3.0), st.integers(-3, 3),
+       st.floats(0.02, 0.08), st.floats(0.02, 0.3), st.booleans())
+def test_two_sided_update_is_the_exact_posterior(off, v, ynoise, copy, sn, rel_sd, upper):
+    """Settled filter, prior near an edge line: the estimator's next state (mean and covariance
+    of q and v) and its copy equal the exact posterior's moments and its more likely side,
+    computed by quadrature of prior x folded likelihood."""
+    L = 1.3
+    f = S.copy_estimate_function()
+    sd = rel_sd * sn / 2  # settled: the prediction's variance is below noise^2 / settle
+    E = (copy + 1) * L if upper else copy * L
+    kq = E + off * sd  # the filter's last estimate, `off` of its std from the edge line
+    p11, p12, p22 = sd * sd, 0.3 * sd * 1e-3, 1e-6
+    dt = 1e-4  # no force: a crossing within dt changes nothing
+    fl = S.ESTIMATOR["accel_floor"]
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    M = F @ np.array([[p11, p12], [p12, p22]]) @ F.T + fl * fl * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+    qpr, vpr = kq + v * dt, v
+    cp = int(np.floor(qpr / L))
+    qtrue = qpr  # a sample near the line, on either side
+    y = (qtrue - cp * L if cp % 2 == 0 else (cp + 1) * L - qtrue) + ynoise * sn
+    out = [float(x) for x in f(y, cp, 0.0, 0.0, 0.0, 0.0, dt, dt, 2, v, sn, L, kq, v, p11, p12, p22, 0)]
+    c_next, _, pred, kq_n, kv_n, p11_n, p12_n, p22_n, _ = out
+    mq, vq, mv, cqv, pv, side = _posterior_by_quadrature(qpr, vpr, M, y, sn, L)
+    assert pred == pytest.approx(qpr, abs=1e-12)
+    assert kq_n == pytest.approx(mq, abs=2e-4 * sd)
+    assert p11_n == pytest.approx(vq, rel=2e-3)
+    assert kv_n == pytest.approx(mv, abs=1e-9 + 1e-6 * abs(mv))
+    assert p12_n == pytest.approx(cqv, rel=2e-3, abs=1e-15)
+    assert p22_n == pytest.approx(pv, rel=1e-6)
+    expected = max(side, key=side.get)
+    if side[expected] > 0.5 + 1e-3:  # not a tie (S.ESTIMATOR["switch"] = 0.5: the larger mass)
+        assert c_next == expected, (side, c_next)

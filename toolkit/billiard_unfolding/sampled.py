@@ -418,7 +418,7 @@ def copy_estimate_function() -> ca.Function:
         al = side * (E - mu) / sd  # standardised distance inside its side
         lam = _mills(al)
         lmass = -0.5 * nu_i * nu_i / S_ + _log_cdf(al)
-        mq = mu + side * sd * lam  # the truncated mean (towards the inside of the side)
+        mq = mu - side * sd * lam  # the truncated mean (away from E, into its side)
         vq = s11 * ca.fmax(1 - al * lam - lam * lam, 0)
         mv = vpr + k2 * nu_i + beta * (mq - mu)
         comps.append((lmass, mq, vq, mv))
