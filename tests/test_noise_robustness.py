@@ -243,3 +243,31 @@ def test_two_sided_update_is_the_exact_posterior(off, v, ynoise, copy, sn, rel_s
     expected = max(side, key=side.get)
     if side[expected] > 0.5 + 1e-3:  # not a tie (S.ESTIMATOR["switch"] = 0.5: the larger mass)
         assert c_next == expected, (side, c_next)
+
+
+@pytest.mark.parametrize("controller", ["unfolding", "mirror"])
+def test_estimator_branches_equal_the_full_estimator(controller):
+    """controller_step evaluates one variant of the estimator per sample (exact, far, full):
+    replayed on a recorded noisy run (its samples), it equals the full variant at every sample
+    (forces, next state, diagnostics to 1e-12), both cheap variants are taken, and the compiled
+    loop's forces are the replay's."""
+    sc = paper_example(horizon=20.0)
+    r = simulate_sampled(sc, controller, h=0.01, noise_std=0.05, seed=4)
+    f, full = S.controller_step_function(controller), S.controller_step_function(controller, mode="full")
+    index = S._estimator_branch_function(f.name())
+    p = S.parameters(sc, noise_std=0.05)
+    obs = S.observer_coefficients_function()(p, 0.01)
+    x = S.initial_state(sc, controller)
+    taken = {0: 0, 1: 0, 2: 0}
+    worst = 0.0
+    for k, q in enumerate(r.info["q_meas"]):
+        args = (q, x, k * 0.01, p, np.zeros(6), obs)
+        taken[int(index(*args))] += 1
+        a, b = f(*args), full(*args)
+        worst = max(worst, *(float(np.max(np.abs(np.array(u) - np.array(v)))) for u, v in zip(a, b, strict=True)))
+        assert np.allclose(np.array(a[0]).ravel(), r.u[k], rtol=0, atol=1e-9), k
+        x = np.array(a[1]).ravel()
+    assert worst <= 1e-12
+    assert taken[1] > 100 and taken[2] > 20, taken
+    p0 = S.parameters(sc)  # without noise: the exact variant
+    assert int(index(r.info["q_meas"][5], x, 0.05, p0, np.zeros(6), obs)) == 0

@@ -84,7 +84,9 @@ static Status step(ModelInstance *comp, double h, double *x_next) {
         return logError(comp, "observer_coefficients (CasADi) failed.");
     const casadi_real *arg[controller_step_SZ_ARG] = {q, M->x, &t, p, ref, obs};
     casadi_real *res[controller_step_SZ_RES] = {u, xn, d};
-    if (controller_step(arg, res, NULL, NULL, 0) != 0) return logError(comp, "controller_step (CasADi) failed.");
+    casadi_int iw[controller_step_SZ_IW + 1];
+    casadi_real w[controller_step_SZ_W + 1];
+    if (controller_step(arg, res, iw, w, 0) != 0) return logError(comp, "controller_step (CasADi) failed.");
     Status st = publish(comp, u, d);
     if (st > Warning) return st;
     R(qhat1) = M->x[X_qhat1], R(qhat2) = M->x[X_qhat2], R(vhat1) = M->x[X_vhat1], R(vhat2) = M->x[X_vhat2];

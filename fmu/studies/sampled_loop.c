@@ -59,6 +59,8 @@ int sampled_run(int controller, long n_scen, long n_steps, double h, const doubl
                  : controller == 2 ? mirror_controller_step : NULL;
     int failed = 0;
     const double ref[6] = {0, 0, 0, 0, 0, 0};
+    casadi_int iw[CONTROLLER_SZ_IW + 1]; /* the controllers' work (CasADi conditional Functions) */
+    double w[CONTROLLER_SZ_W + 1];
     for (long s = 0; s < n_scen; ++s) {
         double x[SAMPLED_NX], xn[SAMPLED_NX], d[SAMPLED_ND], u[2];
         double px[4], k[2], c[2];
@@ -80,9 +82,9 @@ int sampled_run(int controller, long n_scen, long n_steps, double h, const doubl
             double t = i * h;
             const double *nz = noise + 2 * ((size_t)s * (n_steps + 1) + i);
             double qm[2] = {px[0] + nz[0], px[1] + nz[1]};
-            const double *arg[6] = {qm, x, &t, p, ref, obs};
-            double *res[3] = {u, xn, d};
-            if (step(arg, res, NULL, NULL, 0) != 0) status[s] = RUN_CASADI_FAILED;
+            const double *arg[CONTROLLER_SZ_ARG] = {qm, x, &t, p, ref, obs};
+            double *res[CONTROLLER_SZ_RES] = {u, xn, d};
+            if (step(arg, res, iw, w, 0) != 0) status[s] = RUN_CASADI_FAILED;
             else if (!(isfinite(u[0]) && isfinite(u[1]))) status[s] = RUN_CONTROL_NOT_FINITE;
             else if (d[SAMPLED_ND - 1] != 0.0) status[s] = RUN_REFERENCE_TOO_FAST;
             if (status[s] != RUN_OK) {

@@ -100,13 +100,17 @@ __all__ = [
     "DIAG",
     "ESTIMATOR",
     "ESTIMATORS",
+    "ESTIMATOR_MODES",
+    "FAR_SIGMAS",
     "MAX_SEGMENTS",
     "OBSERVERS",
     "PARAMS",
     "STATE",
     "closed_loop_matrix",
     "controller_step_function",
+    "controller_work_defines",
     "copy_estimate_function",
+    "far_from_edges",
     "initial_state",
     "max_stable_period",
     "observer_coefficients_function",
@@ -300,8 +304,49 @@ def _mills(a):
     return ca.if_else(a < -5, tail, direct)
 
 
-@lru_cache(maxsize=1)
-def copy_estimate_function() -> ca.Function:
+#: Variants of the estimator (:func:`copy_estimate_function`); ``controller_step`` chooses one per sample.
+ESTIMATOR_MODES = ("full", "far", "exact")
+#: "far from the edges": both the filter's last estimate and its prediction lie more than this
+#: many of their standard deviations from every edge line (the neglected masses are below 1e-32)
+FAR_SIGMAS = 12.0
+
+
+def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa):
+    """The filter's prediction over ``dt``: mean ``(qpr, vpr)`` and covariance ``(m11, m12, m22)``."""
+    qpr, vpr = _filter_predict(kq, kv, u, dt, L)
+    F = ca.jacobian(ca.vertcat(qpr, vpr), ca.vertcat(kq, kv))  # linearised (the crossing time moves)
+    f11, f12, f21, f22 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
+    m11 = f11 * (f11 * p11 + f12 * p12) + f12 * (f11 * p12 + f12 * p22) + qa * dt ** 4 / 4
+    m12 = f21 * (f11 * p11 + f12 * p12) + f22 * (f11 * p12 + f12 * p22) + qa * dt ** 3 / 2
+    m22 = f21 * (f21 * p11 + f22 * p12) + f22 * (f21 * p12 + f22 * p22) + qa * dt * dt
+    return qpr, vpr, m11, m12, m22
+
+
+def _white_acceleration(u):
+    sa = ESTIMATOR["accel_std"] * ca.fabs(u) + ESTIMATOR["accel_floor"]
+    return sa * sa
+
+
+def _edge_distance(y, L):
+    """Distance of the unfolded ``y`` to the nearest edge line (a multiple of ``L``)."""
+    return ca.fabs(y - L * ca.floor(y / L + 0.5))
+
+
+def far_from_edges(kq, kv, p11, p12, p22, u, dt, L):
+    """Whether the ``far`` estimator equals the ``full`` one here (to rounding): see :data:`FAR_SIGMAS`.
+
+    Cheap on purpose (it runs at every noisy sample): the prediction without a crossing
+    (``kq + kv dt``, covariance ``F P F^T + Q``), with a margin ``|u| dt^2`` for the force; a
+    crossing within ``dt`` puts it near an edge line, which fails the test.
+    """
+    qf = kq + kv * dt
+    m11 = p11 + 2 * dt * p12 + dt * dt * p22 + _white_acceleration(u) * dt ** 4 / 4
+    return ca.logic_and(_edge_distance(kq, L) > FAR_SIGMAS * ca.sqrt(ca.fmax(p11, 0)),
+                        _edge_distance(qf, L) > FAR_SIGMAS * ca.sqrt(ca.fmax(m11, 0)) + ca.fabs(u) * dt * dt)
+
+
+@cache
+def copy_estimate_function(mode: str = "full") -> ca.Function:
     """``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat, noise_std, L,
     kq, kv, kp11, kp12, kp22, rule)``.
 
@@ -360,7 +405,15 @@ def copy_estimate_function() -> ca.Function:
     ``pred_std Phi^-1(switch)``); the rate of wrong picks beyond that condition is bounded in
     :mod:`billiard_unfolding.studies.robustness`.  The first sample initialises the filter
     at ``(unfold(fold(q), c), vhat)`` with covariance ``diag(noise_std^2, L^2)``.
+
+    ``mode`` (:data:`ESTIMATOR_MODES`) builds the whole estimator (``"full"``) or one of the
+    two cheaper variants ``controller_step`` uses where they give the same result:
+    ``"exact"``, the rule without noise alone (the filter's outputs are its inputs), valid
+    when ``noise_std = 0`` or ``rule = 1``; ``"far"``, without the two-sided update and the
+    sign variance, valid where :func:`far_from_edges` holds (there both are below 1e-32).
     """
+    if mode not in ESTIMATOR_MODES:
+        raise ValueError(f"mode must be one of {ESTIMATOR_MODES}, got {mode!r}")
     q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule = (ca.SX.sym(n) for n in _EST_IN)
     # ---- the exact rule (noise_std = 0)
     v_fd = (qp - qpp) / ca.if_else(dtp > 0, dtp, 1) + 0.5 * app * dtp
@@ -371,21 +424,23 @@ def copy_estimate_function() -> ca.Function:
     dp = ca.fabs(_unfold(q, c + 1, L) - pred0)
     best0 = ca.if_else(dm < d0, c - 1, c)
     best0 = ca.if_else(dp < ca.fmin(dm, d0), c + 1, best0)
+    if mode == "exact":
+        best = ca.if_else(n > 0, best0, c)
+        return ca.Function("copy_estimate_exact", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12,
+                                                   p22, rule],
+                           [best, _unfold(q, best, L), pred0, kq, kv, p11, p12, p22, 0], list(_EST_IN),
+                           list(_EST_OUT))
+    near = mode == "full"  # build the near-edge terms
     # ---- the filter (noise_std > 0)
     u = _parity_sign(c) * ap  # the force held in P since the last sample
-    qpr, vpr = _filter_predict(kq, kv, u, dt, L)
-    F = ca.jacobian(ca.vertcat(qpr, vpr), ca.vertcat(kq, kv))  # linearised (the crossing time moves)
-    sa = ESTIMATOR["accel_std"] * ca.fabs(u) + ESTIMATOR["accel_floor"]
-    # near an edge line the sign of the unfolded acceleration is uncertain: with probability
-    # pw the ball is on the other side of it than the filter's mean, so the acceleration is
-    # +-u with variance 4 u^2 pw (1 - pw)
-    dE = ca.fabs(kq - L * ca.floor(kq / L + 0.5))
-    pw = 0.5 * (1 - ca.erf(dE / ca.sqrt(2 * ca.fmax(p11, 1e-300))))
-    qa = sa * sa + ESTIMATOR["flip"] * 4 * u * u * pw * (1 - pw)
-    f11, f12, f21, f22 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
-    m11 = f11 * (f11 * p11 + f12 * p12) + f12 * (f11 * p12 + f12 * p22) + qa * dt ** 4 / 4
-    m12 = f21 * (f11 * p11 + f12 * p12) + f22 * (f11 * p12 + f12 * p22) + qa * dt ** 3 / 2
-    m22 = f21 * (f21 * p11 + f22 * p12) + f22 * (f21 * p12 + f22 * p22) + qa * dt * dt
+    qa = _white_acceleration(u)
+    if near:
+        # near an edge line the sign of the unfolded acceleration is uncertain: with probability
+        # pw the ball is on the other side of it than the filter's mean, so the acceleration is
+        # +-u with variance 4 u^2 pw (1 - pw)
+        pw = 0.5 * (1 - ca.erf(_edge_distance(kq, L) / ca.sqrt(2 * ca.fmax(p11, 1e-300))))
+        qa = qa + ESTIMATOR["flip"] * 4 * u * u * pw * (1 - pw)
+    qpr, vpr, m11, m12, m22 = _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa)
     young = m11 * ESTIMATOR["settle"] > sn * sn  # the filter has not settled yet
     band = ESTIMATOR["hysteresis"] * ca.sqrt(m11)  # leave the copy c only this far beyond its edges
     cell = ca.if_else(qpr < c * L - band, c - 1, ca.if_else(qpr > (c + 1) * L + band, c + 1, c))
@@ -394,49 +449,53 @@ def copy_estimate_function() -> ca.Function:
     S_ = ca.fmax(m11 + r, 1e-300)
     g = ESTIMATOR["gate"] * ca.sqrt(S_)
     k1, k2 = m11 / S_, m12 / S_
-    # settled: the sample's likelihood is two-sided about the edge line E nearest to the
-    # prediction (the ball in the prediction's copy cp, sample z1, or beyond E in cn, sample
-    # z2 = 2E - z1): the posterior is the prior times either side, each a truncated Gaussian,
-    # moment-matched; the copy is the side of larger posterior mass
-    cp = ca.floor(qpr / L)
-    upper = qpr - cp * L > 0.5 * L  # E is the upper edge of cp
-    E = ca.if_else(upper, (cp + 1) * L, cp * L)
-    cn = ca.if_else(upper, cp + 1, cp - 1)
-    sg = ca.if_else(upper, 1, -1)  # side cp: sg (E - q) > 0
-    z1 = _unfold(q, cp, L)
-    z2 = 2 * E - z1
-    n1 = ca.fmin(ca.fmax(z1 - qpr, -g), g)
-    n2 = ca.fmin(ca.fmax(z2 - qpr, -g), g)
     s11 = m11 - k1 * m11
     s12 = m12 - k1 * m12
     s22 = m22 - k2 * m12
-    sd = ca.sqrt(ca.fmax(s11, 1e-300))
-    beta = s12 / ca.fmax(s11, 1e-300)
-    comps = []
-    for nu_i, side in ((n1, sg), (n2, -sg)):
-        mu = qpr + k1 * nu_i
-        al = side * (E - mu) / sd  # standardised distance inside its side
-        lam = _mills(al)
-        lmass = -0.5 * nu_i * nu_i / S_ + _log_cdf(al)
-        mq = mu - side * sd * lam  # the truncated mean (away from E, into its side)
-        vq = s11 * ca.fmax(1 - al * lam - lam * lam, 0)
-        mv = vpr + k2 * nu_i + beta * (mq - mu)
-        comps.append((lmass, mq, vq, mv))
-    (l1, mq1, vq1, mv1), (l2, mq2, vq2, mv2) = comps
-    w2 = 1 / (1 + ca.exp(ca.fmin(l1 - l2, 700)))  # posterior mass beyond E
-    w1 = 1 - w2
-    mq_ = w1 * mq1 + w2 * mq2
-    mv_ = w1 * mv1 + w2 * mv2
-    pq = w1 * (vq1 + (mq1 - mq_) ** 2) + w2 * (vq2 + (mq2 - mq_) ** 2)
-    pqv = w1 * (beta * vq1 + (mq1 - mq_) * (mv1 - mv_)) + w2 * (beta * vq2 + (mq2 - mq_) * (mv2 - mv_))
-    rv = s22 - beta * beta * s11
-    pv = w1 * (rv + beta * beta * vq1 + (mv1 - mv_) ** 2) + w2 * (rv + beta * beta * vq2 + (mv2 - mv_) ** 2)
-    pthr = ESTIMATOR["switch"]
-    stay = ca.if_else(cp == c, w2 < pthr, ca.if_else(cn == c, w1 < pthr, w1 >= w2))  # keep c unless beaten
-    pick = ca.if_else(stay, ca.if_else(cp == c, cp, ca.if_else(cn == c, cn, cp)),
-                      ca.if_else(cp == c, cn, ca.if_else(cn == c, cp, cn)))
-    two = ca.logic_and(ESTIMATOR["two_sided"] > 0, ca.logic_not(young))
-    best1 = ca.if_else(two, pick, cell)
+    if near:
+        # settled: the sample's likelihood is two-sided about the edge line E nearest to the
+        # prediction (the ball in the prediction's copy cp, sample z1, or beyond E in cn, sample
+        # z2 = 2E - z1): the posterior is the prior times either side, each a truncated Gaussian,
+        # moment-matched; the copy is the side of larger posterior mass
+        cp = ca.floor(qpr / L)
+        upper = qpr - cp * L > 0.5 * L  # E is the upper edge of cp
+        E = ca.if_else(upper, (cp + 1) * L, cp * L)
+        cn = ca.if_else(upper, cp + 1, cp - 1)
+        sg = ca.if_else(upper, 1, -1)  # side cp: sg (E - q) > 0
+        z1 = _unfold(q, cp, L)
+        z2 = 2 * E - z1
+        n1 = ca.fmin(ca.fmax(z1 - qpr, -g), g)
+        n2 = ca.fmin(ca.fmax(z2 - qpr, -g), g)
+        sd = ca.sqrt(ca.fmax(s11, 1e-300))
+        beta = s12 / ca.fmax(s11, 1e-300)
+        comps = []
+        for nu_i, side in ((n1, sg), (n2, -sg)):
+            mu = qpr + k1 * nu_i
+            al = side * (E - mu) / sd  # standardised distance inside its side
+            lam = _mills(al)
+            lmass = -0.5 * nu_i * nu_i / S_ + _log_cdf(al)
+            mq = mu - side * sd * lam  # the truncated mean (away from E, into its side)
+            vq = s11 * ca.fmax(1 - al * lam - lam * lam, 0)
+            mv = vpr + k2 * nu_i + beta * (mq - mu)
+            comps.append((lmass, mq, vq, mv))
+        (l1, mq1, vq1, mv1), (l2, mq2, vq2, mv2) = comps
+        w2 = 1 / (1 + ca.exp(ca.fmin(l1 - l2, 700)))  # posterior mass beyond E
+        w1 = 1 - w2
+        mq_ = w1 * mq1 + w2 * mq2
+        mv_ = w1 * mv1 + w2 * mv2
+        pq = w1 * (vq1 + (mq1 - mq_) ** 2) + w2 * (vq2 + (mq2 - mq_) ** 2)
+        pqv = w1 * (beta * vq1 + (mq1 - mq_) * (mv1 - mv_)) + w2 * (beta * vq2 + (mq2 - mq_) * (mv2 - mv_))
+        rv = s22 - beta * beta * s11
+        pv = w1 * (rv + beta * beta * vq1 + (mv1 - mv_) ** 2) + w2 * (rv + beta * beta * vq2 + (mv2 - mv_) ** 2)
+        pthr = ESTIMATOR["switch"]
+        stay = ca.if_else(cp == c, w2 < pthr, ca.if_else(cn == c, w1 < pthr, w1 >= w2))  # keep c unless beaten
+        pick = ca.if_else(stay, ca.if_else(cp == c, cp, ca.if_else(cn == c, cn, cp)),
+                          ca.if_else(cp == c, cn, ca.if_else(cn == c, cp, cn)))
+        two = ca.logic_and(ESTIMATOR["two_sided"] > 0, ca.logic_not(young))
+        best1 = ca.if_else(two, pick, cell)
+    else:
+        two, mq_, mv_, pq, pqv, pv = 0, 0, 0, 0, 0, 0
+        best1 = cell
     best1 = ca.if_else(dt > 0, best1, c)  # the same instant again: keep the copy
     z = _unfold(ca.if_else(young, qf, q), best1, L)
     nu = ca.fmin(ca.fmax(z - qpr, -g), g)
@@ -451,7 +510,8 @@ def copy_estimate_function() -> ca.Function:
     best = ca.if_else(n > 0, best, c)
     qinf = ca.if_else(ca.logic_and(noisy, n > 0), z, _unfold(q, best, L))
     pred = ca.if_else(noisy, qpr, pred0)
-    return ca.Function("copy_estimate", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule],
+    return ca.Function("copy_estimate" if near else "copy_estimate_far",
+                       [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule],
                        [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n, ca.sqrt(m11)], list(_EST_IN),
                        list(_EST_OUT))
 
@@ -459,18 +519,18 @@ def copy_estimate_function() -> ca.Function:
 _FILTER_STATE = ("kq1", "kv1", "kp11_1", "kp12_1", "kp22_1")
 
 
-def _estimate(q, x, t, p, j, vh_unfolded, xn=None):
+def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
     """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf)``.
 
     With ``xn`` (the next state), its filter's state is stored there (kept on a repeated
-    instant).
+    instant, and by the ``exact`` mode, which has no filter).
     """
     X = STATE
-    c, qinf, _, *filt, _ = copy_estimate_function()(
+    c, qinf, _, *filt, _ = copy_estimate_function(mode)(
         q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
         t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
         p[PARAMS["L1"] + j], *(x[X[k] + j] for k in _FILTER_STATE), p[PARAMS["estimator"]])
-    if xn is not None:
+    if xn is not None and mode != "exact":
         rep = _repeat(x, t)
         for key, val in zip(_FILTER_STATE, filt, strict=True):
             xn[X[key] + j] = ca.if_else(rep, x[X[key] + j], val)
@@ -559,14 +619,14 @@ def _function(name, ins, u, xn, diag):
     return ca.Function(name, list(ins), outs, ["q", "x", "t", "p", "ref", "obs"], ["u", "x_next", "diag"])
 
 
-def _unfolding_step():
+def _unfolding_step(mode="full"):
     q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     u, diag_q, diag_c, diag_y, diag_e, diag_s, raw = ([None, None] for _ in range(7))
     for j in (0, 1):
         _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
-        c, qinf = _estimate(q[j], x, t, p, j, vh, xn)
+        c, qinf = _estimate(q[j], x, t, p, j, vh, xn, mode)
         s = _parity_sign(c)
         y, dy, ddy = _reference(p, ref, t, j)
         a = ddy + k1 * (dy - vh) + k2 * (y - qh)
@@ -579,7 +639,8 @@ def _unfolding_step():
         xn[STATE["vhat1"] + j] = vn
         diag_q[j], diag_c[j], diag_y[j], diag_e[j], diag_s[j] = qinf, c, y, qinf - y, s
     _advance_time(x, xn, t)
-    return _function("controller_step", ins, u, xn, [*diag_q, *diag_c, *diag_y, *diag_e, *diag_s, *raw, 0])
+    return _function(_variant("controller_step", mode), ins, u, xn,
+                     [*diag_q, *diag_c, *diag_y, *diag_e, *diag_s, *raw, 0])
 
 
 def _naive_step():
@@ -604,7 +665,7 @@ def _naive_step():
     return _function("naive_controller_step", ins, u, xn, [*dq_, 0, 0, *dy_, *de_, *ds_, *raw, 0])
 
 
-def _mirror_step():
+def _mirror_step(est_mode="full"):
     q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     switches = x[STATE["switches"]]
@@ -616,7 +677,7 @@ def _mirror_step():
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         mode, wall, rc0 = x[STATE["mode1"] + j], x[STATE["wall1"] + j], x[STATE["refcopy1"] + j]
         old = x[STATE["copy1"] + j]
-        new, qinf = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh, xn)
+        new, qinf = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh, xn, est_mode)
         # an impact of the ball between the copies old and new: the observer jumps with it
         hit = new != old
         w_hit = ca.if_else(_parity_sign(ca.fmax(old, new)) < 0, L, 0)
@@ -648,23 +709,75 @@ def _mirror_step():
         dq_[j], dc_[j], dy_[j], de_[j], ds_[j] = qinf, new, yinf, q[j] - r, mode
     xn[STATE["switches"]] = switches
     _advance_time(x, xn, t)
-    return _function("mirror_controller_step", ins, u, xn, [*dq_, *dc_, *dy_, *de_, *ds_, *raw, overflow])
+    return _function(_variant("mirror_controller_step", est_mode), ins, u, xn,
+                     [*dq_, *dc_, *dy_, *de_, *ds_, *raw, overflow])
+
+
+def _variant(name, mode):
+    return name if mode == "full" else f"{name}_{mode}"
+
+
+def _estimator_branch_function(name):
+    """``(q, x, t, p, ref, obs) -> i``: the estimator variant this sample needs (0 exact, 1 far, 2 full)."""
+    _, x, t, p, _, _ = ins = _symbols()
+    X = STATE
+    dt = t - x[X["t_prev"]]
+    far = 1
+    for j in (0, 1):
+        u = _parity_sign(x[X["copy1"] + j]) * x[X["acc1"] + j]
+        far = ca.logic_and(far, far_from_edges(*(x[X[k] + j] for k in _FILTER_STATE), u, dt, p[PARAMS["L1"] + j]))
+    noisy = ca.logic_and(p[PARAMS["noise_std"]] > 0, p[PARAMS["estimator"]] == 0)
+    i = ca.if_else(noisy, ca.if_else(far, 1, 2), 0)
+    return ca.Function(f"{name}_estimator", list(ins), [i], ["q", "x", "t", "p", "ref", "obs"], ["i"])
+
+
+def _with_estimator_branches(builder):
+    """The controller ``builder`` builds, as a conditional over the estimator's variants.
+
+    Only the variant a sample needs is evaluated in the generated code (CasADi's conditional
+    Function): without noise the exact rule alone, with noise away from the edges the filter
+    without its near-edge terms (which are below 1e-32 there), else the whole estimator.
+    """
+    exact, far, full = (builder(mode) for mode in ("exact", "far", "full"))
+    name = full.name()
+    branch = ca.Function.conditional(f"{name}_branch", [exact, far], full)
+    index = _estimator_branch_function(name)
+    mx = [ca.MX.sym(full.name_in(i), full.sparsity_in(i)) for i in range(full.n_in())]
+    outs = branch(index(*mx), *mx)
+    return ca.Function(name, mx, outs, full.name_in(), full.name_out())
 
 
 _BUILDERS = {"unfolding": _unfolding_step, "naive": _naive_step, "mirror": _mirror_step}
 
 
 @cache
-def controller_step_function(controller: str = "unfolding") -> ca.Function:
+def controller_step_function(controller: str = "unfolding", mode: str | None = None) -> ca.Function:
     """The sampled controller ``controller`` (one of :data:`CONTROLLERS`) as a CasADi Function.
 
     Signature ``(q, x, t, p, ref, obs) -> (u, x_next, diag)`` for all three; see the module
-    docstring.  ``controller_step`` is the unfolding controller.
+    docstring.  ``controller_step`` is the unfolding controller.  The unfolding and mirror
+    controllers are conditionals over the variants of the copy-index estimator
+    (:data:`ESTIMATOR_MODES`), so a sample evaluates only the one it needs; their C callers
+    size the work arrays with :func:`controller_work_defines`.  ``mode`` (one of
+    :data:`ESTIMATOR_MODES`) returns that variant alone instead (for checks: ``"full"`` is
+    the reference the conditional must equal).
     """
-    try:
-        return _BUILDERS[controller]()
-    except KeyError:
-        raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}") from None
+    if controller not in _BUILDERS:
+        raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")
+    if mode is not None and mode not in ESTIMATOR_MODES:
+        raise ValueError(f"mode must be None or one of {ESTIMATOR_MODES}, got {mode!r}")
+    builder = _BUILDERS[controller]
+    if controller == "naive":  # no copy-index estimator
+        return builder()
+    return builder(mode) if mode is not None else _with_estimator_branches(builder)
+
+
+def controller_work_defines(prefix: str, sep: str) -> list[str]:
+    """The largest work sizes of the sampled controllers as C defines (``CONTROLLER_SZ_ARG`` ...)."""
+    fs = [controller_step_function(c) for c in CONTROLLERS]
+    sizes = {"ARG": max(f.sz_arg() for f in fs), "RES": max(f.sz_res() for f in fs),
+             "IW": max(f.sz_iw() for f in fs), "W": max(f.sz_w() for f in fs)}
+    return [f"{prefix}CONTROLLER_SZ_{k}{sep}{v}" for k, v in sizes.items()]
 
 
 # ---------------------------------------------------------------------------------- plant

@@ -104,7 +104,8 @@ def layout_header() -> str:
     lines = ["/* generated from billiard_unfolding.sampled by billiard_unfolding.fmu.build: do not edit */",
              "#ifndef SAMPLED_LAYOUT_H", "#define SAMPLED_LAYOUT_H",
              f"#define SAMPLED_NX {S.NX}", f"#define SAMPLED_NP {S.NP}", f"#define SAMPLED_ND {S.ND}",
-             f"#define ZOH_MAX_SEGMENTS {S.MAX_SEGMENTS}L", *S.zoh_work_defines("#define ", " ")]
+             f"#define ZOH_MAX_SEGMENTS {S.MAX_SEGMENTS}L", *S.zoh_work_defines("#define ", " "),
+             *S.controller_work_defines("#define ", " ")]
     for prefix, table in (("X_", S.STATE), ("P_", S.PARAMS), ("D_", S.DIAG)):
         lines += [f"#define {prefix}{name} {i}" for name, i in table.items()]
     return "\n".join([*lines, "#endif", ""])
