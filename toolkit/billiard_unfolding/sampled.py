@@ -53,7 +53,10 @@ prediction lies in the ball's true copy.  With noisy samples (``p[noise_std] > 0
 runs its own Kalman filter of the unfolded motion instead (the rule above random-walks
 there), whose measurement update knows that a sample in P does not tell on which side of an
 edge line the ball is; the copy is the side of larger posterior mass.  The filter's state is
-at the end of :data:`STATE`.
+at the end of :data:`STATE`.  ``controller_step`` (and the mirror controller) is a CasADi
+conditional over three variants of the estimator (:data:`ESTIMATOR_MODES`), so the
+generated code evaluates, per sample, the rule without noise alone, or away from the edges
+the filter without its near-edge terms, or the whole estimator (:func:`far_from_edges`).
 
 Plant step
 ----------
