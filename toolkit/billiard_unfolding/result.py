@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CSV_COLUMNS", "Impact", "SimulationResult", "validate_result"]
+__all__ = ["CSV_COLUMNS", "Impact", "RunErrors", "SimulationResult", "validate_result"]
 
 #: Columns of the CSV written by ``billiard-unfolding simulate`` (one row per grid point).
 CSV_COLUMNS = (
@@ -26,8 +26,47 @@ class Impact:
     v_after: tuple[float, float]
 
 
+class RunErrors:
+    """The errors of a run, shared by :class:`SimulationResult` and the shapes' ``ShapeResult``.
+
+    Needs the arrays ``q, y`` (in the table), ``q_inf, y_inf, dq_inf`` (unfolded), ``qhat,
+    vhat`` (observer), ``impacts`` and ``method``.
+    """
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """``|q - y|`` in the table at each grid point (Problem 1)."""
+        return np.linalg.norm(self.q - self.y, axis=-1)
+
+    @property
+    def tracking_error_inf(self) -> np.ndarray:
+        """``|q_inf - y_inf|`` in the unfolded plane."""
+        return np.linalg.norm(self.q_inf - self.y_inf, axis=-1)
+
+    @property
+    def estimation_error(self) -> np.ndarray:
+        """``|(q_inf - qhat, dq_inf - vhat)|`` at each grid point."""
+        return np.linalg.norm(np.hstack([self.q_inf - self.qhat, self.dq_inf - self.vhat]), axis=-1)
+
+    @property
+    def resting(self) -> bool:
+        """True if the ball ends in resting contact with an edge (never on a table without contact)."""
+        return False
+
+    def summary(self) -> dict:
+        """Impact count and final errors, for printing."""
+        return {
+            "method": self.method,
+            "impacts": len(self.impacts),
+            "final_tracking_error": float(self.tracking_error[-1]),
+            "final_tracking_error_inf": float(self.tracking_error_inf[-1]),
+            "final_estimation_error": float(self.estimation_error[-1]),
+            "resting_contact": self.resting,
+        }
+
+
 @dataclass(frozen=True)
-class SimulationResult:
+class SimulationResult(RunErrors):
     """A closed-loop run sampled on a time grid (arrays of shape (N,) or (N, 2)).
 
     Attributes
@@ -67,37 +106,11 @@ class SimulationResult:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
-    # ------------------------------------------------------------------ metrics
-    @property
-    def tracking_error(self) -> np.ndarray:
-        """``|q - y|`` in the table at each grid point (Problem 1)."""
-        return np.linalg.norm(self.q - self.y, axis=-1)
-
-    @property
-    def tracking_error_inf(self) -> np.ndarray:
-        """``|q_inf - y_inf|`` in the unfolded plane."""
-        return np.linalg.norm(self.q_inf - self.y_inf, axis=-1)
-
-    @property
-    def estimation_error(self) -> np.ndarray:
-        """``|(q_inf - qhat, dq_inf - vhat)|`` at each grid point."""
-        return np.linalg.norm(np.hstack([self.q_inf - self.qhat, self.dq_inf - self.vhat]), axis=-1)
-
+    # ------------------------------------------------------------------ metrics (RunErrors)
     @property
     def resting(self) -> bool:
         """True if the ball ends in resting contact with an edge."""
         return self.contact is not None and bool(np.any(self.contact[-1] != 0))
-
-    def summary(self) -> dict:
-        """Impact count and final errors, for printing."""
-        return {
-            "method": self.method,
-            "impacts": len(self.impacts),
-            "final_tracking_error": float(self.tracking_error[-1]),
-            "final_tracking_error_inf": float(self.tracking_error_inf[-1]),
-            "final_estimation_error": float(self.estimation_error[-1]),
-            "resting_contact": self.resting,
-        }
 
     # ---------------------------------------------------------------------- io
     def table_columns(self) -> np.ndarray:

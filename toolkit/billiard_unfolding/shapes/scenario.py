@@ -28,6 +28,7 @@ import numpy as np
 
 from .._validate import finite_vector, positive
 from ..controller import Gains, error_dynamics_matrix
+from ..result import RunErrors
 from .geometry import ReflectionTable, as_shape
 
 __all__ = [
@@ -199,7 +200,7 @@ class ShapeImpact:
 
 
 @dataclass(frozen=True)
-class ShapeResult:
+class ShapeResult(RunErrors):
     """A run on a reflection table (arrays (N,) or (N, n); R (N, n, n), c (N, n) the copy)."""
 
     t: np.ndarray
@@ -223,29 +224,6 @@ class ShapeResult:
             arr = np.array(getattr(self, name), dtype=float)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-
-    @property
-    def tracking_error(self) -> np.ndarray:
-        """``|q - y|`` in P."""
-        return np.linalg.norm(self.q - self.y, axis=-1)
-
-    @property
-    def tracking_error_inf(self) -> np.ndarray:
-        return np.linalg.norm(self.q_inf - self.y_inf, axis=-1)
-
-    @property
-    def estimation_error(self) -> np.ndarray:
-        return np.linalg.norm(np.hstack([self.q_inf - self.qhat, self.dq_inf - self.vhat]), axis=-1)
-
-    def summary(self) -> dict:
-        return {
-            "method": self.method,
-            "impacts": len(self.impacts),
-            "final_tracking_error": float(self.tracking_error[-1]),
-            "final_tracking_error_inf": float(self.tracking_error_inf[-1]),
-            "final_estimation_error": float(self.estimation_error[-1]),
-            "resting_contact": False,
-        }
 
     def table_columns(self) -> np.ndarray:
         return np.column_stack([self.t, self.q, self.dq, self.q_inf, self.y, self.y_inf, self.u, self.qhat,
