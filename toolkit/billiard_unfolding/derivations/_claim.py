@@ -135,7 +135,11 @@ def on_open_interval(expr, a, lo=0, hi=1):
     L*a
     """
     e = expr.rewrite(sp.floor)
-    for f in sorted(e.atoms(sp.floor), key=sp.default_sort_key):
+    while True:  # innermost floors first: an outer floor's argument may hold an inner one
+        inner = [f for f in e.atoms(sp.floor) if f.args[0].has(a) and not f.args[0].has(sp.floor)]
+        if not inner:
+            break
+        f = min(inner, key=sp.default_sort_key)
         arg = sp.expand(f.args[0])
         mid = arg.subs(a, (lo + hi) / sp.Integer(2))
         n = sp.floor(sp.expand(mid))
@@ -144,12 +148,71 @@ def on_open_interval(expr, a, lo=0, hi=1):
         if _sign_on(arg - n, a, lo, hi) < 0 or _sign_on(arg - n - 1, a, lo, hi) > 0:
             raise ValueError(f"floor({arg}) is not constant on ({lo}, {hi})")
         e = e.xreplace({f: n})
-    for ab in sorted(e.atoms(sp.Abs), key=sp.default_sort_key):
+    for ab in sorted((b for b in e.atoms(sp.Abs) if b.has(a)), key=sp.default_sort_key):
         arg = sp.expand(ab.args[0])
         e = e.xreplace({ab: arg if _sign_on(arg, a, lo, hi) >= 0 else -arg})
-    for pw in sorted(e.atoms(sp.Piecewise), key=sp.default_sort_key):
+    for pw in sorted((p for p in e.atoms(sp.Piecewise) if p.has(a)), key=sp.default_sort_key):
         for val, cond in pw.args:
             if cond is sp.true or _truth_on(cond, a, lo, hi):
                 e = e.xreplace({pw: val})
                 break
     return sp.expand(e)
+
+
+def nonzero_assignment(expr, symbols=None, values=(1, 2, -1)) -> dict | None:
+    """A small assignment of ``symbols`` (default: all free symbols) where ``expr`` is nonzero.
+
+    Found by substitution over ``values`` (positive symbols only take positive values);
+    ``None`` when ``expr`` vanishes on the whole grid.
+    """
+    symbols = sorted(expr.free_symbols if symbols is None else symbols, key=sp.default_sort_key)
+    choices = [[v for v in values if not (s.is_positive and v <= 0)] for s in symbols]
+    import itertools
+
+    for vals in itertools.product(*choices):
+        sub = dict(zip(symbols, vals, strict=True))
+        val = sp.simplify(expr.subs(sub))
+        if val != 0 and val.is_number:
+            return sub
+    return None
+
+
+def residual_text(exprs) -> str:
+    """``"0"`` when every expression simplifies to zero, else the nonzero ones (SymPy's text)."""
+    exprs = list(exprs) if isinstance(exprs, list | tuple | sp.MatrixBase) else [exprs]
+    bad = [sp.factor(sp.simplify(e)) for e in exprs if not is_zero(e)]
+    if not bad:
+        return "0"
+    return sp.sstr(bad[0]) if len(bad) == 1 else sp.sstr(bad)
+
+
+def refutation(expr, note: str, claim, name: str) -> dict:
+    """The fields of a claim that holds as printed but fails for the formula it was given.
+
+    ``expr`` is a nonzero residual; the counterexample is a point where it is nonzero (by
+    substitution), the correction is the printed formula ``name``, verified by ``claim()``
+    (the claim run with its defaults, the printed formulas) holding.
+    """
+    sub = nonzero_assignment(expr) or {}
+    val = expr.subs(sub)
+    return {
+        "counterexample": {"point": {str(k): float(v) for k, v in sub.items()},
+                           "printed": float(val) if val.is_number else str(val), "expected": 0.0,
+                           "note": f"{note}: {sp.sstr(expr)} = {sp.sstr(val)} there"},
+        "correction": f"the printed {name}",
+        "correction_verified": claim().verdict == "holds",
+    }
+
+
+def failed_checks(checks: Mapping[str, bool]) -> dict:
+    """``residual`` and, when a check failed, the fields a failing claim needs (no correction known).
+
+    For claims that hold as printed and are proved by named checks: the residual is ``"0"``
+    when every check passed, else the names of those that failed.
+    """
+    bad = [name for name, ok in checks.items() if not ok]
+    if not bad:
+        return {"residual": "0"}
+    return {"residual": "failed: " + "; ".join(bad),
+            "counterexample": {"point": {}, "printed": bad, "expected": [], "note": "checks that failed"},
+            "correction": "(none found)", "correction_verified": False}

@@ -27,9 +27,13 @@ __all__ = [
     "J",
     "L",
     "X",
+    "clifford_torus",
     "copy_index",
+    "edges",
+    "edges_printed",
     "fold",
     "four_to_table",
+    "four_to_table_cases",
     "four_to_table_printed",
     "mod2L",
     "per_axis",
@@ -87,6 +91,17 @@ def per_axis(form, *args):
     return sp.Matrix([form(*(a[i] for a in args)) for i in range(2)])
 
 
+# ------------------------------------------------------------------------ edges
+def edges_printed(q1=Q1, q2=Q2, L1=L1, L2=L2) -> dict:
+    """The edges of Section 2 as printed: ``{name: expression that vanishes on the edge}``."""
+    return {"R": q1 - L1, "T": q2 - L2, "L": q1, "B": q1}
+
+
+def edges(q1=Q1, q2=Q2, L1=L1, L2=L2) -> dict:
+    """The edges, corrected: the bottom edge B is ``q2 = 0``."""
+    return {"R": q1 - L1, "T": q2 - L2, "L": q1, "B": q2}
+
+
 # ------------------------------------------------------ homogeneous reflections
 def A_printed(wall: str, L1=L1, L2=L2) -> sp.Matrix:
     """The matrices ``A_R, A_T, A_L, A_B`` exactly as printed in Section 3."""
@@ -128,6 +143,21 @@ def four_to_table_printed(L1=L1, L2=L2):
     ]
 
 
+def four_to_table_cases(L1=L1, L2=L2):
+    """The map ``P4 -> P`` in the printed format, corrected: ``q_j -> 2 L_j - q_j`` on the odd copies.
+
+    A list of ``(matrix, condition)`` (first match wins) like :func:`four_to_table_printed`,
+    with ``A_R, A_T`` the reflections about the edges (:func:`A_reflection`).
+    """
+
+    def inside(j1, j2):
+        return lambda p: j1 * L1 <= p[0] <= (j1 + 1) * L1 and j2 * L2 <= p[1] <= (j2 + 1) * L2
+
+    AR, AT = (A_reflection(w, L1, L2) for w in "RT")
+    return [(sp.eye(3), inside(0, 0)), (AR.inv(), inside(1, 0)), (AR.inv() * AT.inv(), inside(1, 1)),
+            (AT.inv(), inside(0, 1))]
+
+
 # ------------------------------------------------------------------------ torus
 def radii(L1=L1, L2=L2):
     """``(R, r) = (L1 / (2 pi), L2 / (2 pi))`` of Section 4."""
@@ -141,6 +171,14 @@ def torus(q1=Q1, q2=Q2, L1=L1, L2=L2) -> sp.Matrix:
     return sp.Matrix(
         [rho * sp.cos(sp.pi * q1 / L1), rho * sp.sin(sp.pi * q1 / L1), r * sp.sin(sp.pi * q2 / L2)]
     )
+
+
+def clifford_torus(q1=Q1, q2=Q2, L1=L1, L2=L2) -> sp.Matrix:
+    """The flat (Clifford) torus in R^4: ``(L_j / pi) (cos, sin)(pi q_j / L_j)``, the correction of the
+    geodesic remark of Section 4 (its induced metric is the identity)."""
+    th1, th2 = sp.pi * q1 / L1, sp.pi * q2 / L2
+    return sp.Matrix([L1 / sp.pi * sp.cos(th1), L1 / sp.pi * sp.sin(th1),
+                      L2 / sp.pi * sp.cos(th2), L2 / sp.pi * sp.sin(th2)])
 
 
 def torus_implicit(x, y, z, R, r):

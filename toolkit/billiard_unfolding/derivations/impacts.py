@@ -8,21 +8,26 @@ from __future__ import annotations
 import sympy as sp
 
 from . import forms
-from ._claim import ClaimResult, is_zero, on_open_interval
+from ._claim import ClaimResult, failed_checks, is_zero, on_open_interval, refutation, residual_text
 
-__all__ = ["CLAIMS", "impact_law", "sigma_dynamics"]
+__all__ = ["CLAIMS", "impact_law", "impact_laws_printed", "sigma_dynamics"]
 
 _k = sp.Symbol("k", integer=True)
 _a = sp.Symbol("a", real=True)
 _L = forms.L
 
 
-def impact_law() -> ClaimResult:
+def impact_laws_printed(v1, v2) -> dict:
+    """(1a), (1b) as printed: ``{name: (velocity after, normal of the wall)}``."""
+    return {"(1a) T/B": (sp.Matrix([v1, -v2]), sp.Matrix([0, 1])),
+            "(1b) R/L": (sp.Matrix([-v1, v2]), sp.Matrix([1, 0]))}
+
+
+def impact_law(laws=impact_laws_printed) -> ClaimResult:
     """(1a)/(1b): the speed is kept, the normal component flips, the tangential one is kept."""
     v1, v2 = sp.symbols("v1 v2", real=True)
     v = sp.Matrix([v1, v2])
-    laws = {"(1a) T/B": (sp.Matrix([v1, -v2]), sp.Matrix([0, 1])),
-            "(1b) R/L": (sp.Matrix([-v1, v2]), sp.Matrix([1, 0]))}
+    laws = laws(v1, v2)
     residuals = []
     for vp, n in laws.values():
         t = sp.Matrix([-n[1], n[0]])
@@ -33,15 +38,19 @@ def impact_law() -> ClaimResult:
             *(vp - (sp.eye(2) - 2 * n * n.T) * v),      # = mirror reflection about the edge
         ]
     ok = all(r == 0 for r in residuals)
+    kw = {"residual": "0"} if ok else refutation(next(r for r in residuals if r != 0), "the law's residual",
+                                                  impact_law, "impact law (1a), (1b)")
+    if not ok:
+        kw["residual"] = residual_text(residuals)
     return ClaimResult(
         id="impact_law",
         equation="(1a), (1b)",
         statement="at an impact the normal velocity component changes sign and the tangential one is kept, "
                   "so the speed is kept",
         verdict="holds" if ok else "fails",
-        evidence="for both walls: |v+|^2 - |v-|^2 = 0, v+.n + v-.n = 0, v+.t - v-.t = 0, "
-                 "v+ - (I - 2 n n^T) v- = 0",
-        residual="0",
+        evidence=f"for both walls: |v+|^2 - |v-|^2, v+.n + v-.n, v+.t - v-.t, v+ - (I - 2 n n^T) v- = "
+                 f"{residual_text(residuals)}",
+        **kw,
     )
 
 
@@ -85,7 +94,7 @@ def sigma_dynamics() -> ClaimResult:
             "the open copy); at a shared edge unfold(q_edge, j) = unfold(q_edge, j+-1) and "
             "(-1)^(j+1) (-v) - (-1)^j v = 0 (the copy flips exactly when the normal velocity does)"
         ),
-        residual="0",
+        **failed_checks(checks),
     )
 
 

@@ -16,7 +16,7 @@ import sympy as sp
 
 from ..table import EDGES, Table
 from . import forms
-from ._claim import ClaimResult, is_zero, on_open_interval
+from ._claim import ClaimResult, failed_checks, is_zero, on_open_interval
 
 __all__ = ["CLAIMS", "edges", "four_table_map", "four_to_table_map", "theorem1_bijection"]
 
@@ -35,41 +35,78 @@ def _identity_on_copy(make) -> bool:
 
 
 # ------------------------------------------------------------------------ edges
-def edges() -> ClaimResult:
-    """The four edges R, T, L, B of P (Section 2)."""
-    q1, q2, L1, L2 = forms.Q1, forms.Q2, forms.L1, forms.L2
-    printed = {"R": q1 - L1, "T": q2 - L2, "L": q1, "B": q1}
-    corrected = {"R": q1 - L1, "T": q2 - L2, "L": q1, "B": q2}
-    boundary = q1 * (q1 - L1) * q2 * (q2 - L2)  # vanishes on the boundary of P, within P
+def _sides():
+    """The four sides of P = [0, L1] x [0, L2] (its definition): ``(axis, at L or 0, expression)``."""
+    q, L = (forms.Q1, forms.Q2), (forms.L1, forms.L2)
+    return [(axis, side, q[axis] - side * L[axis]) for axis in (0, 1) for side in (0, 1)]
 
-    def product(d):
-        return sp.expand(sp.Mul(*d.values()))
 
-    residual = sp.factor(product(printed) - sp.expand(boundary))
-    distinct_printed = len({sp.expand(v) for v in printed.values()})
-    ok = is_zero(product(corrected) - boundary) and len({*corrected.values()}) == 4
-    # the package's edge table must agree with the corrected definition
-    for name, (axis, side) in EDGES.items():
-        ok = ok and sp.expand(corrected[name] - ((q1, q2)[axis] - side * (L1, L2)[axis])) == 0
-    pt = (1.5, 0.0)  # bottom edge of P = [0, 3] x [0, 1]
+def _same_line(e, f) -> bool:
+    ratio = sp.simplify(e / f)
+    return bool(ratio.is_number and ratio != 0)
+
+
+def _edges_check(given: dict):
+    """``(missing sides, groups of names with one equation, residual)`` of an edge dict."""
+    sides = _sides()
+    missing = [(axis, side, e) for axis, side, e in sides if not any(_same_line(g, e) for g in given.values())]
+    groups: list[list[str]] = []
+    for name, e in given.items():
+        for grp in groups:
+            if _same_line(given[grp[0]], e):
+                grp.append(name)
+                break
+        else:
+            groups.append([name])
+    residual = sp.factor(sp.expand(sp.Mul(*given.values()) - sp.Mul(*(e for *_, e in sides))))
+    return missing, groups, residual
+
+
+def edges(given=None) -> ClaimResult:
+    """The four edges R, T, L, B of P (Section 2); ``given`` defaults to the printed ones."""
+    given = forms.edges_printed() if given is None else given
+    missing, groups, residual = _edges_check(given)
+    holds = not missing and len(groups) == 4
+    dup = [g for g in groups if len(g) > 1]
+    evidence = (
+        "; ".join(f"{' and '.join(g)} have the same equation {given[g[0]]} = 0" for g in dup)
+        + (f" ({len(groups)} distinct edges); " if dup else f"{len(groups)} distinct edges; ")
+        + f"prod(edges) - q1 (q1 - L1) q2 (q2 - L2) = {residual}"
+        + ("; the side(s) " + ", ".join(f"{e} = 0" for *_, e in missing) + " of P are no edge" if missing
+           else "; every side of P is an edge")
+    )
+    kw = {}
+    if not holds:
+        Ln = {forms.L1: 3.0, forms.L2: 1.0}
+        axis, side, e = missing[0] if missing else _sides()[0]
+        pt = [0.5 * Ln[forms.L1], 0.5 * Ln[forms.L2]]
+        pt[axis] = side * (Ln[forms.L1], Ln[forms.L2])[axis]
+        at = {forms.Q1: pt[0], forms.Q2: pt[1], **Ln}
+        on = {n: bool(sp.simplify(g.subs(at)) == 0) for n, g in given.items()}
+        kw["counterexample"] = {
+            "point": {"L1": 3.0, "L2": 1.0, "q": pt},
+            "printed": {"on_edge": on, "in_any_printed_edge": any(on.values())},
+            "expected": {"on_boundary": True},
+            "note": f"q = ({pt[0]:g}, {pt[1]:g}) lies on the side {e} = 0 of P but on "
+                    + ("none of the edges" if not any(on.values()) else "an edge named twice"),
+        }
+        corr = forms.edges()
+        c_missing, c_groups, c_res = _edges_check(corr)
+        ok = not c_missing and len(c_groups) == 4 and c_res == 0
+        # the package's edge table must agree with the corrected definition
+        q1, q2, L1, L2 = forms.Q1, forms.Q2, forms.L1, forms.L2
+        for name, (ax, sd) in EDGES.items():
+            ok = ok and sp.expand(corr[name] - ((q1, q2)[ax] - sd * (L1, L2)[ax])) == 0
+        kw["correction"] = "B := {q in P : q2 = 0} (as used by (1a), which hits the bottom edge at q2 = 0)"
+        kw["correction_verified"] = bool(ok)
     return ClaimResult(
         id="edges",
         equation="Sec. 2 (edge definitions)",
         statement="R := {q1 = L1}, T := {q2 = L2}, L := {q1 = 0}, B := {q1 = 0} are the four edges of P",
-        verdict="holds" if residual == 0 and distinct_printed == 4 else "fails",
-        evidence=(
-            f"printed B has the same equation q1 = 0 as L ({distinct_printed} distinct edges); "
-            f"prod(printed) - q1(q1-L1)q2(q2-L2) = {residual} != 0, so the bottom side q2 = 0 is no edge"
-        ),
+        verdict="holds" if holds else "fails",
+        evidence=evidence,
         residual=str(residual),
-        counterexample={
-            "point": {"L1": 3.0, "L2": 1.0, "q": list(pt)},
-            "printed": {"in_B": bool(pt[0] == 0.0), "in_any_printed_edge": False},
-            "expected": {"in_B": True, "on_boundary": True},
-            "note": "q = (1.5, 0) lies on the boundary of P but on none of the printed edges",
-        },
-        correction="B := {q in P : q2 = 0} (as used by (1a), which hits the bottom edge at q2 = 0)",
-        correction_verified=bool(ok),
+        **kw,
     )
 
 
@@ -89,7 +126,6 @@ def theorem1_bijection() -> ClaimResult:
         )
         inner = on_open_interval(expr(_a), _a, 0, 1)
         checks[f"unfold(fold(x),copy(x)) - x, {name} j"] = is_zero(inner) and sp.simplify(expr(0)) == 0
-    ok = all(checks.values())
     # numeric cross-check of the correspondence with the package: a free ball started in P_00
     from ..reference import FreeBallReference, unfold_sampled
 
@@ -98,6 +134,8 @@ def theorem1_bijection() -> ClaimResult:
     t = np.linspace(0.0, 12.0, 2401)
     back = unfold_sampled(tab, t, ref.y(t))
     err = float(np.max(np.abs(back.y_inf - ref.y_inf(t))))
+    checks[f"package unfold_sampled max error {err:.1e} < 1e-9"] = err < 1e-9
+    ok = all(checks.values())
     return ClaimResult(
         id="theorem1_bijection",
         equation="Theorem 1",
@@ -105,7 +143,7 @@ def theorem1_bijection() -> ClaimResult:
             "there is a one-to-one correspondence between trajectories q(t) in P and trajectories "
             "q_inf(t) in P_inf with q_inf(0) in P_00"
         ),
-        verdict="holds" if ok and err < 1e-9 else "fails",
+        verdict="holds" if ok else "fails",
         evidence=(
             "per axis, j = 2k and 2k+1: fold(unfold(q, j)) - q = 0 on P and unfold(fold(x), floor(x/L)) - "
             "x = 0 "
@@ -113,7 +151,7 @@ def theorem1_bijection() -> ClaimResult:
             "so the maps are mutually inverse; package unfold_sampled of a folded free ball: max error "
             f"{err:.1e}"
         ),
-        residual="0",
+        **failed_checks(checks),
     )
 
 
@@ -139,7 +177,9 @@ def four_table_map() -> ClaimResult:
                                  _a, 0, 1))
         for j, c in ((2 * _k, 0), (2 * _k + 1, 1))
     )
-    ok = bool(range_ok and onto and commute and trans and copies)
+    checks = {"range [0, 2L)": bool(range_ok), "onto": bool(onto), "commutes with fold and sigma": bool(commute),
+              "2L-periodic": bool(trans), "copies by translation": bool(copies)}
+    ok = all(checks.values())
     return ClaimResult(
         id="four_table_map",
         equation="Sec. 4, q4 = mod(q_inf, 2L)",
@@ -150,38 +190,89 @@ def four_table_map() -> ClaimResult:
             "-> P_c by translation; fold(mod(x)) - fold(x) = 0 and sigma(mod(x)) - sigma(x) = 0 "
             "(P4 is half-open: q_j = 2L_j is never reached, cf. Prop. 1)"
         ),
-        residual="0",
+        **failed_checks(checks),
     )
 
 
 # ------------------------------------------------------------------- P4 -> P
-def four_to_table_map() -> ClaimResult:
-    """The printed homogeneous-coordinate map P4 -> P of Section 4."""
-    L1, L2 = 3.0, 1.0
-    cases = forms.four_to_table_printed(L1, L2)
-    # (i) the last printed case is an empty set: P_{1,0} minus a union containing P_{1,0}
-    samples = np.random.default_rng(0).uniform([0, 0], [2 * L1, 2 * L2], size=(400, 2))
-    last_hits = sum(bool(cases[3][1](p)) for p in samples)
-    uncovered = [p for p in samples if not any(cond(p) for _, cond in cases)]
-    # (ii) printed A_R^{-1} sends P_{1,0} outside P
-    AR_inv = sp.simplify(forms.A_printed("R").inv())
-    image = sp.simplify(AR_inv * sp.Matrix([forms.Q1, forms.Q2, 1]))
-    q4 = (4.0, 0.5)
-    printed_val = [float(v) for v in (cases[1][0] * sp.Matrix([*q4, 1]))[:2]]
-    printed_ok = last_hits > 0 and not uncovered and sp.simplify(image[0] - (2 * forms.L1 - forms.Q1)) == 0
-    # corrected: reflections about the edges q_j = L_j on the odd copies of P4 (= the fold on P4)
-    AR, AT = forms.A_reflection("R"), forms.A_reflection("T")
-    corrected = {(0, 0): sp.eye(3), (1, 0): AR.inv(), (1, 1): AR.inv() * AT.inv(), (0, 1): AT.inv()}
+_COPIES = ((0, 0), (1, 0), (1, 1), (0, 1))
+
+
+def _cases_check(cases, Ln=(3.0, 1.0)):
+    """For each copy of P4: the first case whose condition holds inside it, and ``M q4^h - fold(q4)^h``.
+
+    Conditions are read at the copy's centre (numeric ``Ln``); the matrices are the symbolic ones
+    ``cases(L1, L2)`` applied to the copy's symbolic point ``unfold(q, copy)``, so the residual
+    is an identity in q and L.  Also counts how often each case fires on random points of P4.
+    """
+    sym = cases(forms.L1, forms.L2)
+    num = cases(*Ln)
     q = sp.Matrix([forms.Q1, forms.Q2, 1])
-    ok = True
-    for (c1, c2), M in corrected.items():
+    res = {}
+    for c1, c2 in _COPIES:
+        centre = ((c1 + 0.5) * Ln[0], (c2 + 0.5) * Ln[1])
+        k = next((i for i, (_, cond) in enumerate(num) if cond(centre)), None)
+        if k is None:
+            res[(c1, c2)] = (None, None)
+            continue
         q4h = sp.Matrix([forms.unfold(forms.Q1, c1, forms.L1), forms.unfold(forms.Q2, c2, forms.L2), 1])
-        ok = ok and is_zero(M * q4h - q)  # M returns the point of P that was unfolded into copy (c1, c2)
-    # the per-axis piecewise form used by the package equals the fold on [0, 2L)
-    ok = ok and is_zero(on_open_interval(forms.four_to_table(2 * _L * _a, _L) - forms.fold(2 * _L * _a, _L),
-                                         _a, 0, sp.Rational(1, 2)))
-    ok = ok and is_zero(on_open_interval(forms.four_to_table(2 * _L * _a, _L) - forms.fold(2 * _L * _a, _L),
-                                         _a, sp.Rational(1, 2), 1))
+        res[(c1, c2)] = (k, sp.simplify(sym[k][0] * q4h - q))
+    samples = np.random.default_rng(0).uniform([0, 0], [2 * Ln[0], 2 * Ln[1]], size=(400, 2))
+    hits = [sum(bool(cond(p)) for p in samples) for _, cond in num]
+    uncovered = sum(not any(cond(p) for _, cond in num) for p in samples)
+    return res, hits, uncovered
+
+
+def four_to_table_map(cases=forms.four_to_table_printed) -> ClaimResult:
+    """The homogeneous-coordinate map P4 -> P of Section 4; ``cases`` defaults to the printed one."""
+    Ln = (3.0, 1.0)
+    res, hits, uncovered = _cases_check(cases, Ln)
+    bad = [c for c, (k, r) in res.items() if k is None or not is_zero(r)]
+    holds = not bad and uncovered == 0
+    empty = [i + 1 for i, h in enumerate(hits) if h == 0]
+
+    def describe(c):
+        k, r = res[c]
+        return f"P{c[0]}{c[1]}: " + ("no case" if k is None else f"case {k + 1}, M q4 - fold(q4) = "
+                                                                   f"({sp.sstr(r[0])}, {sp.sstr(r[1])})")
+
+    evidence = (
+        "; ".join(describe(c) for c in _COPIES)
+        + f"; on 400 random points of P4 the cases fire {hits} times"
+        + (f" (case(s) {empty} never: an empty set)" if empty else "")
+        + f", {uncovered} points get no case"
+        + ("; the text also names P01 'table B' although B, across the right edge, is P10"
+           if cases is forms.four_to_table_printed else "")
+    )
+    kw = {}
+    if not holds:
+        c = bad[0] if bad else _COPIES[0]
+        q4 = ((c[0] + 1 / 3) * Ln[0], (c[1] + 1 / 2) * Ln[1])
+        k, _ = res[c]
+        num = cases(*Ln)
+        fold = sp.lambdify((forms.X, forms.L), forms.fold(forms.X, forms.L), "numpy")
+        expected = [float(fold(q4[0], Ln[0])), float(fold(q4[1], Ln[1]))]
+        printed = None if k is None else [float(v) for v in (num[k][0] * sp.Matrix([*q4, 1]))[:2]]
+        kw["counterexample"] = {
+            "point": {"L1": Ln[0], "L2": Ln[1], "q4": list(q4)},
+            "printed": printed,
+            "expected": expected,
+            "note": f"q4 = ({q4[0]:g}, {q4[1]:g}) in P{c[0]}{c[1]} "
+                    + ("matches no case" if printed is None else
+                       f"maps to ({printed[0]:g}, {printed[1]:g}), not fold(q4) = ({expected[0]:g}, {expected[1]:g})"),
+        }
+        # correction: the corrected case list passes the same check, its per-axis form equals the fold on
+        # [0, 2L), and the package's Table.four_to_table is that form (lambdified, at random points)
+        c_res, _, c_unc = _cases_check(forms.four_to_table_cases, Ln)
+        ok = c_unc == 0 and all(k is not None and is_zero(r) for k, r in c_res.values())
+        for lo, hi in ((0, sp.Rational(1, 2)), (sp.Rational(1, 2), 1)):
+            ok = ok and is_zero(on_open_interval(forms.four_to_table(2 * _L * _a, _L) - forms.fold(2 * _L * _a, _L),
+                                                 _a, lo, hi))
+        kw["correction"] = (
+            "q = q4 on P00; q = (2L1 - q4_1, q4_2) on P10; (2L1 - q4_1, 2L2 - q4_2) on P11; (q4_1, 2L2 - "
+            "q4_2) on P01, i.e. q_j -> 2L_j - q_j on odd copies = A_R^-1, A_R^-1 A_T^-1, A_T^-1 with A_R, A_T "
+            "the reflections about the edges (offsets 2L1, 2L2); equals fold restricted to P4")
+        kw["correction_verified"] = bool(ok and _package_four_to_table_dev() < 1e-12)
     return ClaimResult(
         id="four_to_table_map",
         equation="Sec. 4, P4 -> P",
@@ -189,29 +280,23 @@ def four_to_table_map() -> ClaimResult:
             "q^h = q4^h on P00; A_R^-1 q4^h on P10 \\ P00; A_R^-1 A_T^-1 q4^h on P11 \\ (P00 u P10); "
             "A_R^-1 A_T^-1 A_L^-1 q4^h on P10 \\ (P00 u P10 u P11)"
         ),
-        verdict="holds" if printed_ok else "fails",
-        evidence=(
-            f"printed A_R^-1 q = ({image[0]}, {image[1]}) sends P10 (q1 in (L1, 2L1]) to [-L1, 0); the last "
-            "case "
-            f"is empty (hit by {last_hits} of 400 random points; {len(uncovered)} points of P01 get no "
-            "case); "
-            "the text also names P01 'table B' although B, across the right edge, is P10"
-        ),
-        residual=f"A_R^-1 q - (2 L1 - q1, q2) = ({sp.simplify(image[0] - (2 * forms.L1 - forms.Q1))}, 0)",
-        counterexample={
-            "point": {"L1": L1, "L2": L2, "q4": list(q4)},
-            "printed": printed_val,
-            "expected": [2 * L1 - q4[0], q4[1]],
-            "note": "q4 = (4, 0.5) in P10 maps to (-1, 0.5), outside P; q4 = (1, 1.5) in P01 matches no case",
-        },
-        correction=(
-            "q = q4 on P00; q = (2L1 - q4_1, q4_2) on P10; (2L1 - q4_1, 2L2 - q4_2) on P11; (q4_1, 2L2 - "
-            "q4_2) "
-            "on P01, i.e. q_j -> 2L_j - q_j on odd copies = A_R^-1, A_R^-1 A_T^-1, A_T^-1 with A_R, A_T the "
-            "reflections about the edges (offsets 2L1, 2L2); equals fold restricted to P4"
-        ),
-        correction_verified=bool(ok),
+        verdict="holds" if holds else "fails",
+        evidence=evidence,
+        residual="0" if holds else "; ".join(describe(c) for c in bad),
+        **kw,
     )
+
+
+def _package_four_to_table_dev() -> float:
+    """Largest deviation of ``Table.four_to_table`` from the lambdified corrected form."""
+    f = sp.lambdify((forms.X, forms.L), forms.four_to_table(forms.X, forms.L), "numpy")
+    rng = np.random.default_rng(14)
+    dev = 0.0
+    for L in rng.uniform(0.5, 4.0, size=(20, 2)):
+        q4 = rng.uniform(0.0, 2.0, size=(30, 2)) * L
+        want = np.column_stack([np.vectorize(f)(q4[:, j], L[j]) for j in (0, 1)])
+        dev = max(dev, float(np.max(np.abs(Table(*L).four_to_table(q4) - want))))
+    return dev
 
 
 CLAIMS = (edges, theorem1_bijection, four_table_map, four_to_table_map)
