@@ -98,12 +98,15 @@ def test_reflection_counterexample(results):
     L1, L2 = cx["point"]["L1"], cx["point"]["L2"]
     tab = Table(L1, L2)
     ref = FreeBallReference(tab, [1.0, 0.0], [1.0, 0.2])
-    tau, wall = ref.impacts(10.0)[0]
+    # first impact, by hand: x reaches L1 at (L1 - 1)/1 = 2 before y reaches L2 at (L2 - 0)/0.2 = 5
+    tau, wall = (L1 - 1.0) / 1.0, "R"
+    assert tau < (L2 - 0.0) / 0.2
     assert (tau, wall) == (cx["point"]["tau_1"], cx["point"]["wall"])
     A_R_printed = np.array([[-1.0, 0, L1], [0, 1, 0], [0, 0, 1]])
     A_R = np.array([[-1.0, 0, 2 * L1], [0, 1, 0], [0, 0, 1]])
-    y_tau = np.array([*ref.y(tau), 1.0])
-    before = ref.y_inf(tau)
+    y_tau = np.array([1.0 + tau, 0.2 * tau, 1.0])   # the ball reaches the edge q1 = L1 = 3
+    assert np.allclose(y_tau[:2], ref.y(tau))
+    before = y_tau[:2]                                # y_inf = y0 + v t before the first impact
     assert np.allclose((A_R_printed @ y_tau)[:2], cx["printed"])
     assert np.linalg.norm((A_R_printed @ y_tau)[:2] - before) > 1.0   # jump: not continuous
     assert np.allclose((A_R @ y_tau)[:2], before, atol=1e-12)         # corrected: continuous
@@ -368,3 +371,147 @@ def test_errata_script_writes_and_checks(results, tmp_path, capsys):
     readme.write_text(text.replace("## Errata", "## Errata (stale)") + "\nafter\n")
     assert main(["--check"], readme=readme) == 1
     assert main([], readme=readme) == 0 and readme.read_text().endswith(END + "\n\nafter\n")
+
+
+# ------------------------------------- flips: a failing claim fed the corrected formula
+from billiard_unfolding.derivations import example as dexample  # noqa: E402
+from billiard_unfolding.derivations import table_maps as dtable  # noqa: E402
+from billiard_unfolding.derivations.error_dynamics import (  # noqa: E402
+    package_law,
+    theorem2_error_dynamics,
+)
+
+#: claim id -> (claim function, its corrected input, text the printed evidence has, text the corrected one has)
+FLIPS = {
+    "edges": (dtable.edges, lambda: (forms.edges(),), "the side(s) q2 = 0 of P are no edge",
+              "every side of P is an edge"),
+    "reflection_matrices": (dunfolding.reflection_matrices, lambda: (forms.A_reflection, "right"),
+                            "not the edges", "right recursion is off by up to 0.00"),
+    "four_to_table_map": (dtable.four_to_table_map, lambda: (forms.four_to_table_cases,), "P01: no case",
+                          "0 points get no case"),
+    "lemma1_implicit": (dtorus.lemma1_implicit, lambda: (forms.torus_implicit,), "!= 0",
+                        "g - g_corrected = 0; g = 0 on the whole image"),
+    "prop1_inverse": (dtorus.prop1_inverse, lambda: (forms.torus_inverse,), "-2 L1",
+                      "q1 in (L1, 2L1): 0"),
+    "torus_geodesic": (dtorus.torus_geodesic, lambda: (forms.clifford_torus,), "geodesic curvature",
+                       "every straight line of P_inf is a geodesic"),
+    "example_data": (dexample.example_data, lambda: (dict(dexample.PRINTED, q0=(1, 0)),), "outside P",
+                     "q(0) = (1, 0) is in P"),
+}
+
+
+def test_every_failing_claim_has_a_flip(results):
+    assert sorted(FLIPS) == sorted(cid for cid, r in results.items() if r.verdict == "fails")
+
+
+@pytest.mark.parametrize("cid", list(FLIPS))
+def test_corrected_formula_flips_the_verdict(results, cid):
+    """Fed its corrected formula, a failing claim holds, and both evidence texts say what was computed."""
+    fn, corrected, printed_text, corrected_text = FLIPS[cid]
+    printed = fn()
+    assert printed.to_dict() == results[cid].to_dict()           # the defaults are the printed forms
+    assert printed.verdict == "fails" and printed.residual != "0"
+    assert printed_text in printed.evidence and corrected_text not in printed.evidence
+    fixed = fn(*corrected())
+    assert fixed.verdict == "holds", fixed.evidence
+    assert fixed.residual == "0" and fixed.counterexample is None and fixed.correction is None
+    assert corrected_text in fixed.evidence and printed_text not in fixed.evidence
+
+
+def test_lemma1_evidence_is_computed_from_g():
+    g = forms.torus_implicit
+    # a factor that is > 0 everywhere does not change the zero set: still holds
+    pos = dtorus.lemma1_implicit(lambda *a: g(*a) * (a[0] ** 2 + a[1] ** 2 + a[2] ** 2 + 1))
+    assert pos.verdict == "holds", pos.evidence
+    # an extra factor with zeros off the torus (the cylinder rho = R): g vanishes on the image, yet fails
+    cyl = dtorus.lemma1_implicit(lambda *a: g(*a) * (a[0] ** 2 + a[1] ** 2 - a[3] ** 2))
+    assert cyl.verdict == "fails" and "other factors: 1" in cyl.evidence and cyl.residual == "0"
+    # the printed g: the counterexample's value is the printed polynomial at X(q), by an independent transcription
+    res = dtorus.lemma1_implicit()
+    assert "the y^2 coefficient is R^2 - 2 r^2 - 2, must be -2 R^2 - 2 r^2" in res.evidence
+    assert "R: sqrt(6)/3" in res.evidence      # 3 R^2 - 2 = 0: the only radius where it vanishes on the image
+
+
+def test_prop1_inverse_residual_is_symbolic():
+    res = dtorus.prop1_inverse()
+    assert res.residual == "q1 in (L1, 2L1): -2*L1; q2 in (L2, 2L2): -2*L2"
+    # an inverse that is off by a constant on one half fails there only, with that constant as residual
+    shifted = dtorus.prop1_inverse(lambda *a: forms.torus_inverse(*a) + sp.Matrix([0, a[4] / 7]))
+    assert shifted.verdict == "fails" and "q2 in (0, L2): L2/7" in shifted.evidence
+    assert shifted.counterexample["printed"][1] == pytest.approx(shifted.counterexample["expected"][1] + 1 / 7)
+    # an inverse whose atan2 arguments are not (sin, cos) is refused
+    swapped = dtorus.prop1_inverse(lambda x, y, z, L1, L2: sp.Matrix(
+        [L1 / sp.pi * sp.atan2(x, y), forms.torus_inverse(x, y, z, L1, L2)[1]]))
+    assert swapped.verdict == "fails" and "not (sin, cos)" in swapped.evidence
+
+
+def _mutated_law(ddy_sign=1, k1_sign=1):
+    def law(q, s, y, dy, ddy, qh, vh, gains):
+        l1, l2, k1, k2 = gains
+        return package_law(q, s, y, dy, ddy_sign * ddy, qh, vh, (l1, l2, k1_sign * k1, k2))
+    return law
+
+
+def test_theorem2_flips_for_a_wrong_law():
+    flipped = theorem2_error_dynamics(_mutated_law(ddy_sign=-1))   # feed-forward sign flipped
+    assert flipped.verdict == "fails" and "ddy" in flipped.residual
+    assert flipped.counterexample["point"] == {"ddy": 1} and flipped.counterexample["printed"] == -2.0
+    assert flipped.correction_verified is True
+    damping = theorem2_error_dynamics(_mutated_law(k1_sign=-1))     # Hurwitz iff -k1 > 0
+    assert damping.verdict == "fails" and "not iff every gain > 0" in damping.evidence
+    g = damping.counterexample["point"]
+    A = error_dynamics_matrix(g["l1"], g["l2"], -g["k1"], g["k2"])      # the mutated loop, by hand
+    assert min(g.values()) > 0
+    assert np.max(np.linalg.eigvals(A).real) == pytest.approx(damping.counterexample["printed"])
+    assert damping.counterexample["printed"] >= 0
+
+
+def test_theorem2_reads_the_packages_controller(monkeypatch):
+    """The law is the package's CasADi Function: a wrong controller_function flips the claim."""
+    import casadi as ca
+    from billiard_unfolding import controller
+    from billiard_unfolding.derivations import error_dynamics as ded
+
+    good = controller.controller_function()
+    x = [ca.SX.sym(n, *good.sparsity_in(i).shape) for i, n in enumerate(good.name_in())]
+    out = good.call(dict(zip(good.name_in(), x, strict=True)) | {"ddy_inf": -x[4]})
+    bad = ca.Function("unfolding_controller", x, [out[n] for n in good.name_out()], good.name_in(),
+                      good.name_out())
+    monkeypatch.setattr(controller, "controller_function", lambda: bad)
+    ded._derive.cache_clear()
+    try:
+        res = theorem2_error_dynamics()
+        assert res.verdict == "fails" and "ddy" in res.residual
+    finally:
+        ded._derive.cache_clear()
+
+
+def test_sympy_call_replays_casadi():
+    """The CasADi -> SymPy replay agrees with CasADi's own numbers on the controller and a mixed Function."""
+    import casadi as ca
+    from billiard_unfolding.controller import controller_function
+    from billiard_unfolding.derivations._casadi import sympy_call
+
+    a = ca.SX.sym("a", 2)
+    b = ca.SX.sym("b")
+    mixed = ca.Function("mixed", [a, b], [ca.vertcat(a[0] - a[1] / b, ca.sin(a[0]) * ca.cos(b) ** 2,
+                                                     ca.atan2(a[1], b), ca.fmin(a[0], b), ca.floor(b) - ca.sqrt(b),
+                                                     ca.if_else(a[0] <= b, a[1], -a[1]))],
+                     ["a", "b"], ["y"])
+    f = controller_function()
+    rng = np.random.default_rng(9)
+    for fn in (f, mixed):
+        syms = {n: sp.Matrix(sp.symbols(f"{n}_0:{fn.numel_in(i)}", real=True)) for i, n in enumerate(fn.name_in())}
+        outs = sympy_call(fn, **syms)
+        args = [v for m in syms.values() for v in m]
+        lam = {n: sp.lambdify(args, outs[n], "numpy")
+               for n in fn.name_out()}
+        for _ in range(5):
+            vals = {n: rng.uniform(0.2, 3.0, size=fn.numel_in(i)) for i, n in enumerate(fn.name_in())}
+            want = fn(**vals)
+            flat = np.concatenate(list(vals.values()))
+            for n in fn.name_out():
+                assert np.allclose(np.array(lam[n](*flat), dtype=float).ravel(), np.array(want[n]).ravel(),
+                                   atol=1e-12)
+    with pytest.raises(ValueError, match="missing"):
+        sympy_call(f, q_inf=sp.Matrix([0, 0]))

@@ -88,7 +88,7 @@ def _hurwitz_conditions(charpoly):
     ``conditions`` is the list of expressions that must be > 0, reduced: a minor ``m_k`` whose
     quotient by ``m_{k-1}`` is simpler is replaced by that quotient (``m_{k-1} > 0`` given).
     """
-    _, facs = sp.factor_list(sp.expand(charpoly), _s)
+    _, facs = sp.factor_list(sp.nsimplify(sp.expand(charpoly), rational=True), _s)
     factors, minors, conds = [], [], []
     for fac, mult in facs:
         p = sp.Poly(fac, _s)

@@ -26,6 +26,8 @@ import numpy as np
 import sympy as sp
 
 from ..shapes.geometry import Box, EquilateralTriangle, ReflectionTable, RightIsoscelesTriangle, Triangle306090
+from ..shapes.hybrid import shape_controller_function
+from ._casadi import sympy_call
 from ._claim import ClaimResult, is_zero, reduce_cos_sin
 from .error_dynamics import error_matrix
 
@@ -321,10 +323,11 @@ def _error_dynamics(prefix: str) -> ClaimResult:
         n = R.shape[0]
         q, dq, qh, vh, y, dy, ddy = (sp.Matrix(sp.symbols(f"{s}1:{n + 1}", real=True))
                                      for s in ("q", "dq", "qh", "vh", "y", "dy", "ddy"))
-        a = ddy + k1 * (dy - vh) + k2 * (y - qh)
-        u = R.T * a                                   # the force in P
-        ddq = R * u                                   # ddq_inf = R u
-        f = {"q": dq, "dq": ddq, "qh": vh + l1 * (q - qh), "vh": a + l2 * (q - qh), "y": dy, "dy": ddy}
+        # the law (4) of the package's shape controller (the Function the shape simulator calls)
+        out = sympy_call(shape_controller_function(n), q_inf=q, R=R, y_inf=y, dy_inf=dy, ddy_inf=ddy, qhat=qh,
+                         vhat=vh, gains=sp.Matrix([l1, l2, k1, k2] * n))
+        ddq = R * out["u"]                            # ddq_inf = R u
+        f = {"q": dq, "dq": ddq, "qh": out["dqhat"], "vh": out["dvhat"], "y": dy, "dy": ddy}
         res = []
         for j in range(n):
             e = [q[j] - y[j], dq[j] - dy[j], q[j] - qh[j], dq[j] - vh[j]]

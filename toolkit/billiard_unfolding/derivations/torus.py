@@ -385,7 +385,8 @@ def prop1_global_bijection(torus=forms.torus, implicit=forms.torus_implicit,
 def prop1_inverse(inverse=forms.torus_inverse_printed) -> ClaimResult:
     """(6): the closed-form ``inverse`` (default: as printed) returns the point of P4 that was mapped."""
     cs_ok, res = _inverse_on_cell(inverse)
-    bad = [(j, piece) for (j, piece), v in res.items() if v != {0}]
+    bad = sorted(((j, piece) for (j, piece), v in res.items() if v != {0}),
+                 key=lambda jp: (jp[0], list(_PIECES).index(jp[1])))
     holds = cs_ok and not bad
     evidence = (
         ("(6a),(6b) return cos, sin of pi q_j/L_j exactly" if cs_ok else
