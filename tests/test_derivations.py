@@ -387,7 +387,8 @@ FLIPS = {
               "every side of P is an edge"),
     "reflection_matrices": (dunfolding.reflection_matrices, lambda: (forms.A_reflection, "right"),
                             "not the edges", "right recursion is off by up to 0.00"),
-    "four_to_table_map": (dtable.four_to_table_map, lambda: (forms.four_to_table_cases,), "P01: no case",
+    "four_to_table_map": (dtable.four_to_table_map, lambda: (forms.four_to_table_cases,),
+                          "P10: case 2, M q4 - fold(q4) = (-L1, 0)",
                           "0 points get no case"),
     "lemma1_implicit": (dtorus.lemma1_implicit, lambda: (forms.torus_implicit,), "!= 0",
                         "g - g_corrected = 0; g = 0 on the whole image"),
@@ -416,6 +417,16 @@ def test_corrected_formula_flips_the_verdict(results, cid):
     assert fixed.verdict == "holds", fixed.evidence
     assert fixed.residual == "0" and fixed.counterexample is None and fixed.correction is None
     assert corrected_text in fixed.evidence and printed_text not in fixed.evidence
+
+
+def test_reflection_recursion_order_matters():
+    """The corrected matrices with the printed left multiplication still fail (R then L on the reference)."""
+    left = dunfolding.reflection_matrices(forms.A_reflection, "left")
+    assert left.verdict == "fails" and "an edge point moves by 0 (R), 0 (T), 0 (L), 0 (B)" in left.evidence
+    cx = left.counterexample
+    # second impact of the free ball from (1, 0), velocity (1, 0.2): on L at t = 2 + 3 = 5, y_inf = (6, 1)
+    assert (cx["point"]["tau_1"], cx["point"]["wall"]) == (5.0, "L")
+    assert np.allclose(cx["expected"], [6.0, 1.0]) and not np.allclose(cx["printed"], cx["expected"])
 
 
 def test_lemma1_evidence_is_computed_from_g():
