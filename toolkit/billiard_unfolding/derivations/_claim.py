@@ -200,8 +200,26 @@ def refutation(expr, note: str, claim, name: str) -> dict:
                            "printed": float(val) if val.is_number else str(val), "expected": 0.0,
                            "note": f"{note}: {sp.sstr(expr)} = {sp.sstr(val)} there"},
         "correction": f"the printed {name}",
-        "correction_verified": claim().verdict == "holds",
+        "correction_verified": default_holds(claim),
     }
+
+
+_RUNNING: set = set()
+
+
+def default_holds(claim) -> bool:
+    """Whether ``claim()`` (its defaults: the printed forms) holds; False when asked from inside itself.
+
+    A claim that fails for the formula it was given verifies its correction by running with its
+    defaults; if those fail too (the package changed), the guard stops the recursion.
+    """
+    if claim in _RUNNING:
+        return False
+    _RUNNING.add(claim)
+    try:
+        return claim().verdict == "holds"
+    finally:
+        _RUNNING.discard(claim)
 
 
 def failed_checks(checks: Mapping[str, bool]) -> dict:

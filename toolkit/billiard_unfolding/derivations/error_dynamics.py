@@ -19,7 +19,7 @@ import sympy as sp
 
 from . import forms
 from ._casadi import sympy_call
-from ._claim import ClaimResult, is_zero, on_open_interval
+from ._claim import ClaimResult, default_holds, is_zero, on_open_interval
 
 __all__ = ["CLAIMS", "GAINS", "error_matrix", "hurwitz_minors", "package_law", "theorem2_error_dynamics"]
 
@@ -167,8 +167,7 @@ def theorem2_error_dynamics(law: Law = package_law) -> ClaimResult:
         kw = _counterexample(A, residual, lti, gains_ok)
         kw["correction"] = ("the law (4) as printed, as billiard_unfolding.controller.controller_function "
                             "implements it")
-        kw["correction_verified"] = bool(law is not package_law
-                                         and theorem2_error_dynamics(package_law).verdict == "holds")
+        kw["correction_verified"] = bool(law is not package_law and default_holds(theorem2_error_dynamics))
     return ClaimResult(
         id="theorem2_error_dynamics",
         equation="(4), Theorem 2",

@@ -16,7 +16,7 @@ import numpy as np
 import sympy as sp
 
 from . import forms
-from ._claim import ClaimResult, is_zero, on_open_interval, reduce_cos_sin, refutation, residual_text
+from ._claim import ClaimResult, default_holds, is_zero, on_open_interval, reduce_cos_sin, refutation, residual_text
 
 __all__ = [
     "CLAIMS",
@@ -365,7 +365,7 @@ def prop1_global_bijection(torus=forms.torus, implicit=forms.torus_implicit,
         kw = {"counterexample": {"point": {}, "printed": failing, "expected": [],
                                  "note": f"the proof fails for the forms given at: {', '.join(failing)}"},
               "correction": "the map (5), the corrected inverse (6) (mod 2L) and Lemma 1's corrected g",
-              "correction_verified": prop1_global_bijection().verdict == "holds"}
+              "correction_verified": default_holds(prop1_global_bijection)}
     return ClaimResult(
         id="prop1_global_bijection",
         equation="Proposition 1",
