@@ -17,7 +17,15 @@ import sympy as sp
 from billiard_unfolding import FreeBallReference, Table
 from billiard_unfolding.cli import main as cli_main
 from billiard_unfolding.controller import error_dynamics_matrix
-from billiard_unfolding.derivations import CLAIM_IDS, GROUPS, VERDICTS, ClaimResult, forms, run_claims
+from billiard_unfolding.derivations import (
+    CLAIM_IDS,
+    GROUPS,
+    VERDICTS,
+    ClaimResult,
+    corrected_inputs,
+    forms,
+    run_claims,
+)
 from billiard_unfolding.derivations import torus as dtorus
 from billiard_unfolding.derivations import unfolding as dunfolding
 from billiard_unfolding.derivations.errata import END, START, errata_markdown
@@ -381,39 +389,33 @@ from billiard_unfolding.derivations.error_dynamics import (  # noqa: E402
     theorem2_error_dynamics,
 )
 
-#: claim id -> (claim function, its corrected input, text the printed evidence has, text the corrected one has)
+#: claim id -> (claim function, text the printed evidence has, text the corrected one has)
 FLIPS = {
-    "edges": (dtable.edges, lambda: (forms.edges(),), "the side(s) q2 = 0 of P are no edge",
-              "every side of P is an edge"),
-    "reflection_matrices": (dunfolding.reflection_matrices, lambda: (forms.A_reflection, "right"),
-                            "not the edges", "right recursion is off by up to 0.00"),
-    "four_to_table_map": (dtable.four_to_table_map, lambda: (forms.four_to_table_cases,),
-                          "P10: case 2, M q4 - fold(q4) = (-L1, 0)",
+    "edges": (dtable.edges, "the side(s) q2 = 0 of P are no edge", "every side of P is an edge"),
+    "reflection_matrices": (dunfolding.reflection_matrices, "not the edges", "right recursion is off by up to 0.00"),
+    "four_to_table_map": (dtable.four_to_table_map, "P10: case 2, M q4 - fold(q4) = (-L1, 0)",
                           "0 points get no case"),
-    "lemma1_implicit": (dtorus.lemma1_implicit, lambda: (forms.torus_implicit,), "!= 0",
-                        "g - g_corrected = 0; g = 0 on the whole image"),
-    "prop1_inverse": (dtorus.prop1_inverse, lambda: (forms.torus_inverse,), "-2 L1",
-                      "q1 in (L1, 2L1): 0"),
-    "torus_geodesic": (dtorus.torus_geodesic, lambda: (forms.clifford_torus,), "geodesic curvature",
-                       "every straight line of P_inf is a geodesic"),
-    "example_data": (dexample.example_data, lambda: (dict(dexample.PRINTED, q0=(1, 0)),), "outside P",
-                     "q(0) = (1, 0) is in P"),
+    "lemma1_implicit": (dtorus.lemma1_implicit, "!= 0", "g - g_corrected = 0; g = 0 on the whole image"),
+    "prop1_inverse": (dtorus.prop1_inverse, "-2 L1", "q1 in (L1, 2L1): 0"),
+    "torus_geodesic": (dtorus.torus_geodesic, "geodesic curvature", "every straight line of P_inf is a geodesic"),
+    "example_data": (dexample.example_data, "outside P", "q(0) = (1, 0) is in P"),
 }
 
 
 def test_every_failing_claim_has_a_flip(results):
-    assert sorted(FLIPS) == sorted(cid for cid, r in results.items() if r.verdict == "fails")
+    failing = sorted(cid for cid, r in results.items() if r.verdict == "fails")
+    assert sorted(FLIPS) == sorted(corrected_inputs()) == failing
 
 
 @pytest.mark.parametrize("cid", list(FLIPS))
 def test_corrected_formula_flips_the_verdict(results, cid):
     """Fed its corrected formula, a failing claim holds, and both evidence texts say what was computed."""
-    fn, corrected, printed_text, corrected_text = FLIPS[cid]
+    fn, printed_text, corrected_text = FLIPS[cid]
     printed = fn()
     assert printed.to_dict() == results[cid].to_dict()           # the defaults are the printed forms
     assert printed.verdict == "fails" and printed.residual != "0"
     assert printed_text in printed.evidence and corrected_text not in printed.evidence
-    fixed = fn(*corrected())
+    fixed = fn(*corrected_inputs()[cid])
     assert fixed.verdict == "holds", fixed.evidence
     assert fixed.residual == "0" and fixed.counterexample is None and fixed.correction is None
     assert corrected_text in fixed.evidence and printed_text not in fixed.evidence

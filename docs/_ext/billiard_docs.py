@@ -54,9 +54,10 @@ def _write(name: str, lines: list[str]) -> None:
 
 # ----------------------------------------------------------------------------- errata
 def errata_page() -> list[str]:
-    from billiard_unfolding.derivations import run_claims
+    from billiard_unfolding.derivations import claim_functions, corrected_inputs, run_claims
 
     results = run_claims()
+    funcs, fixes = claim_functions(), corrected_inputs()
     fails = [r for r in results if r.verdict == "fails"]
     holds = [r for r in results if r.verdict == "holds"]
     lines = [
@@ -72,6 +73,13 @@ def errata_page() -> list[str]:
         f"{len(results)} claims of the paper were checked with SymPy: **{len(holds)} hold as printed,",
         f"{len(fails)} fail as printed**. Each correction was itself verified symbolically, and the",
         "toolkit's numeric code uses the corrected formulas.",
+        "",
+        "Each claim is a function that takes the formula it checks (by default the form as printed,",
+        "from :mod:`billiard_unfolding.derivations.forms`, or for (4) the package's own",
+        ":func:`~billiard_unfolding.controller.controller_function`) and computes its verdict, residual",
+        "and counterexample from it with SymPy; fed the corrected formula",
+        "(:func:`~billiard_unfolding.derivations.corrected_inputs`), each failing claim holds, as the",
+        "*Fed the correction* lines below show (computed when this page was built).",
         "",
         *_table(["claim", "where", "verdict", "correction verified"],
                 [[f"``{r.id}``", _esc(r.equation), r.verdict,
@@ -90,6 +98,9 @@ def errata_page() -> list[str]:
             lines += [f"*Counterexample:* {_esc(r.counterexample['note'])}", ""]
         check = "verified" if r.correction_verified else "NOT verified"
         lines += [f"*Correction ({check}):* {_esc(r.correction)}", ""]
+        if r.id in fixes:
+            fixed = funcs[r.id](*fixes[r.id])
+            lines += [f"*Fed the correction:* {fixed.verdict}; {_esc(fixed.evidence)}", ""]
     lines += ["Claims that hold as printed", "---------------------------", ""]
     for r in holds:
         lines += [f"* ``{r.id}`` ({_esc(r.equation)}): {_esc(r.statement)}", ""]

@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterable
 
 from ._claim import VERDICTS, ClaimResult
 
-__all__ = ["CLAIM_IDS", "GROUPS", "VERDICTS", "ClaimResult", "claim_functions", "format_table",
+__all__ = ["CLAIM_IDS", "GROUPS", "VERDICTS", "ClaimResult", "claim_functions", "corrected_inputs", "format_table",
            "print_results", "run_claims", "run_shape_claims", "shape_claim_ids"]
 
 #: group module -> claim ids it checks, in the order of the paper
@@ -49,6 +49,33 @@ def claim_functions() -> dict[str, Callable[[], ClaimResult]]:
         for cid in ids:
             funcs[cid] = getattr(mod, cid)
     return {cid: funcs[cid] for cid in CLAIM_IDS}
+
+
+def corrected_inputs() -> dict[str, tuple]:
+    """For each claim that fails as printed: the arguments that feed it the corrected formula.
+
+    Every claim function takes the formula(s) it checks as arguments, defaulting to the forms
+    as printed (:mod:`.forms`); called with these arguments a failing claim holds, with
+    evidence computed from what it was given (the tests and the errata page check this).
+
+    Examples
+    --------
+    >>> from billiard_unfolding.derivations.torus import lemma1_implicit
+    >>> lemma1_implicit(*corrected_inputs()["lemma1_implicit"]).verdict
+    'holds'
+    """
+    from . import forms
+    from .example import PRINTED
+
+    return {
+        "edges": (forms.edges(),),
+        "reflection_matrices": (forms.A_reflection, "right"),
+        "four_to_table_map": (forms.four_to_table_cases,),
+        "lemma1_implicit": (forms.torus_implicit,),
+        "prop1_inverse": (forms.torus_inverse,),
+        "torus_geodesic": (forms.clifford_torus,),
+        "example_data": (dict(PRINTED, q0=(1, 0)),),
+    }
 
 
 def run_claims(only: Iterable[str] | None = None, timings: dict | None = None) -> list[ClaimResult]:
