@@ -528,3 +528,65 @@ def test_sympy_call_replays_casadi():
                                    atol=1e-12)
     with pytest.raises(ValueError, match="missing"):
         sympy_call(f, q_inf=sp.Matrix([0, 0]))
+
+
+# ----------------------------- holding claims: fed a wrong formula, the verdict flips too
+from billiard_unfolding.derivations import impacts as dimpacts  # noqa: E402
+
+
+def _torus_scaled(k1, k2):
+    """(5) with the tube radius scaled by k2 and the angle of q1 by k1 (a wrong map for k != 1)."""
+    def torus(q1=forms.Q1, q2=forms.Q2, L1=forms.L1, L2=forms.L2):
+        R, r = forms.radii(L1, L2)
+        rho = R + k2 * r * sp.cos(sp.pi * q2 / L2)
+        return sp.Matrix([rho * sp.cos(k1 * sp.pi * q1 / L1), rho * sp.sin(k1 * sp.pi * q1 / L1),
+                          k2 * r * sp.sin(sp.pi * q2 / L2)])
+    return torus
+
+
+#: claim id -> (claim function, a wrong formula as arguments, text the residual then has)
+BREAKS = {
+    "impact_law": (dimpacts.impact_law, (lambda v1, v2: {"(1a) T/B": (sp.Matrix([v1, v2]), sp.Matrix([0, 1]))},),
+                   "2*v2"),
+    "sigma_dynamics": (dimpacts.sigma_dynamics, (lambda x, L: -forms.sigma(x, L),), "(2) in even copies = 2*u"),
+    "theorem1_bijection": (dtable.theorem1_bijection, (forms.fold, lambda q, j, L: j * L + q),
+                           "fold(unfold(q, odd j)) - q = L*(1 - 2*a)"),
+    "four_table_map": (dtable.four_table_map, (lambda x, L: sp.Mod(x, L),), "mod(P_{2*k + 1}) - P_1 = -L"),
+    "torus_map": (dtorus.torus_map, (_torus_scaled(sp.Rational(1, 2), 1),), "2*L1"),
+    "lemma2_local_bijection": (dtorus.lemma2_local_bijection, (_torus_scaled(1, 2),), "2*L2*c2"),
+    "prop1_global_bijection": (dtorus.prop1_global_bijection, (forms.torus, forms.torus_implicit,
+                                                               forms.torus_inverse_printed), "-2*L1"),
+    "theorem2_error_dynamics": (theorem2_error_dynamics, (_mutated_law(ddy_sign=-1),), "-2*ddy"),
+}
+
+
+def test_every_holding_claim_can_fail(results):
+    assert sorted(BREAKS) == sorted(cid for cid, r in results.items() if r.verdict == "holds")
+
+
+@pytest.mark.parametrize("cid", list(BREAKS))
+def test_wrong_formula_flips_a_holding_claim(results, cid):
+    fn, wrong, text = BREAKS[cid]
+    assert fn().to_dict() == results[cid].to_dict() and results[cid].residual == "0"
+    res = fn(*wrong)
+    assert res.verdict == "fails", res.evidence
+    assert text in res.residual, res.residual
+    cx = res.counterexample
+    assert cx["printed"] != cx["expected"]
+
+
+def test_lemma2_counterexample_is_a_rank_drop():
+    """The wrong map's counterexample is a point where its Jacobian (central differences) has rank < 2."""
+    fn, wrong, _ = BREAKS["lemma2_local_bijection"]
+    p = fn(*wrong).counterexample["point"]
+    X = sp.lambdify((forms.Q1, forms.Q2, forms.L1, forms.L2), wrong[0](), "numpy")
+    q, h = np.array([0.7, p["q2"]]), 1e-6
+    J = np.column_stack([(np.ravel(X(*(q + e), p["L1"], p["L2"])) - np.ravel(X(*(q - e), p["L1"], p["L2"]))) / (2 * h)
+                         for e in (np.array([h, 0.0]), np.array([0.0, h]))])
+    sv = np.linalg.svd(J, compute_uv=False)
+    assert sv[1] < 1e-6 * sv[0]
+    # the printed map at the same point keeps rank 2
+    Y = sp.lambdify((forms.Q1, forms.Q2, forms.L1, forms.L2), forms.torus(), "numpy")
+    J = np.column_stack([(np.ravel(Y(*(q + e), p["L1"], p["L2"])) - np.ravel(Y(*(q - e), p["L1"], p["L2"]))) / (2 * h)
+                         for e in (np.array([h, 0.0]), np.array([0.0, h]))])
+    assert np.linalg.svd(J, compute_uv=False)[1] > 0.1

@@ -222,15 +222,28 @@ def default_holds(claim) -> bool:
         _RUNNING.discard(claim)
 
 
-def failed_checks(checks: Mapping[str, bool]) -> dict:
+_MIDDLE_FIRST = (sp.Rational(1, 2), sp.Rational(1, 4), 1, 2)
+
+
+def failed_checks(checks: Mapping[str, object], values=_MIDDLE_FIRST) -> dict:
     """``residual`` and, when a check failed, the fields a failing claim needs (no correction known).
 
-    For claims that hold as printed and are proved by named checks: the residual is ``"0"``
-    when every check passed, else the names of those that failed.
+    For claims that hold as printed and are proved by named checks, each a bool or a residual
+    expression (passed when it simplifies to zero): the residual is ``"0"`` when every check
+    passed, else the failed checks with their residuals; the counterexample is a point where the
+    first failed residual is nonzero, found by substitution (``a = 1/2``, the middle of a copy,
+    then ``1/4``, come first).
     """
-    bad = [name for name, ok in checks.items() if not ok]
+    bad = {name: v for name, v in checks.items()
+           if (v is False) or (not isinstance(v, bool) and not is_zero(sp.sympify(v)))}
     if not bad:
         return {"residual": "0"}
-    return {"residual": "failed: " + "; ".join(bad),
-            "counterexample": {"point": {}, "printed": bad, "expected": [], "note": "checks that failed"},
-            "correction": "(none found)", "correction_verified": False}
+    text = "; ".join(name if isinstance(v, bool) else f"{name} = {sp.sstr(sp.simplify(v))}" for name, v in bad.items())
+    counter = {"point": {}, "printed": list(bad), "expected": [], "note": "checks that failed"}
+    expr = next((sp.sympify(v) for v in bad.values() if not isinstance(v, bool)), None)
+    if expr is not None and (sub := nonzero_assignment(expr, values=values)) is not None:
+        val = sp.simplify(expr.subs(sub))
+        counter = {"point": {str(k): float(v) for k, v in sub.items()}, "printed": float(val), "expected": 0.0,
+                   "note": f"{next(n for n, v in bad.items() if not isinstance(v, bool))} is {sp.sstr(val)} there"}
+    return {"residual": "failed: " + text, "counterexample": counter, "correction": "(none found)",
+            "correction_verified": False}

@@ -8,7 +8,7 @@ from __future__ import annotations
 import sympy as sp
 
 from . import forms
-from ._claim import ClaimResult, failed_checks, is_zero, on_open_interval, refutation, residual_text
+from ._claim import ClaimResult, failed_checks, on_open_interval, refutation, residual_text
 
 __all__ = ["CLAIMS", "impact_law", "impact_laws_printed", "sigma_dynamics"]
 
@@ -54,45 +54,45 @@ def impact_law(laws=impact_laws_printed) -> ClaimResult:
     )
 
 
-def sigma_dynamics() -> ClaimResult:
-    """(2): ddq_inf = sigma(q_inf) u with q_inf = unfold(q, copy), and dq_inf has no jumps."""
+def sigma_dynamics(sigma=forms.sigma, unfold=forms.unfold) -> ClaimResult:
+    """(2): ddq_inf = sigma(q_inf) u with q_inf = unfold(q, copy), and dq_inf has no jumps.
+
+    ``sigma`` and ``unfold`` (one axis) default to :mod:`.forms`.
+    """
     t = sp.Symbol("t", real=True)
     q = sp.Function("q")(t)
     u = sp.Function("u")(t)
+    qq, v = sp.Symbol("qq", real=True), sp.Symbol("v", real=True)
     checks = {}
     for name, j in (("even", 2 * _k), ("odd", 2 * _k + 1)):
         # inside copy j the unfolded position is unfold(q(t), j); (1c) gives q'' = u
-        qinf = forms.unfold(q, j, _L)
+        qinf = unfold(q, j, _L)
         acc = sp.diff(qinf, t, 2).subs(sp.Derivative(q, (t, 2)), u)
-        sig = on_open_interval(forms.sigma(forms.unfold(_L * _a, j, _L), _L), _a, 0, 1)
-        checks[f"(2) in {name} copies"] = is_zero(acc - sig * u)
-    # no jumps: crossing the shared edge of copies j and j +- 1, with p = (-1)^j, p^2 = 1
-    p, v, j = sp.Symbol("p"), sp.Symbol("v", real=True), forms.J
-
-    def unf(qq, jj, sign):  # unfold written with p for (-1)^j, sign = (-1)^(jj - j)
-        return (jj + (1 - sign * p) / 2) * _L + sign * p * qq
-
-    def red(e):
-        return sp.expand(sp.rem(sp.Poly(sp.expand(e), p), sp.Poly(p**2 - 1, p)).as_expr())
-
-    right_edge = (1 + p) / 2 * _L   # q at the edge x = (j+1)L: L for even j, 0 for odd j
-    left_edge = (1 - p) / 2 * _L    # q at the edge x = jL
-    checks["position continuous j -> j+1"] = red(unf(right_edge, j, 1) - unf(right_edge, j + 1, -1)) == 0
-    checks["position continuous j -> j-1"] = red(unf(left_edge, j, 1) - unf(left_edge, j - 1, -1)) == 0
-    checks["edge reached at x = (j+1)L"] = red(unf(right_edge, j, 1) - (j + 1) * _L) == 0
-    # velocity: in copy j, dq_inf = (-1)^j dq; the impact flips dq and the copy parity together
-    checks["dq_inf continuous"] = red((-p) * (-v) - p * v) == 0
-    ok = all(checks.values())
+        sig = on_open_interval(sigma(unfold(_L * _a, j, _L), _L), _a, 0, 1)
+        checks[f"(2) in {name} copies"] = sp.simplify(acc - sig * u).subs(u, sp.Symbol("u", real=True))
+        # the shared edge x = (j+1)L of copies j and j+1: the point q_e of P that copy j puts there
+        q_e = sp.solve(unfold(qq, j, _L) - (j + 1) * _L, qq)
+        if len(q_e) != 1:
+            checks[f"one point of P on the edge (j+1)L, {name} j"] = False
+            continue
+        q_e = sp.simplify(q_e[0])
+        checks[f"q_e(q_e - L) (q_e is a wall of P), {name} j"] = sp.expand(q_e * (q_e - _L))
+        checks[f"unfold(q_e, j+1) - (j+1)L (no jump), {name} j"] = sp.simplify(unfold(q_e, j + 1, _L) - (j + 1) * _L)
+        # velocity: dq_inf = (d unfold/dq) dq; at the impact dq -> -dq as the copy goes j -> j+1
+        slope = [sp.simplify(sp.diff(unfold(qq, jj, _L), qq)) for jj in (j, j + 1)]
+        checks[f"dq_inf after - before, {name} j"] = sp.simplify(slope[1] * (-v) - slope[0] * v)
+    res = [c for c in checks.values() if not isinstance(c, bool)]
+    ok = all(v is True or (not isinstance(v, bool) and v == 0) for v in checks.values())
     return ClaimResult(
         id="sigma_dynamics",
         equation="(2)",
         statement="ddq_inf_j = sigma_j(q_inf_j) u_j for almost all t, and dq_inf has no jumps at impacts",
         verdict="holds" if ok else "fails",
         evidence=(
-            "in copy j = 2k / 2k+1, d2/dt2 unfold(q, j) - sigma(unfold(q, j)) u = 0 (sigma = +1 / -1 "
-            "proved on "
-            "the open copy); at a shared edge unfold(q_edge, j) = unfold(q_edge, j+-1) and "
-            "(-1)^(j+1) (-v) - (-1)^j v = 0 (the copy flips exactly when the normal velocity does)"
+            "in copy j = 2k / 2k+1: d2/dt2 unfold(q, j) - sigma(unfold(q, j)) u (sigma decided on the open "
+            "copy); at the shared edge x = (j+1)L: the point q_e of P there is a wall, unfold(q_e, j+1) - "
+            "(j+1)L, and (d unfold_{j+1}/dq) (-v) - (d unfold_j/dq) v (the copy flips exactly when the "
+            f"normal velocity does): {residual_text(res)}"
         ),
         **failed_checks(checks),
     )

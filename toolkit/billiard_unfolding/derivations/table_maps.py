@@ -16,7 +16,7 @@ import sympy as sp
 
 from ..table import EDGES, Table
 from . import forms
-from ._claim import ClaimResult, failed_checks, is_zero, on_open_interval
+from ._claim import ClaimResult, failed_checks, is_zero, on_open_interval, residual_text
 
 __all__ = ["CLAIMS", "edges", "four_table_map", "four_to_table_map", "theorem1_bijection"]
 
@@ -111,31 +111,40 @@ def edges(given=None) -> ClaimResult:
 
 
 # ------------------------------------------------------------------ Theorem 1
-def theorem1_bijection() -> ClaimResult:
-    """Theorem 1 through the maps: fold o unfold = id on P and unfold o fold = id on P_inf."""
+def _on_copy(expr):
+    """``expr(a)`` on the open interval ``0 < a < 1`` (branches decided), as a residual expression."""
+    return sp.simplify(on_open_interval(expr, _a, 0, 1))
+
+
+def theorem1_bijection(fold=forms.fold, unfold=forms.unfold, copy_index=forms.copy_index) -> ClaimResult:
+    """Theorem 1 through the maps: fold o unfold = id on P and unfold o fold = id on P_inf.
+
+    The one-axis maps default to :mod:`.forms` (the ones the package is tested against).
+    """
     checks = {}
     for name, j in _PARITIES.items():
-        # fold(unfold(q, j)) = q for q = L a in P
-        checks[f"fold(unfold(q,{name} j)) - q"] = _identity_on_copy(
-            lambda a, j=j: forms.fold(forms.unfold(_L * a, j, _L), _L) - _L * a
-        )
+        # fold(unfold(q, j)) = q for q = L a in P: the open copy and both ends
+        e = fold(unfold(_L * _a, j, _L), _L) - _L * _a
+        checks[f"fold(unfold(q, {name} j)) - q"] = _on_copy(e)
+        for end in (0, 1):
+            checks[f"fold(unfold(q, {name} j)) - q at q = {end} L"] = sp.simplify(e.subs(_a, end))
         # unfold(fold(x), copy_index(x)) = x for x = (j + a) L in P_{j}; a = 1 belongs to copy j+1
-        x_of = lambda a, j=j: (j + a) * _L  # noqa: E731
-        expr = lambda a, x_of=x_of: (  # noqa: E731
-            forms.unfold(forms.fold(x_of(a), _L), forms.copy_index(x_of(a), _L), _L) - x_of(a)
-        )
-        inner = on_open_interval(expr(_a), _a, 0, 1)
-        checks[f"unfold(fold(x),copy(x)) - x, {name} j"] = is_zero(inner) and sp.simplify(expr(0)) == 0
-    # numeric cross-check of the correspondence with the package: a free ball started in P_00
-    from ..reference import FreeBallReference, unfold_sampled
+        x = (j + _a) * _L
+        e = unfold(fold(x, _L), copy_index(x, _L), _L) - x
+        checks[f"unfold(fold(x), copy(x)) - x, {name} j"] = _on_copy(e)
+        checks[f"unfold(fold(x), copy(x)) - x at x = jL, {name} j"] = sp.simplify(e.subs(_a, 0))
+    # numeric cross-check of the correspondence with the package: a free ball started in P_00, folded by
+    # hand (the triangle wave of its straight line) and unfolded by the package
+    from ..reference import unfold_sampled
 
     tab = Table(3.0, 1.0)
-    ref = FreeBallReference(tab, [0.3, 0.1], [1.1, 0.7])
     t = np.linspace(0.0, 12.0, 2401)
-    back = unfold_sampled(tab, t, ref.y(t))
-    err = float(np.max(np.abs(back.y_inf - ref.y_inf(t))))
-    checks[f"package unfold_sampled max error {err:.1e} < 1e-9"] = err < 1e-9
-    ok = all(checks.values())
+    line = np.array([0.3, 0.1]) + np.outer(t, [1.1, 0.7])
+    folded = tab.lengths - np.abs(np.mod(line, 2 * tab.lengths) - tab.lengths)
+    err = float(np.max(np.abs(unfold_sampled(tab, t, folded).y_inf - line)))
+    checks["package unfold_sampled of a folded free ball"] = bool(err < 1e-9)
+    ok = all(v is True or (not isinstance(v, bool) and v == 0) for v in checks.values())
+    sym = [v for v in checks.values() if not isinstance(v, bool)]
     return ClaimResult(
         id="theorem1_bijection",
         equation="Theorem 1",
@@ -145,9 +154,9 @@ def theorem1_bijection() -> ClaimResult:
         ),
         verdict="holds" if ok else "fails",
         evidence=(
-            "per axis, j = 2k and 2k+1: fold(unfold(q, j)) - q = 0 on P and unfold(fold(x), floor(x/L)) - "
-            "x = 0 "
-            "on each copy (shared edges: either copy gives the same point); q_inf(0) in P_00 fixes the copy, "
+            f"per axis, j = 2k and 2k+1, on each open copy and at its ends: fold(unfold(q, j)) - q and "
+            f"unfold(fold(x), floor(x/L)) - x = {residual_text(sym)} "
+            "(shared edges: either copy gives the same point); q_inf(0) in P_00 fixes the copy, "
             "so the maps are mutually inverse; package unfold_sampled of a folded free ball: max error "
             f"{err:.1e}"
         ),
@@ -156,38 +165,33 @@ def theorem1_bijection() -> ClaimResult:
 
 
 # ----------------------------------------------------------------- P_inf -> P4
-def four_table_map() -> ClaimResult:
-    """``q4 = mod(q_inf, 2L)`` maps P_inf onto P4 and commutes with the fold."""
+def four_table_map(mod2L=forms.mod2L, fold=forms.fold, sigma=forms.sigma, unfold=forms.unfold) -> ClaimResult:
+    """``q4 = mod(q_inf, 2L)`` maps P_inf onto P4 and commutes with the fold (forms default to :mod:`.forms`)."""
     x = forms.X
-    m = forms.mod2L(x, _L)
-    # range: mod(x, 2L) = 2L frac(x / 2L) with 0 <= frac < 1
-    as_frac = sp.simplify(m.rewrite(sp.floor) - 2 * _L * (x / (2 * _L) - sp.floor(x / (2 * _L))))
-    range_ok = as_frac == 0 and sp.frac(x).is_nonnegative
-    # onto [0, 2L): identity there
-    onto = is_zero(on_open_interval(forms.mod2L(2 * _L * _a, _L) - 2 * _L * _a, _a, 0, 1))
-    onto = onto and forms.mod2L(sp.Integer(0), _L) == 0
-    # commutes with the fold and with sigma (both are 2L-periodic)
-    commute = is_zero(forms.fold(m, _L) - forms.fold(x, _L))
-    commute = commute and is_zero(forms.sigma(m, _L) - forms.sigma(x, _L))
-    # copy P_j goes onto copy P_{j mod 2} by a translation (a trajectory leaving at 2L reappears at 0)
-    trans = is_zero(forms.mod2L(x + 2 * _k * _L, _L) - m)
-    # (interiors: on the shared edge q4 = 0 and q4 = 2L are the same point of P4)
-    copies = all(
-        is_zero(on_open_interval(forms.mod2L(forms.unfold(_L * _a, j, _L), _L) - forms.unfold(_L * _a, c, _L),
-                                 _a, 0, 1))
-        for j, c in ((2 * _k, 0), (2 * _k + 1, 1))
-    )
-    checks = {"range [0, 2L)": bool(range_ok), "onto": bool(onto), "commutes with fold and sigma": bool(commute),
-              "2L-periodic": bool(trans), "copies by translation": bool(copies)}
-    ok = all(checks.values())
+    m = mod2L(x, _L)
+    checks = {}
+    # copy P_{2k+c} goes onto copy P_c by a translation, interior and left end: so the image of P_inf is
+    # P_0 u P_1 = [0, 2L) (a trajectory leaving at 2L reappears at 0)
+    for j, c in ((2 * _k, 0), (2 * _k + 1, 1)):
+        e = mod2L(unfold(_L * _a, j, _L), _L) - unfold(_L * _a, c, _L)
+        checks[f"mod(P_{{{sp.sstr(j)}}}) - P_{c}"] = _on_copy(e)
+        checks[f"mod(jL) - cL, j = {sp.sstr(j)}"] = sp.simplify(mod2L(j * _L, _L) - c * _L)
+    checks["mod(x + 2kL) - mod(x)"] = sp.simplify(mod2L(x + 2 * _k * _L, _L) - m)
+    # commutes with the fold and with sigma on every copy
+    for j in (2 * _k, 2 * _k + 1):
+        xj = (j + _a) * _L
+        checks[f"fold(mod(x)) - fold(x), j = {sp.sstr(j)}"] = _on_copy(fold(mod2L(xj, _L), _L) - fold(xj, _L))
+        checks[f"sigma(mod(x)) - sigma(x), j = {sp.sstr(j)}"] = _on_copy(sigma(mod2L(xj, _L), _L) - sigma(xj, _L))
+    ok = all(v == 0 for v in checks.values())
     return ClaimResult(
         id="four_table_map",
         equation="Sec. 4, q4 = mod(q_inf, 2L)",
         statement="q4_j = mod(q_inf_j, 2 L_j) maps P_inf onto the four-billiards table P4",
         verdict="holds" if ok else "fails",
         evidence=(
-            "mod(x,2L) = 2L frac(x/2L) in [0,2L), identity on [0,2L); mod(x + 2kL) = mod(x); copies P_{2k+c} "
-            "-> P_c by translation; fold(mod(x)) - fold(x) = 0 and sigma(mod(x)) - sigma(x) = 0 "
+            "copies P_{2k+c} -> P_c by translation (interior and left end), so the image is [0, 2L); "
+            "mod(x + 2kL) - mod(x), fold(mod(x)) - fold(x) and sigma(mod(x)) - sigma(x) on every copy: "
+            f"{residual_text(list(checks.values()))} "
             "(P4 is half-open: q_j = 2L_j is never reached, cf. Prop. 1)"
         ),
         **failed_checks(checks),

@@ -239,11 +239,33 @@ def lemma2_local_bijection(torus=forms.torus) -> ClaimResult:
     outside = all(sp.factor((rt**2 - 1).subs(L1, L2 + d)).is_positive for rt in roots)
     at0 = norm2.subs(c2, 0).subs(L1, L2 + d)
     ok = bool(norm2 != 0 and only_c2 and outside and sp.factor(at0).is_positive)
-    kw = {} if ok else refutation(norm2.subs(L1, L2 + d) if norm2 != 0 else sp.Integer(0), "Gram determinant",
-                                  lemma2_local_bijection, "map (5)")
-    if not ok and norm2 == 0:
-        kw["counterexample"] = {"point": {}, "printed": 0.0, "expected": "> 0",
-                                "note": "the Gram determinant of dX/dq vanishes identically"}
+    kw = {}
+    if not ok:
+        # a table with L1 > L2 and a q2 where the Gram determinant vanishes (a root c2 in [-1, 1])
+        hit = None
+        for Ln in ((3, 1), (3, 2), (sp.Rational(6, 5), 1), (sp.Rational(21, 20), 1)):
+            sub = {L1: Ln[0], L2: Ln[1]}
+            for rt in roots:
+                val = sp.nsimplify(rt.subs(sub))
+                if val.is_real and abs(val) <= 1:
+                    hit = (Ln, val)
+                    break
+            if hit:
+                break
+        if hit is None and norm2 != 0:
+            hit = ((3, 1), None)
+        Ln, val = hit if hit else ((3, 1), None)
+        q2 = float(Ln[1] / sp.pi * sp.acos(val)) if val is not None else None
+        kw = {
+            "counterexample": {
+                "point": {"L1": float(Ln[0]), "L2": float(Ln[1]), "q2": q2},
+                "printed": 0.0 if val is not None else float(norm2.subs({L1: Ln[0], L2: Ln[1], c2: 0})),
+                "expected": "> 0",
+                "note": (f"the Gram determinant of dX/dq vanishes at q2 = {q2:.4g} (cos(pi q2/L2) = {sp.sstr(val)}): "
+                         "rank < 2" if val is not None else "the Gram determinant is not > 0 for L1 > L2")},
+            "correction": "the map (5) as printed",
+            "correction_verified": default_holds(lemma2_local_bijection),
+        }
     return ClaimResult(
         id="lemma2_local_bijection",
         equation="Lemma 2",
