@@ -590,3 +590,20 @@ def test_lemma2_counterexample_is_a_rank_drop():
     J = np.column_stack([(np.ravel(Y(*(q + e), p["L1"], p["L2"])) - np.ravel(Y(*(q - e), p["L1"], p["L2"]))) / (2 * h)
                          for e in (np.array([h, 0.0]), np.array([0.0, h]))])
     assert np.linalg.svd(J, compute_uv=False)[1] > 0.1
+
+
+#: more wrong formulas, each breaking one check only: (claim function, arguments, text of the residual)
+ONE_CHECK_BREAKS = [
+    (dimpacts.sigma_dynamics, (forms.sigma, lambda q, j, L: j * L + q), "dq_inf after - before, even j = -2*v"),
+    (dtable.theorem1_bijection, (forms.fold, forms.unfold, lambda x, L: sp.floor(x / L) + 1),
+     "unfold(fold(x), copy(x)) - x, even j = "),
+    (dtorus.torus_map, (lambda q1=forms.Q1, q2=forms.Q2, L1=forms.L1, L2=forms.L2:
+                        forms.torus(q1, q2, L1, L2) + sp.Matrix([q1, 0, 0]),), "2*L1"),
+]
+
+
+@pytest.mark.parametrize("case", range(len(ONE_CHECK_BREAKS)))
+def test_each_check_can_fail(case):
+    fn, wrong, text = ONE_CHECK_BREAKS[case]
+    res = fn(*wrong)
+    assert res.verdict == "fails" and text in res.residual, res.residual

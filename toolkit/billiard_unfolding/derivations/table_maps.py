@@ -167,16 +167,14 @@ def theorem1_bijection(fold=forms.fold, unfold=forms.unfold, copy_index=forms.co
 # ----------------------------------------------------------------- P_inf -> P4
 def four_table_map(mod2L=forms.mod2L, fold=forms.fold, sigma=forms.sigma, unfold=forms.unfold) -> ClaimResult:
     """``q4 = mod(q_inf, 2L)`` maps P_inf onto P4 and commutes with the fold (forms default to :mod:`.forms`)."""
-    x = forms.X
-    m = mod2L(x, _L)
     checks = {}
-    # copy P_{2k+c} goes onto copy P_c by a translation, interior and left end: so the image of P_inf is
-    # P_0 u P_1 = [0, 2L) (a trajectory leaving at 2L reappears at 0)
+    # copy P_{2k+c} goes onto copy P_c by a translation, interior and left end, for every integer k: so
+    # mod is 2L-periodic and the image of P_inf is P_0 u P_1 = [0, 2L) (a trajectory leaving at 2L
+    # reappears at 0)
     for j, c in ((2 * _k, 0), (2 * _k + 1, 1)):
         e = mod2L(unfold(_L * _a, j, _L), _L) - unfold(_L * _a, c, _L)
         checks[f"mod(P_{{{sp.sstr(j)}}}) - P_{c}"] = _on_copy(e)
         checks[f"mod(jL) - cL, j = {sp.sstr(j)}"] = sp.simplify(mod2L(j * _L, _L) - c * _L)
-    checks["mod(x + 2kL) - mod(x)"] = sp.simplify(mod2L(x + 2 * _k * _L, _L) - m)
     # commutes with the fold and with sigma on every copy
     for j in (2 * _k, 2 * _k + 1):
         xj = (j + _a) * _L
@@ -189,8 +187,8 @@ def four_table_map(mod2L=forms.mod2L, fold=forms.fold, sigma=forms.sigma, unfold
         statement="q4_j = mod(q_inf_j, 2 L_j) maps P_inf onto the four-billiards table P4",
         verdict="holds" if ok else "fails",
         evidence=(
-            "copies P_{2k+c} -> P_c by translation (interior and left end), so the image is [0, 2L); "
-            "mod(x + 2kL) - mod(x), fold(mod(x)) - fold(x) and sigma(mod(x)) - sigma(x) on every copy: "
+            "copies P_{2k+c} -> P_c by translation (interior and left end, any integer k), so mod is "
+            "2L-periodic with image [0, 2L); fold(mod(x)) - fold(x) and sigma(mod(x)) - sigma(x) on every copy: "
             f"{residual_text(list(checks.values()))} "
             "(P4 is half-open: q_j = 2L_j is never reached, cf. Prop. 1)"
         ),
