@@ -607,3 +607,31 @@ def test_each_check_can_fail(case):
     fn, wrong, text = ONE_CHECK_BREAKS[case]
     res = fn(*wrong)
     assert res.verdict == "fails" and text in res.residual, res.residual
+
+
+# ------------------------------------------------ shape claims read the package's own rules
+def test_shape_error_dynamics_reads_the_shape_controller(monkeypatch):
+    """A shape controller with the feed-forward sign flipped fails <shape>_error_dynamics."""
+    import casadi as ca
+    from billiard_unfolding.derivations import shapes as dshapes
+    from billiard_unfolding.shapes.hybrid import shape_controller_function
+
+    good = shape_controller_function(2)
+    x = [ca.SX.sym(n, *good.sparsity_in(i).shape) for i, n in enumerate(good.name_in())]
+    out = good.call(dict(zip(good.name_in(), x, strict=True)) | {"ddy_inf": -x[4]})
+    bad = ca.Function("shape_controller", x, [out[n] for n in good.name_out()], good.name_in(), good.name_out())
+    monkeypatch.setattr(dshapes, "shape_controller_function", lambda n: bad)
+    res = dshapes.right_isosceles_error_dynamics()
+    assert res.verdict == "fails" and "point group" in res.residual
+
+
+def test_shape_torus_checks_the_packages_map(monkeypatch):
+    """A package torus map that is not lattice-periodic (q scaled by 1.1) fails <shape>_torus."""
+    from billiard_unfolding.shapes import torus as storus
+
+    good = storus.shape_torus_map
+    monkeypatch.setattr(storus, "shape_torus_map", lambda table, q: good(table, 1.1 * np.asarray(q)))
+    from billiard_unfolding.derivations import shapes as dshapes
+
+    res = dshapes.box3_torus()
+    assert res.verdict == "fails" and "periodic" in res.residual and "package map = X" in res.residual

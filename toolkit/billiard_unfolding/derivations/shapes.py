@@ -123,12 +123,15 @@ def _subs_sign(prefix):
     return dict(zip(TABLES[prefix][1], _SIGN_VALUES[prefix], strict=True))
 
 
-def _result(cid, equation, statement, ok, evidence, counter=None):
-    if ok:
+def _result(cid, equation, statement, checks: dict, evidence, counter=None):
+    """The claim's result from its named checks: residual ``"0"`` or the checks that failed."""
+    bad = [name for name, ok in checks.items() if not ok]
+    if not bad:
         return ClaimResult(cid, equation, statement, "holds", evidence, residual="0")
-    return ClaimResult(cid, equation, statement, "fails", evidence, residual="nonzero",
-                       counterexample=counter or {"note": evidence}, correction="(none found)",
-                       correction_verified=False)
+    return ClaimResult(cid, equation, statement, "fails", evidence, residual="failed: " + "; ".join(bad),
+                       counterexample={"point": {}, "printed": bad, "expected": [], "note": "checks that failed",
+                                       **(counter or {})},
+                       correction="(none found)", correction_verified=False)
 
 
 # --------------------------------------------------------------------- claims
@@ -161,7 +164,8 @@ def _group(prefix: str) -> ClaimResult:
             R, c = _word_map(prefix, w)
             trans_ok &= is_zero(R - sp.eye(dim)) and is_zero(c - B[:, k])
     covol = sp.simplify(sp.Abs(B.det()) - len(G) * E["area"])
-    ok = orth and order_ok and cox_ok and trans_ok and covol == 0
+    ok = {"orthogonal": orth, "group order": order_ok, "Coxeter relations": cox_ok,
+          "lattice translations": trans_ok, "covolume": covol == 0}
     return _result(
         f"{prefix}_group", "issue 13 (tables)",
         f"the edge reflections of the {label} generate a point group of order {table.point_group_order} "
@@ -211,7 +215,8 @@ def _cell_tiling(prefix: str) -> ClaimResult:
             d = table.signed_distance((pts - s - c) @ R)
             boundary |= np.all(d >= -1e-9, axis=1) & np.any(np.abs(d) < 1e-9, axis=1)
     once = bool(np.all(count[~boundary] == 1))
-    ok = in_cell and distinct and area_ok and once
+    ok = {"centroids in the cell": in_cell, "copies distinct": distinct, "area": area_ok,
+          "each point once": once}
     return _result(
         f"{prefix}_cell_tiling", "issue 13 (tables)",
         f"the {len(copies)} copies of the {label} in one lattice cell cover it without overlap",
@@ -293,7 +298,7 @@ def _fold_unfold(prefix: str) -> ClaimResult:
     corners = np.array(list(itertools.product((0.0, 1.0 - 1e-12), repeat=dim)))
     pts = np.vstack([rng.random((20000, dim)), corners]) @ table.lattice_basis.T
     cell_steps = int(table.fold_steps(pts).max())
-    ok = not bad and dev < 1e-9 and cell_steps == table.fold_bound
+    ok = {"exact fold": not bad, "numeric fold_with_copy": dev < 1e-9, "fold bound": cell_steps == table.fold_bound}
     return _result(
         f"{prefix}_fold_unfold", "issue 13 (tables)",
         f"for the {label}: fold(unfold(q, g)) = q for every q in P and copy g, and the fold returns g; "
@@ -344,7 +349,7 @@ def _error_dynamics(prefix: str) -> ClaimResult:
     if dim == 2:
         for R in (sp.Matrix([[c, -s], [s, c]]), sp.Matrix([[c, s], [s, -c]])):
             generic_ok &= all(reduce_cos_sin(e, [(c, s)]) == 0 for r in check(R) for e in r)
-    ok = group_ok and generic_ok
+    ok = {"point group": group_ok, "any orthogonal R": generic_ok}
     return _result(
         f"{prefix}_error_dynamics", "Theorem 2 (issue 13)",
         f"on the {label}, with ddq_inf = R u and u = R^T a (a the law (4) per unfolded axis), the errors of "
@@ -377,8 +382,6 @@ def _torus(prefix: str) -> ClaimResult:
         rad = [sp.sqrt(sp.simplify(B[:, k].dot(B[:, k]))) / (2 * sp.pi) for k in range(dim)]
         X = sp.Matrix([f for j in range(dim) for f in (rad[j] * sp.cos(th[j]), rad[j] * sp.sin(th[j]))])
         radii_ok = True
-    periodic = all(is_zero(sp.simplify(X.subs(dict(zip(x, x + B[:, k], strict=True)), simultaneous=True) - X))
-                   for k in range(dim))
     det_ok = sp.simplify(B.det()) != 0
     # numeric: the package's map is this X, and is inverted on the cell
     f = sp.lambdify([*x, *params], X, "numpy")
@@ -387,6 +390,9 @@ def _torus(prefix: str) -> ClaimResult:
     vals = [float(v) for v in _num_params(table)]
     Xs = np.array([np.array(f(*p, *vals), dtype=float).ravel() for p in cell])
     dev = float(np.max(np.abs(Xs - shape_torus_map(table, cell))))
+    # the package's map is periodic with the lattice (X is, by its construction from B^-1 q)
+    per_dev = max(float(np.max(np.abs(shape_torus_map(table, cell + table.lattice_basis[:, k])
+                                      - shape_torus_map(table, cell)))) for k in range(dim))
     if dim == 2:
         rect = rectangular_table(table)
         s_back = torus_inverse(rect, Xs) / (2 * rect.lengths)
@@ -394,7 +400,8 @@ def _torus(prefix: str) -> ClaimResult:
         rad_n = np.linalg.norm(table.lattice_basis, axis=0) / (2 * np.pi)
         s_back = np.mod(np.arctan2(Xs[:, 1::2] / rad_n, Xs[:, 0::2] / rad_n) / (2 * np.pi), 1.0)
     inv_dev = float(np.max(np.abs(s_back @ table.lattice_basis.T - cell)))
-    ok = periodic and det_ok and radii_ok and dev < 1e-12 and inv_dev < 1e-9
+    ok = {"periodic": per_dev < 1e-9, "det B != 0": det_ok, "R > r": radii_ok, "package map = X": dev < 1e-12,
+          "inverse": inv_dev < 1e-9}
     where = "R^3 by (5) after s = B^-1 q, R = |b1|/pi > r = |b2|/(2 pi)" if dim == 2 else \
         f"R^{2 * dim} as a product of circles of radii |b_j|/(2 pi), angles 2 pi B^-1 q"
     return _result(
@@ -402,7 +409,9 @@ def _torus(prefix: str) -> ClaimResult:
         f"the torus map of the {label} (into {where}) is periodic with the lattice and one-to-one on the cell "
         "B [0, 1)^n",
         ok,
-        f"X(q + b_k) - X(q) = 0 exactly for each basis vector; det B = {sp.simplify(B.det())} != 0, so q -> B^-1 q "
+        f"X(q) = angles 2 pi B^-1 q, so X(q + b_k) = X(q); the package's map at q + b_k minus at q: "
+        f"{per_dev:.1e} (300 random points, each b_k); det B = {sp.simplify(B.det())}"
+        f"{' != 0, so q -> B^-1 q' if det_ok else ' = 0: q -> B^-1 q is not'} "
         f"is a bijection of the cell onto [0, 1)^n, on which the angle map is one-to-one"
         f"{' (Prop. 1, R > r)' if dim == 2 else ''}; the package's map equals X (max deviation {dev:.1e}) and "
         f"its inverse returns 300 random points of the cell (max error {inv_dev:.1e})",
