@@ -62,7 +62,22 @@ fig.savefig(out / "lemma1.png", dpi=110)
 plt.close(fig)
 
 # %%
-# A claim that holds as printed has residual ``0``:
+# Each claim function takes the formula it checks (by default the form as printed) and
+# computes its verdict, residual and counterexample from what it was given. Fed the
+# corrected ``g`` (:func:`~billiard_unfolding.derivations.corrected_inputs`), Lemma 1 holds,
+# and its evidence says why:
+
+from billiard_unfolding.derivations import corrected_inputs
+from billiard_unfolding.derivations.torus import lemma1_implicit
+
+fixed = lemma1_implicit(*corrected_inputs()["lemma1_implicit"])
+say("fed the corrected g", f"{fixed.verdict}, residual {fixed.residual}")
+say("evidence", fixed.evidence)
+
+# %%
+# A claim that holds as printed has residual ``0``. Theorem 2 reads the law (4) from the
+# package's own CasADi Function (:func:`~billiard_unfolding.controller_function`, the one
+# the simulators call), replayed with SymPy operands:
 
 (thm2,) = run_claims(only=["theorem2_error_dynamics"])
 say(thm2.equation, f"{thm2.verdict}, residual {thm2.residual}")
