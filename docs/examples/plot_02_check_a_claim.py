@@ -15,7 +15,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 from billiard_unfolding import Table, torus_implicit, torus_map
-from billiard_unfolding.derivations import CLAIM_IDS, format_table, run_claims
+from billiard_unfolding.derivations import CLAIM_IDS, corrected_inputs, format_table, run_claims
+from billiard_unfolding.derivations.torus import lemma1_implicit
 from billiard_unfolding.torus import radii
 
 
@@ -66,9 +67,6 @@ plt.close(fig)
 # computes its verdict, residual and counterexample from what it was given. Fed the
 # corrected ``g`` (:func:`~billiard_unfolding.derivations.corrected_inputs`), Lemma 1 holds,
 # and its evidence says why:
-
-from billiard_unfolding.derivations import corrected_inputs
-from billiard_unfolding.derivations.torus import lemma1_implicit
 
 fixed = lemma1_implicit(*corrected_inputs()["lemma1_implicit"])
 say("fed the corrected g", f"{fixed.verdict}, residual {fixed.residual}")
