@@ -25,7 +25,8 @@ class ClaimResult:
     verdict : ``"holds"`` or ``"fails"`` (as printed).
     evidence : one line: what was computed and what came out (SymPy's ``**`` and ``*`` are
         shown as ``^`` and a space, for reading).
-    residual : the simplified residual of the printed statement (``"0"`` when it holds).
+    residual : the simplified residual of the statement, computed for the formula the claim was
+        given (the printed one by default; ``"0"`` when it holds).
     counterexample : for ``"fails"``, a concrete numeric case: ``point`` (the input values),
         ``printed`` (what the printed formula gives), ``expected`` (the true value) and
         ``note``.

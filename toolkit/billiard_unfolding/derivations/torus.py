@@ -238,6 +238,7 @@ def lemma2_local_bijection(torus=forms.torus) -> ClaimResult:
     only_c2 = not (norm2.free_symbols & {c1, s1, s2, Q1, Q2})
     outside = all(sp.factor((rt**2 - 1).subs(L1, L2 + d)).is_positive for rt in roots)
     at0 = norm2.subs(c2, 0).subs(L1, L2 + d)
+    inside_for_short = bool(roots) and all(sp.factor((rt**2 - 1).subs(L2, L1 + d)).is_nonpositive for rt in roots)
     ok = bool(norm2 != 0 and only_c2 and outside and sp.factor(at0).is_positive)
     kw = {}
     if not ok:
@@ -275,7 +276,8 @@ def lemma2_local_bijection(torus=forms.torus) -> ClaimResult:
             f"|dX/dq1 x dX/dq2|^2 = det(J^T J) = {sp.sstr(norm2)}; its zeros in c2 = cos(pi q2/L2) are "
             f"{sp.sstr(roots)}, " + ("outside [-1, 1] for L1 > L2" if outside else "not all outside [-1, 1]")
             + " (R > r, the paper's L1 > L2), and it is > 0 at c2 = 0: rank 2 everywhere, an immersion, hence "
-            "a local bijection onto T (for L1 <= L2 the rank drops where R + r cos = 0)"
+            "a local bijection onto T"
+            + (" (for L1 <= L2 the root lies in [-1, 1]: the rank drops there)" if inside_for_short else "")
         ),
         residual="0" if ok else sp.sstr(norm2),
         **kw,
