@@ -386,8 +386,12 @@ def prop1_global_bijection(torus=forms.torus, implicit=forms.torus_implicit,
         failing = [name for name, good in (("left inverse (6)", left_inverse),
                                            ("Lemma 1's g", on_image == 0 and converse),
                                            ("the map (5)", torus_ok)) if not good]
-        kw = {"counterexample": {"point": {}, "printed": failing, "expected": [],
-                                 "note": f"the proof fails for the forms given at: {', '.join(failing)}"},
+        counter = {"point": {}, "printed": failing, "expected": [],
+                   "note": f"the proof fails for the forms given at: {', '.join(failing)}"}
+        if not left_inverse:  # a point of P4 the inverse does not return (found as in claim prop1_inverse)
+            cx = prop1_inverse(inverse).counterexample
+            counter = {**cx, "note": f"{cx['note']}: the inverse is no left inverse, so injectivity is not shown"}
+        kw = {"counterexample": counter,
               "correction": "the map (5), the corrected inverse (6) (mod 2L) and Lemma 1's corrected g",
               "correction_verified": default_holds(prop1_global_bijection)}
     return ClaimResult(
