@@ -14,6 +14,7 @@ from billiard_unfolding import (
     simulate_plant,
 )
 from billiard_unfolding.controller import error_dynamics_matrix
+from test_independent import _first_hit
 
 
 def _match_impacts(exact, hybrid, horizon, tol):
@@ -185,10 +186,32 @@ def test_pushed_ball_never_leaves_the_table(seed):
     q0, dq0 = rng.uniform(0.0, 1.0, 2) * table.lengths, rng.uniform(-3, 3, 2)
     r = simulate_plant(table, q0, dq0, np.linspace(0, 20, 201), force=lambda t: [g[0], g[1]], restitution=e)
     assert r.info["max_outside"] < 1e-6
-    for j in (0, 1):  # once resting, on the edge the push points to
-        if r.contact[-1, j]:
+    resting = 0
+    for j in (0, 1):  # each axis is a 1-D ball: it rests on the pushed edge from its Zeno accumulation point on
+        t_acc = accumulation_time(table.lengths[j], q0[j], dq0[j], g[j], e)
+        on = np.nonzero(r.contact[:, j])[0]
+        if t_acc <= 20.0:  # the rest starts up to rest_time = 5e-2 s before t_acc
+            resting += 1
             assert r.contact[-1, j] == np.sign(g[j])
             assert r.q[-1, j] == pytest.approx(table.lengths[j] if g[j] > 0 else 0.0, abs=1e-12)
+            assert t_acc - 5e-2 <= r.t[on[0]] <= t_acc + 0.1  # from the first grid point after it
+            assert np.all(r.contact[on[0]:, j] == np.sign(g[j]))
+        elif t_acc > 20.0 + 5e-2:
+            assert on.size == 0
+    assert resting >= (1 if seed in (9, 23, 29) else 0)
+
+
+def accumulation_time(L, q, v, a, e):
+    """A 1-D ball in [0, L] under the constant force a != 0, restitution e < 1, written independently:
+    flights (roots of quadratics) until it hits the pushed edge with rebounds that stay below
+    the other edge; from there the flights 2 e^n |v| / |a| sum to 2 |v_rebound| / (|a| (1 - e))."""
+    t, push = 0.0, 1 if a > 0 else 0
+    while t < 1e3:
+        dt, side = _first_hit(q, v, a, L)
+        t, q, v = t + dt, side * L, -e * (v + a * dt)
+        if side == push and v * v / (2 * abs(a)) < L:
+            return t + 2 * abs(v) / (abs(a) * (1 - e))
+    return np.inf
 
 
 def test_a_runaway_loop_is_stopped_with_its_cause():

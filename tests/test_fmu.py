@@ -605,8 +605,10 @@ def test_cli_build_without_compiler(tmp_path, monkeypatch):
 
 
 def test_cosim_external_reference_converges_to_hybrid(fmu_dir):
-    """A reference that is not a free ball enters through the inputs yext, dyext, ddyext."""
+    """A reference that is not a free ball enters through the inputs yext, dyext, ddyext; the
+    sampled loop converges at order 1 to the continuous one, which tracks as Theorem 2 says."""
     from billiard_unfolding import UnfoldedReference
+    from test_independent import theorem2_deviation
 
     tab = Table(3.0, 1.0)
     ref = UnfoldedReference(
@@ -619,12 +621,15 @@ def test_cosim_external_reference_converges_to_hybrid(fmu_dir):
         reference=ref, copy0=(0, 0), q0=np.array([1.2, 0.4]), dq0=np.array([0.5, 0.3]), horizon=20.0, points=401
     )
     h = simulate(s)
+    assert theorem2_deviation(h, s.gains) < 1e-8  # the continuous loop tracks, as Theorem 2 predicts
+    assert h.tracking_error_inf[0] > 0.2 and h.tracking_error_inf[-1] < 1e-3
     errs = []
     steps = (0.05, 0.025, 0.0125, 0.00625)
     for step in steps:
         r = cosimulate(s, step=step, plant="casadi", fmu_dir=fmu_dir)
         assert np.max(np.abs(r.q_inf - r.info["q_inf_true"])) < 1e-9
-        assert np.allclose(r.y_inf, h.y_inf)
+        # the controller FMU's own reference (outputs yinf1, yinf2) is the one fed to yext
+        np.testing.assert_allclose(r.info["y_inf_controller"], ref.y_inf(s.t), rtol=0, atol=1e-12)
         errs.append(float(np.abs(r.q_inf - h.q_inf).max()))
     ok, ratio = _is_order_one(steps, errs)
     assert ok and errs[-1] < 2e-2, (errs, ratio)

@@ -301,6 +301,7 @@ def cosimulate(
     }
     if plant == "casadi":
         info["q_inf_true"] = true_qinf[idx]  # the plant's own unfolding (exact), to judge the reconstruction
+    info["y_inf_controller"] = r[:, 14:16]  # the reference the controller FMU used (its outputs yinf1, yinf2)
     ref = scenario.reference
     y_inf = ref.y_inf(t_out)
     return SimulationResult(
