@@ -19,8 +19,11 @@ from billiard_unfolding import (
     simulate_exact,
     simulate_hybrid,
     simulate_plant,
+    unfold_sampled,
 )
+from billiard_unfolding import sampled as S
 from billiard_unfolding.cli import main
+from billiard_unfolding.hybrid import HybridModel
 from click.testing import CliRunner
 
 NAN, INF = math.nan, math.inf
@@ -29,6 +32,12 @@ T31 = Table(3, 1)
 
 def _plant():
     return HeldForcePlant(T31, [1.0, 0.5], [0.0, 0.0])
+
+
+def _unfolded_reference():
+    return paper_example(horizon=2.0, points=5).replace(
+        reference=UnfoldedReference(T31, lambda t: [1 + 0 * t, 0.5 + 0 * t], lambda t: [0 * t, 0 * t],
+                                    lambda t: [0 * t, 0 * t]))
 
 
 def _nan_reference():
@@ -108,6 +117,79 @@ API = [
      ["reference velocity", "finite"]),
     ("method", lambda: simulate(paper_example(), method="euler"), ValueError, ["method", "'hybrid' or 'exact'"]),
     ("exact with e < 1", lambda: simulate_exact(paper_example(restitution=0.9)), ValueError, ["restitution"]),
+    # exact.py (issue 15): the reference, the impacts option, a state beyond double precision
+    ("exact unfolded reference", lambda: simulate_exact(_unfolded_reference()), ValueError,
+     ["FreeBallReference", "scenario.reference", "UnfoldedReference", "'hybrid'"]),
+    ("exact impacts 'all'", lambda: simulate_exact(paper_example(horizon=1.0, points=3), impacts="all"), ValueError,
+     ["impacts", "True, False or 'count'"]),
+    ("exact dq0 1e300", lambda: simulate_exact(paper_example(dq0=np.array([1e300, 0.0]), horizon=10.0, points=11)),
+     ValueError, ["q_inf1", "2^52", "dq0"]),
+    ("exact qhat0 1e307 count", lambda: simulate_exact(paper_example(qhat0=np.array([1e307, 0.0]), horizon=10.0,
+                                                                     points=11), impacts="count"),
+     ValueError, ["q_inf1", "2^52"]),
+    # reference.unfold_sampled
+    ("unfold sizes", lambda: unfold_sampled(T31, [0, 1, 2], [[1, .5]] * 2), ValueError,
+     ["t and y", "same number", "at least 2", "3 times", "2 positions"]),
+    ("unfold one sample", lambda: unfold_sampled(T31, [0], [[1, .5]]), ValueError, ["at least 2"]),
+    ("unfold t nan", lambda: unfold_sampled(T31, [0, NAN, 2], [[1, .5]] * 3), ValueError,
+     ["t (sample times)", "finite", "entry 1"]),
+    ("unfold t backwards", lambda: unfold_sampled(T31, [0, 2, 1], [[1, .5]] * 3), ValueError,
+     ["t (sample times)", "strictly increasing", "entry 2"]),
+    ("unfold y outside", lambda: unfold_sampled(T31, [0, 1], [[1, .5], [4, .5]]), ValueError,
+     ["y (sampled reference)", "outside"]),
+    ("unfold y nan", lambda: unfold_sampled(T31, [0, 1], [[1, .5], [NAN, .5]]), ValueError,
+     ["y (sampled reference)", "finite"]),
+    ("unfold dy shape", lambda: unfold_sampled(T31, [0, 1, 2], [[1, .5]] * 3, dy=[[0, 0]] * 2), ValueError,
+     ["dy", "same shape as y", "(3, 2)", "(2, 2)"]),
+    ("unfold dy inf", lambda: unfold_sampled(T31, [0, 1], [[1, .5]] * 2, dy=[[0, 0], [INF, 0]]), ValueError,
+     ["dy (sampled velocities)", "finite", "sample 1"]),
+    # sampled.py
+    ("observer kind", lambda: S.observer_step_matrices(1, 1, 0.1, kind="euler"), ValueError,
+     ["observer discretisation", "('discrete', 'hold')"]),
+    ("observer h 0", lambda: S.observer_step_matrices(1, 1, 0.0), ValueError, ["sampling period h", "> 0"]),
+    ("observer l1 -1", lambda: S.observer_step_matrices(-1, 1, 0.1), ValueError, ["observer gain l1", "> 0"]),
+    ("observer l2 nan", lambda: S.observer_step_matrices(1, NAN, 0.1), ValueError, ["observer gain l2", "> 0"]),
+    ("closed loop h 0", lambda: S.closed_loop_matrix(1, 1, 1, 1, 0.0), ValueError, ["sampling period h", "> 0"]),
+    ("max stable k1 0", lambda: S.max_stable_period(0.0, 1.0), ValueError, ["controller gain k1", "> 0"]),
+    ("max stable k2 inf", lambda: S.max_stable_period(1.0, INF), ValueError, ["controller gain k2", "> 0"]),
+    ("parameters observer", lambda: S.parameters(paper_example(), observer="euler"), ValueError,
+     ["observer", "('discrete', 'hold')"]),
+    ("parameters estimator", lambda: S.parameters(paper_example(), estimator="kalman"), ValueError,
+     ["estimator", "('filter', 'two-sample')"]),
+    ("parameters noise -1", lambda: S.parameters(paper_example(), noise_std=-1.0), ValueError,
+     ["noise_std", ">= 0"]),
+    ("parameters noise nan", lambda: S.parameters(paper_example(), noise_std=NAN), ValueError,
+     ["noise_std", ">= 0"]),
+    ("parameters saturation 0", lambda: S.parameters(paper_example(), saturation=0.0), ValueError,
+     ["saturation", "> 0", "inf for none"]),
+    ("parameters unfolded reference", lambda: S.parameters(_unfolded_reference()), ValueError,
+     ["FreeBallReference", "external input"]),
+    ("initial state controller", lambda: S.initial_state(paper_example(), "pid"), ValueError,
+     ["controller", "'mirror', 'naive', 'unfolding'"]),
+    ("step function controller", lambda: S.controller_step_function("pid"), ValueError,
+     ["controller", "'mirror', 'naive', 'unfolding'"]),
+    # hybrid.py
+    ("hybrid force 'gravity'", lambda: HybridModel("gravity"), ValueError, ["force", "'controller', 'input'",
+                                                                             "callable"]),
+    ("hybrid tol 0", lambda: simulate_hybrid(paper_example(horizon=1.0, points=3), tol=0), ValueError, ["tol", "> 0"]),
+    ("hybrid rest_velocity 0", lambda: simulate_hybrid(paper_example(horizon=1.0, points=3), rest_velocity=0.0),
+     ValueError, ["rest_velocity", "> 0"]),
+    ("hybrid rest_time nan", lambda: simulate_hybrid(paper_example(horizon=1.0, points=3), rest_time=NAN),
+     ValueError, ["rest_time", "> 0"]),
+    ("hybrid max_events 2.5", lambda: simulate_hybrid(paper_example(horizon=1.0, points=3), max_events=2.5),
+     ValueError, ["max_events", "integer >= 1"]),
+    ("hybrid max_events True", lambda: simulate_hybrid(paper_example(horizon=1.0, points=3), max_events=True),
+     ValueError, ["max_events", "integer >= 1"]),
+    ("plant restitution 2", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1], restitution=2), ValueError,
+     ["restitution e", "(0, 1]"]),
+    ("plant q0 outside", lambda: simulate_plant(T31, [1, 1.5], [0, 0], [0, 1]), ValueError, ["q0", "outside"]),
+    ("plant rest_time 0", lambda: simulate_plant(T31, [1, .5], [0, 0], [0, 1], rest_time=0.0), ValueError,
+     ["rest_time", "> 0"]),
+    ("held plant copy 0.5", lambda: HeldForcePlant(T31, [1, .5], [0, 0], copy=(0.5, 0)), ValueError,
+     ["copy", "integers"]),
+    ("held plant restitution 0", lambda: HeldForcePlant(T31, [1, .5], [0, 0], restitution=0), ValueError,
+     ["restitution e", "(0, 1]"]),
+    ("held plant tol -1", lambda: HeldForcePlant(T31, [1, .5], [0, 0], tol=-1), ValueError, ["tol", "> 0"]),
 ]
 
 

@@ -257,9 +257,11 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     ref = scenario.reference
     if not isinstance(ref, FreeBallReference):
         raise ValueError(
-            "method 'exact' needs a FreeBallReference (a straight line in P_inf); "
-            "use method 'hybrid' for other references"
+            f"method 'exact' needs a FreeBallReference (a straight line in P_inf) as scenario.reference, got "
+            f"{type(ref).__name__}; use method 'hybrid' for other references"
         )
+    if not (isinstance(impacts, (bool, np.bool_)) or (isinstance(impacts, str) and impacts == "count")):
+        raise ValueError(f"impacts must be True, False or 'count', got {impacts!r}")
     if scenario.restitution != 1.0:
         raise ValueError("method 'exact' needs restitution e = 1; use method 'hybrid' for e < 1")
     table = scenario.table
@@ -468,6 +470,13 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate
         # values within rounding of a line are on it: a ball resting on (or sliding along)
         # a line does not cross it back and forth on rounding noise
         qa, qb = _snap(qa, L, snap_tol), _snap(qb, L, snap_tol)
+        worst = max(float(np.abs(qa).max(initial=0.0)), float(np.abs(qb).max(initial=0.0)))
+        if not worst / L < 2.0**52:
+            raise ValueError(
+                f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L:.3g} L{j + 1} before t = {ser.t1:.6g}: "
+                "beyond 2^52 copies the closed form cannot count its impacts (valid: |q_inf| < 2^52 L); the "
+                "initial velocity dq0, the observer state or the gains are too large for double precision"
+            )
         inc = qb > qa
         # lines reached in (a, b]: inc k in [floor(qa/L)+1, floor(qb/L)]; dec in [ceil(qb/L), ceil(qa/L)-1]
         k_lo = np.where(inc, np.floor(qa / L) + 1, np.ceil(qb / L))

@@ -94,6 +94,8 @@ class HybridModel:
 
     def __init__(self, force: str | Callable = "controller", reference: Reference | None = None,
                  rest_velocity: float = 1e-6, rest_time: float = 5e-2):
+        if not (force in ("controller", "input") or callable(force)):
+            raise ValueError(f"force must be 'controller', 'input' or a callable f(t) -> 2 values, got {force!r}")
         self.rest_velocity = positive("rest_velocity", rest_velocity)
         self.rest_time = positive("rest_time", rest_time)
         tau = ca.SX.sym("t")

@@ -220,14 +220,22 @@ def unfold_sampled(table: Table, t, y, dy=None) -> SampledUnfolding:
     t = np.asarray(t, dtype=float).reshape(-1)
     y = np.asarray(y, dtype=float).reshape(-1, 2)
     if t.size != y.shape[0] or t.size < 2:
-        raise ValueError("t and y must have the same number (>= 2) of samples")
+        raise ValueError(f"t and y must have the same number of samples, at least 2; got {t.size} times and "
+                         f"{y.shape[0]} positions")
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"t (sample times) must be finite; entry {int(np.nonzero(~np.isfinite(t))[0][0])} is not")
     if np.any(np.diff(t) <= 0):
-        raise ValueError("t must be strictly increasing")
+        i = int(np.nonzero(np.diff(t) <= 0)[0][0])
+        raise ValueError(f"t (sample times) must be strictly increasing; entry {i + 1} ({t[i + 1]}) is not after "
+                         f"entry {i} ({t[i]})")
     table.check_in_table("y (sampled reference)", y, tol=1e-9)
     if dy is not None:
         dy = np.asarray(dy, dtype=float).reshape(-1, 2)
         if dy.shape != y.shape:
-            raise ValueError("dy must have the same shape as y")
+            raise ValueError(f"dy must have the same shape as y, {y.shape}; got {dy.shape}")
+        if not np.all(np.isfinite(dy)):
+            raise ValueError(f"dy (sampled velocities) must be finite; sample "
+                             f"{int(np.nonzero(~np.all(np.isfinite(dy), axis=1))[0][0])} is not")
     L = table.lengths
     n = t.size
     copies = np.zeros((n, 2), dtype=int)

@@ -92,6 +92,7 @@ from functools import cache, lru_cache
 import casadi as ca
 import numpy as np
 
+from ._validate import positive
 from .scenario import Scenario
 
 __all__ = [
@@ -231,6 +232,8 @@ def observer_step_matrices(l1: float, l2: float, h: float,
     """
     if kind not in OBSERVERS:
         raise ValueError(f"observer discretisation must be one of {OBSERVERS}, got {kind!r}")
+    l1, l2 = positive("observer gain l1", l1), positive("observer gain l2", l2)
+    h = positive("sampling period h", h)
     f = observer_coefficients_function()
     p = np.zeros(NP)
     p[PARAMS["l11"]], p[PARAMS["l12"]] = l1, l2
@@ -701,6 +704,10 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
         raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+    if not (isinstance(noise_std, (int, float, np.floating)) and math.isfinite(noise_std) and noise_std >= 0.0):
+        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+    if not float(saturation) > 0.0:
+        raise ValueError(f"saturation must be > 0 (inf for none), got {saturation!r}")
     ref = scenario.reference
     free = isinstance(ref, FreeBallReference)
     if not free and not external:
@@ -775,6 +782,7 @@ def max_stable_period(k1: float, k2: float) -> float:
     >>> round(max_stable_period(4.0, 1.0), 12)
     0.5
     """
+    k1, k2 = positive("controller gain k1", k1), positive("controller gain k2", k2)
     bounds = [2.0 / k1, 2.0 * k1 / k2]  # 1 - a1 + a0 > 0 ; a0 < 1
     disc = k1 * k1 - 4.0 * k2  # a0 > -1: k2 h^2 / 2 - k1 h + 2 > 0
     if disc > 0:
