@@ -1,6 +1,7 @@
 """The command line: CSV columns, NPZ contents, summaries and clear errors."""
 
 import numpy as np
+import pytest
 from billiard_unfolding import CSV_COLUMNS, paper_example, simulate
 from billiard_unfolding.cli import main
 from click.testing import CliRunner
@@ -101,3 +102,65 @@ def test_casadi_event_note_at_most_once_per_process():
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert int(p.stdout.split()[-1]) >= 3  # several integrators were built
     assert p.stderr.count("Event support is experimental") == 1, p.stderr
+
+
+def _columns(path):
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    return {n: data[:, i] for i, n in enumerate(CSV_COLUMNS)}
+
+
+def test_simulate_options_reach_the_run(tmp_path):
+    """Every scenario option non-default; the CSV checked against values computed here: the
+    reference line, q_inf(0) in the copy given, the observer start, and the errors following
+    Theorem 2 with the gains given (a gain or an option dropped on the way changes them)."""
+    from scipy.linalg import expm
+    from test_independent import law4_matrix
+
+    out, fig = tmp_path / "run.csv", tmp_path / "run.png"
+    L, ball, copy = (2.5, 1.7), (0.3, 1.2, 0.9, -0.7), (1, -1)
+    ref, obs = (0.4, 1.1, -0.6, 0.35), (5.0, -0.5, 0.2, 0.3)
+    lg, kg = (1.5, 2.0, 2.5, 1.2), (2.0, 1.5, 1.8, 2.2)
+    res = CliRunner().invoke(main, [
+        "simulate", "--method", "exact", "--table", *map(str, L), "--ball", *map(str, ball), "--copy", *map(str, copy),
+        "--reference", *map(str, ref), "--observer-gains", *map(str, lg), "--controller-gains", *map(str, kg),
+        "--observer", *map(str, obs), "--horizon", "8", "--points", "81", "--out", str(out), "--figure", str(fig)])
+    assert res.exit_code == 0, res.output
+    c = _columns(out)
+    t = c["t"]
+    assert t[-1] == 8.0 and len(t) == 81
+    np.testing.assert_allclose(c["yinf1"], ref[0] + ref[2] * t, atol=1e-12)
+    np.testing.assert_allclose(c["yinf2"], ref[1] + ref[3] * t, atol=1e-12)
+    # copy (1, -1): q_inf = (2 L1 - q1, -q2) and dq_inf = (-dq1, -dq2)
+    assert (c["qinf1"][0], c["qinf2"][0]) == pytest.approx((2 * L[0] - ball[0], -ball[1]), abs=1e-12)
+    assert (c["qhat1"][0], c["qhat2"][0], c["vhat1"][0], c["vhat2"][0]) == obs
+    for j in (0, 1):
+        q, dq = c[f"qinf{j + 1}"], c[f"dq{j + 1}"]
+        sigma = np.where(np.floor(q / L[j]) % 2 == 0, 1.0, -1.0)
+        E = np.column_stack([q - c[f"yinf{j + 1}"], sigma * dq - ref[2 + j], q - c[f"qhat{j + 1}"],
+                             sigma * dq - c[f"vhat{j + 1}"]])
+        A = law4_matrix(lg[2 * j], lg[2 * j + 1], kg[2 * j], kg[2 * j + 1])
+        pred = np.array([expm(A * tt) @ E[0] for tt in t])
+        np.testing.assert_allclose(E, pred, atol=1e-9)
+    # the figure: a PNG image, drawn (not blank)
+    import matplotlib.image as mpimg
+
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    img = mpimg.imread(fig)
+    assert img.shape[0] > 200 and img.shape[1] > 200 and img.std() > 0.05
+    assert f"wrote {fig}" in res.output
+
+
+def test_simulate_restitution_option_reaches_the_hybrid_run(tmp_path):
+    """--restitution 0.7: every impact in the NPZ rebounds with v_n -> -0.7 v_n."""
+    out = tmp_path / "run.npz"
+    res = CliRunner().invoke(main, ["simulate", "--restitution", "0.7", "--horizon", "15", "--points", "151",
+                                    "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    with np.load(out) as z:
+        imp = z["impacts"]
+    bouncing = imp[np.any(imp[:, 4:6] != 0, axis=1)]  # not the entries into resting contact
+    assert len(bouncing) >= 4
+    for _, edge, *v in bouncing:
+        j = int(edge) % 2  # R, L: axis 1; T, B: axis 2 (edge 0..3 = R, T, L, B)
+        assert v[2 + j] == pytest.approx(-0.7 * v[j], abs=1e-6)
+        assert v[3 - j] == pytest.approx(v[1 - j], abs=1e-6)
