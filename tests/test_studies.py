@@ -388,3 +388,106 @@ def test_sweep_report_is_offline_and_groups_by_the_other_parameter(tmp_path):
     # columns e, h, runs, success_rate, ...: one row per (e, h), never pooled over e
     assert [c[:4] for c in cells] == [["0.9", "0", "2", "0"], ["0.9", "0.05", "2", "0"],
                                       ["1", "0", "2", "1"], ["1", "0.05", "2", "1"]]
+
+
+TINY = ('[sweep]\nseed = {seed}\nsamples = 2\nbatch_size = 2\n'
+        '[base]\nhorizon = 30.0\nsampling_period = 0.05\ncopy = [0, 0]\n'
+        '[grid]\nrestitution = [1.0, 0.9]\n'
+        '[random]\nq1 = [0.5, 2.5]\n')
+
+
+def test_cli_sweep_fresh_and_no_plots(client, tmp_path):
+    """--no-plots draws nothing; a re-run reuses every part file; another spec in the same
+    --out is refused without --fresh and recomputed with it (the table is the new spec's)."""
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    spec, out = tmp_path / "tiny.toml", tmp_path / "s"
+    spec.write_text(TINY.format(seed=3))
+    args = ["sweep", str(spec), "--out", str(out), "--scheduler", client.scheduler.address, "--no-progress"]
+    runner = CliRunner()
+    res = runner.invoke(main, [*args, "--no-plots"])
+    assert res.exit_code == 0, res.output
+    assert "(2 computed, 0 reused" in res.output and not list(out.glob("*.png"))
+    first = pd.read_parquet(out / "results.parquet")
+    res = runner.invoke(main, args)
+    assert res.exit_code == 0, res.output
+    assert "(0 computed, 2 reused" in res.output and (out / "convergence_vs_e.png").is_file()
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "results.parquet"), first)
+    spec.write_text(TINY.format(seed=4))
+    res = runner.invoke(main, args)
+    assert res.exit_code != 0 and "different sweep" in res.output and "--fresh" in res.output
+    res = runner.invoke(main, [*args, "--fresh"])
+    assert res.exit_code == 0, res.output
+    assert "(2 computed, 0 reused" in res.output
+    again = pd.read_parquet(out / "results.parquet")
+    want = SweepSpec.from_dict({"sweep": {"seed": 4, "samples": 2}, "random": {"q1": [0.5, 2.5]}}).scenarios()
+    assert sorted(set(again["q1"])) == sorted({r["q1"] for r in want}) != sorted(set(first["q1"]))
+
+
+def test_cli_sweep_workers_option_sizes_the_local_cluster(tmp_path, monkeypatch):
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.studies import engine
+    from click.testing import CliRunner
+
+    class Stop(Exception):
+        pass
+
+    asked = []
+
+    def spy(workers=2):  # records the size asked for; no second cluster beside the module's
+        asked.append(workers)
+        raise Stop
+
+    monkeypatch.setattr(engine, "local_cluster", spy)
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY.format(seed=3))
+    for n in ("1", "3"):
+        res = CliRunner().invoke(main, ["sweep", str(spec), "--out", str(tmp_path / n), "--workers", n,
+                                        "--no-progress", "--no-plots"])
+        assert isinstance(res.exception, Stop), res.output
+    assert asked == [1, 3]
+
+
+def test_cli_compare_statistics_are_recomputed_from_its_table(client, tmp_path):
+    """The printed table and summary.csv: runs, success rate, convergence-time quantiles (a run
+    that does not converge counts as never), peak |u| and final error, recomputed here."""
+    import math
+
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY.format(seed=3))
+    out = tmp_path / "c"
+    res = CliRunner().invoke(main, ["compare", str(spec), "--out", str(out), "--scheduler", client.scheduler.address,
+                                    "--no-progress"])
+    assert res.exit_code == 0, res.output
+    table = pd.read_parquet(out / "results.parquet")
+    summary = pd.read_csv(out / "summary.csv").set_index("controller")
+    printed = {ln.split()[0]: ln.split() for ln in res.output.splitlines() if ln.split()[:1] in
+               (["unfolding"], ["naive"], ["mirror"])}
+    assert set(printed) == {"unfolding", "naive", "mirror"}
+
+    def quantile(values, p):  # the smallest value with at least a share p of the values at or below it
+        v = sorted(values)
+        return v[math.ceil(p * len(v)) - 1]
+
+    for name, g in table.groupby("controller"):
+        n = len(g)
+        conv = g["converged"].astype(bool).tolist()
+        tc = [t if c else math.inf for t, c in zip(g["t_conv"], conv, strict=True)]
+        want = {"runs": n, "success_rate": sum(conv) / n, "t_conv_median": quantile(tc, 0.5),
+                "t_conv_p95": quantile(tc, 0.95), "peak_u_median": float(np.median(g["peak_u"])),
+                "peak_u_max": float(g["peak_u"].max()), "final_error_median": float(np.median(g["final_error"]))}
+        assert n == 4
+        for k, v in want.items():
+            assert summary.loc[name, k] == pytest.approx(v, rel=1e-12), (name, k)
+        row = printed[name]
+        assert int(row[1]) == n and row[2] == f"{want['success_rate']:.1%}"
+        for cell, k in ((row[3], "t_conv_median"), (row[4], "t_conv_p95")):
+            assert cell == ("never" if math.isinf(want[k]) else f"{want[k]:.2f}")
+        assert float(row[5]) == pytest.approx(want["peak_u_median"], abs=5e-4)
+        assert float(row[6]) == pytest.approx(want["peak_u_max"], abs=5e-4)
+        assert float(row[7]) == pytest.approx(want["final_error_median"], rel=1e-2)
+    assert summary.loc["unfolding", "success_rate"] > 0  # something converged, so the quantiles were exercised
