@@ -24,7 +24,7 @@ import pytest
 from billiard_unfolding import Table, paper_example
 from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
 from scipy.linalg import expm
-from test_independent import flights
+from test_independent import flight_state, flights
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 
@@ -225,17 +225,42 @@ def test_plant_cs_outputs_by_value(fmu_dir, version, e):
     assert checked > 900 and len(events) >= 5 and {ev[1] for ev in events} == set(walls)
 
 
-def flight_state(L, q0, v0, a, past, t):
-    """Position and velocity at ``t`` after the impacts ``past``: parabolas joined at the edges."""
-    t0, q, v, a = 0.0, np.array(q0, float), np.array(v0, float), np.asarray(a, float)
-    for te, wall, _, va in past:
-        d = te - t0
-        q = q + v * d + 0.5 * a * d * d
-        j = 0 if wall in "LR" else 1
-        q[j] = L[j] if wall in "RT" else 0.0
-        t0, v = te, np.array(va)
-    d = t - t0
-    return q + v * d + 0.5 * a * d * d, v + a * d
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("e", [1.0, 0.8])
+def test_plant_me_outputs_by_value(fmu_dir, version, e):
+    """Model Exchange (fmpy's CVode, the impacts as state events): every output at the output
+    points away from impacts, against the flights computed here."""
+    from fmpy import simulate_fmu
+
+    f = fmu_dir / f"fmi{version}" / "RectangularBilliard.fmu"
+    L, q0, v0, a, horizon = (2.5, 1.7), (0.4, 1.2), (-0.9, 1.3), (0.21, -0.37), 12.0
+    events = flights(L, q0, v0, a, e, horizon)
+    names = sorted(outputs(f))
+    start = {"L1": L[0], "L2": L[1], "e": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
+             "u1": a[0], "u2": a[1], "copy0_1": 1, "copy0_2": -2}
+    res = simulate_fmu(str(f), fmi_type="ModelExchange", stop_time=horizon, output_interval=0.05,
+                       start_values=start, relative_tolerance=1e-10, output=names)
+    checked = 0
+    for row in res:
+        t = row["time"]
+        if min(abs(t - ev[0]) for ev in events) < 1e-3:
+            continue  # at an impact: the rows before and after it
+        past = [ev for ev in events if ev[0] <= t]
+        q, dq = flight_state(L, q0, v0, a, past, t)
+        copy = (1, -2)
+        for ev in past:
+            copy = copy_after(copy, ev[1])
+        expected = {"q1": q[0], "q2": q[1], "dq1": dq[0], "dq2": dq[1], "impacts": len(past),
+                    "copy1": copy[0], "copy2": copy[1], "contact1": 0, "contact2": 0}
+        for w in ("R", "T", "L", "B"):
+            on_w = [ev[0] for ev in past if ev[1] == w]
+            expected[f"impacts_{w}"] = len(on_w)
+            expected[f"t_impact_{w}"] = on_w[-1] if on_w else -1.0
+        assert set(expected) == set(names), set(names) ^ set(expected)
+        for x in names:  # CVode: positions, velocities and event times to its tolerance
+            assert float(row[x]) == pytest.approx(expected[x], abs=1e-5), (t, x)
+        checked += 1
+    assert checked > 200 and len(events) >= 6
 
 
 @pytest.mark.parametrize("version", [2, 3])

@@ -152,6 +152,19 @@ def flights(L, q0, v0, a, e, t_end):
         out.append((t, EDGE_OF[j][side], tuple(vb), tuple(v)))
 
 
+def flight_state(L, q0, v0, a, past, t):
+    """Position and velocity at ``t`` after the impacts ``past``: parabolas joined at the edges."""
+    t0, q, v, a = 0.0, np.array(q0, float), np.array(v0, float), np.asarray(a, float)
+    for te, wall, _, va in past:
+        d = te - t0
+        q = q + v * d + 0.5 * a * d * d
+        j = 0 if wall in "LR" else 1
+        q[j] = L[j] if wall in "RT" else 0.0
+        t0, v = te, np.array(va)
+    d = t - t0
+    return q + v * d + 0.5 * a * d * d, v + a * d
+
+
 #: (table, q0, v0, constant force, e): free and forced flights, elastic and not
 FLIGHTS = [
     ((3.0, 1.0), (1.3, 0.35), (1.1, -0.73), (0.0, 0.0), 1.0),
@@ -279,3 +292,4 @@ def test_closed_loop_impacts_with_restitution_reflect(e):
         assert len(impacts) >= 5
         for i in impacts:
             assert_reflection(i, e, tol)
+
