@@ -10,7 +10,7 @@ does not cover every output (a new output without a check fails the suite).
   (hold), the force from law (4) on the FMU's own observer outputs, saturated at ``u_max``;
   the free-ball reference ``y0 + vy t`` and an external reference with ``ddy != 0``.
 * Controller, Model Exchange: the outputs of fmpy's run against (4) at the output points.
-* Plant, Co-Simulation: the ball under a constant force with restitution, from the
+* Plant, Co-Simulation and Model Exchange: the ball under a constant force with restitution, from the
   event-driven flights of ``test_independent`` (positions, velocities, impact times and
   counts per edge, copy index per axis), and resting contact with ``v_rest``.
 """
