@@ -113,8 +113,8 @@ def test_simulate_options_reach_the_run(tmp_path):
     """Every scenario option non-default; the CSV checked against values computed here: the
     reference line, q_inf(0) in the copy given, the observer start, and the errors following
     Theorem 2 with the gains given (a gain or an option dropped on the way changes them)."""
+    from analytic import law4_matrix
     from scipy.linalg import expm
-    from test_independent import law4_matrix
 
     out, fig = tmp_path / "run.csv", tmp_path / "run.png"
     L, ball, copy = (2.5, 1.7), (0.3, 1.2, 0.9, -0.7), (1, -1)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from analytic import first_hit
 from billiard_unfolding import (
     FreeBallReference,
     Gains,
@@ -14,7 +15,6 @@ from billiard_unfolding import (
     simulate_plant,
 )
 from billiard_unfolding.controller import error_dynamics_matrix
-from test_independent import _first_hit
 
 
 def _match_impacts(exact, hybrid, horizon, tol):
@@ -207,7 +207,7 @@ def accumulation_time(L, q, v, a, e):
     the other edge; from there the flights 2 e^n |v| / |a| sum to 2 |v_rebound| / (|a| (1 - e))."""
     t, push = 0.0, 1 if a > 0 else 0
     while t < 1e3:
-        dt, side = _first_hit(q, v, a, L)
+        dt, side = first_hit(q, v, a, L)
         t, q, v = t + dt, side * L, -e * (v + a * dt)
         if side == push and v * v / (2 * abs(a)) < L:
             return t + 2 * abs(v) / (abs(a) * (1 - e))

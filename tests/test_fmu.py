@@ -607,8 +607,8 @@ def test_cli_build_without_compiler(tmp_path, monkeypatch):
 def test_cosim_external_reference_converges_to_hybrid(fmu_dir):
     """A reference that is not a free ball enters through the inputs yext, dyext, ddyext; the
     sampled loop converges at order 1 to the continuous one, which tracks as Theorem 2 says."""
+    from analytic import theorem2_deviation
     from billiard_unfolding import UnfoldedReference
-    from test_independent import theorem2_deviation
 
     tab = Table(3.0, 1.0)
     ref = UnfoldedReference(

@@ -11,7 +11,7 @@ does not cover every output (a new output without a check fails the suite).
   the free-ball reference ``y0 + vy t`` and an external reference with ``ddy != 0``.
 * Controller, Model Exchange: the outputs of fmpy's run against (4) at the output points.
 * Plant, Co-Simulation and Model Exchange: the ball under a constant force with restitution, from the
-  event-driven flights of ``test_independent`` (positions, velocities, impact times and
+  event-driven flights of ``tests/analytic.py`` (positions, velocities, impact times and
   counts per edge, copy index per axis), and resting contact with ``v_rest``.
 """
 
@@ -21,10 +21,10 @@ import shutil
 
 import numpy as np
 import pytest
+from analytic import flight_state, flights
 from billiard_unfolding import Table, paper_example
 from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
 from scipy.linalg import expm
-from test_independent import flight_state, flights
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 

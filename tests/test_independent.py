@@ -1,13 +1,13 @@
 """Independent expected values (issue 15): each solver checked against something it does not share.
 
 * Theorem 2: with ``sigma^2 = 1`` the errors ``(q - y, dq - dy, q - qhat, dq - vhat)`` of each
-  axis obey ``e' = A e`` with ``A`` written here from law (4), whatever the (admissible)
+  axis obey ``e' = A e`` with ``A`` written from law (4) (``tests/analytic.py``), whatever the (admissible)
   reference; so ``e(t) = expm(A t) e(0)`` (scipy), for references with ``ddy != 0``
   (the feed-forward term of (4)) and for the free ball.  The sampled loop (co-simulation
   of the FMUs) tends to the same prediction at order 1 in the step.
-* Impacts: a small event-driven simulator of the ball under a constant force, written here
-  (each axis a parabola, the impact time the root of a quadratic, the normal velocity
-  reversed and scaled by e, the tangential kept), against every plant: the CasADi hybrid
+* Impacts: a small event-driven simulator of the ball under a constant force (``tests/analytic.py``:
+  each axis a parabola, the impact time the root of a quadratic, the normal velocity
+  reversed and scaled by e, the tangential kept) against every plant: the CasADi hybrid
   plant, the zero-order-hold plant (its CasADi segment Function and the compiled step the
   plant FMU shares) and the plant FMU; the closed loop's impacts (exact and hybrid) obey
   the reflection law and agree with each other.
@@ -17,40 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from analytic import flights, theorem2_deviation
 from billiard_unfolding import Gains, Table, UnfoldedReference, paper_example, simulate, simulate_plant
-from scipy.linalg import expm
 
 T31 = Table(3.0, 1.0)
-
-
-def law4_matrix(l1, l2, k1, k2):
-    """``e' = A e`` for ``e = (q - y, dq - dy, q - qh, dq - vh)`` of one axis, from (4) and (2).
-
-    ``ddq = sigma u = ddy + k1 (dy - vh) + k2 (y - qh)`` (sigma^2 = 1), ``vh = dq - e4``,
-    ``qh = q - e3``; the observer ``dqh = vh + l1 (q - qh)``, ``dvh = sigma u + l2 (q - qh)``.
-    """
-    return np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [-k2, -k1, k2, k1],
-        [0.0, 0.0, -l1, 1.0],
-        [0.0, 0.0, -l2, 0.0],
-    ])
-
-
-def error_states(r, j):
-    return np.column_stack([r.q_inf[:, j] - r.y_inf[:, j], r.dq_inf[:, j] - r.dy_inf[:, j],
-                            r.q_inf[:, j] - r.qhat[:, j], r.dq_inf[:, j] - r.vhat[:, j]])
-
-
-def theorem2_deviation(r, gains, columns=4):
-    """Largest ``|e(t) - expm(A t) e(0)|`` over the grid and both axes (first ``columns`` errors)."""
-    worst = 0.0
-    for j in (0, 1):
-        E = error_states(r, j)
-        A = law4_matrix(*gains.axis(j))
-        pred = np.array([expm(A * t) @ E[0] for t in r.t])
-        worst = max(worst, float(np.abs(E - pred)[:, :columns].max()))
-    return worst
 
 
 #: admissible references with ddy != 0 (unfolded form): crossing edges, inside P, accelerating
@@ -83,8 +53,8 @@ def test_hybrid_tracks_non_free_references_as_theorem2_predicts(name):
     assert np.abs(s.reference.ddy_inf(s.t)).max() > 0.03  # the feed-forward term matters
     assert theorem2_deviation(r, GAINS) < 1e-8
     assert r.tracking_error_inf[0] > 0.1 and r.tracking_error_inf[-1] < 1e-4
-    if name != "inside":
-        assert len(r.impacts) >= 5  # tracked through impacts
+    # tracked through impacts, except the reference inside P (the ball then stays off the edges)
+    assert len(r.impacts) >= 5 if name != "inside" else len(r.impacts) == 0
 
 
 def test_exact_solver_errors_follow_theorem2(rng):
@@ -118,53 +88,6 @@ def test_cosim_tracks_non_free_references_at_order_one(fmu_dir, name):
 
 
 # ------------------------------------------------------------------------ impacts
-EDGE_OF = (("L", "R"), ("B", "T"))
-
-
-def _first_hit(q, v, a, L):
-    """Smallest t > 0 with q + v t + a t^2 / 2 on 0 or L (moving out), ``(t, side)``."""
-    best = (np.inf, -1)
-    for side, edge in ((0, 0.0), (1, L)):
-        for t in np.roots([0.5 * a, v, q - edge]) if a != 0 else ([(edge - q) / v] if v != 0 else []):
-            if abs(np.imag(t)) < 1e-300 and np.real(t) > 1e-12:
-                t = float(np.real(t))
-                vn = v + a * t
-                if (vn > 0) == (side == 1) and vn != 0 and t < best[0]:
-                    best = (t, side)
-    return best
-
-
-def flights(L, q0, v0, a, e, t_end):
-    """The ball under the constant force ``a``, written independently: ``[(t, wall, vb, va)]``."""
-    q, v, a = np.array(q0, float), np.array(v0, float), np.asarray(a, float)
-    t, out = 0.0, []
-    while True:
-        hits = [_first_hit(q[j], v[j], a[j], L[j]) for j in (0, 1)]
-        j = int(np.argmin([h[0] for h in hits]))
-        dt, side = hits[j]
-        if t + dt > t_end:
-            return out
-        t += dt
-        q, v = q + v * dt + 0.5 * a * dt * dt, v + a * dt
-        q[j] = side * L[j]
-        vb = v.copy()
-        v[j] = -e * v[j]
-        out.append((t, EDGE_OF[j][side], tuple(vb), tuple(v)))
-
-
-def flight_state(L, q0, v0, a, past, t):
-    """Position and velocity at ``t`` after the impacts ``past``: parabolas joined at the edges."""
-    t0, q, v, a = 0.0, np.array(q0, float), np.array(v0, float), np.asarray(a, float)
-    for te, wall, _, va in past:
-        d = te - t0
-        q = q + v * d + 0.5 * a * d * d
-        j = 0 if wall in "LR" else 1
-        q[j] = L[j] if wall in "RT" else 0.0
-        t0, v = te, np.array(va)
-    d = t - t0
-    return q + v * d + 0.5 * a * d * d, v + a * d
-
-
 #: (table, q0, v0, constant force, e): free and forced flights, elastic and not
 FLIGHTS = [
     ((3.0, 1.0), (1.3, 0.35), (1.1, -0.73), (0.0, 0.0), 1.0),
