@@ -18,7 +18,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from analytic import flights, theorem2_deviation
-from billiard_unfolding import Gains, Table, UnfoldedReference, paper_example, simulate, simulate_plant
+from billiard_unfolding import (
+    Gains,
+    HeldForcePlant,
+    Table,
+    UnfoldedReference,
+    paper_example,
+    simulate,
+    simulate_plant,
+)
 
 T31 = Table(3.0, 1.0)
 
@@ -115,6 +123,11 @@ def test_hybrid_plant_impacts_are_analytic_reflections(L, q0, v0, a, e):
                        restitution=e)
     # velocities: the state at the located event, up to ~1e-6 s past the crossing (|a| <= 0.37)
     assert_impacts_match([(i.time, i.wall, i.v_before, i.v_after) for i in r.impacts], expected, 1e-6)
+    # the same plant stepped under the force held over steps of 0.25 s (co-simulation's casadi plant)
+    pl = HeldForcePlant(Table(*L), q0, v0, restitution=e)
+    for k in range(round(HORIZON / 0.25)):
+        pl.step(0.25 * k, 0.25, a)
+    assert_impacts_match([(i.time, i.wall, i.v_before, i.v_after) for i in pl.impacts], expected, 1e-6)
 
 
 @pytest.mark.parametrize(("L", "q0", "v0", "a", "e"), FLIGHTS)

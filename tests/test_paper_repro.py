@@ -50,9 +50,9 @@ def test_report_html_lists_each_figure_with_caption_and_numbers(reproduced):
         assert f"<img src='{name}.png'" in html
         assert f["caption"][:40].replace("'", "&#x27;") in html
     assert "Errata (derivations)" in html
-    if report["errata"] is not None:  # the derivations exist in this tree
-        assert all(c["verdict"] in ("holds", "fails") for c in report["errata"])
-        assert "torus_geodesic" in html
+    assert report["errata"] is not None, report["errata_note"]  # the derivations are part of the package
+    assert len(report["errata"]) >= 15 and all(c["verdict"] in ("holds", "fails") for c in report["errata"])
+    assert "torus_geodesic" in html
 
 
 def test_report_without_derivations_says_so(tmp_path):
