@@ -40,6 +40,12 @@ def _unfolded_reference():
                                     lambda t: [0 * t, 0 * t]))
 
 
+def _simulate_sampled(scenario, **kw):
+    from billiard_unfolding.studies import simulate_sampled
+
+    return simulate_sampled(scenario, **kw)
+
+
 def _nan_reference():
     return paper_example(horizon=2.0, points=5).replace(
         reference=UnfoldedReference(T31, lambda t: [t * NAN, 0 * t], lambda t: [0 * t, 0 * t],
@@ -168,6 +174,12 @@ API = [
      ["controller", "'mirror', 'naive', 'unfolding'"]),
     ("step function controller", lambda: S.controller_step_function("pid"), ValueError,
      ["controller", "'mirror', 'naive', 'unfolding'"]),
+    ("sampled unfolded reference", lambda: _simulate_sampled(_unfolded_reference()), ValueError,
+     ["FreeBallReference", "scenario.reference", "UnfoldedReference"]),
+    ("sampled h 0", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), h=0.0), ValueError,
+     ["sampling period h", "> 0"]),
+    ("sampled noise -1", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), noise_std=-1.0), ValueError,
+     ["noise_std", ">= 0"]),
     # hybrid.py
     ("hybrid force 'gravity'", lambda: HybridModel("gravity"), ValueError, ["force", "'controller', 'input'",
                                                                              "callable"]),
@@ -292,7 +304,17 @@ CLI = [
      ["reference start"]),
     ("simulate exact e < 1", lambda d: ["simulate", "--method", "exact", "--restitution", "0.5"], 2,
      ["restitution"]),
+    ("simulate --method rk4", lambda d: ["simulate", "--method", "rk4"], 2, ["--method", "'hybrid', 'exact'"]),
     ("compare --horizon -1", lambda d: ["compare", "--horizon", "-1", "--out", str(d / "c")], 2, ["horizon T"]),
+    ("compare --samples 0", lambda d: ["compare", "--samples", "0", "--out", str(d / "c")], 2,
+     ["--samples", "1<=x<=100000"]),
+    ("compare --sampling-period 0", lambda d: ["compare", "--sampling-period", "0", "--out", str(d / "c")], 2,
+     ["runs sampled only", "sampling period h > 0"]),
+    ("compare --sampling-period nan", lambda d: ["compare", "--sampling-period", "nan", "--out", str(d / "c")], 2,
+     ["sampling period h", ">= 0"]),
+    ("sweep --workers 0", lambda d: ["sweep", "--example", "sweep", "--workers", "0", "--out", str(d / "s")], 2,
+     ["--workers", "1<=x<=64"]),
+    ("sweep without spec", lambda d: ["sweep", "--out", str(d / "s")], 2, ["SPEC.toml", "--example"]),
     ("compare h > horizon", lambda d: ["compare", "--sampling-period", "5", "--horizon", "2", "--out", str(d / "c")],
      2, ["sampling period h", "horizon T"]),
     ("compare --out under a file", lambda d: ["compare", "--out", str(d / "f" / "c"), "--samples", "1"], 2,

@@ -47,7 +47,8 @@ def check_sampled(scenario: Scenario, controller: str, h: float, noise_std: floa
     rest_v = positive("rest_velocity", rest_velocity)
     ref = scenario.reference
     if not isinstance(ref, FreeBallReference):
-        raise ValueError("the sampled-data simulation needs a FreeBallReference")
+        raise ValueError(f"the sampled-data simulation needs a FreeBallReference as scenario.reference, got "
+                         f"{type(ref).__name__} (co-simulation takes other references: cosimulate)")
     if h > scenario.horizon:
         raise ValueError(f"sampling period h = {h} must not exceed the horizon T = {scenario.horizon}")
     L = scenario.table.lengths
