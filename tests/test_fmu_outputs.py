@@ -22,7 +22,7 @@ import shutil
 import numpy as np
 import pytest
 from analytic import flight_state, flights
-from billiard_unfolding import Table, paper_example
+from billiard_unfolding import Gains, Table, paper_example
 from billiard_unfolding.cosim.loop import _Slave, fmu_parameters
 from scipy.linalg import expm
 
@@ -292,3 +292,36 @@ def test_plant_resting_contact_and_v_rest(fmu_dir, version):
                                      pytest.approx(0.2 - d, abs=1e-12))
         finally:
             p.close()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_controller_me_derivatives_are_law4(fmu_dir, version, rng):
+    """The ODE of the outputs qhat, vhat (Model Exchange): at random states and inputs,
+    ``der(qhat) = vhat + l1 (q_inf - qhat)``, ``der(vhat) = sigma u + l2 (q_inf - qhat)`` and
+    ``u = sigma (k1 (vy - vhat) + k2 (y0 - qhat))`` at t = 0, written here (copy (1, 2): sigma = (-1, +1))."""
+    from test_fmu import _Model
+
+    tab = Table(3.0, 1.0)
+    g = (1.3, 0.7, 2.1, 1.6), (0.9, 1.4, 1.8, 0.6)
+    s = paper_example(copy=(1, 2), q0=np.array([1.0, 0.5])).replace(gains=Gains(*g))
+    ctrl, _ = fmu_parameters(s)
+    m = _Model(fmu_dir / f"fmi{version}" / "UnfoldingController.fmu", ctrl)
+    l1, l2 = np.array(g[0][0::2]), np.array(g[0][1::2])
+    k1, k2 = np.array(g[1][0::2]), np.array(g[1][1::2])
+    sigma = np.array([-1.0, 1.0])
+    y0, vy = s.reference.start, s.reference.velocity
+    try:
+        for _ in range(5):
+            q = np.array([1.0, 0.5]) + rng.uniform(-0.05, 0.05, 2)  # near the committed sample: same copy
+            x = rng.normal(size=4)
+            m.set_states(x)
+            m.set("q1", q[0])
+            m.set("q2", q[1])
+            qh, vh = x[:2], x[2:]
+            qinf = np.array([2 * tab.L1 - q[0], 2 * tab.L2 + q[1]])  # copies 1 (odd) and 2 (even)
+            u = sigma * (k1 * (vy - vh) + k2 * (y0 - qh))
+            want = [*(vh + l1 * (qinf - qh)), *(sigma * u + l2 * (qinf - qh)), *u, *qinf]
+            got = m.get(["der(qhat1)", "der(qhat2)", "der(vhat1)", "der(vhat2)", "u1", "u2", "qinf1", "qinf2"])
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    finally:
+        m.close()
