@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from analytic import flights, theorem2_deviation
+from analytic import error_states, flights, law4_matrix, theorem2_deviation
 from billiard_unfolding import (
     Gains,
     HeldForcePlant,
@@ -27,6 +27,7 @@ from billiard_unfolding import (
     simulate,
     simulate_plant,
 )
+from scipy.linalg import expm
 
 T31 = Table(3.0, 1.0)
 
@@ -210,11 +211,16 @@ def test_closed_loop_impacts_exact_and_hybrid_reflect_and_agree():
     s = paper_example(horizon=30.0, points=301)
     ex, hy = simulate(s, method="exact"), simulate(s, method="hybrid")
     assert len(ex.impacts) == len(hy.impacts) > 10
+    # the speed of each axis at an impact from Theorem 2: |dq_inf| = |dy + (expm(A t) e(0))_2|
+    e0 = [error_states(ex, j)[0] for j in (0, 1)]
+    A = [law4_matrix(*s.gains.axis(j)) for j in (0, 1)]
     for a, b in zip(ex.impacts, hy.impacts, strict=True):
         assert_reflection(a, 1.0, 1e-12)
         assert_reflection(b, 1.0, 1e-9)
         assert a.wall == b.wall and abs(a.time - b.time) < 1e-7
         np.testing.assert_allclose(a.v_before, b.v_before, atol=1e-5)  # the hybrid's event is ~1e-6 s late
+        speed = [abs(s.reference.velocity[j] + (expm(A[j] * a.time) @ e0[j])[1]) for j in (0, 1)]
+        np.testing.assert_allclose(np.abs(a.v_before), speed, atol=1e-9)
 
 
 @pytest.mark.parametrize("e", [0.9, 0.6])
