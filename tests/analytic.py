@@ -33,12 +33,24 @@ def error_states(r, j):
 
 
 def theorem2_deviation(r, gains, columns=4):
-    """Largest ``|e(t) - expm(A t) e(0)|`` over the grid and both axes (first ``columns`` errors)."""
+    """Largest ``|e(t) - expm(A t) e(0)|`` over the grid and both axes (first ``columns`` errors).
+
+    On a uniform grid ``expm(A t_k) = expm(A h)^k`` (one ``expm`` per axis).
+    """
     worst = 0.0
+    h = np.diff(r.t)
+    uniform = np.allclose(h, h[0], rtol=1e-12, atol=0.0)
     for j in (0, 1):
         E = error_states(r, j)
         A = law4_matrix(*gains.axis(j))
-        pred = np.array([expm(A * t) @ E[0] for t in r.t])
+        if uniform:
+            Phi = expm(A * h[0])
+            pred = np.empty_like(E)
+            pred[0] = E[0]
+            for k in range(1, len(E)):
+                pred[k] = Phi @ pred[k - 1]
+        else:
+            pred = np.array([expm(A * t) @ E[0] for t in r.t])
         worst = max(worst, float(np.abs(E - pred)[:, :columns].max()))
     return worst
 
