@@ -268,3 +268,48 @@ def test_estimator_branches_equal_the_full_estimator(controller):
     assert taken[1] > 100 and taken[2] > 20, taken
     p0 = S.parameters(sc)  # without noise: the exact variant
     assert int(index(r.info["q_meas"][5], x, 0.05, p0, np.zeros(6), obs)) == 0
+
+
+# ------------------------------------------------------------------ the prediction across an edge line
+def _crossing_map(q, v, u, dt, L):
+    """The unfolded motion over dt (numpy, written for this test): acceleration sigma(q) u, flipping
+    where the motion reaches the edge line it heads to (the first positive root of a quadratic)."""
+    c = np.floor(q / L)
+    a = (1 - 2 * (c % 2)) * u
+    E = np.where(v + a * dt / 2 > 0, (c + 1) * L, c * L)
+    disc = v * v - 2 * a * (q - E)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r1, r2 = (-v + np.sqrt(disc)) / a, (-v - np.sqrt(disc)) / a
+    tau = np.where((r2 > 0) & ((r2 < r1) | (r1 <= 0)), r2, r1)
+    cross = (disc >= 0) & (tau > 0) & (tau <= dt)
+    tau = np.where(cross, tau, 0.0)
+    vt, rest = v + a * tau, dt - tau
+    return (np.where(cross, E + vt * rest - 0.5 * a * rest**2, q + v * dt + 0.5 * a * dt**2),
+            np.where(cross, vt - a * rest, v + a * dt))
+
+
+@pytest.mark.parametrize(("off", "v", "sd"), [(-1e-3, 0.2, 2e-3), (-2e-3, 0.1, 2e-3), (5e-4, 0.2, 1e-3),
+                                              (-3e-3, 0.3, 1e-3)])
+def test_prediction_across_an_edge_line_matches_monte_carlo(off, v, sd):
+    """A prior straddling an edge line under a force: the estimator's prediction (mean, and the
+    covariance it carries; a sample with a huge noise leaves both as they are) equals the moments
+    of the prior pushed through the crossing map, by Monte Carlo.  Linearising at the mean (an
+    EKF) gets cov(q, v) wrong by a factor up to 2.6 or with the wrong sign here: the crossing
+    time depends on where in the prior the ball is."""
+    rng = np.random.default_rng(0)
+    L, u, dt, p22 = 1.0, 0.05, 0.01, 1e-6
+    kq = L + off
+    X = rng.multivariate_normal([kq, v], [[sd * sd, 0.0], [0.0, p22]], 400_000)
+    qm, vm = _crossing_map(X[:, 0], X[:, 1], u, dt, L)
+    C = np.cov(np.vstack([qm, vm]))
+    f = S.copy_estimate_function()
+    c = float(np.floor(kq / L))
+    acc = (1 - 2 * (c % 2)) * u  # the unfolded force stored with the copy c
+    sn = 1e4  # the sample tells nothing: the update keeps the prediction
+    out = dict(zip(S._EST_OUT, (float(x) for x in f(0.5, c, 0, 0, acc, 0, dt, dt, 2, v, sn, L, kq, v,
+                                                    sd * sd, 0.0, p22, 0)), strict=True))
+    assert out["pred"] == pytest.approx(qm.mean(), abs=0.02 * math.sqrt(C[0, 0]))
+    assert out["kv_next"] == pytest.approx(vm.mean(), abs=0.05 * math.sqrt(C[1, 1]))
+    assert out["pred_std"] ** 2 == pytest.approx(C[0, 0], rel=0.02)
+    assert out["kp12_next"] == pytest.approx(C[0, 1], rel=0.25)
+    assert out["kp22_next"] == pytest.approx(C[1, 1], rel=0.25)

@@ -255,13 +255,14 @@ _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp
 _EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "pred_std")
 #: Tuning of the noisy branch of the copy-index estimator (see :func:`copy_estimate_function`).
 ESTIMATOR = {
-    "accel_std": 1e-4,  # white acceleration the filter allows for (model error), per unit force
-    "accel_floor": 1e-4,  # and without force
+    "accel_std": 1e-6,  # white acceleration the filter allows for (model error), per unit force
+    "accel_floor": 1e-6,  # and without force
     "gate": 5.0,  # innovations are clipped at gate * sqrt(S)
     "hysteresis": 1.0,  # one-sided rule / unsettled: a copy change needs the prediction this many std beyond
     "switch": 0.5,  # settled: leave the current copy when the other side of the edge has this posterior mass
     "two_sided": 1.0,  # the two-sided measurement update (0: one-sided, the first filter's rule)
-    "flip": 1.0,  # weight of the variance of the acceleration's sign near an edge line (0: none)
+    "unscented": 1.0,  # near an edge line, predict by the unscented transform (0: linearised, EKF)
+    "flip": 0.0,  # weight of the variance of the acceleration's sign near an edge line (what the EKF needs)
     "settle": 4.0,  # samples are folded into P while the prediction's variance exceeds noise^2 / settle
 }
 
@@ -317,8 +318,29 @@ ESTIMATOR_MODES = ("full", "far", "exact")
 FAR_SIGMAS = 12.0
 
 
-def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa):
+def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa):
+    """The prediction by the unscented transform (sigma points of ``(kq, kv)``, alpha 1, beta 2, kappa 0)."""
+    l11 = ca.sqrt(ca.fmax(p11, 0))
+    l21 = ca.if_else(l11 > 0, p12 / ca.fmax(l11, 1e-300), 0)
+    l22 = ca.sqrt(ca.fmax(p22 - l21 * l21, 0))
+    sq2 = math.sqrt(2)
+    pts = [(kq, kv), (kq + sq2 * l11, kv + sq2 * l21), (kq, kv + sq2 * l22),
+           (kq - sq2 * l11, kv - sq2 * l21), (kq, kv - sq2 * l22)]
+    ys = [_filter_predict(a, b, u, dt, L) for a, b in pts]
+    wm = [0.0, 0.25, 0.25, 0.25, 0.25]
+    wc = [2.0, 0.25, 0.25, 0.25, 0.25]
+    qm = sum(w * y[0] for w, y in zip(wm, ys, strict=True))
+    vm = sum(w * y[1] for w, y in zip(wm, ys, strict=True))
+    m11 = sum(w * (y[0] - qm) ** 2 for w, y in zip(wc, ys, strict=True)) + qa * dt ** 4 / 4
+    m12 = sum(w * (y[0] - qm) * (y[1] - vm) for w, y in zip(wc, ys, strict=True)) + qa * dt ** 3 / 2
+    m22 = sum(w * (y[1] - vm) ** 2 for w, y in zip(wc, ys, strict=True)) + qa * dt * dt
+    return qm, vm, m11, m12, m22
+
+
+def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa, unscented=False):
     """The filter's prediction over ``dt``: mean ``(qpr, vpr)`` and covariance ``(m11, m12, m22)``."""
+    if unscented:
+        return _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa)
     qpr, vpr = _filter_predict(kq, kv, u, dt, L)
     F = ca.jacobian(ca.vertcat(qpr, vpr), ca.vertcat(kq, kv))  # linearised (the crossing time moves)
     f11, f12, f21, f22 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
@@ -376,14 +398,17 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     state ``(kq, kv)`` after the last sample with covariance ``kp``: the sampled double
     integrator under the force held in P, whose unfolded acceleration ``sigma(q_inf) u``
     flips where the motion crosses an edge line (``e = 1``; the crossing time is the root
-    of a quadratic, and the covariance is propagated with the Jacobian of that map, since
-    the crossing time moves with the state), with a small white acceleration
-    (``ESTIMATOR["accel_std"] |u| + ESTIMATOR["accel_floor"]``) for what the model misses,
-    plus the variance of the acceleration's sign near an edge line: with probability ``pw``
-    (the filter's mass beyond the nearest edge line) the ball is on the other side than the
-    filter's mean, so its unfolded acceleration is ``-u`` rather than ``u``, a variance
-    ``4 u^2 pw (1 - pw)`` (weighted by ``ESTIMATOR["flip"]``).  Measured with variance
-    ``noise_std^2``.
+    of a quadratic), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
+    ESTIMATOR["accel_floor"]``) for what the model misses.  Near an edge line the mean and
+    covariance are predicted by the unscented transform (five sigma points of ``(kq, kv)``
+    through that map, ``ESTIMATOR["unscented"]``): the crossing time, hence the velocity
+    change, depends on where in the prior the ball is, and linearising at the mean (an EKF,
+    used away from the edges, where the map is linear) put the whole coupling into the one
+    step where the mean crosses, which made the filter overconfident by 10-20x on slow
+    crossings.  ``ESTIMATOR["flip"]`` (0 by default) adds the variance of the acceleration's
+    sign instead, ``4 u^2 pw (1 - pw)`` with ``pw`` the filter's mass beyond the nearest
+    edge line: what kept the EKF in its frame, at the price of its memory.  Measured with
+    variance ``noise_std^2``.
 
     *Settled* (``pred_std^2 <= noise_std^2 / ESTIMATOR["settle"]``), the update is
     two-sided (``ESTIMATOR["two_sided"]``): a sample in P is the fold of the unfolded
@@ -406,7 +431,7 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     the ball starts on an edge line) and the update is one-sided.  Innovations are clipped at
     ``ESTIMATOR["gate"]`` standard deviations.  While the model holds, the filter's memory
     grows and ``pred_std`` falls far below the noise (like ``2 noise_std / sqrt(k)``, down to
-    the floor the white acceleration and the sign variance set).  The pick is exact while the
+    what the crossings cost: their times are known only to ``pred_std / |v|``).  The pick is exact while the
     prediction error is below the ball's distance to the nearest edge line (minus
     ``pred_std Phi^-1(switch)``); the rate of wrong picks beyond that condition is bounded in
     :mod:`billiard_unfolding.studies.robustness`.  The first sample initialises the filter
@@ -446,7 +471,8 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
         # +-u with variance 4 u^2 pw (1 - pw)
         pw = 0.5 * (1 - ca.erf(_edge_distance(kq, L) / ca.sqrt(2 * ca.fmax(p11, 1e-300))))
         qa = qa + ESTIMATOR["flip"] * 4 * u * u * pw * (1 - pw)
-    qpr, vpr, m11, m12, m22 = _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa)
+    qpr, vpr, m11, m12, m22 = _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa,
+                                            unscented=near and bool(ESTIMATOR["unscented"]))
     young = m11 * ESTIMATOR["settle"] > sn * sn  # the filter has not settled yet
     band = ESTIMATOR["hysteresis"] * ca.sqrt(m11)  # leave the copy c only this far beyond its edges
     cell = ca.if_else(qpr < c * L - band, c - 1, ca.if_else(qpr > (c + 1) * L + band, c + 1, c))
