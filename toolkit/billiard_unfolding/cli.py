@@ -212,20 +212,29 @@ def simulate(ctx, out, method, figure, **kw) -> None:
                              figure=figure)
         return
     scenario = scenario_from_options(**kw)
+
+    def draw(result, path):
+        from .plotting import plot_run
+
+        return plot_run(result, path)
+
+    run_and_report(lambda: run(scenario, method=method), out, figure, draw, scenario)
+
+
+def run_and_report(run, out, figure, draw, scenario: Scenario | None = None) -> None:
+    """Check ``--out`` / ``--figure``, run (timed), print the summary, save, draw (``simulate``, rectangle or shape)."""
     check_out(out)
     check_out(figure, "--figure", FIGURE_SUFFIXES)
     t0 = time.perf_counter()
     try:
-        result = run(scenario, method=method)
+        result = run()
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     except RuntimeError as exc:  # the integrator gave up; the message names the cause
         raise click.ClickException(f"the simulation failed: {exc}") from None
     report_run(result, time.perf_counter() - t0, out, scenario)
     if figure is not None:
-        from .plotting import plot_run
-
-        click.echo(f"wrote {plot_run(result, figure)}")
+        click.echo(f"wrote {draw(result, figure)}")
 
 
 def _register() -> None:

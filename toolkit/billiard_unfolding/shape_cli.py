@@ -12,8 +12,6 @@ SymPy) until a shape is run.
 
 from __future__ import annotations
 
-import time
-
 import click
 
 __all__ = ["SHAPE_NAMES", "run_shape_simulation", "shape_options"]
@@ -74,7 +72,7 @@ def split_shape_options(ctx: click.Context, kw: dict) -> dict:
 
 def run_shape_simulation(shape_kw: dict, *, method: str, horizon: float, points: int, out, figure) -> None:
     """Build the scenario of a non-rectangular table, simulate it and report as ``simulate`` does."""
-    from .cli import FIGURE_SUFFIXES, check_out, report_run
+    from .cli import run_and_report
     from .shapes import make_shape, shape_example, simulate_shape
     from .shapes.plotting import plot_shape_run
     from .shapes.scenario import EXAMPLES
@@ -109,15 +107,5 @@ def run_shape_simulation(shape_kw: dict, *, method: str, horizon: float, points:
         scenario = shape_example(name, **changes)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
-    check_out(out)
-    check_out(figure, "--figure", FIGURE_SUFFIXES)
-    t0 = time.perf_counter()
-    try:
-        result = simulate_shape(scenario, method=method)
-    except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
-    except RuntimeError as exc:  # the integrator gave up; the message names the cause
-        raise click.ClickException(f"the simulation failed: {exc}") from None
-    report_run(result, time.perf_counter() - t0, out)
-    if figure is not None:
-        click.echo(f"wrote {plot_shape_run(result, table, figure)}")
+    run_and_report(lambda: simulate_shape(scenario, method=method), out, figure,
+                   lambda result, path: plot_shape_run(result, table, path))
