@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= out
 
-.PHONY: demo test venv lint bench clean importers docs
+.PHONY: demo test venv lint bench clean importers docs mutation
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -28,13 +28,24 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/ruff check toolkit tests derivations paper_repro shape_figures bench docs
+	$(BIN)/ruff check toolkit tests derivations paper_repro shape_figures bench mutation docs
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_exact_grids.py
 	$(BIN)/python bench/bench_sampled.py
+
+# Mutation testing of the numeric core with cosmic-ray (slow, not in CI; docs/guide/mutation.md):
+# `make mutation` runs every module of mutation/modules.toml, `make mutation MODULE=exact` one
+# (MODULE="table torus" several), and prints the score table; survivors: build/mutation/<module>/.
+MODULE ?=
+$(VENV)/.mutation: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[mutation]"
+	touch $@
+
+mutation: $(VENV)/.mutation
+	$(BIN)/python mutation/run.py $(MODULE)
 
 # The documentation site (Sphinx) into docs/_build/html, warnings as errors; the example
 # gallery is executed during the build (make docs SPHINXOPTS="-D plot_gallery=0" skips it).

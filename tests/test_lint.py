@@ -15,5 +15,5 @@ def test_ruff_is_clean():
     if not Path(ruff).exists():
         pytest.skip("ruff not installed (pip install -e '.[test]')")
     res = subprocess.run([ruff, "check", "toolkit", "tests", "derivations", "paper_repro", "shape_figures", "bench",
-                          "docs"], cwd=ROOT, capture_output=True, text=True)
+                          "mutation", "docs"], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
