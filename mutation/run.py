@@ -35,6 +35,7 @@ import os
 import re
 import shlex
 import shutil
+import sqlite3
 import subprocess
 import sys
 import time
@@ -136,11 +137,7 @@ def source_line(spec: dict, mutation) -> str:
     return lines[mutation.start_pos[0] - 1].strip()
 
 
-def prepare(name: str, spec: dict, timeout: float) -> Path:
-    """cosmic-ray session for one module: init, then skip the operators left out and the sampled-out mutants."""
-    from cosmic_ray.work_db import WorkDB, use_db
-    from cosmic_ray.work_item import WorkerOutcome, WorkResult
-
+def write_config(name: str, spec: dict, timeout: float) -> Path:
     d = WORK / name
     d.mkdir(parents=True, exist_ok=True)
     config = d / "config.toml"
@@ -152,7 +149,16 @@ def prepare(name: str, spec: dict, timeout: float) -> Path:
         f"test-command = {json.dumps(shlex.join(test_command(spec)))}\n"
         '\n[cosmic-ray.distributor]\nname = "local"\n'
     )
-    db = d / "session.sqlite"
+    return config
+
+
+def prepare(name: str, spec: dict, timeout: float) -> Path:
+    """cosmic-ray session for one module: init, then skip the operators left out and the sampled-out mutants."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    config = write_config(name, spec, timeout)
+    db = WORK / name / "session.sqlite"
     db.unlink(missing_ok=True)
     subprocess.run([str(Path(sys.executable).with_name("cosmic-ray")), "init", str(config), str(db)], cwd=TREE,
                    env=env(), check=True)
@@ -229,6 +235,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", help="modules of mutation/modules.toml (default: all)")
     ap.add_argument("--list", action="store_true", help="print the survivors of the last run, do not run")
+    ap.add_argument("--survivors", action="store_true",
+                    help="re-test only the survivors of the last run (with the tests as they are now)")
     args = ap.parse_args(argv)
     modules = load_modules()
     names = args.modules or list(modules)
@@ -250,7 +258,13 @@ def main(argv=None) -> int:
         for pyc in (TREE / spec["path"]).parent.glob(f"__pycache__/{Path(spec['path']).stem}.*.pyc"):
             pyc.unlink()
         baseline = sanity(n, spec)
-        config = prepare(n, spec, timeout=max(30.0, 5 * baseline))
+        db = WORK / n / "session.sqlite"
+        if args.survivors and db.exists():
+            config = write_config(n, spec, timeout=max(30.0, 5 * baseline))
+            with sqlite3.connect(db) as con:
+                con.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
+        else:
+            config = prepare(n, spec, timeout=max(30.0, 5 * baseline))
         subprocess.run([str(Path(sys.executable).with_name("cosmic-ray")), "exec", str(config),
                         str(WORK / n / "session.sqlite")], cwd=TREE, env=env(), check=True)
         seconds[n] = time.monotonic() - t0
