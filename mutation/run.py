@@ -176,10 +176,17 @@ def prepare(name: str, spec: dict, timeout: float) -> Path:
     return config
 
 
-def equivalent_reason(spec: dict, mutation) -> str | None:
-    line = source_line(spec, mutation)
+def mutated_line(diff: str | None) -> str:
+    """The line a mutant writes (stripped), from cosmic-ray's diff."""
+    added = [ln[1:].strip() for ln in (diff or "").splitlines() if ln.startswith("+") and not ln.startswith("+++")]
+    return added[0] if added else ""
+
+
+def equivalent_reason(spec: dict, mutation, diff: str | None) -> str | None:
+    """The reason given in modules.toml if this mutant (operator and mutated line) is listed as equivalent."""
+    line = mutated_line(diff)
     for e in spec.get("equivalent", []):
-        if e["operator"] == mutation.operator_name and e["line"] == line:
+        if e["operator"] == mutation.operator_name and e["mutant"] == line:
             return e["reason"]
     return None
 
@@ -202,7 +209,7 @@ def report(name: str, spec: dict, verbose: bool = False) -> dict:
                 counts["incompetent"] += 1
             elif result.test_outcome == TestOutcome.KILLED:
                 counts["timeout" if result.output == "timeout" else "killed"] += 1
-            elif equivalent_reason(spec, m):
+            elif equivalent_reason(spec, m, result.diff):
                 counts["equivalent"] += 1
             else:
                 counts["survived"] += 1
