@@ -186,7 +186,8 @@ def equivalent_reason(spec: dict, mutation, diff: str | None) -> str | None:
     """The reason given in modules.toml if this mutant (operator and mutated line) is listed as equivalent."""
     line = mutated_line(diff)
     for e in spec.get("equivalent", []):
-        if e["operator"] == mutation.operator_name and e["mutant"] == line:
+        if e["operator"] == mutation.operator_name and e["mutant"] == line and \
+                e.get("line", mutation.start_pos[0]) == mutation.start_pos[0]:
             return e["reason"]
     return None
 

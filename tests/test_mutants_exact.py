@@ -101,3 +101,59 @@ def test_too_long_horizon_names_a_positive_bound():
         simulate_exact(sc, t=[1.0, 1e12])
     bound = float(re.search(r"\(T <= ([^)]+)\)", str(err.value)).group(1))
     assert 1.0 < bound < 1e12
+
+
+def test_grid_from_t_equal_one_is_theorem_2():
+    sc = _scenario()
+    r = simulate_exact(sc, t=[1.0, 2.0, 3.5], impacts=False)
+    _check(sc, r, np.arange(3))
+
+
+def test_too_long_uniform_horizon_is_refused_without_impacts():
+    with pytest.raises(ValueError, match="too long for the closed form"):
+        simulate_exact(_scenario(horizon=1e12, points=2), impacts=False)
+
+
+def test_impacts_after_a_first_block_without_any():
+    # one crossing, at t = (3 - 1) / 0.005 = 400 s, after thousands of anchors without crossings
+    sc = _on_reference([1.0, 0.5], [0.005, 0.0], 600.0, points=61)
+    r = simulate_exact(sc)
+    assert [i.wall for i in r.impacts] == ["R"]
+    assert r.impacts[0].time == pytest.approx(400.0, abs=1e-8)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == 1
+
+
+@pytest.mark.parametrize(("start", "velocity", "first"), [
+    ([0.0, 0.4], [-0.8, 0.3], [(0.0, "L")]),        # on the left edge moving out: an impact at t = 0
+    ([3.0, 0.4], [0.8, 0.3], [(0.0, "R")]),         # right edge moving out
+    ([0.0, 0.4], [0.8, 0.3], []),                   # left edge moving in: none at t = 0
+    ([3.0, 1.0], [0.8, 0.3], [(0.0, "R"), (0.0, "T")]),   # top right corner moving out of both
+])
+def test_edge_starts_on_the_reference(start, velocity, first):
+    # the ball on its reference: the impacts at t = 0 from the start rule, then the analytic ones
+    sc = _on_reference(start, velocity, 8.0)
+    r = simulate_exact(sc)
+    want = first + sc.reference.impacts(8.0)
+    assert [i.wall for i in r.impacts] == [w for _, w in want]
+    assert np.allclose([i.time for i in r.impacts], [t for t, _ in want], atol=1e-9)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == len(want)
+    for imp in r.impacts[:len(first)]:
+        assert imp.v_before == tuple(velocity)
+        flipped = {a for a in (0, 1) if (start[a] == 0.0 and velocity[a] < 0) or
+                   (start[a] == TAB.lengths[a] and velocity[a] > 0)}
+        assert imp.v_after == tuple(-v if a in flipped else v for a, v in enumerate(velocity))
+
+
+@pytest.mark.parametrize("copy", [(2, 0), (3, 0), (-2, 1), (4, 3)])
+@pytest.mark.parametrize(("q0", "dq0"), [([0.0, 0.4], [-0.8, 0.3]), ([3.0, 0.4], [0.8, 0.3]),
+                                         ([0.0, 0.4], [0.8, 0.3]), ([3.0, 0.4], [-0.8, 0.3])])
+def test_edge_start_in_any_copy_is_one_impact_at_most(copy, q0, dq0):
+    # a ball that starts on an edge (of any copy of P_inf) hits it at t = 0 if it moves out of P,
+    # and never again in the next instants: no second impact on the same edge near t = 0
+    ref = FreeBallReference(TAB, start=[1.0, 0.5], velocity=[0.3, 0.2])
+    sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=q0, dq0=dq0, copy0=copy, horizon=2.0, points=21)
+    r = simulate_exact(sc)
+    early = [(i.time, i.wall) for i in r.impacts if i.time < 0.1]
+    moving_out = (q0[0] == 0.0 and dq0[0] < 0) or (q0[0] == 3.0 and dq0[0] > 0)
+    assert early == ([(0.0, "L" if q0[0] == 0.0 else "R")] if moving_out else [])
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
