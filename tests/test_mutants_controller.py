@@ -71,3 +71,8 @@ def test_gains_axis_vector_and_decay_rate():
 def test_bad_gains_name_the_gain(kw, match):
     with pytest.raises(ValueError, match=match):
         Gains(**kw)
+
+
+def test_default_gains_are_all_one():
+    # the documented default (the paper's "ones" gains): every l and k equal to 1
+    assert Gains().vector().tolist() == [1.0] * 8
