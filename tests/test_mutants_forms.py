@@ -113,3 +113,10 @@ def test_printed_lemma_1_differs_by_its_erratum_only():
     R, r = sp.symbols("R r", positive=True)
     diff = sp.expand(forms.torus_implicit_printed(x, y, z, R, r) - forms.torus_implicit(x, y, z, R, r))
     assert sp.simplify(diff - (3 * R**2 - 2) * y**2) == 0
+
+
+def test_copy_index_symbol_is_an_integer():
+    # unfold's p = (-1)^j needs p^2 = 1, which holds for an integer j only
+    assert sp.simplify((-1) ** (2 * forms.J)) == 1
+    assert sp.simplify(forms.unfold(forms.unfold(sp.Rational(1, 3), 2 * forms.J + 1, forms.L), 0, forms.L)
+                       - (2 * forms.J + 2) * forms.L + sp.Rational(1, 3)) == 0
