@@ -1,0 +1,134 @@
+"""Tests that kill the mutants of hybrid.py the other tests let live (docs/guide/mutation.md).
+
+Oracles the hybrid model does not compute: the error dynamics of Theorem 2 (``expm(E t) e0``
+with ``E = controller.error_dynamics_matrix``, for any admissible reference, free or not);
+the analytic impacts of a ball started on its free-ball reference; the bounces of a free
+or pushed ball with restitution e, by hand (times, speeds, the Zeno limit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from billiard_unfolding import FreeBallReference, Gains, HeldForcePlant, Scenario, Table, UnfoldedReference
+from billiard_unfolding.controller import error_dynamics_matrix
+from billiard_unfolding.hybrid import simulate_hybrid, simulate_plant
+from scipy.linalg import expm
+
+TAB = Table(3.0, 1.0)
+GAINS = Gains(observer=(2.0, 1.5, 3.0, 2.0), controller=(1.5, 0.8, 2.5, 1.2))
+
+
+def _theorem2_q_inf(sc, t):
+    ref = sc.reference
+    y, dy = ref.y_inf(t), ref.dy_inf(t)
+    y0, dy0 = ref.y_inf(0.0), ref.dy_inf(0.0)
+    q = np.empty((t.size, 2))
+    for j in (0, 1):
+        E = error_dynamics_matrix(*sc.gains.axis(j))
+        e0 = np.array([sc.q0_inf[j] - y0[j], sc.dq0_inf[j] - dy0[j], sc.q0_inf[j] - sc.qhat0[j],
+                       sc.dq0_inf[j] - sc.vhat0[j]])
+        q[:, j] = y[:, j] + np.array([(expm(E * tk) @ e0)[0] for tk in t])
+    del dy
+    return q
+
+
+def _wavy():
+    # a non-free reference with ddy != 0 on both axes, inside P_inf's first copies
+    return UnfoldedReference(TAB, lambda t: [1.5 + 0.8 * np.sin(0.7 * t) + 0.3 * t, 0.5 + 0.4 * np.cos(1.3 * t)],
+                             lambda t: [0.56 * np.cos(0.7 * t) + 0.3, -0.52 * np.sin(1.3 * t)],
+                             lambda t: [-0.392 * np.sin(0.7 * t), -0.676 * np.cos(1.3 * t)])
+
+
+@pytest.mark.parametrize("ref", ["free", "wavy"])
+def test_hybrid_tracks_as_theorem_2_predicts(ref):
+    r0 = FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, -0.35]) if ref == "free" else _wavy()
+    sc = Scenario(table=TAB, reference=r0, gains=GAINS, q0=[2.2, 0.8], dq0=[-0.4, 0.6], qhat0=[1.9, 0.5],
+                  vhat0=[0.1, -0.2], horizon=12.0, points=49)
+    r = simulate_hybrid(sc)
+    assert len(r.impacts) >= 3
+    assert np.allclose(r.q_inf, _theorem2_q_inf(sc, r.t), rtol=0, atol=1e-7)
+    assert np.allclose(r.q, TAB.fold(r.q_inf), atol=1e-9)
+
+
+def test_hybrid_on_the_reference_has_its_analytic_impacts():
+    ref = FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, -0.35])
+    sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=[1.0, 0.3], dq0=[0.9, -0.35], qhat0=[1.0, 0.3],
+                  vhat0=[0.9, -0.35], horizon=10.0, points=101)
+    r = simulate_hybrid(sc)
+    want = ref.impacts(10.0)
+    assert [i.wall for i in r.impacts] == [w for _, w in want]
+    assert np.allclose([i.time for i in r.impacts], [t for t, _ in want], atol=1e-8)
+    for imp in r.impacts:
+        axis = 0 if imp.wall in "LR" else 1
+        assert np.isclose(abs(imp.v_before[axis]), [0.9, 0.35][axis], rtol=1e-8)
+        assert np.isclose(imp.v_after[axis], -imp.v_before[axis], rtol=1e-8)
+        assert np.isclose(imp.v_after[1 - axis], imp.v_before[1 - axis], rtol=1e-8)
+
+
+def test_free_ball_with_restitution_by_hand():
+    # speed 1 from q1 = 1 towards R (L1 = 3): t = 2 (R, speed 1 -> e = 0.5), t = 2 + 3/0.5 = 8 (L), 8 + 3/0.25 = 20 (R)
+    r = simulate_plant(TAB, [1.0, 0.5], [1.0, 0.0], np.linspace(0.0, 25.0, 51), restitution=0.5)
+    assert [i.wall for i in r.impacts] == ["R", "L", "R"]
+    assert np.allclose([i.time for i in r.impacts], [2.0, 8.0, 20.0], atol=1e-8)
+    assert np.allclose([i.v_before[0] for i in r.impacts], [1.0, -0.5, 0.25], rtol=1e-8)
+    assert np.allclose([i.v_after[0] for i in r.impacts], [-0.5, 0.25, -0.125], rtol=1e-8)
+    assert np.allclose(r.q[-1], [3.0 - 0.125 * 5.0, 0.5], atol=1e-8)
+
+
+def test_pushed_ball_comes_to_rest_at_the_zeno_time():
+    # force -1 towards B from rest at height 0.5: first impact at t = 1 with speed 1, then flights
+    # 2 e^n: impacts at 3 - 2 * 0.5^(n-1), the Zeno limit t = 3; then resting contact on B
+    r = simulate_plant(TAB, [1.0, 0.5], [0.0, 0.0], np.linspace(0.0, 4.0, 41), force=lambda t: [0.0, -1.0],
+                       restitution=0.5)
+    times = [i.time for i in r.impacts]
+    assert all(i.wall == "B" for i in r.impacts)
+    assert np.allclose(times[:4], [1.0, 2.0, 2.5, 2.75], atol=1e-8)
+    assert np.allclose([i.v_before[1] for i in r.impacts[:3]], [-1.0, -0.5, -0.25], rtol=1e-7)
+    assert np.allclose([i.v_after[1] for i in r.impacts[:3]], [0.5, 0.25, 0.125], rtol=1e-7)
+    assert 2.9 < times[-1] <= 3.0 + 1e-9
+    late = r.t >= 3.0
+    assert np.all(r.contact[late, 1] == -1) and np.all(r.contact[:, 0] == 0)
+    assert np.allclose(r.q[late, 1], 0.0, atol=1e-12) and np.allclose(r.dq[late, 1], 0.0, atol=1e-12)
+    assert np.all(r.contact[r.t < 2.9, 1] == 0)
+
+
+def test_held_force_plant_by_hand():
+    # force 0.5 held from rest at q1 = 1: q1 = 1 + t^2 / 4 reaches L1 = 3 at t = 2 sqrt 2, speed sqrt 2
+    pl = HeldForcePlant(TAB, [1.0, 0.5], [0.0, 0.0])
+    for k in range(30):
+        pl.step(0.1 * k, 0.1, [0.5, 0.0])
+    (imp,) = pl.impacts
+    assert imp.wall == "R" and imp.time == pytest.approx(2 * np.sqrt(2), abs=1e-9)
+    # velocities at the located event, 1e-9 L past the edge (EDGE_EPS)
+    assert imp.v_before[0] == pytest.approx(np.sqrt(2), rel=1e-7)
+    assert imp.v_after[0] == pytest.approx(-np.sqrt(2), rel=1e-7)
+    tt = 3.0 - 2 * np.sqrt(2)   # after the impact: 3 - sqrt 2 tt + tt^2 / 4
+    assert pl.q[0] == pytest.approx(3.0 - np.sqrt(2) * tt + tt**2 / 4, abs=1e-9)
+    assert pl.dq[0] == pytest.approx(-np.sqrt(2) + 0.5 * tt, abs=1e-9)
+    assert pl.k == [0, 0]
+
+
+@pytest.mark.parametrize(("call", "match"), [
+    (lambda pl: pl.step(-0.1, 0.1, [0.0, 0.0]), "step start t must be >= 0"),
+    (lambda pl: pl.step(0.0, 0.0, [0.0, 0.0]), "step h must be a finite number > 0"),
+    (lambda pl: pl.step(1e16, 1e-3, [0.0, 0.0]), "below the time resolution"),
+    (lambda pl: pl.step(0.0, 0.1, [np.nan, 0.0]), "force u"),
+])
+def test_held_force_plant_bad_steps(call, match):
+    with pytest.raises(ValueError, match=match):
+        call(HeldForcePlant(TAB, [1.0, 0.5], [0.0, 0.0]))
+
+
+def test_hybrid_bad_arguments():
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, [1.0, 0.3], [0.9, -0.35]), horizon=1.0, points=3)
+    with pytest.raises(ValueError, match="max_events must be an integer >= 1"):
+        simulate_hybrid(sc, max_events=0)
+    with pytest.raises(ValueError, match="tol must be a finite number > 0"):
+        simulate_hybrid(sc, tol=0.0)
+    with pytest.raises(ValueError, match="h_max must be a finite number > 0"):
+        simulate_hybrid(sc, h_max=-1.0)
+    bad = UnfoldedReference(TAB, lambda t: [1.0 + t, 0.5 if t < 0.5 else np.nan], lambda t: [1.0, 0.0],
+                            lambda t: [0.0, 0.0])
+    with pytest.raises(ValueError, match=r"the reference's y_inf is not finite at t = 0\.5"):
+        simulate_hybrid(Scenario(table=TAB, reference=bad, q0=[1.0, 0.5], horizon=1.0, points=3))
