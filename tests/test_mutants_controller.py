@@ -76,3 +76,10 @@ def test_bad_gains_name_the_gain(kw, match):
 def test_default_gains_are_all_one():
     # the documented default (the paper's "ones" gains): every l and k equal to 1
     assert Gains().vector().tolist() == [1.0] * 8
+
+
+def test_gains_are_frozen():
+    import dataclasses
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        Gains().observer = (2.0, 2.0, 2.0, 2.0)
