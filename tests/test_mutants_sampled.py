@@ -1,0 +1,108 @@
+"""Tests that kill the mutants of sampled.py the other tests let live (docs/guide/mutation.md).
+
+Oracles computed here: the ballistic motion ``q + v t + a t^2 / 2`` and its first crossing of
+an edge (the quadratic's root by hand), the reflection with restitution e; the spectral radius
+of the sampled PD loop (numpy eigenvalues) against the Jury bound of max_stable_period; the
+eigenvalues of closed_loop_matrix against those of its two blocks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from billiard_unfolding.sampled import (
+    closed_loop_matrix,
+    controller_step_function,
+    max_stable_period,
+    zoh_impact_function,
+    zoh_segment_function,
+)
+
+PAR = [3.0, 1.0, 1.0, 1e-6]     # L1, L2, e, v_rest
+
+
+def _zoh(f, x, u, rem, k=(0, 0), c=(0, 0), par=PAR):
+    out = f(x=x, k=list(k), c=list(c), u=u, par=par, rem=rem)
+    return {n: np.array(v).ravel() for n, v in out.items()}
+
+
+@pytest.mark.parametrize("f", [zoh_segment_function, zoh_impact_function])
+def test_zoh_free_flight_is_ballistic(f):
+    x, u, rem = [1.0, 0.5, 0.3, -0.1], [0.2, 0.05], 0.5
+    o = _zoh(f(), x, u, rem)
+    want_q = [x[j] + x[2 + j] * rem + 0.5 * u[j] * rem**2 for j in (0, 1)]
+    want_v = [x[2 + j] + u[j] * rem for j in (0, 1)]
+    assert np.allclose(o["x_next"], want_q + want_v, rtol=0, atol=1e-15)
+    assert o["tau"][0] == rem and not o["hit"].any() and np.array_equal(o["c_next"], [0, 0])
+    assert np.allclose(o["v_before"], want_v, atol=1e-15)
+
+
+@pytest.mark.parametrize(("e", "a"), [(1.0, 0.25), (0.5, 0.25), (1.0, 0.0), (0.7, -0.02)])
+def test_zoh_first_impact_by_hand(e, a):
+    # axis 0 from q = 1 with v = 0.5 under a: 0.5 a t^2 + 0.5 t - 2 = 0 (edge R at L1 = 3)
+    q, v = 1.0, 0.5
+    t_hit = 2.0 / v if a == 0 else (-v + math.sqrt(v * v + 4 * 0.5 * a * 2.0)) / a
+    o = _zoh(zoh_segment_function(), [q, 0.5, v, 0.0], [a, 0.0], 10.0, par=[3.0, 1.0, e, 1e-6])
+    vb = v + a * t_hit
+    assert o["tau"][0] == pytest.approx(t_hit, rel=1e-13)
+    assert o["x_next"][0] == 3.0 and o["x_next"][2] == pytest.approx(-e * vb, rel=1e-12)
+    assert o["v_before"][0] == pytest.approx(vb, rel=1e-12)
+    assert o["hit"].tolist() == [1, 0, 0, 0] and o["c_next"].tolist() == [1, 0]
+    assert o["x_next"][1] == 0.5 and o["x_next"][3] == 0.0
+
+
+def test_zoh_impacts_on_the_near_edges_and_copies():
+    # axis 1 moving down from 0.2 at speed 1: edge B at t = 0.2; from copy 0 into copy -1, from copy 1 into 2
+    o = _zoh(zoh_segment_function(), [1.5, 0.2, 0.0, -1.0], [0.0, 0.0], 1.0)
+    assert o["tau"][0] == pytest.approx(0.2, rel=1e-13) and o["hit"].tolist() == [0, 0, 0, 1]
+    assert o["c_next"].tolist() == [0, -1]
+    o = _zoh(zoh_segment_function(), [1.5, 0.2, 0.0, -1.0], [0.0, 0.0], 1.0, c=(0, 1))
+    assert o["c_next"].tolist() == [0, 2]
+    # a ball thrown up against gravity-like force that turns before the top edge: no impact
+    o = _zoh(zoh_segment_function(), [1.5, 0.2, 0.0, 1.0], [0.0, -2.0], 1.0)
+    assert not o["hit"].any() and o["x_next"][1] == pytest.approx(0.2 + 1.0 - 1.0, abs=1e-15)
+    # the same force, thrown harder: 0.2 + 2 t - t^2 = 1 at t = (2 - sqrt(4 - 3.2)) / 2, edge T
+    o = _zoh(zoh_segment_function(), [1.5, 0.2, 0.0, 2.0], [0.0, -2.0], 1.0)
+    t_hit = (2.0 - math.sqrt(4.0 - 4 * 0.8)) / 2.0
+    assert o["tau"][0] == pytest.approx(t_hit, rel=1e-12) and o["hit"].tolist() == [0, 1, 0, 0]
+
+
+def test_zoh_pushed_slow_impact_comes_to_rest():
+    # on L moving out at 1e-7, pushed out, e = 0.5: the rebound 5e-8 is below v_rest = 1e-6: resting contact
+    o = _zoh(zoh_segment_function(), [0.0, 0.5, -1e-7, 0.0], [-1.0, 0.0], 1.0, par=[3.0, 1.0, 0.5, 1e-6])
+    assert o["k_next"].tolist() == [-1, 0] and o["x_next"][0] == 0.0 and o["x_next"][2] == 0.0
+    # resting and still pushed: stays, force cancelled; pulled away: released and moves
+    o = _zoh(zoh_segment_function(), [0.0, 0.5, 0.0, 0.0], [-1.0, 0.0], 0.5, k=(-1, 0))
+    assert o["k_next"].tolist() == [-1, 0] and o["x_next"][0] == 0.0 and o["tau"][0] == 0.5
+    o = _zoh(zoh_segment_function(), [0.0, 0.5, 0.0, 0.0], [1.0, 0.0], 0.5, k=(-1, 0))
+    assert o["k_next"].tolist() == [0, 0] and o["x_next"][0] == pytest.approx(0.125) and o["x_next"][2] == 0.5
+
+
+def _spectral_radius(k1, k2, h):
+    A = np.array([[1.0, h], [0.0, 1.0]])
+    B = np.array([0.5 * h * h, h])
+    return max(abs(np.linalg.eigvals(A - np.outer(B, [k2, k1]))))
+
+
+@pytest.mark.parametrize(("k1", "k2"), [(1.0, 1.0), (4.0, 1.0), (0.5, 2.0), (3.0, 0.5), (1.0, 0.26)])
+def test_max_stable_period_is_where_the_spectral_radius_reaches_one(k1, k2):
+    h = max_stable_period(k1, k2)
+    assert _spectral_radius(k1, k2, 0.999 * h) < 1.0 < _spectral_radius(k1, k2, 1.001 * h) + 1e-12
+    assert _spectral_radius(k1, k2, 1.001 * h) > 1.0 - 1e-9
+
+
+@pytest.mark.parametrize(("l1", "l2", "k1", "k2", "h"), [(2.0, 1.5, 1.5, 0.8, 0.1), (3.0, 1.0, 2.5, 1.2, 0.05)])
+def test_closed_loop_matrix_eigenvalues(l1, l2, k1, k2, h):
+    M = closed_loop_matrix(l1, l2, k1, k2, h)
+    A = np.array([[1.0, h], [0.0, 1.0]])
+    B = np.array([0.5 * h * h, h])
+    want = np.concatenate([np.linalg.eigvals(A - np.outer(B, [k2, k1])),
+                           np.exp(np.roots([1.0, l1, l2]).astype(complex) * h)])
+    assert np.allclose(np.sort_complex(np.linalg.eigvals(M)), np.sort_complex(want), atol=1e-10)
+
+
+def test_unknown_controller_is_refused():
+    with pytest.raises(ValueError, match=r"controller must be one of \['mirror', 'naive', 'unfolding'\]"):
+        controller_step_function("pid")
