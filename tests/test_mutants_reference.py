@@ -1,7 +1,7 @@
 """Tests that kill the mutants of reference.py the other tests let live (docs/guide/mutation.md).
 
 Expected values: the straight line y0 + v t and its crossing times (k L - y0) / v computed by
-hand, and the symbolic forms evaluated by CasADi at t = 0 (where 0 / t is NaN) and t = 2.5.
+hand, and the symbolic forms evaluated by CasADi at t = 0 and t = 2.5.
 """
 
 from __future__ import annotations
