@@ -132,3 +132,76 @@ def test_hybrid_bad_arguments():
                             lambda t: [0.0, 0.0])
     with pytest.raises(ValueError, match=r"the reference's y_inf is not finite at t = 0\.5"):
         simulate_hybrid(Scenario(table=TAB, reference=bad, q0=[1.0, 0.5], horizon=1.0, points=3))
+
+
+def test_pushed_ball_is_released_when_the_force_turns():
+    # held force -1 towards B from rest at height 0.5, e = 0.5: at rest on B from t ~ 3 (the Zeno limit);
+    # the force held from t = 3.5 on is +1: released at once (the force turns at a step's start, where no
+    # event fires), q2 = (t - 3.5)^2 / 2
+    pl = HeldForcePlant(TAB, [1.0, 0.5], [0.0, 0.0], restitution=0.5)
+    for k in range(35):
+        pl.step(0.1 * k, 0.1, [0.0, -1.0])
+    assert pl.k == [0, -1] and pl.q[1] == 0.0 and pl.dq[1] == 0.0
+    for k in range(35, 45):
+        pl.step(0.1 * k, 0.1, [0.0, 1.0])
+        assert pl.k == [0, 0]
+    assert pl.q[1] == pytest.approx(0.5 * 1.0**2, abs=1e-9) and pl.dq[1] == pytest.approx(1.0, abs=1e-9)
+    # the force back to -1 from t = 4.5: the ball decelerates, q2 = 0.5 + s - s^2 / 2 (a contact flag left
+    # at -1 clipped the acceleration to >= 0 and the ball flew on at speed 1, through the top edge)
+    for k in range(45, 50):
+        pl.step(0.1 * k, 0.1, [0.0, -1.0])
+    assert pl.q[1] == pytest.approx(0.875, abs=1e-9) and pl.dq[1] == pytest.approx(0.5, abs=1e-9)
+
+
+def test_refine_splits_each_interval():
+    from billiard_unfolding.hybrid import _refine
+
+    assert _refine(np.array([0.0, 1.0, 3.0]), 4).tolist() == [0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0]
+    assert _refine(np.array([0.0, 1.0, 3.0]), 1).tolist() == [0.0, 1.0, 3.0]
+
+
+def test_internal_grid_and_its_limits():
+    from billiard_unfolding.hybrid import _internal_grid
+
+    tin, idx = _internal_grid(np.array([0.0, 1.0, 1.25]), 0.3)
+    assert np.allclose(tin, [0.0, 0.25, 0.5, 0.75, 1.0, 1.25]) and idx.tolist() == [0, 4, 5]
+    # 1e12 s at h_max = 1e-5 s: 1e17 internal steps, far beyond MAX_INTERVALS
+    with pytest.raises(ValueError, match="needs 1e"):
+        _internal_grid(np.array([0.0, 1e12]), 1e-5)
+
+
+def _states(rows):
+    from billiard_unfolding.hybrid import _SL, NX
+
+    x = np.zeros((len(rows), NX))
+    for i, (q, k) in enumerate(rows):
+        x[i, _SL["q"]] = q
+        x[i, _SL["k"]] = k
+        x[i, _SL["b0"]] = [-3e-9, -1e-9]      # armed just past the edges of Table(3, 1)
+        x[i, _SL["bL"]] = [3.0 + 3e-9, 1.0 + 1e-9]
+    return x
+
+
+def test_first_miss_names_the_first_row_and_edge():
+    from billiard_unfolding.hybrid import _first_miss
+
+    inside = ([1.0, 0.5], [0, 0])
+    assert _first_miss(_states([inside, inside])) is None
+    # row 1: axis 1 past its top edge (indicator 3); row 2: axis 0 past 0 (indicator 0)
+    x = _states([inside, ([1.0, 1.1], [0, 0]), ([-0.1, 0.5], [0, 0])])
+    assert _first_miss(x) == (1, 3)
+    assert _first_miss(_states([inside, ([-0.1, 0.5], [0, 0])])) == (1, 0)
+    assert _first_miss(_states([([1.0, -0.1], [0, 0])])) == (0, 2)
+    assert _first_miss(_states([([3.2, 0.5], [0, 0])])) == (0, 1)
+    # an axis in resting contact is not a miss
+    assert _first_miss(_states([([-0.1, 0.5], [-1, 0])])) is None
+
+
+def test_event_note_is_shown_once_per_process(monkeypatch, capsys):
+    import billiard_unfolding.hybrid as hy
+
+    monkeypatch.setattr(hy, "_event_note_shown", False)
+    m = hy.HybridModel(lambda t: [0.0, 0.0])
+    for name in ("a", "b"):
+        hy._integrator(name, "cvodes", m.dae, 0.0, [0.5, 1.0], {"transition": m.transition})
+    assert capsys.readouterr().err.count(hy.EVENT_NOTE) == 1

@@ -710,6 +710,10 @@ class HeldForcePlant:
         if not t + h > t:
             raise ValueError(f"step h = {h:g} is below the time resolution at t = {t:g}")
         self.p[16:18] = u
+        # the transition releases a resting contact when the force turns away (k u <= 0) inside
+        # an integration; a held force turns at a step's start, where no event fires: release there
+        k = self.x[_SL["k"]]
+        self.x[_SL["k"]] = np.where(k * u > 0, k, 0.0)
         seg = np.array([t, t + h])
         xf, events = _advance(self._model, self.x, self.p, seg, self.tol)
         self.x = xf[-1]
