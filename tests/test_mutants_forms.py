@@ -80,7 +80,8 @@ def test_printed_four_to_table_conditions():
     assert [c((1.0, 2.0)) for c in conds] == [False, False, False, False]
     mats = [m for m, _ in forms.four_to_table_printed(2.5, 1.7)]
     AR, AT, AL = (forms.A_printed(w, 2.5, 1.7) for w in "RTL")
-    assert mats[1] == AR.inv() and mats[2] == AR.inv() * AT.inv() and mats[3] == AR.inv() * AT.inv() * AL.inv()
+    assert mats[0] == sp.eye(3) and mats[1] == AR.inv()
+    assert mats[2] == AR.inv() * AT.inv() and mats[3] == AR.inv() * AT.inv() * AL.inv()
 
 
 @pytest.mark.parametrize("q", [(0.0, 0.0), (1.1, 0.4), (3.7, 2.9), (4.9, 1.2), (0.3, 3.3)])
