@@ -205,3 +205,31 @@ def test_event_note_is_shown_once_per_process(monkeypatch, capsys):
     for name in ("a", "b"):
         hy._integrator(name, "cvodes", m.dae, 0.0, [0.5, 1.0], {"transition": m.transition})
     assert capsys.readouterr().err.count(hy.EVENT_NOTE) == 1
+
+
+def _plant_state(q, dq, k=(0, 0)):
+    from billiard_unfolding.hybrid import _SL, NX, _arm
+
+    x = np.zeros(NX)
+    x[_SL["q"]], x[_SL["dq"]], x[_SL["k"]] = q, dq, k
+    x[_SL["s"]] = 1.0
+    x[_SL["b0"].start:] = _arm(TAB)
+    return x
+
+
+@pytest.mark.parametrize(("u", "q", "want_q", "want_k"), [
+    ([-1.0, 0.0], [1e-4, 0.5], [0.0, 0.5], [-1, 0]),      # pushed into L from 1e-4 away: rests on L
+    ([1.0, 0.0], [3.0 - 1e-4, 0.5], [3.0, 0.5], [1, 0]),  # pushed into R
+    ([0.0, 1.0], [1.0, 1.0 - 5e-4], [1.0, 1.0], [0, 1]),  # pushed into T
+])
+def test_rest_near_edges(u, q, want_q, want_k):
+    from billiard_unfolding.hybrid import _SL, NP, HybridModel, _rest_near_edges
+
+    model = HybridModel("input")
+    p = np.concatenate([TAB.lengths, [1.0], np.ones(8), np.zeros(NP - 11)])
+    p[16:18] = u
+    x = _rest_near_edges(model, _plant_state(q, [0.3, -0.2]), p)
+    assert x[_SL["q"]].tolist() == want_q and x[_SL["k"]].tolist() == want_k
+    assert x[_SL["dq"]].tolist() == [0.0 if want_k[j] else [0.3, -0.2][j] for j in (0, 1)]
+    # pulled away from the edge, or too far from it: nothing to do
+    assert _rest_near_edges(model, _plant_state([0.5, 0.5], [0.3, -0.2]), p) is None
