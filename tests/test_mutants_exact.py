@@ -157,3 +157,17 @@ def test_edge_start_in_any_copy_is_one_impact_at_most(copy, q0, dq0):
     moving_out = (q0[0] == 0.0 and dq0[0] < 0) or (q0[0] == 3.0 and dq0[0] > 0)
     assert early == ([(0.0, "L" if q0[0] == 0.0 else "R")] if moving_out else [])
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
+
+
+@pytest.mark.parametrize("copy", [(0, 2), (0, 5)])
+def test_edge_start_on_a_line_that_rounds_up(copy):
+    # L2 = 0.1: the top edge of copy 2 is the line 3 L2 = 0.30000000000000004, and 0.30000000000000004 / 0.1
+    # rounds above 3 (copy 5: the line 6 L2, likewise); the ball starts there moving into P: no impact at t = 0
+    tab = Table(3.0, 0.1)
+    ref = FreeBallReference(tab, start=[1.0, 0.05], velocity=[0.3, 0.02])
+    sc = Scenario(table=tab, reference=ref, gains=GAINS, q0=[1.0, 0.1], dq0=[0.3, -0.5], copy0=copy,
+                  qhat0=tab.unfold([1.0, 0.1], copy), vhat0=tab.unfold_velocity([0.3, -0.5], copy),
+                  horizon=0.1, points=11)
+    r = simulate_exact(sc)
+    assert [i for i in r.impacts if i.time < 0.05] == []
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
