@@ -233,3 +233,20 @@ def test_rest_near_edges(u, q, want_q, want_k):
     assert x[_SL["dq"]].tolist() == [0.0 if want_k[j] else [0.3, -0.2][j] for j in (0, 1)]
     # pulled away from the edge, or too far from it: nothing to do
     assert _rest_near_edges(model, _plant_state([0.5, 0.5], [0.3, -0.2]), p) is None
+
+
+def test_plant_result_has_no_reference():
+    r = simulate_plant(TAB, [1.0, 0.5], [1.0, 0.0], [0.0, 1.0, 2.0])
+    assert r.y_inf.shape == r.dy_inf.shape == r.y.shape == (3, 2)
+    assert np.all(np.isnan(r.y_inf)) and np.all(np.isnan(r.dy_inf))
+
+
+@pytest.mark.parametrize(("gap", "far"), [(999.5, False), (1000.5, True)])
+def test_cause_names_a_far_observer_beyond_1000_lengths(gap, far):
+    from billiard_unfolding.hybrid import _SL, NP, HybridModel, _cause
+
+    model = HybridModel("input")
+    p = np.concatenate([TAB.lengths, [1.0], np.ones(8), np.zeros(NP - 11)])
+    x = _plant_state([1.0, 0.5], [0.0, 0.0])
+    x[_SL["qh"]] = [1.0 + gap * 3.0, 0.5]
+    assert ("the observer state" in _cause(model, x, p, np.array([0.0, 1.0]))) == far
