@@ -106,3 +106,47 @@ def test_closed_loop_matrix_eigenvalues(l1, l2, k1, k2, h):
 def test_unknown_controller_is_refused():
     with pytest.raises(ValueError, match=r"controller must be one of \['mirror', 'naive', 'unfolding'\]"):
         controller_step_function("pid")
+
+
+def test_zoh_from_an_edge_moving_in_flies_the_whole_segment():
+    # on L moving in, no force: the root t = 0 of the edge it leaves is not an impact time
+    o = _zoh(zoh_segment_function(), [0.0, 0.5, 0.5, 0.0], [0.0, 0.0], 1.0)
+    assert o["tau"][0] == 1.0 and not o["hit"].any()
+    assert o["x_next"].tolist() == [0.5, 0.5, 0.5, 0.0]
+
+
+def _scenarios():
+    from billiard_unfolding import FreeBallReference, Scenario, Table, UnfoldedReference
+
+    tab = Table(3.0, 1.0)
+    free = Scenario(table=tab, reference=FreeBallReference(tab, [2.5, 0.5], [0.3, 0.2]), q0=[1.0, 0.4],
+                    copy0=(2, 1), qhat0=[6.5, 1.2], vhat0=[0.1, -0.3])
+    wavy = Scenario(table=tab, reference=UnfoldedReference(tab, lambda t: [1.0 + t, 0.5], lambda t: [1.0, 0.0],
+                                                           lambda t: [0.0, 0.0]), q0=[1.0, 0.4])
+    return free, wavy
+
+
+def test_parameters_need_an_external_reference_unless_free():
+    from billiard_unfolding.sampled import parameters
+
+    free, wavy = _scenarios()
+    with pytest.raises(ValueError, match="must be given as the external input"):
+        parameters(wavy)
+    p = parameters(wavy, external=True)
+    assert p[10:14].tolist() == [0.0, 0.0, 0.0, 0.0]
+    p = parameters(free)
+    assert p[0:2].tolist() == [3.0, 1.0] and p[10:14].tolist() == [2.5, 0.5, 0.3, 0.2]
+
+
+def test_initial_state_as_documented():
+    from billiard_unfolding.sampled import STATE, initial_state
+
+    free, _ = _scenarios()
+    x = initial_state(free)
+    assert x[STATE["copy1"]:STATE["copy1"] + 2].tolist() == [2, 1]           # the scenario's copy0
+    assert x[STATE["qhat1"]:STATE["qhat1"] + 2].tolist() == [6.5, 1.2]
+    assert x[STATE["vhat1"]:STATE["vhat1"] + 2].tolist() == [0.1, -0.3]
+    # the mirror automaton starts tracking the reference itself (mode +1), in the reference's copy
+    assert x[STATE["mode1"]:STATE["mode1"] + 2].tolist() == [1.0, 1.0]
+    assert x[STATE["refcopy1"]:STATE["refcopy1"] + 2].tolist() == [0.0, 0.0]
+    assert initial_state(free, "mirror")[STATE["copy1"]:STATE["copy1"] + 2].tolist() == [0, 0]
