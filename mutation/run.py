@@ -98,10 +98,17 @@ def env() -> dict:
     return e
 
 
+#: Hypothesis runs with a fixed seed and without its example database: an example saved while
+#: one mutant was tested would otherwise be replayed on the next ones (and an example that fails
+#: on the unmutated code, found by chance during a run, would kill every later mutant)
+HYPOTHESIS_SEED = 20261215
+
+
 def test_command(spec: dict) -> list[str]:
     tests = [t for t in spec["tests"] if (TREE / t).exists()]
-    return [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly",
-            *tests, spec["path"]]
+    pytest = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly",
+              f"--hypothesis-seed={HYPOTHESIS_SEED}", *tests, spec["path"]]
+    return ["sh", "-c", "rm -rf .hypothesis && exec " + shlex.join(pytest)]
 
 
 def run_tests(cmd: list[str], timeout: float | None = None) -> tuple[int, float, str]:
@@ -245,6 +252,8 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="print the survivors of the last run, do not run")
     ap.add_argument("--survivors", action="store_true",
                     help="re-test only the survivors of the last run (with the tests as they are now)")
+    ap.add_argument("--redo-hypothesis", action="store_true",
+                    help="with --survivors: also re-test the mutants a Hypothesis example killed")
     args = ap.parse_args(argv)
     modules = load_modules()
     names = args.modules or list(modules)
@@ -271,6 +280,8 @@ def main(argv=None) -> int:
             config = write_config(n, spec, timeout=max(30.0, 5 * baseline))
             with sqlite3.connect(db) as con:
                 con.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
+                if args.redo_hypothesis:  # kills by a Hypothesis example of an earlier, unseeded run
+                    con.execute("DELETE FROM work_results WHERE output LIKE '%Failing test case%'")
         else:
             config = prepare(n, spec, timeout=max(30.0, 5 * baseline))
         subprocess.run([str(Path(sys.executable).with_name("cosmic-ray")), "exec", str(config),
