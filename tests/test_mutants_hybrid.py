@@ -250,3 +250,14 @@ def test_cause_names_a_far_observer_beyond_1000_lengths(gap, far):
     x = _plant_state([1.0, 0.5], [0.0, 0.0])
     x[_SL["qh"]] = [1.0 + gap * 3.0, 0.5]
     assert ("the observer state" in _cause(model, x, p, np.array([0.0, 1.0]))) == far
+
+
+@pytest.mark.xfail(strict=True, reason="found during the mutation runs (Hypothesis): the hybrid model misses the "
+                   "first impacts of a ball that starts 2e-6 from an edge of an odd copy, at rest and pulled "
+                   "into that edge (impacts at t = 0.002 s and 0.44 s in the closed form and by Theorem 2)")
+def test_hybrid_sees_the_impacts_of_a_start_just_off_an_edge():
+    tab = Table(1.0, 2.0)
+    sc = Scenario(table=tab, reference=FreeBallReference(tab, [0.0, 0.0], [0.0, 1.0]), q0=[0.5, 2e-6],
+                  dq0=[0.0, 0.0], copy0=(0, 1), horizon=1.0, points=11)
+    r = simulate_hybrid(sc)
+    assert np.allclose(r.q_inf, _theorem2_q_inf(sc, r.t), rtol=0, atol=1e-6)
