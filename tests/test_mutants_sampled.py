@@ -150,3 +150,32 @@ def test_initial_state_as_documented():
     assert x[STATE["mode1"]:STATE["mode1"] + 2].tolist() == [1.0, 1.0]
     assert x[STATE["refcopy1"]:STATE["refcopy1"] + 2].tolist() == [0.0, 0.0]
     assert initial_state(free, "mirror")[STATE["copy1"]:STATE["copy1"] + 2].tolist() == [0, 0]
+
+
+def test_zoh_first_root_of_a_ball_turned_back_towards_the_far_edge():
+    # q2 = 0.2 - t + 2 t^2 (moving down, pushed up by 4): it turns at 0.075 above B, then reaches T = 1
+    # at the larger root of 2 t^2 - t - 0.8 = 0, t = (1 + sqrt 7.4) / 4
+    o = _zoh(zoh_segment_function(), [1.5, 0.2, 0.0, -1.0], [0.0, 4.0], 2.0)
+    assert o["hit"].tolist() == [0, 1, 0, 0]
+    assert o["tau"][0] == pytest.approx((1 + math.sqrt(7.4)) / 4, rel=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["unfolding", "naive", "mirror"])
+def test_first_step_is_the_pd_law(controller):
+    # at the first sample, ball in P00 (sigma = +1, mode +1): u = ddy + k1 (dy - vh) + k2 (y - qh), ddy = 0
+    from billiard_unfolding import FreeBallReference, Gains, Scenario, Table
+    from billiard_unfolding.sampled import initial_state, observer_coefficients_function, parameters
+
+    tab = Table(3.0, 1.0)
+    y0, v = np.array([1.0, 0.3]), np.array([0.9, -0.35])
+    gains = Gains(observer=(2.0, 1.5, 3.0, 2.0), controller=(1.5, 0.8, 2.5, 1.2))
+    for dq, dv in (([0.0, 0.0], [0.0, 0.0]), ([0.1, -0.05], [0.2, 0.1])):
+        sc = Scenario(table=tab, reference=FreeBallReference(tab, y0, v), gains=gains, q0=y0, dq0=v,
+                      qhat0=y0 + dq, vhat0=v + dv)
+        p = parameters(sc)
+        obs = observer_coefficients_function()(p, 0.1)
+        out = controller_step_function(controller)(q=y0, x=initial_state(sc, controller), t=0.0, p=p,
+                                                   ref=np.zeros(6), obs=obs)
+        k1, k2 = np.array([1.5, 2.5]), np.array([0.8, 1.2])
+        want = k1 * (-np.array(dv)) + k2 * (-np.array(dq))
+        assert np.allclose(np.array(out["u"]).ravel(), want, rtol=0, atol=1e-12), controller
