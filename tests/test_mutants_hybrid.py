@@ -136,21 +136,21 @@ def test_hybrid_bad_arguments():
 
 def test_pushed_ball_is_released_when_the_force_turns():
     # held force -1 towards B from rest at height 0.5, e = 0.5: at rest on B from t ~ 3 (the Zeno limit);
-    # the force held from t = 3.5 on is +1: released at once (the force turns at a step's start, where no
-    # event fires), q2 = (t - 3.5)^2 / 2
+    # the force held from t = 3.5 on is +0.5: released at once (the force turns at a step's start, where no
+    # event fires), q2 = (t - 3.5)^2 / 4
     pl = HeldForcePlant(TAB, [1.0, 0.5], [0.0, 0.0], restitution=0.5)
     for k in range(35):
         pl.step(0.1 * k, 0.1, [0.0, -1.0])
     assert pl.k == [0, -1] and pl.q[1] == 0.0 and pl.dq[1] == 0.0
     for k in range(35, 45):
-        pl.step(0.1 * k, 0.1, [0.0, 1.0])
+        pl.step(0.1 * k, 0.1, [0.0, 0.5])
         assert pl.k == [0, 0]
-    assert pl.q[1] == pytest.approx(0.5 * 1.0**2, abs=1e-9) and pl.dq[1] == pytest.approx(1.0, abs=1e-9)
-    # the force back to -1 from t = 4.5: the ball decelerates, q2 = 0.5 + s - s^2 / 2 (a contact flag left
-    # at -1 clipped the acceleration to >= 0 and the ball flew on at speed 1, through the top edge)
+    assert pl.q[1] == pytest.approx(0.25, abs=1e-9) and pl.dq[1] == pytest.approx(0.5, abs=1e-9)
+    # the force back to -1 from t = 4.5: the ball decelerates, q2 = 0.25 + s / 2 - s^2 / 2 (a contact flag left
+    # at -1 clipped the acceleration to >= 0 and the ball flew on at constant speed, through the top edge)
     for k in range(45, 50):
         pl.step(0.1 * k, 0.1, [0.0, -1.0])
-    assert pl.q[1] == pytest.approx(0.875, abs=1e-9) and pl.dq[1] == pytest.approx(0.5, abs=1e-9)
+    assert pl.q[1] == pytest.approx(0.375, abs=1e-9) and pl.dq[1] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_refine_splits_each_interval():
@@ -166,8 +166,8 @@ def test_internal_grid_and_its_limits():
     tin, idx = _internal_grid(np.array([0.0, 1.0, 1.25]), 0.3)
     assert np.allclose(tin, [0.0, 0.25, 0.5, 0.75, 1.0, 1.25]) and idx.tolist() == [0, 4, 5]
     # 1e12 s at h_max = 1e-5 s: 1e17 internal steps, far beyond MAX_INTERVALS
-    with pytest.raises(ValueError, match="needs 1e"):
-        _internal_grid(np.array([0.0, 1e12]), 1e-5)
+    with pytest.raises(ValueError, match=r"horizon T = 1e\+12 needs 1e\+17 internal steps"):
+        _internal_grid(np.array([0.0, 1.0, 1e12]), 1e-5)
 
 
 def _states(rows):
@@ -237,6 +237,7 @@ def test_rest_near_edges(u, q, want_q, want_k):
 
 def test_plant_result_has_no_reference():
     r = simulate_plant(TAB, [1.0, 0.5], [1.0, 0.0], [0.0, 1.0, 2.0])
+    assert r.info["max_outside"] == 0.0          # never at an edge: never outside P
     assert r.y_inf.shape == r.dy_inf.shape == r.y.shape == (3, 2)
     assert np.all(np.isnan(r.y_inf)) and np.all(np.isnan(r.dy_inf))
 
