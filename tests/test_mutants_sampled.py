@@ -179,3 +179,17 @@ def test_first_step_is_the_pd_law(controller):
         k1, k2 = np.array([1.5, 2.5]), np.array([0.8, 1.2])
         want = k1 * (-np.array(dv)) + k2 * (-np.array(dq))
         assert np.allclose(np.array(out["u"]).ravel(), want, rtol=0, atol=1e-12), controller
+
+
+@pytest.mark.parametrize(("l1", "l2", "h"), [(2.0, 0.99, 0.005), (2.0, 1.01, 0.005), (1.0, 1.0, 1e-4)])
+def test_hold_observer_in_its_series_branch_is_expm(l1, l2, h):
+    # |delta h^2| < 1e-6 (delta = l1^2 / 4 - l2): the closed form of exp(A h) switches to its series
+    from billiard_unfolding.sampled import observer_step_matrices
+    from scipy.linalg import expm
+
+    Ph, Gh = (np.reshape(m, (2, 2)) for m in observer_step_matrices(l1, l2, h, "hold"))
+    M = np.zeros((4, 4))
+    M[0, :3] = -l1, 1.0, l1
+    M[1, 0], M[1, 2], M[1, 3] = -l2, l2, 1.0
+    E = expm(M * h)
+    assert np.allclose(Ph, E[:2, :2], rtol=0, atol=1e-14) and np.allclose(Gh, E[:2, 2:], rtol=0, atol=1e-14)
