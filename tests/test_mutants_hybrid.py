@@ -158,6 +158,7 @@ def test_refine_splits_each_interval():
 
     assert _refine(np.array([0.0, 1.0, 3.0]), 4).tolist() == [0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0]
     assert _refine(np.array([0.0, 1.0, 3.0]), 1).tolist() == [0.0, 1.0, 3.0]
+    assert _refine(np.array([0.0, 1.0, 3.0]), 2).tolist() == [0.0, 0.5, 1.0, 2.0, 3.0]
 
 
 def test_internal_grid_and_its_limits():
@@ -168,6 +169,9 @@ def test_internal_grid_and_its_limits():
     # 1e12 s at h_max = 1e-5 s: 1e17 internal steps, far beyond MAX_INTERVALS
     with pytest.raises(ValueError, match=r"horizon T = 1e\+12 needs 1e\+17 internal steps"):
         _internal_grid(np.array([0.0, 1.0, 1e12]), 1e-5)
+    # 5e7 steps of 2 s end at t = 1e17, where t + 2 == t
+    with pytest.raises(ValueError, match=r"times up to t = 1e\+17 do not resolve h_max = 2 s"):
+        _internal_grid(np.array([1e17 - 1e8, 1e17]), 2.0)
 
 
 def _states(rows):
@@ -231,6 +235,11 @@ def test_rest_near_edges(u, q, want_q, want_k):
     x = _rest_near_edges(model, _plant_state(q, [0.3, -0.2]), p)
     assert x[_SL["q"]].tolist() == want_q and x[_SL["k"]].tolist() == want_k
     assert x[_SL["dq"]].tolist() == [0.0 if want_k[j] else [0.3, -0.2][j] for j in (0, 1)]
+    j = want_k.index(next(k for k in want_k if k))
+    from billiard_unfolding.hybrid import EDGE_EPS
+
+    assert x[_SL["b0"]][j] == -EDGE_EPS * TAB.lengths[j] and x[_SL["bL"]][j] == (1 + EDGE_EPS) * TAB.lengths[j]
+    assert x[_SL["b0"]][1 - j] == _plant_state(q, [0.3, -0.2])[_SL["b0"]][1 - j]
     # pulled away from the edge, or too far from it: nothing to do
     assert _rest_near_edges(model, _plant_state([0.5, 0.5], [0.3, -0.2]), p) is None
 
@@ -262,3 +271,23 @@ def test_hybrid_sees_the_impacts_of_a_start_just_off_an_edge():
                   dq0=[0.0, 0.0], copy0=(0, 1), horizon=1.0, points=11)
     r = simulate_hybrid(sc)
     assert np.allclose(r.q_inf, _theorem2_q_inf(sc, r.t), rtol=0, atol=1e-6)
+
+
+def test_a_slow_free_ball_rebounds_instead_of_resting():
+    # no force: an impact slower than rest_velocity = 1e-6 is still an impact (resting needs a push)
+    r = simulate_plant(TAB, [1e-6, 0.5], [-5e-7, 0.0], [0.0, 2.0, 4.0])
+    assert [i.wall for i in r.impacts] == ["L"] and r.impacts[0].time == pytest.approx(2.0, abs=1e-6)
+    assert np.all(r.contact == 0)
+    assert r.q[-1, 0] == pytest.approx(1e-6, abs=1e-12) and r.dq[-1, 0] == pytest.approx(5e-7, rel=1e-6)
+
+
+@pytest.mark.xfail(strict=True, reason="found while killing the mutants of the release rule: a ball that starts "
+                   "resting on an edge keeps its contact flag after a smoothly turning force lifts it off (the "
+                   "motion is right while the force pulls, but the flag then clips the acceleration to >= 0)")
+def test_a_smoothly_turning_force_releases_the_contact():
+    # starts on B, force t / 3.5 - 1 on axis 1: pushes until t = 3.5, then pulls: q2 = (t - 3.5)^3 / 21
+    t = np.linspace(0.0, 5.0, 51)
+    r = simulate_plant(TAB, [1.0, 0.0], [0.0, 0.0], t, force=lambda s: [0.0, s / 3.5 - 1.0], restitution=0.5)
+    late = t >= 3.6
+    assert np.allclose(r.q[late, 1], (t[late] - 3.5) ** 3 / 21, atol=1e-6)
+    assert np.all(r.contact[late, 1] == 0)
