@@ -193,3 +193,15 @@ def test_hold_observer_in_its_series_branch_is_expm(l1, l2, h):
     M[1, 0], M[1, 2], M[1, 3] = -l2, l2, 1.0
     E = expm(M * h)
     assert np.allclose(Ph, E[:2, :2], rtol=0, atol=1e-14) and np.allclose(Gh, E[:2, 2:], rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("a", [-20.0, -2.0])
+def test_zoh_strong_force_into_a_near_edge_is_an_impact(a):
+    """A ball at rest 0.01 from B under a force |a| >= 1 into it hits B at sqrt(2 d / |a|) within
+    the segment (the free-flight branch must not be taken: |a| rem^2 / 2 reaches the edge)."""
+    d, rem = 0.01, 0.2
+    o = _zoh(zoh_segment_function(), [1.5, d, 0.0, 0.0], [1.0, a], rem)  # axis 1 far from its edges
+    t_hit = math.sqrt(2 * d / abs(a))
+    assert o["tau"][0] == pytest.approx(t_hit, rel=1e-12)
+    assert o["hit"].tolist() == [0, 0, 0, 1] and o["c_next"].tolist() == [0, -1]
+    assert o["x_next"][3] == pytest.approx(abs(a) * t_hit, rel=1e-12)  # rebound, e = 1
