@@ -205,3 +205,20 @@ def test_zoh_strong_force_into_a_near_edge_is_an_impact(a):
     assert o["tau"][0] == pytest.approx(t_hit, rel=1e-12)
     assert o["hit"].tolist() == [0, 0, 0, 1] and o["c_next"].tolist() == [0, -1]
     assert o["x_next"][3] == pytest.approx(abs(a) * t_hit, rel=1e-12)  # rebound, e = 1
+
+
+def test_normal_tail_functions_match_scipy():
+    """The two-sided update's log Phi and inverse Mills ratio (CasADi, with a series below -5)
+    against scipy's on [-37, 20]: relative error < 1e-4 (log Phi) and < 1e-4 (Mills)."""
+    import casadi as ca
+    from billiard_unfolding import sampled as S
+    from scipy.stats import norm
+
+    a = ca.SX.sym("a")
+    f = ca.Function("f", [a], [S._log_cdf(a), S._mills(a)])
+    xs = np.linspace(-37.0, 20.0, 2281)
+    got = np.array([[float(v) for v in f(x)] for x in xs])
+    ref_log = norm.logcdf(xs)
+    ref_mills = np.exp(norm.logpdf(xs) - ref_log)
+    assert np.all(np.abs(got[:, 0] - ref_log) <= 1e-4 * np.maximum(1.0, np.abs(ref_log)))
+    assert np.all(np.abs(got[:, 1] - ref_mills) <= 1e-4 * ref_mills + 1e-300)
