@@ -222,3 +222,49 @@ def test_normal_tail_functions_match_scipy():
     ref_mills = np.exp(norm.logpdf(xs) - ref_log)
     assert np.all(np.abs(got[:, 0] - ref_log) <= 1e-4 * np.maximum(1.0, np.abs(ref_log)))
     assert np.all(np.abs(got[:, 1] - ref_mills) <= 1e-4 * ref_mills + 1e-300)
+
+
+def test_zoh_long_segment_force_reaches_the_edge():
+    """rem > 1: a ball at rest 0.3 from B under a = -0.1 hits it at sqrt(2 * 0.3 / 0.1) = 2.449 s < 3."""
+    o = _zoh(zoh_segment_function(), [1.5, 0.3, 0.0, 0.0], [0.01, -0.1], 3.0)
+    assert o["tau"][0] == pytest.approx(math.sqrt(6.0), rel=1e-12)
+    assert o["hit"].tolist() == [0, 0, 0, 1]
+
+
+@pytest.mark.parametrize("controller", ["unfolding", "mirror"])
+def test_first_step_with_an_external_reference_is_law_4(controller):
+    """External reference (y, dy, ddy) through `ref`: u = ddy + k1 (dy - vh) + k2 (y - qh) at the first
+    sample, ball in P00; each slot of `ref` is read (ddy from ref[4:6])."""
+    from billiard_unfolding import Gains, Scenario, Table
+    from billiard_unfolding.reference import UnfoldedReference
+    from billiard_unfolding.sampled import initial_state, observer_coefficients_function, parameters
+
+    tab = Table(3.0, 1.0)
+    q0 = np.array([1.0, 0.4])
+    gains = Gains(observer=(2.0, 1.5, 3.0, 2.0), controller=(1.5, 0.8, 2.5, 1.2))
+    ref_obj = UnfoldedReference(tab, lambda t: [1.0, 0.4], lambda t: [0.0, 0.0], lambda t: [0.0, 0.0])
+    sc = Scenario(table=tab, reference=ref_obj, gains=gains, q0=q0, dq0=[0.0, 0.0], qhat0=q0, vhat0=[0.0, 0.0])
+    p = parameters(sc, external=True)
+    obs = observer_coefficients_function()(p, 0.1)
+    ref = np.array([1.2, 0.5, 0.3, -0.2, 0.7, -0.9])  # y, dy, ddy per axis
+    out = controller_step_function(controller)(q=q0, x=initial_state(sc, controller), t=0.0, p=p, ref=ref, obs=obs)
+    k1, k2 = np.array([1.5, 2.5]), np.array([0.8, 1.2])
+    want = ref[4:6] + k1 * ref[2:4] + k2 * (ref[0:2] - q0)
+    assert np.allclose(np.array(out["u"]).ravel(), want, rtol=0, atol=1e-12)
+
+
+def test_first_noisy_sample_outside_p_is_unfolded_as_it_is():
+    """The first sample keeps the copy and is unfolded as measured, even outside P (noise)."""
+    from billiard_unfolding import paper_example
+    from billiard_unfolding.sampled import DIAG, initial_state, observer_coefficients_function, parameters
+
+    sc = paper_example()
+    p = parameters(sc, noise_std=0.05)
+    obs = observer_coefficients_function()(p, 0.01)
+    q = np.array([1.0 + 0.02, -0.03])  # the paper's ball at (1, 0) in P_{0,2}, sampled 0.03 below B
+    out = controller_step_function("unfolding")(q=q, x=initial_state(sc), t=0.0, p=p, ref=np.zeros(6), obs=obs)
+    d = np.array(out["diag"]).ravel()
+    c = np.array(sc.copy0, dtype=float)
+    assert d[DIAG["copy1"]] == c[0] and d[DIAG["copy2"]] == c[1]
+    assert d[DIAG["qinf1"]] == pytest.approx(sc.table.unfold(q, sc.copy0)[0], abs=1e-15)
+    assert d[DIAG["qinf2"]] == pytest.approx(sc.table.unfold(q, sc.copy0)[1], abs=1e-15)
