@@ -145,13 +145,7 @@ def figure_tracking(study: dict, table: ReflectionTable, title: str = "") -> plt
         d.semilogy(ex.t, np.maximum(ex.tracking_error_inf, 1e-17), color=BALL, label="|q_inf - y_inf| (exact)")
         d.semilogy(hy.t, np.maximum(hy.tracking_error, 1e-17), ":", color="k", lw=1.0, label="|q - y| in P (hybrid)")
         d.semilogy(ex.t, np.maximum(ex.estimation_error, 1e-17), color="tab:green", lw=0.9, label="estimation")
-        fit = study["fit"]
-        if np.isfinite(fit["rate"]):
-            t0 = fit["window"][0]
-            e0 = np.interp(t0, ex.t, ex.tracking_error_inf)
-            tt = np.linspace(t0, fit["window"][1], 50)
-            d.semilogy(tt, e0 * np.exp(-study["rate"] * (tt - t0)), "--", color="tab:red",
-                       label=f"predicted rate {study['rate']:.3g} (fit {fit['rate']:.3g})")
+        _predicted_rate(d, study)
         d.set_ylim(1e-16, 10)
         d.set_xlabel("t")
         d.legend(fontsize=7)
@@ -160,6 +154,17 @@ def figure_tracking(study: dict, table: ReflectionTable, title: str = "") -> plt
             fig.suptitle(title, fontsize=9)
         fig.tight_layout()
     return fig
+
+
+def _predicted_rate(ax, study: dict) -> None:
+    """The decay Theorem 2 predicts, from the exact run's error at the start of the fit window."""
+    ex, fit = study["exact"], study["fit"]
+    if np.isfinite(fit["rate"]):
+        t0 = fit["window"][0]
+        e0 = np.interp(t0, ex.t, ex.tracking_error_inf)
+        tt = np.linspace(t0, fit["window"][1], 50)
+        ax.semilogy(tt, e0 * np.exp(-study["rate"] * (tt - t0)), "--", color="tab:red",
+                    label=f"predicted rate {study['rate']:.3g} (fit {fit['rate']:.3g})")
 
 
 def figure_box_run(study: dict, table: ReflectionTable, title: str = "") -> plt.Figure:
@@ -185,13 +190,7 @@ def figure_box_run(study: dict, table: ReflectionTable, title: str = "") -> plt.
         d.semilogy(hy.t, np.maximum(hy.tracking_error, 1e-17), ":", color="k", label="|q - y| in P (hybrid)")
         d.semilogy(hy.t, np.maximum(np.linalg.norm(hy.q_inf - ex.q_inf, axis=1), 1e-17), color="tab:purple",
                    lw=0.8, label="|q_inf hybrid - exact|")
-        fit = study["fit"]
-        if np.isfinite(fit["rate"]):
-            t0 = fit["window"][0]
-            e0 = np.interp(t0, ex.t, ex.tracking_error_inf)
-            tt = np.linspace(t0, fit["window"][1], 50)
-            d.semilogy(tt, e0 * np.exp(-study["rate"] * (tt - t0)), "--", color="tab:red",
-                       label=f"predicted rate {study['rate']:.3g} (fit {fit['rate']:.3g})")
+        _predicted_rate(d, study)
         d.set_ylim(1e-17, 10)
         d.set_xlabel("t")
         d.legend(fontsize=7)
