@@ -8,10 +8,17 @@ ratio unfolding / mirror (target <= 1) and the share of runs whose copy index en
 Then the drift target: the paper's example over 1000 s at noise 0.05, per seed, the share of
 samples with a wrong copy index (target < 0.1 %) and whether it is right at the end.
 
-``--one-sided`` runs the filter's first version instead (its measurement update one-sided, no
-variance for the acceleration's sign near an edge line): run both to compare them.
+Last, the filter's consistency on one 300 s run of the paper's example at noise 0.05 (seed 1,
+replayed by :func:`~billiard_unfolding.studies.robustness.replay_estimator`): per axis, over
+t >= 200 s, the median prediction std ``sigma``, the rms of (prediction error / sigma) (1 for a
+consistent filter) and the wrong picks per 100 s.
 
-Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--one-sided]``.
+``--ekf`` linearises the prediction near the edges too (no unscented transform, no sign
+variance), to see what the unscented prediction fixes.  ``--one-sided`` runs the filter's
+first version instead (one-sided measurement update, linearised prediction, white acceleration
+1e-4): run both to compare them.
+
+Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--one-sided | --ekf]``.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import argparse
 import numpy as np
 from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, paper_example
 from billiard_unfolding.studies import simulate_sampled_batch
-from billiard_unfolding.studies.robustness import copy_index_error
+from billiard_unfolding.studies.robustness import copy_index_error, replay_estimator
 
 
 def random_scenario(rng, horizon=60.0):
@@ -65,17 +72,35 @@ def main(n: int = 15, n_seeds: int = 4) -> dict:
         out[est] = share
         print(f"  {est:10s} " + "  ".join(f"{s:7.2%} {'right' if ok else 'wrong'}" for s, ok in zip(share, end,
                                                                                                    strict=True)))
+    consistency()
     return out
+
+
+def consistency(horizon: float = 300.0, since: float = 200.0) -> None:
+    sc = paper_example(horizon=horizon)
+    r = simulate_sampled_batch([sc], "unfolding", 0.01, 0.05, seeds=[1], errors="keep")[0]
+    rp = replay_estimator(r, sc, 0.05)
+    late = r.t >= since
+    wrong = copy_index_error(r, sc)[late] != 0
+    z = (rp["pred"] - r.q_inf)[late] / rp["sigma"][late]
+    print(f"\nfilter consistency, paper's example, noise 0.05, seed 1, t in [{since:g}, {horizon:g}] s:")
+    for j in (0, 1):
+        print(f"  axis {j + 1} (L = {sc.table.lengths[j]:g}): median sigma {np.median(rp['sigma'][late, j]):.2g}, "
+              f"rms(error / sigma) {np.sqrt(np.mean(z[:, j] ** 2)):.2f}, "
+              f"wrong picks per 100 s {100 * wrong[:, j].sum() / (horizon - since):.0f}")
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", type=int, default=15)
     ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--one-sided", action="store_true", help="the filter's first version (one-sided update)")
+    ap.add_argument("--one-sided", action="store_true", help="the filter's first version (one-sided update, EKF)")
+    ap.add_argument("--ekf", action="store_true", help="the prediction linearised near the edges too")
     a = ap.parse_args()
-    if a.one_sided:  # before the estimator's Functions are built (they read ESTIMATOR once)
-        from billiard_unfolding import sampled
+    from billiard_unfolding import sampled  # ESTIMATOR is read once, when the Functions are built
 
-        sampled.ESTIMATOR.update(two_sided=0.0, flip=0.0)
+    if a.one_sided:
+        sampled.ESTIMATOR.update(two_sided=0.0, unscented=0.0, accel_std=1e-4, accel_floor=1e-4)
+    if a.ekf:
+        sampled.ESTIMATOR.update(unscented=0.0)
     main(a.scenarios, a.seeds)

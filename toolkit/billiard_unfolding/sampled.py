@@ -404,10 +404,11 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     through that map, ``ESTIMATOR["unscented"]``): the crossing time, hence the velocity
     change, depends on where in the prior the ball is, and linearising at the mean (an EKF,
     used away from the edges, where the map is linear) put the whole coupling into the one
-    step where the mean crosses, which made the filter overconfident by 10-20x on slow
-    crossings.  ``ESTIMATOR["flip"]`` (0 by default) adds the variance of the acceleration's
-    sign instead, ``4 u^2 pw (1 - pw)`` with ``pw`` the filter's mass beyond the nearest
-    edge line: what kept the EKF in its frame, at the price of its memory.  Measured with
+    step where the mean crosses, which makes the filter overconfident on slow crossings
+    (``bench/bench_noise.py --ekf``).  ``ESTIMATOR["flip"]`` (0 by default) adds the
+    variance of the acceleration's sign instead, ``4 u^2 pw (1 - pw)`` with ``pw`` the
+    filter's mass beyond the nearest edge line: what kept the EKF in its frame, at the price
+    of its memory.  Measured with
     variance ``noise_std^2``.
 
     *Settled* (``pred_std^2 <= noise_std^2 / ESTIMATOR["settle"]``), the update is
