@@ -13,12 +13,13 @@ replayed by :func:`~billiard_unfolding.studies.robustness.replay_estimator`): pe
 t >= 200 s, the median prediction std ``sigma``, the rms of (prediction error / sigma) (1 for a
 consistent filter) and the wrong picks per 100 s.
 
-``--ekf`` linearises the prediction near the edges too (no unscented transform, no sign
-variance), to see what the unscented prediction fixes.  ``--one-sided`` runs the filter's
-first version instead (one-sided measurement update, linearised prediction, white acceleration
-1e-4): run both to compare them.
+``--no-coast`` keeps the controller's force on through crossings (``ESTIMATOR["coast"] = 0``,
+the filter before coasting): run both to see what coasting buys.  ``--ekf`` linearises the
+prediction near the edges too (no unscented transform, no sign variance, no coasting), to see
+what the unscented prediction fixes.  ``--one-sided`` runs the filter's first version instead
+(one-sided measurement update, linearised prediction, white acceleration 1e-4, no coasting).
 
-Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--one-sided | --ekf]``.
+Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--no-coast] [--one-sided | --ekf]``.
 """
 
 from __future__ import annotations
@@ -96,11 +97,14 @@ if __name__ == "__main__":
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--one-sided", action="store_true", help="the filter's first version (one-sided update, EKF)")
     ap.add_argument("--ekf", action="store_true", help="the prediction linearised near the edges too")
+    ap.add_argument("--no-coast", action="store_true", help="no coasting through crossings (the filter before it)")
     a = ap.parse_args()
     from billiard_unfolding import sampled  # ESTIMATOR is read once, when the Functions are built
 
     if a.one_sided:
-        sampled.ESTIMATOR.update(two_sided=0.0, unscented=0.0, accel_std=1e-4, accel_floor=1e-4)
+        sampled.ESTIMATOR.update(two_sided=0.0, unscented=0.0, accel_std=1e-4, accel_floor=1e-4, coast=0.0)
+    if a.no_coast:
+        sampled.ESTIMATOR.update(coast=0.0)
     if a.ekf:
-        sampled.ESTIMATOR.update(unscented=0.0)
+        sampled.ESTIMATOR.update(unscented=0.0, coast=0.0)
     main(a.scenarios, a.seeds)

@@ -105,16 +105,16 @@ def test_wrong_picks_within_the_bound():
 
 def test_no_drift_over_1000_s():
     """Paper's example, 1000 s at h = 0.01 (1e5 samples), noise 5 % of the shorter side: the
-    copy index is wrong in < 0.4 % of the samples and right at the end, for every seed (seed 2
-    is one whose near-tangent crossing at ~9 s left the one-sided filter in the mirrored frame
-    for good); the rule before the filter is off by hundreds of copies."""
+    copy index is wrong in < 0.1 % of the samples (issue 11's target) and right at the end, for
+    every seed (seed 2 is one whose near-tangent crossing at ~9 s left the one-sided filter in
+    the mirrored frame for good); the rule before the filter is off by hundreds of copies."""
     sc = paper_example(horizon=1000.0)
     seeds = [1, 2, 3, 4]
     new = simulate_sampled_batch([sc] * len(seeds), "unfolding", 0.01, 0.05, seeds=seeds)
     old = simulate_sampled_batch([sc] * len(seeds), "unfolding", 0.01, 0.05, seeds=seeds, estimator="two-sample")
     for rn, ro in zip(new, old, strict=True):
         en, eo = copy_index_error(rn, sc), copy_index_error(ro, sc)
-        assert (en != 0).any(axis=1).mean() < 0.004
+        assert (en != 0).any(axis=1).mean() < 0.001
         assert not en[-1].any()
         assert np.abs(eo[-1]).max() > 100
         assert np.median(rn.tracking_error[-1000:]) < 0.02 < np.median(ro.tracking_error[-1000:])
@@ -229,7 +229,7 @@ def test_two_sided_update_is_the_exact_posterior(off, v, ynoise, copy, sn, rel_s
     qtrue = qpr  # a sample near the line, on either side
     y = (qtrue - cp * L if cp % 2 == 0 else (cp + 1) * L - qtrue) + ynoise * sn
     out = [float(x) for x in f(y, cp, 0.0, 0.0, 0.0, 0.0, dt, dt, 2, v, sn, L, kq, v, p11, p12, p22, 0)]
-    c_next, _, pred, kq_n, kv_n, p11_n, p12_n, p22_n, _ = out
+    c_next, _, pred, kq_n, kv_n, p11_n, p12_n, p22_n, _, _ = out
     mq, vq, mv, cqv, pv, side = _posterior_by_quadrature(qpr, vpr, M, y, sn, L)
     assert pred == pytest.approx(qpr, abs=1e-12)
     assert kq_n == pytest.approx(mq, abs=2e-4 * sd)
@@ -268,6 +268,56 @@ def test_estimator_branches_equal_the_full_estimator(controller):
     assert taken[1] > 100 and taken[2] > 20, taken
     p0 = S.parameters(sc)  # without noise: the exact variant
     assert int(index(r.info["q_meas"][5], x, 0.05, p0, np.zeros(6), obs)) == 0
+
+
+# ------------------------------------------------------------------ coasting through a crossing
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.5, 3.0), st.integers(-4, 4), st.floats(-7.0, 7.0), st.floats(1e-4, 1e-2), st.floats(-1.0, 1.0),
+       st.floats(1e-5, 1e-2), st.floats(-0.9, 0.9), st.floats(1e-3, 0.05))
+def test_coast_rule_is_the_crossing_probability(L, copy, off, s0, kv, sv, rho, dt):
+    """coast_through(kq, kv, P, dt) = [the probability that the ball is beyond the nearest edge
+    line now, or will be at t + dt moving freely, is >= ESTIMATOR["coast"], and
+    sqrt(p11) <= ESTIMATOR["coast_window"] |kv| dt], against the normal tails from scipy."""
+    import casadi as ca
+    from scipy.stats import norm
+
+    sym = [ca.SX.sym(n) for n in ("kq", "kv", "p11", "p12", "p22", "dt", "L")]
+    f = ca.Function("coast", sym, [S.coast_through(*sym)])
+    E = copy * L
+    kq = E + off * s0
+    p11, p12, p22 = s0 * s0, rho * s0 * sv, sv * sv
+    side = 1.0 if kq >= E else -1.0
+    sh = math.sqrt(p11 + 2 * dt * p12 + dt * dt * p22)
+    now = norm.sf(abs(kq - E) / s0)  # mass beyond E now
+    then = norm.sf(side * (kq + kv * dt - E) / sh)  # mass beyond E (seen from the mean's side) at t + dt
+    beyond, known = max(now, then), s0 <= S.ESTIMATOR["coast_window"] * abs(kv) * dt
+    eps = S.ESTIMATOR["coast"]
+    if abs(beyond - eps) < 1e-6 * eps or abs(s0 - S.ESTIMATOR["coast_window"] * abs(kv) * dt) < 1e-9 * s0:
+        return  # at a threshold: rounding decides
+    assert bool(float(f(kq, kv, p11, p12, p22, dt, L))) == (beyond >= eps and known), (now, then, known)
+
+
+@pytest.mark.parametrize("controller", ["unfolding", "mirror"])
+def test_the_controller_coasts_through_every_settled_crossing(controller):
+    """Paper's example, noise 0.05, 200 s: once the filter has settled (t >= 30 s), the force
+    along axis j is exactly 0 over every sampling period in which the ball crosses an edge line
+    of that axis (the crossing then costs the filter nothing), and only near one: the coasted
+    periods are < 2 % of all and at each of them the ball is within two periods' travel
+    (plus 0.005, 8 of the filter's settled std) of a line."""
+    sc = paper_example(horizon=200.0)
+    r = simulate_sampled(sc, controller, h=0.01, noise_std=0.05, seed=5)
+    L = sc.table.lengths
+    late = r.t[:-1] >= 30.0
+    copies = np.floor(r.q_inf / L)
+    for j in (0, 1):
+        crossed = (copies[1:, j] != copies[:-1, j]) & late
+        coasted = (r.u[:-1, j] == 0.0) & late
+        assert crossed.sum() > 20
+        assert coasted[crossed].all(), np.nonzero(crossed & ~coasted)[0] * 0.01
+        assert coasted.sum() < 0.02 * late.sum()
+        d = np.abs(r.q_inf[:-1, j] - L[j] * np.round(r.q_inf[:-1, j] / L[j]))
+        travel = np.abs(np.diff(r.q_inf[:, j]))
+        assert (d[coasted] < 2 * travel[coasted] + 0.005).all()
 
 
 # ------------------------------------------------------------------ the prediction across an edge line

@@ -252,7 +252,8 @@ def observer_step_matrices(l1: float, l2: float, h: float,
 
 _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp", "samples", "vhat",
            "noise_std", "L", "kq", "kv", "kp11", "kp12", "kp22", "rule")
-_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "pred_std")
+_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "pred_std",
+            "coast")
 #: Tuning of the noisy branch of the copy-index estimator (see :func:`copy_estimate_function`).
 ESTIMATOR = {
     "accel_std": 1e-6,  # white acceleration the filter allows for (model error), per unit force
@@ -264,6 +265,10 @@ ESTIMATOR = {
     "unscented": 1.0,  # near an edge line, predict by the unscented transform (0: linearised, EKF)
     "flip": 0.0,  # weight of the variance of the acceleration's sign near an edge line (what the EKF needs)
     "settle": 4.0,  # samples are folded into P while the prediction's variance exceeds noise^2 / settle
+    # coast through a crossing: no force along the axis over the next period while the filter gives
+    # the ball at least this probability of being beyond the nearest edge line now or then (0: never)
+    "coast": 1e-3,
+    "coast_window": 30.0,  # ... and only while it knows the crossing time to this many periods
 }
 
 
@@ -373,6 +378,27 @@ def far_from_edges(kq, kv, p11, p12, p22, u, dt, L):
                         _edge_distance(qf, L) > FAR_SIGMAS * ca.sqrt(ca.fmax(m11, 0)) + ca.fabs(u) * dt * dt)
 
 
+def coast_through(kq, kv, p11, p12, p22, dt, L):
+    """Whether to apply no force along this axis over the next period ``dt`` (see :data:`ESTIMATOR`).
+
+    From the filter's estimate after this sample: the probability that the ball is beyond
+    the edge line ``E`` nearest to ``kq`` now, or will be at ``t + dt`` (moving freely), is
+    at least ``ESTIMATOR["coast"]``, and the crossing time is known to ``ESTIMATOR["coast_window"]``
+    periods (``sqrt(p11) <= coast_window |kv| dt``: a ball that hovers at a line is not left
+    uncontrolled).  Why: a force held in P flips its unfolded sign at the crossing, so its
+    velocity change depends on the crossing time, which the filter knows only to ``sqrt(p11) /
+    |kv|``.  With no force the unfolded motion is the same on both sides and the prediction
+    exact, so the crossing costs the filter nothing.
+    """
+    E = L * ca.floor(kq / L + 0.5)
+    side = ca.if_else(kq >= E, 1, -1)
+    s0 = ca.sqrt(ca.fmax(p11, 1e-300))
+    sh = ca.sqrt(ca.fmax(p11 + 2 * dt * p12 + dt * dt * p22, 1e-300))
+    beyond = 0.5 * (1 - ca.erf(ca.fmin(ca.fabs(kq - E) / s0, side * (kq + kv * dt - E) / sh) / math.sqrt(2)))
+    known = s0 <= ESTIMATOR["coast_window"] * ca.fabs(kv) * dt
+    return ca.logic_and(ca.logic_and(ESTIMATOR["coast"] > 0, beyond >= ESTIMATOR["coast"]), known)
+
+
 @cache
 def copy_estimate_function(mode: str = "full") -> ca.Function:
     """``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat, noise_std, L,
@@ -430,13 +456,27 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     an edge of the current copy, and within one of it; the sample is folded into ``[0, L]``
     and unfolded into that copy (with the hysteresis this keeps the known initial copy when
     the ball starts on an edge line) and the update is one-sided.  Innovations are clipped at
-    ``ESTIMATOR["gate"]`` standard deviations.  While the model holds, the filter's memory
-    grows and ``pred_std`` falls far below the noise (like ``2 noise_std / sqrt(k)``, down to
-    what the crossings cost: their times are known only to ``pred_std / |v|``).  The pick is exact while the
-    prediction error is below the ball's distance to the nearest edge line (minus
-    ``pred_std Phi^-1(switch)``); the rate of wrong picks beyond that condition is bounded in
-    :mod:`billiard_unfolding.studies.robustness`.  The first sample initialises the filter
-    at ``(unfold(fold(q), c), vhat)`` with covariance ``diag(noise_std^2, L^2)``.
+    ``ESTIMATOR["gate"]`` standard deviations.  The first sample initialises the filter at
+    ``(unfold(fold(q), c), vhat)`` with covariance ``diag(noise_std^2, L^2)``.
+
+    *Coasting* (output ``coast``, :func:`coast_through`): once settled, when the filter gives
+    the ball a probability of at least ``ESTIMATOR["coast"]`` of being beyond the nearest edge
+    line now or at the next sample, and knows the crossing time to ``ESTIMATOR["coast_window"]``
+    periods, the controller applies no force along the axis over the next period.  A force
+    held in P flips its unfolded sign at the crossing, so the velocity after it depends on the
+    crossing time, known only to ``pred_std / |v|``; that coupling turns position uncertainty
+    into velocity uncertainty at every crossing, and the noise-driven force (``|u| ~ 5e-3`` in
+    the paper's example) kept ``pred_std`` at ~1.7e-3 on its short side.  With no force the
+    unfolded motion is the same on both sides of the line, the prediction is exact, and the
+    filter's memory carries across crossings: ``pred_std`` keeps falling like
+    ``2 noise_std / sqrt(k)`` (6.5e-4 on both sides at 200-300 s, ``bench/bench_noise.py``),
+    which cuts the wrong picks, whose count per crossing is about ``0.8 pred_std / (|v| h)``.
+    A coasted period is a few samples per crossing once settled (the ball moves freely for
+    ``~6 pred_std / |v|``); the window keeps a ball that hovers at a line under control.
+
+    The pick is exact while the prediction error is below the ball's distance to the nearest
+    edge line (minus ``pred_std Phi^-1(switch)``); the rate of wrong picks beyond that condition
+    is bounded in :mod:`billiard_unfolding.studies.robustness`.
 
     ``mode`` (:data:`ESTIMATOR_MODES`) builds the whole estimator (``"full"``) or one of the
     two cheaper variants ``controller_step`` uses where they give the same result:
@@ -460,7 +500,7 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
         best = ca.if_else(n > 0, best0, c)
         return ca.Function("copy_estimate_exact", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12,
                                                    p22, rule],
-                           [best, _unfold(q, best, L), pred0, kq, kv, p11, p12, p22, 0], list(_EST_IN),
+                           [best, _unfold(q, best, L), pred0, kq, kv, p11, p12, p22, 0, 0], list(_EST_IN),
                            list(_EST_OUT))
     near = mode == "full"  # build the near-edge terms
     # ---- the filter (noise_std > 0)
@@ -543,9 +583,12 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     best = ca.if_else(n > 0, best, c)
     qinf = ca.if_else(ca.logic_and(noisy, n > 0), z, _unfold(q, best, L))
     pred = ca.if_else(noisy, qpr, pred0)
+    settled = ca.logic_and(ca.logic_not(first), p11_n * ESTIMATOR["settle"] <= sn * sn)
+    coast = ca.logic_and(ca.logic_and(noisy, settled),
+                         coast_through(kq_n, kv_n, p11_n, p12_n, p22_n, ca.if_else(dt > 0, dt, dtp), L))
     return ca.Function("copy_estimate" if near else "copy_estimate_far",
                        [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule],
-                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n, ca.sqrt(m11)], list(_EST_IN),
+                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n, ca.sqrt(m11), coast], list(_EST_IN),
                        list(_EST_OUT))
 
 
@@ -559,7 +602,7 @@ def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
     instant, and by the ``exact`` mode, which has no filter).
     """
     X = STATE
-    c, qinf, _, *filt, _ = copy_estimate_function(mode)(
+    c, qinf, _, *filt, _, coast = copy_estimate_function(mode)(
         q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
         t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
         p[PARAMS["L1"] + j], *(x[X[k] + j] for k in _FILTER_STATE), p[PARAMS["estimator"]])
@@ -567,7 +610,7 @@ def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
         rep = _repeat(x, t)
         for key, val in zip(_FILTER_STATE, filt, strict=True):
             xn[X[key] + j] = ca.if_else(rep, x[X[key] + j], val)
-    return c, qinf
+    return c, qinf, coast
 
 
 def _repeat(x, t):
@@ -659,12 +702,12 @@ def _unfolding_step(mode="full"):
     for j in (0, 1):
         _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
-        c, qinf = _estimate(q[j], x, t, p, j, vh, xn, mode)
+        c, qinf, coast = _estimate(q[j], x, t, p, j, vh, xn, mode)
         s = _parity_sign(c)
         y, dy, ddy = _reference(p, ref, t, j)
         a = ddy + k1 * (dy - vh) + k2 * (y - qh)
         raw[j] = s * a
-        u[j] = _saturate(raw[j], p[PARAMS["u_max"]])
+        u[j] = ca.if_else(coast, 0, _saturate(raw[j], p[PARAMS["u_max"]]))
         qn, vn = _apply_observer(obs, j, qh, vh, qinf, s * u[j])
         xn[STATE["copy1"] + j] = c
         _advance_estimator(x, xn, t, j, qinf, s * u[j])
@@ -710,7 +753,7 @@ def _mirror_step(est_mode="full"):
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         mode, wall, rc0 = x[STATE["mode1"] + j], x[STATE["wall1"] + j], x[STATE["refcopy1"] + j]
         old = x[STATE["copy1"] + j]
-        new, qinf = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh, xn, est_mode)
+        new, qinf, coast = _estimate(q[j], x, t, p, j, _parity_sign(old) * vh, xn, est_mode)
         # an impact of the ball between the copies old and new: the observer jumps with it
         hit = new != old
         w_hit = ca.if_else(_parity_sign(ca.fmax(old, new)) < 0, L, 0)
@@ -733,7 +776,7 @@ def _mirror_step(est_mode="full"):
         dr = mode * s * dyinf
         a = mode * s * ddyinf + k1 * (dr - vh) + k2 * (r - qh)
         raw[j] = a
-        u[j] = _saturate(a, p[PARAMS["u_max"]])
+        u[j] = ca.if_else(coast, 0, _saturate(a, p[PARAMS["u_max"]]))
         qn, vn = _apply_observer(obs, j, qh, vh, q[j], u[j])
         for key, val in (("copy1", new), ("qhat1", qn), ("vhat1", vn), ("mode1", mode),
                          ("wall1", wall), ("refcopy1", rc)):

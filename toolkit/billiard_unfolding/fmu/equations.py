@@ -50,7 +50,10 @@ def controller_me_function() -> ca.Function:
     ``x`` and ``p`` have the layouts of :data:`billiard_unfolding.sampled.STATE` and
     :data:`~billiard_unfolding.sampled.PARAMS` (only the estimator's entries of ``x`` are
     used: copy, last ``q_inf``, ``t_prev``, ``started``); ``x_commit`` is ``x`` with this
-    sample's estimate, stored when the integrator completes a step.
+    sample's estimate, stored when the integrator completes a step.  Its force is continuous
+    in the observer's state, so it does not coast through crossings (the ``coast`` output of
+    :func:`~billiard_unfolding.sampled.copy_estimate_function`, which holds a sampled force at 0
+    for a period, is left unused here).
     """
     q = ca.SX.sym("q", 2)
     x = ca.SX.sym("x", S.NX)
@@ -64,7 +67,7 @@ def controller_me_function() -> ca.Function:
     xc = ca.SX(x)
     qinf, sig, copy, y, dy, ddy = ([None, None] for _ in range(6))
     for j in (0, 1):
-        copy[j], qinf[j] = S._estimate(q[j], x, t, p, j, vh[j], xc)
+        copy[j], qinf[j], _ = S._estimate(q[j], x, t, p, j, vh[j], xc)  # ME: a continuous force, no coasting
         sig[j] = 1 - 2 * (copy[j] - 2 * ca.floor(copy[j] / 2))
         ext = p[P["external"]] > 0
         y[j] = ca.if_else(ext, ref[j], p[P["y0_1"] + j] + p[P["vy1"] + j] * t)

@@ -75,7 +75,7 @@ def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: fl
             dt = 0.0 if k == 0 else h
             out = f(qm[k, j], c, 0.0, 0.0, acc, 0.0, dt, 0.0 if k < 2 else h, min(k, 2),
                     result.vhat[0, j], noise_std, L[j], kq, kv, p11, p12, p22, 0.0)
-            c, _, pr, kq, kv, p11, p12, p22, sd = (float(v) for v in out)
+            c, _, pr, kq, kv, p11, p12, p22, sd, _ = (float(v) for v in out)
             copy[k, j] = c
             if k > 0:
                 pred[k, j], sigma[k, j] = pr, sd
