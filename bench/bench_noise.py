@@ -6,7 +6,8 @@ tracking error (|q - y| over the last 10 s) of the unfolding controller with the
 the rule before it (``estimator="two-sample"``) and of the mirror controller (filter), the
 ratio unfolding / mirror (target <= 1) and the share of runs whose copy index ends right.
 Then the drift target: the paper's example over 1000 s at noise 0.05, per seed, the share of
-samples with a wrong copy index (target < 0.1 %) and whether it is right at the end.
+samples with a wrong copy index (target < 0.1 %) and whether it is right at the end, and for the
+filter the count of wrong samples (in the first 100 s).
 
 Last, the filter's consistency on one 300 s run of the paper's example at noise 0.05 (seed 1,
 replayed by :func:`~billiard_unfolding.studies.robustness.replay_estimator`): per axis, over
@@ -73,6 +74,10 @@ def main(n: int = 15, n_seeds: int = 4) -> dict:
         out[est] = share
         print(f"  {est:10s} " + "  ".join(f"{s:7.2%} {'right' if ok else 'wrong'}" for s, ok in zip(share, end,
                                                                                                    strict=True)))
+        if est == "filter":  # where the wrong samples are: the filter's std falls like 1 / sqrt(t)
+            wrong = [np.any(e != 0, axis=1) for e in errs]
+            print(f"  {'':10s} wrong samples (in the first 100 s): " + "  ".join(
+                f"{int(w.sum())} ({int(w[rs[0].t < 100].sum())})" for w in wrong))
     consistency()
     return out
 

@@ -14,8 +14,9 @@ reference in unfolded form ``(y, dy, ddy)`` used when ``p[external] = 1``, and `
 observer discretised for the period ``h`` to the next sample,
 ``observer_coefficients(p, h)`` (:func:`observer_coefficients_function`; an importer may
 change the step size at any communication point: the FMU recomputes it at every step).
-It returns the force in P (saturated component-wise at ``u_max``; ``inf`` for none) that
-the zero-order hold keeps on
+It returns the force in P (saturated component-wise at ``u_max``; ``inf`` for none; with
+noise, 0 along an axis over a period in which the ball may cross an edge line of that axis,
+see *coasting* in :func:`copy_estimate_function`) that the zero-order hold keeps on
 ``[t_k, t_k + h)``, the state at ``t_{k+1}`` and diagnostics (layout :data:`DIAG`).
 
 Per axis, with the position ``m`` the observer measures and the acceleration ``a`` it is
@@ -52,7 +53,9 @@ at every sample the ball crossed at most one edge per axis (``|dq_j| h < L_j``) 
 prediction lies in the ball's true copy.  With noisy samples (``p[noise_std] > 0``) it
 runs its own Kalman filter of the unfolded motion instead (the rule above random-walks
 there), whose measurement update knows that a sample in P does not tell on which side of an
-edge line the ball is; the copy is the side of larger posterior mass.  The filter's state is
+edge line the ball is; the copy is the side of larger posterior mass, and across a likely
+crossing the controller applies no force along that axis, so that the crossing costs the
+filter nothing (:func:`coast_through`).  The filter's state is
 at the end of :data:`STATE`.  ``controller_step`` (and the mirror controller) is a CasADi
 conditional over three variants of the estimator (:data:`ESTIMATOR_MODES`), so the
 generated code evaluates, per sample, the rule without noise alone, or away from the edges
@@ -465,8 +468,8 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     periods, the controller applies no force along the axis over the next period.  A force
     held in P flips its unfolded sign at the crossing, so the velocity after it depends on the
     crossing time, known only to ``pred_std / |v|``; that coupling turns position uncertainty
-    into velocity uncertainty at every crossing, and the noise-driven force (``|u| ~ 5e-3`` in
-    the paper's example) kept ``pred_std`` at ~1.7e-3 on its short side.  With no force the
+    into velocity uncertainty at every crossing, and the small noise-driven force kept
+    ``pred_std`` at 1.8e-3 on the short side of the paper's example (``--no-coast``).  With no force the
     unfolded motion is the same on both sides of the line, the prediction is exact, and the
     filter's memory carries across crossings: ``pred_std`` keeps falling like
     ``2 noise_std / sqrt(k)`` (6.5e-4 on both sides at 200-300 s, ``bench/bench_noise.py``),
