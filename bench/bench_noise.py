@@ -9,6 +9,10 @@ Then the drift target: the paper's example over 1000 s at noise 0.05, per seed, 
 samples with a wrong copy index (target < 0.1 %) and whether it is right at the end, and for the
 filter the count of wrong samples (in the first 100 s).
 
+Then what a user may get wrong: the noise level the estimator is told (half to four times the
+true one; below it, the filter raises the level from its residuals) and inelastic edges
+(``e < 1``, the estimator told ``e``, or 1).
+
 Last, the filter's consistency on one 300 s run of the paper's example at noise 0.05 (seed 1,
 replayed by :func:`~billiard_unfolding.studies.robustness.replay_estimator`): per axis, over
 t >= 200 s, the median prediction std ``sigma``, the rms of (prediction error / sigma) (1 for a
@@ -20,12 +24,17 @@ prediction near the edges too (no unscented transform, no sign variance, no coas
 what the unscented prediction fixes.  ``--one-sided`` runs the filter's first version instead
 (one-sided measurement update, linearised prediction, white acceleration 1e-4, no coasting).
 
-Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--no-coast] [--one-sided | --ekf]``.
+``--no-adapt`` keeps the noise level the estimator is told (no raising from the residuals).
+``--misspecified`` runs that section alone.
+
+Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--no-coast] [--no-adapt]
+[--one-sided | --ekf] [--misspecified]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
 from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, paper_example
@@ -78,8 +87,34 @@ def main(n: int = 15, n_seeds: int = 4) -> dict:
             wrong = [np.any(e != 0, axis=1) for e in errs]
             print(f"  {'':10s} wrong samples (in the first 100 s): " + "  ".join(
                 f"{int(w.sum())} ({int(w[rs[0].t < 100].sum())})" for w in wrong))
+    misspecified()
     consistency()
     return out
+
+
+def misspecified(seeds=(1, 2, 3, 4)) -> None:
+    """What a user may get wrong: the noise level the estimator is told, and the restitution."""
+    sc = paper_example(horizon=1000.0)
+    print("\npaper's example, 1000 s, noise 0.05, the estimator told another noise level (seeds "
+          f"{', '.join(map(str, seeds))}): wrong samples, right at the end, settled error")
+    for told in (0.0125, 0.025, 0.05, 0.1, 0.2):
+        rs = simulate_sampled_batch([sc] * len(seeds), "unfolding", 0.01, 0.05, seeds=list(seeds), errors="keep",
+                                    assumed_noise_std=told)
+        errs = [copy_index_error(r, sc) for r in rs]
+        print(f"  told {told:6.4f}: " + "  ".join(
+            f"{np.mean(np.any(e != 0, axis=1)):6.2%} {'right' if not e[-1].any() else 'wrong'} "
+            f"{np.median(r.tracking_error[-1000:]):.2g}" for e, r in zip(errs, rs, strict=True)))
+    print("\npaper's example, 300 s, inelastic edges: settled error without noise | with noise 0.05 (seeds 1-3),"
+          " the estimator told e (share of wrong samples) | told e = 1 (the FMU's default)")
+    for e in (0.95, 0.9, 0.8):
+        s = paper_example(horizon=300.0, restitution=e)
+        clean = np.median(simulate_sampled_batch([s], "unfolding", 0.01, 0.0)[0].tracking_error[-1000:])
+        rs = simulate_sampled_batch([s] * 3, "unfolding", 0.01, 0.05, seeds=[1, 2, 3], errors="keep")
+        told1 = simulate_sampled_batch([s] * 3, "unfolding", 0.01, 0.05, seeds=[1, 2, 3], errors="keep",
+                                       assumed_restitution=1.0)
+        print(f"  e = {e:4.2f}: {clean:.3g} | told e: " + "  ".join(
+            f"{np.median(r.tracking_error[-1000:]):.3g} ({np.mean(np.any(copy_index_error(r, s) != 0, axis=1)):.2%})"
+            for r in rs) + " | told 1: " + "  ".join(f"{np.median(r.tracking_error[-1000:]):.3g}" for r in told1))
 
 
 def consistency(horizon: float = 300.0, since: float = 200.0) -> None:
@@ -103,6 +138,8 @@ if __name__ == "__main__":
     ap.add_argument("--one-sided", action="store_true", help="the filter's first version (one-sided update, EKF)")
     ap.add_argument("--ekf", action="store_true", help="the prediction linearised near the edges too")
     ap.add_argument("--no-coast", action="store_true", help="no coasting through crossings (the filter before it)")
+    ap.add_argument("--no-adapt", action="store_true", help="the noise level told, not raised from the residuals")
+    ap.add_argument("--misspecified", action="store_true", help="only the section on a wrong noise level / restitution")
     a = ap.parse_args()
     from billiard_unfolding import sampled  # ESTIMATOR is read once, when the Functions are built
 
@@ -112,4 +149,9 @@ if __name__ == "__main__":
         sampled.ESTIMATOR.update(coast=0.0)
     if a.ekf:
         sampled.ESTIMATOR.update(unscented=0.0, coast=0.0)
-    main(a.scenarios, a.seeds)
+    if a.no_adapt or a.one_sided or a.ekf:
+        sampled.ESTIMATOR.update(noise_memory=math.inf)
+    if a.misspecified:
+        misspecified()
+    else:
+        main(a.scenarios, a.seeds)

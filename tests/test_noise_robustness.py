@@ -228,8 +228,8 @@ def test_two_sided_update_is_the_exact_posterior(off, v, ynoise, copy, sn, rel_s
     cp = int(np.floor(qpr / L))
     qtrue = qpr  # a sample near the line, on either side
     y = (qtrue - cp * L if cp % 2 == 0 else (cp + 1) * L - qtrue) + ynoise * sn
-    out = [float(x) for x in f(y, cp, 0.0, 0.0, 0.0, 0.0, dt, dt, 2, v, sn, L, kq, v, p11, p12, p22, 0)]
-    c_next, _, pred, kq_n, kv_n, p11_n, p12_n, p22_n, _, _ = out
+    out = [float(x) for x in f(y, cp, 0.0, 0.0, 0.0, 0.0, dt, dt, 2, v, sn, L, 1.0, kq, v, p11, p12, p22, 0.0, 0)]
+    c_next, _, pred, kq_n, kv_n, p11_n, p12_n, p22_n, _, _, _ = out
     mq, vq, mv, cqv, pv, side = _posterior_by_quadrature(qpr, vpr, M, y, sn, L)
     assert pred == pytest.approx(qpr, abs=1e-12)
     assert kq_n == pytest.approx(mq, abs=2e-4 * sd)
@@ -320,10 +320,49 @@ def test_the_controller_coasts_through_every_settled_crossing(controller):
         assert (d[coasted] < 2 * travel[coasted] + 0.005).all()
 
 
+# ------------------------------------------------------------------ what the user gets wrong: noise level, restitution
+def test_an_underestimated_noise_is_raised_from_the_residuals():
+    """Told half the true noise (0.025 for 0.05, a user who trusts the sensor too much), the
+    estimator raises the level it uses to the residuals' (within 10 % of 0.05 after 300 s) and
+    the paper's example keeps its copy index over 1000 s (< 0.2 % wrong, right at the end, seeds
+    1 and 4, which lost their frame for good with the level given); told twice the noise, it
+    keeps the level given (a floor: overestimating costs nothing measurable)."""
+    sc = paper_example(horizon=1000.0)
+    rs = simulate_sampled_batch([sc] * 2, "unfolding", 0.01, 0.05, seeds=[1, 4], assumed_noise_std=0.025)
+    for r in rs:
+        e = copy_index_error(r, sc)
+        assert (e != 0).any(axis=1).mean() < 0.002
+        assert not e[-1].any()
+    short = paper_example(horizon=300.0)
+    for told, level in ((0.025, 0.05), (0.1, 0.1)):
+        r = simulate_sampled_batch([short], "unfolding", 0.01, 0.05, seeds=[2], assumed_noise_std=told)[0]
+        rp = replay_estimator(r, short, told)
+        assert np.array_equal(rp["copy"], r.info["copy_controller"])  # the C loop used the level told
+        assert rp["noise"][-1] == pytest.approx([level, level], rel=0.1)
+    with pytest.raises(ValueError, match="assumed_noise_std must be a finite number >= 0"):
+        simulate_sampled_batch([short], "unfolding", 0.01, 0.05, assumed_noise_std=-1.0)
+
+
+@pytest.mark.parametrize("controller", ["unfolding", "mirror"])
+def test_inelastic_edges_with_noise(controller):
+    """e = 0.9 at the edges, noise 0.05, paper's example, 300 s: the filter, told e (the speed at
+    an edge line is scaled by e in its crossing map), tracks as well as the loop without noise
+    (settled error within 10 % of the noise-free run's, which the impacts' losses set) and keeps
+    the copy index (< 1 % wrong, right at the end)."""
+    sc = paper_example(horizon=300.0, restitution=0.9)
+    clean = np.median(simulate_sampled(sc, controller, h=0.01).tracking_error[-1000:])
+    for r in simulate_sampled_batch([sc] * 2, controller, 0.01, 0.05, seeds=[1, 2]):
+        e = copy_index_error(r, sc)
+        assert np.median(r.tracking_error[-1000:]) == pytest.approx(clean, rel=0.1)
+        assert (e != 0).any(axis=1).mean() < 0.01
+        assert not e[-1].any()
+
+
 # ------------------------------------------------------------------ the prediction across an edge line
-def _crossing_map(q, v, u, dt, L):
+def _crossing_map(q, v, u, dt, L, e=1.0):
     """The unfolded motion over dt (numpy, written for this test): acceleration sigma(q) u, flipping
-    where the motion reaches the edge line it heads to (the first positive root of a quadratic)."""
+    where the motion reaches the edge line it heads to (the first positive root of a quadratic),
+    where the speed is scaled by the restitution e."""
     c = np.floor(q / L)
     a = (1 - 2 * (c % 2)) * u
     E = np.where(v + a * dt / 2 > 0, (c + 1) * L, c * L)
@@ -333,33 +372,42 @@ def _crossing_map(q, v, u, dt, L):
     tau = np.where((r2 > 0) & ((r2 < r1) | (r1 <= 0)), r2, r1)
     cross = (disc >= 0) & (tau > 0) & (tau <= dt)
     tau = np.where(cross, tau, 0.0)
-    vt, rest = v + a * tau, dt - tau
+    vt, rest = np.where(cross, e, 1.0) * (v + a * tau), dt - tau
     return (np.where(cross, E + vt * rest - 0.5 * a * rest**2, q + v * dt + 0.5 * a * dt**2),
             np.where(cross, vt - a * rest, v + a * dt))
 
 
-@pytest.mark.parametrize(("off", "v", "sd"), [(-1e-3, 0.2, 2e-3), (-2e-3, 0.1, 2e-3), (5e-4, 0.2, 1e-3),
-                                              (-3e-3, 0.3, 1e-3)])
-def test_prediction_across_an_edge_line_matches_monte_carlo(off, v, sd):
+@pytest.mark.parametrize(("off", "v", "sd", "e"), [(-1e-3, 0.2, 2e-3, 1.0), (-2e-3, 0.1, 2e-3, 1.0),
+                                                   (5e-4, 0.2, 1e-3, 1.0), (-3e-3, 0.3, 1e-3, 1.0),
+                                                   (-1e-3, 0.2, 2e-3, 0.7), (-3e-3, 0.3, 1e-3, 0.9)])
+def test_prediction_across_an_edge_line_matches_monte_carlo(off, v, sd, e):
     """A prior straddling an edge line under a force: the estimator's prediction (mean, and the
     covariance it carries; a sample with a huge noise leaves both as they are) equals the moments
     of the prior pushed through the crossing map, by Monte Carlo.  Linearising at the mean (an
     EKF) gets cov(q, v) wrong by a factor up to 2.6 or with the wrong sign here: the crossing
-    time depends on where in the prior the ball is."""
+    time depends on where in the prior the ball is.  With e < 1 the speed at the line is scaled
+    by the restitution the estimator is told: the map then has a step there, which five sigma
+    points see only coarsely (means to 0.1 / 0.25 of a std, variances conservative, up to 4x)."""
     rng = np.random.default_rng(0)
     L, u, dt, p22 = 1.0, 0.05, 0.01, 1e-6
     kq = L + off
     X = rng.multivariate_normal([kq, v], [[sd * sd, 0.0], [0.0, p22]], 400_000)
-    qm, vm = _crossing_map(X[:, 0], X[:, 1], u, dt, L)
+    qm, vm = _crossing_map(X[:, 0], X[:, 1], u, dt, L, e)
     C = np.cov(np.vstack([qm, vm]))
     f = S.copy_estimate_function()
     c = float(np.floor(kq / L))
     acc = (1 - 2 * (c % 2)) * u  # the unfolded force stored with the copy c
     sn = 1e4  # the sample tells nothing: the update keeps the prediction
-    out = dict(zip(S._EST_OUT, (float(x) for x in f(0.5, c, 0, 0, acc, 0, dt, dt, 2, v, sn, L, kq, v,
-                                                    sd * sd, 0.0, p22, 0)), strict=True))
-    assert out["pred"] == pytest.approx(qm.mean(), abs=0.02 * math.sqrt(C[0, 0]))
-    assert out["kv_next"] == pytest.approx(vm.mean(), abs=0.05 * math.sqrt(C[1, 1]))
-    assert out["pred_std"] ** 2 == pytest.approx(C[0, 0], rel=0.02)
-    assert out["kp12_next"] == pytest.approx(C[0, 1], rel=0.25)
-    assert out["kp22_next"] == pytest.approx(C[1, 1], rel=0.25)
+    out = dict(zip(S._EST_OUT, (float(x) for x in f(0.5, c, 0, 0, acc, 0, dt, dt, 2, v, sn, L, e, kq, v,
+                                                    sd * sd, 0.0, p22, 0.0, 0)), strict=True))
+    if e == 1.0:
+        assert out["pred"] == pytest.approx(qm.mean(), abs=0.02 * math.sqrt(C[0, 0]))
+        assert out["kv_next"] == pytest.approx(vm.mean(), abs=0.05 * math.sqrt(C[1, 1]))
+        assert out["pred_std"] ** 2 == pytest.approx(C[0, 0], rel=0.02)
+        assert out["kp12_next"] == pytest.approx(C[0, 1], rel=0.25)
+        assert out["kp22_next"] == pytest.approx(C[1, 1], rel=0.25)
+    else:  # the speed jumps at the line: five sigma points see a step; means close, variances not too small
+        assert out["pred"] == pytest.approx(qm.mean(), abs=0.1 * math.sqrt(C[0, 0]))
+        assert out["kv_next"] == pytest.approx(vm.mean(), abs=0.25 * math.sqrt(C[1, 1]))
+        assert 0.8 * C[0, 0] <= out["pred_std"] ** 2 <= 4 * C[0, 0]
+        assert 0.8 * C[1, 1] <= out["kp22_next"] <= 4 * C[1, 1]

@@ -45,6 +45,7 @@ static void parameters(ModelInstance *comp, double p[SAMPLED_NP]) {
     p[P_observer] = (double)I(observer);
     p[P_external] = (double)I(external_reference);
     p[P_noise_std] = R(noise_std);
+    p[P_restitution] = R(restitution);
 }
 
 static void external(ModelInstance *comp, double ref[6]) {

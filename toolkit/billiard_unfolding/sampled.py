@@ -154,6 +154,7 @@ STATE = _layout(
     # the estimator's own filter (used when noise_std > 0): unfolded position and velocity
     # after the last sample, and their covariance (see copy_estimate_function)
     "kq1", "kq2", "kv1", "kv2", "kp11_1", "kp11_2", "kp12_1", "kp12_2", "kp22_1", "kp22_2",
+    "kr1", "kr2",  # its estimate of the noise variance from the residuals (0 before the first sample)
 )
 #: Controller parameters ``p``.
 PARAMS = _layout(
@@ -164,6 +165,7 @@ PARAMS = _layout(
     "external",  # 1: the reference comes from the input ``ref``
     "noise_std",  # standard deviation of the position noise the estimator assumes
     "estimator",  # copy-index estimator with noise: 0 its filter, 1 the rule before it (ESTIMATORS)
+    "restitution",  # the coefficient of restitution e the estimator's filter assumes at the edges (0, 1]
 )
 #: Diagnostics ``diag``.
 DIAG = _layout("qinf1", "qinf2", "copy1", "copy2", "yinf1", "yinf2", "err1", "err2", "sigma1", "sigma2",
@@ -254,9 +256,9 @@ def observer_step_matrices(l1: float, l2: float, h: float,
 
 
 _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp", "samples", "vhat",
-           "noise_std", "L", "kq", "kv", "kp11", "kp12", "kp22", "rule")
-_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "pred_std",
-            "coast")
+           "noise_std", "L", "e", "kq", "kv", "kp11", "kp12", "kp22", "kr", "rule")
+_EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "kr_next",
+            "pred_std", "coast")
 #: Tuning of the noisy branch of the copy-index estimator (see :func:`copy_estimate_function`).
 ESTIMATOR = {
     "accel_std": 1e-6,  # white acceleration the filter allows for (model error), per unit force
@@ -272,14 +274,18 @@ ESTIMATOR = {
     # the ball at least this probability of being beyond the nearest edge line now or then (0: never)
     "coast": 1e-3,
     "coast_window": 30.0,  # ... and only while it knows the crossing time to this many periods
+    # the noise variance the filter uses is max(noise_std^2, kr), kr the running mean (over about
+    # this many samples) of the squared residual in P minus the prediction's variance
+    "noise_memory": 500.0,
 }
 
 
-def _filter_predict(kq, kv, u, dt, L):
+def _filter_predict(kq, kv, u, dt, L, e=1.0):
     """The ball's unfolded motion over ``dt`` from ``(kq, kv)`` under the force ``u`` held in P.
 
     In P_inf the acceleration is ``sigma(q_inf) u``: it flips where the motion crosses an
-    edge line (``e = 1``), at the first root of the quadratic.
+    edge line, at the first root of the quadratic, and the velocity there is scaled by the
+    restitution ``e`` (the impact in P: the normal velocity reverses, ``e`` times as fast).
     """
     c0 = ca.floor(kq / L)
     a0 = _parity_sign(c0) * u
@@ -290,7 +296,7 @@ def _filter_predict(kq, kv, u, dt, L):
     tau = _first_root(0.5 * a0, kv, kq - E)
     cross = ca.logic_and(ca.logic_or(qf < lo, qf >= hi), tau <= dt)
     tau = ca.if_else(cross, tau, 0)
-    vt = kv + a0 * tau
+    vt = e * (kv + a0 * tau)
     rest = dt - tau
     qx = E + vt * rest - 0.5 * a0 * rest * rest
     vx = vt - a0 * rest
@@ -326,7 +332,7 @@ ESTIMATOR_MODES = ("full", "far", "exact")
 FAR_SIGMAS = 12.0
 
 
-def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa):
+def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e=1.0):
     """The prediction by the unscented transform (sigma points of ``(kq, kv)``, alpha 1, beta 2, kappa 0)."""
     l11 = ca.sqrt(ca.fmax(p11, 0))
     l21 = ca.if_else(l11 > 0, p12 / ca.fmax(l11, 1e-300), 0)
@@ -334,7 +340,7 @@ def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa):
     sq2 = math.sqrt(2)
     pts = [(kq, kv), (kq + sq2 * l11, kv + sq2 * l21), (kq, kv + sq2 * l22),
            (kq - sq2 * l11, kv - sq2 * l21), (kq, kv - sq2 * l22)]
-    ys = [_filter_predict(a, b, u, dt, L) for a, b in pts]
+    ys = [_filter_predict(a, b, u, dt, L, e) for a, b in pts]
     wm = [0.0, 0.25, 0.25, 0.25, 0.25]
     wc = [2.0, 0.25, 0.25, 0.25, 0.25]
     qm = sum(w * y[0] for w, y in zip(wm, ys, strict=True))
@@ -345,11 +351,11 @@ def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa):
     return qm, vm, m11, m12, m22
 
 
-def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa, unscented=False):
+def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa, unscented=False, e=1.0):
     """The filter's prediction over ``dt``: mean ``(qpr, vpr)`` and covariance ``(m11, m12, m22)``."""
     if unscented:
-        return _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa)
-    qpr, vpr = _filter_predict(kq, kv, u, dt, L)
+        return _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e)
+    qpr, vpr = _filter_predict(kq, kv, u, dt, L, e)
     F = ca.jacobian(ca.vertcat(qpr, vpr), ca.vertcat(kq, kv))  # linearised (the crossing time moves)
     f11, f12, f21, f22 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
     m11 = f11 * (f11 * p11 + f12 * p12) + f12 * (f11 * p12 + f12 * p22) + qa * dt ** 4 / 4
@@ -426,8 +432,11 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     comparison).  Instead the estimator runs its own Kalman filter of the unfolded motion,
     state ``(kq, kv)`` after the last sample with covariance ``kp``: the sampled double
     integrator under the force held in P, whose unfolded acceleration ``sigma(q_inf) u``
-    flips where the motion crosses an edge line (``e = 1``; the crossing time is the root
-    of a quadratic), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
+    flips where the motion crosses an edge line (the crossing time is the root
+    of a quadratic) and whose speed there is scaled by the restitution ``e`` it is told
+    (``p[restitution]``, the scenario's in the studies: with ``e = 0.95`` and the filter
+    assuming ``e = 1`` both noisy controllers lost the ball, settled error ~1 against 0.05
+    without noise), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
     ESTIMATOR["accel_floor"]``) for what the model misses.  Near an edge line the mean and
     covariance are predicted by the unscented transform (five sigma points of ``(kq, kv)``
     through that map, ``ESTIMATOR["unscented"]``): the crossing time, hence the velocity
@@ -437,8 +446,13 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     (``bench/bench_noise.py --ekf``).  ``ESTIMATOR["flip"]`` (0 by default) adds the
     variance of the acceleration's sign instead, ``4 u^2 pw (1 - pw)`` with ``pw`` the
     filter's mass beyond the nearest edge line: what kept the EKF in its frame, at the price
-    of its memory.  Measured with
-    variance ``noise_std^2``.
+    of its memory.  Measured with variance ``r = max(noise_std^2, kr)``: ``kr`` (input ``kr``,
+    output ``kr_next``) is the running mean, over about ``ESTIMATOR["noise_memory"]`` samples,
+    of the squared residual in P, ``(q - fold(pred))^2`` (clipped at the gate), minus the
+    prediction's variance; ``noise_std`` is a floor.  A user who tells the estimator too small a
+    noise (a sensor noisier than its data sheet) thus gets the residuals' level instead: told
+    half of it, the filter made the copy index go wrong for good in 2 of 4 seeds of the paper's
+    example before (``bench/bench_noise.py``).  Too large a level costs nothing measurable.
 
     *Settled* (``pred_std^2 <= noise_std^2 / ESTIMATOR["settle"]``), the update is
     two-sided (``ESTIMATOR["two_sided"]``): a sample in P is the fold of the unfolded
@@ -489,10 +503,11 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     """
     if mode not in ESTIMATOR_MODES:
         raise ValueError(f"mode must be one of {ESTIMATOR_MODES}, got {mode!r}")
-    q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule = (ca.SX.sym(n) for n in _EST_IN)
+    q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn0, L, e, kq, kv, p11, p12, p22, kr, rule = (ca.SX.sym(n)
+                                                                                         for n in _EST_IN)
     # ---- the exact rule (noise_std = 0)
     v_fd = (qp - qpp) / ca.if_else(dtp > 0, dtp, 1) + 0.5 * app * dtp
-    v = ca.if_else(ca.logic_and(ca.logic_and(n >= 2, dtp > 0), sn == 0), v_fd, vh)
+    v = ca.if_else(ca.logic_and(ca.logic_and(n >= 2, dtp > 0), sn0 == 0), v_fd, vh)
     pred0 = qp + v * dt + 0.5 * ap * dt * dt
     d0 = ca.fabs(_unfold(q, c, L) - pred0)
     dm = ca.fabs(_unfold(q, c - 1, L) - pred0)
@@ -501,9 +516,9 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     best0 = ca.if_else(dp < ca.fmin(dm, d0), c + 1, best0)
     if mode == "exact":
         best = ca.if_else(n > 0, best0, c)
-        return ca.Function("copy_estimate_exact", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12,
-                                                   p22, rule],
-                           [best, _unfold(q, best, L), pred0, kq, kv, p11, p12, p22, 0, 0], list(_EST_IN),
+        return ca.Function("copy_estimate_exact", [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn0, L, e, kq, kv, p11,
+                                                   p12, p22, kr, rule],
+                           [best, _unfold(q, best, L), pred0, kq, kv, p11, p12, p22, kr, 0, 0], list(_EST_IN),
                            list(_EST_OUT))
     near = mode == "full"  # build the near-edge terms
     # ---- the filter (noise_std > 0)
@@ -516,12 +531,15 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
         pw = 0.5 * (1 - ca.erf(_edge_distance(kq, L) / ca.sqrt(2 * ca.fmax(p11, 1e-300))))
         qa = qa + ESTIMATOR["flip"] * 4 * u * u * pw * (1 - pw)
     qpr, vpr, m11, m12, m22 = _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa,
-                                            unscented=near and bool(ESTIMATOR["unscented"]))
+                                            unscented=near and bool(ESTIMATOR["unscented"]), e=e)
+    # the noise level: the given one, or more if the residuals in P say so (a sensor noisier
+    # than the user thought); kr from the samples before this one
+    r = ca.fmax(sn0 * sn0, kr)
+    sn = ca.sqrt(r)
     young = m11 * ESTIMATOR["settle"] > sn * sn  # the filter has not settled yet
     band = ESTIMATOR["hysteresis"] * ca.sqrt(m11)  # leave the copy c only this far beyond its edges
     cell = ca.if_else(qpr < c * L - band, c - 1, ca.if_else(qpr > (c + 1) * L + band, c + 1, c))
     qf, _, _ = _fold(q, L)
-    r = sn * sn
     S_ = ca.fmax(m11 + r, 1e-300)
     g = ESTIMATOR["gate"] * ca.sqrt(S_)
     k1, k2 = m11 / S_, m12 / S_
@@ -581,7 +599,12 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     p11_n = ca.if_else(first, r, ca.if_else(two, pq, s11))
     p12_n = ca.if_else(first, 0, ca.if_else(two, pqv, s12))
     p22_n = ca.if_else(first, L * L, ca.if_else(two, pv, s22))
-    noisy = ca.logic_and(sn > 0, rule == 0)
+    noisy = ca.logic_and(sn0 > 0, rule == 0)
+    # the residual in P (the fold is 1-Lipschitz: its error is at most the prediction's), clipped
+    res = q - _fold(qpr, L)[0]
+    res2 = ca.fmin(res * res, ESTIMATOR["gate"] ** 2 * S_)
+    kr_n = ca.if_else(first, sn0 * sn0,
+                      ca.if_else(dt > 0, kr + (res2 - m11 - kr) / ESTIMATOR["noise_memory"], kr))
     best = ca.if_else(noisy, best1, best0)
     best = ca.if_else(n > 0, best, c)
     qinf = ca.if_else(ca.logic_and(noisy, n > 0), z, _unfold(q, best, L))
@@ -590,12 +613,12 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     coast = ca.logic_and(ca.logic_and(noisy, settled),
                          coast_through(kq_n, kv_n, p11_n, p12_n, p22_n, ca.if_else(dt > 0, dt, dtp), L))
     return ca.Function("copy_estimate" if near else "copy_estimate_far",
-                       [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn, L, kq, kv, p11, p12, p22, rule],
-                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n, ca.sqrt(m11), coast], list(_EST_IN),
+                       [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn0, L, e, kq, kv, p11, p12, p22, kr, rule],
+                       [best, qinf, pred, kq_n, kv_n, p11_n, p12_n, p22_n, kr_n, ca.sqrt(m11), coast], list(_EST_IN),
                        list(_EST_OUT))
 
 
-_FILTER_STATE = ("kq1", "kv1", "kp11_1", "kp12_1", "kp22_1")
+_FILTER_STATE = ("kq1", "kv1", "kp11_1", "kp12_1", "kp22_1", "kr1")
 
 
 def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
@@ -608,7 +631,8 @@ def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
     c, qinf, _, *filt, _, coast = copy_estimate_function(mode)(
         q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
         t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
-        p[PARAMS["L1"] + j], *(x[X[k] + j] for k in _FILTER_STATE), p[PARAMS["estimator"]])
+        p[PARAMS["L1"] + j], p[PARAMS["restitution"]], *(x[X[k] + j] for k in _FILTER_STATE),
+        p[PARAMS["estimator"]])
     if xn is not None and mode != "exact":
         rep = _repeat(x, t)
         for key, val in zip(_FILTER_STATE, filt, strict=True):
@@ -804,7 +828,7 @@ def _estimator_branch_function(name):
     far = 1
     for j in (0, 1):
         u = _parity_sign(x[X["copy1"] + j]) * x[X["acc1"] + j]
-        far = ca.logic_and(far, far_from_edges(*(x[X[k] + j] for k in _FILTER_STATE), u, dt, p[PARAMS["L1"] + j]))
+        far = ca.logic_and(far, far_from_edges(*(x[X[k] + j] for k in _FILTER_STATE[:5]), u, dt, p[PARAMS["L1"] + j]))
     noisy = ca.logic_and(p[PARAMS["noise_std"]] > 0, p[PARAMS["estimator"]] == 0)
     i = ca.if_else(noisy, ca.if_else(far, 1, 2), 0)
     return ca.Function(f"{name}_estimator", list(ins), [i], ["q", "x", "t", "p", "ref", "obs"], ["i"])
@@ -975,10 +999,13 @@ def zoh_impact_function() -> ca.Function:
 
 # ------------------------------------------------------------------------ scenario data
 def parameters(scenario: Scenario, saturation: float = math.inf, observer: str = "discrete",
-               noise_std: float = 0.0, external: bool = False, estimator: str = "filter") -> np.ndarray:
+               noise_std: float = 0.0, external: bool = False, estimator: str = "filter",
+               restitution: float | None = None) -> np.ndarray:
     """The parameter vector ``p`` of the controller steps for a scenario (layout :data:`PARAMS`).
 
-    ``estimator`` is the copy-index estimator for noisy samples (:data:`ESTIMATORS`).
+    ``estimator`` is the copy-index estimator for noisy samples (:data:`ESTIMATORS`);
+    ``restitution`` the coefficient of restitution its filter assumes (``None``: the
+    scenario's, which the plant uses).
     """
     from .reference import FreeBallReference
 
@@ -1004,6 +1031,10 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["external"]] = float(external)
     p[PARAMS["noise_std"]] = noise_std
     p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
+    e = scenario.restitution if restitution is None else restitution
+    if not (isinstance(e, (int, float, np.floating)) and 0.0 < e <= 1.0):
+        raise ValueError(f"restitution must be in (0, 1], got {e!r}")
+    p[PARAMS["restitution"]] = e
     return p
 
 

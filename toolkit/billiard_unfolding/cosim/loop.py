@@ -100,6 +100,7 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation:
         "u_max": 0.0 if math.isinf(saturation) else float(saturation),
         "observer": OBSERVERS.index(observer),
         "noise_std": float(noise_std),
+        "restitution": float(scenario.restitution),
         "q1": scenario.q0[0],
         "q2": scenario.q0[1],
     }

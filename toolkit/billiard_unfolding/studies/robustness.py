@@ -24,6 +24,8 @@ is at most ``Phi(kappa - d_k / sigma_k)``, whose sum over the samples is
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .. import sampled as S
@@ -54,8 +56,9 @@ def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: fl
 
     The inputs are what the controller saw and did (``info["q_meas"]``, ``u``, the first
     ``vhat``); returns ``copy`` (must equal ``info["copy_controller"]``: the compiled C and
-    the CasADi Function are the same rule), ``pred`` (the filter's prediction of ``q_inf``)
-    and ``sigma`` (its standard deviation), each ``(n, 2)``.  The unfolding and mirror
+    the CasADi Function are the same rule), ``pred`` (the filter's prediction of ``q_inf``),
+    ``sigma`` (its standard deviation) and ``noise`` (the noise std the filter uses after the
+    sample: ``noise_std``, or more if the residuals say so), each ``(n, 2)``.  The unfolding and mirror
     controllers store the unfolded force ``sigma(c) u`` for the estimator, so both replay.
     """
     f = S.copy_estimate_function()
@@ -66,21 +69,23 @@ def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: fl
     copy = np.zeros((n, 2))
     pred = np.full((n, 2), np.nan)
     sigma = np.full((n, 2), np.nan)
+    noise = np.full((n, 2), np.nan)
     c0 = np.asarray(result.info["copy_controller"][0], dtype=float)
     for j in range(2):
         c = c0[j]
-        kq = kv = p11 = p12 = p22 = 0.0
+        kq = kv = p11 = p12 = p22 = kr = 0.0
         acc = 0.0
         for k in range(n):
             dt = 0.0 if k == 0 else h
             out = f(qm[k, j], c, 0.0, 0.0, acc, 0.0, dt, 0.0 if k < 2 else h, min(k, 2),
-                    result.vhat[0, j], noise_std, L[j], kq, kv, p11, p12, p22, 0.0)
-            c, _, pr, kq, kv, p11, p12, p22, sd, _ = (float(v) for v in out)
+                    result.vhat[0, j], noise_std, L[j], scenario.restitution, kq, kv, p11, p12, p22, kr, 0.0)
+            c, _, pr, kq, kv, p11, p12, p22, kr, sd, _ = (float(v) for v in out)
             copy[k, j] = c
+            noise[k, j] = math.sqrt(max(noise_std * noise_std, kr))
             if k > 0:
                 pred[k, j], sigma[k, j] = pr, sd
             acc = (1 - 2 * (c % 2)) * result.u[k, j]
-    return {"copy": copy, "pred": pred, "sigma": sigma}
+    return {"copy": copy, "pred": pred, "sigma": sigma, "noise": noise}
 
 
 def wrong_pick_bound(result: SimulationResult, scenario: Scenario, sigma: np.ndarray) -> float:

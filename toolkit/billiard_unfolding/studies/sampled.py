@@ -59,7 +59,8 @@ def check_sampled(scenario: Scenario, controller: str, h: float, noise_std: floa
     return h, sat, rest_v
 
 
-def _inputs(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, estimator="filter"):
+def _inputs(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, estimator="filter",
+            assumed=None, assumed_e=None):
     n = max(1, round(scenarios[0].horizon / h))
     ns = len(scenarios)
     cpar = np.empty((ns, S.NP))
@@ -68,7 +69,8 @@ def _inputs(scenarios, controller, h, noise_std, saturation, seeds, rest_velocit
     ppar = np.empty((ns, 4))
     noise = np.zeros((ns, n + 1, 2))
     for i, sc in enumerate(scenarios):
-        cpar[i] = S.parameters(sc, saturation, observer, noise_std[i], estimator=estimator)
+        cpar[i] = S.parameters(sc, saturation, observer, noise_std[i] if assumed is None else assumed[i],
+                               estimator=estimator, restitution=assumed_e)
         cx0[i] = S.initial_state(sc, controller)
         plant0[i, 0:2], plant0[i, 2:4], plant0[i, 6:8] = sc.q0, sc.dq0, sc.copy0
         ppar[i] = (*sc.table.lengths, sc.restitution, rest_velocity)
@@ -101,27 +103,36 @@ def _result(sc: Scenario, controller, h, observer, t, rec, events, noise, error)
 
 
 def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity, observer, light=False,
-           estimator="filter"):
+           estimator="filter", assumed_noise_std=None, assumed_restitution=None):
     scenarios = list(scenarios)
     ns = len(scenarios)
     noise_std = list(noise_std) if np.ndim(noise_std) else [noise_std] * ns
     seeds = list(seeds) if isinstance(seeds, (list, tuple, np.ndarray)) else [seeds] * ns
     if len(noise_std) != ns or len(seeds) != ns:
         raise ValueError("noise_std and seeds must be one value or one per scenario")
+    assumed = None
+    if assumed_noise_std is not None:
+        assumed = list(assumed_noise_std) if np.ndim(assumed_noise_std) else [assumed_noise_std] * ns
+        if len(assumed) != ns:
+            raise ValueError("assumed_noise_std must be None, one value or one per scenario")
+        for a in assumed:
+            if not (isinstance(a, (int, float)) and math.isfinite(a) and a >= 0.0):
+                raise ValueError(f"assumed_noise_std must be a finite number >= 0, got {a!r}")
     for sc, sd in zip(scenarios, noise_std, strict=True):
         h, saturation, rest_velocity = check_sampled(sc, controller, h, sd, saturation, rest_velocity, observer)
     n = max(1, round(scenarios[0].horizon / h))
     if any(max(1, round(sc.horizon / h)) != n for sc in scenarios):
         raise ValueError("the scenarios of a batch must have horizons of the same number of sampling periods")
     n, cpar, cx0, plant0, ppar, noise = _inputs(scenarios, controller, h, noise_std, saturation, seeds,
-                                                 rest_velocity, observer, estimator)
+                                                 rest_velocity, observer, estimator, assumed, assumed_restitution)
     return scenarios, h, run_sampled(controller, h, n, cpar, cx0, plant0, ppar, noise, light=light), noise
 
 
 def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 0.01, noise_std=0.0,
                            saturation: float = math.inf, seeds=None, rest_velocity: float = 1e-6,
                            observer: str = "discrete", errors: str = "raise",
-                           estimator: str = "filter") -> list[SimulationResult]:
+                           estimator: str = "filter", assumed_noise_std=None,
+                           assumed_restitution: float | None = None) -> list[SimulationResult]:
     """:func:`simulate_sampled` of many scenarios at once (one compiled call).
 
     All scenarios share ``controller``, ``h``, ``saturation``, ``observer`` and the number of
@@ -130,14 +141,20 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
     scenario that failed; ``"keep"`` returns its result (NaN after the failure) with the
     reason in ``info["error"]``.  ``estimator`` is the copy-index estimator for noisy
     samples (:data:`billiard_unfolding.sampled.ESTIMATORS`; the default ``"filter"``, or
-    ``"two-sample"``, the rule before it, for comparison).
+    ``"two-sample"``, the rule before it, for comparison).  ``assumed_noise_std`` is the noise
+    level the controller's estimator is told (its ``noise_std`` parameter, as an FMU user sets
+    it), when it differs from the samples' true ``noise_std`` (``None``: the true one; one value
+    or one per scenario; 0 makes the estimator use the rule without noise).
+    ``assumed_restitution`` likewise is the restitution the estimator's filter is told (``None``:
+    each scenario's, which the plant uses; in (0, 1]).
     """
     if estimator not in S.ESTIMATORS:
         raise ValueError(f"estimator must be one of {S.ESTIMATORS}, got {estimator!r}")
     if not list(scenarios):
         return []
     scenarios, h, out, noise = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity,
-                                      observer, estimator=estimator)
+                                      observer, estimator=estimator, assumed_noise_std=assumed_noise_std,
+                                      assumed_restitution=assumed_restitution)
     results = []
     for i, sc in enumerate(scenarios):
         err = out.error(i)
@@ -186,7 +203,8 @@ def sampled_metrics_batch(scenarios, controller: str = "unfolding", h: float = 0
 
 def simulate_sampled(scenario: Scenario, controller: str = "unfolding", h: float = 0.01,
                      noise_std: float = 0.0, saturation: float = math.inf, seed=None,
-                     rest_velocity: float = 1e-6, observer: str = "discrete") -> SimulationResult:
+                     rest_velocity: float = 1e-6, observer: str = "discrete",
+                     assumed_noise_std: float | None = None) -> SimulationResult:
     """Closed loop with a sampled-data controller (ZOH on u, position samples only).
 
     Parameters
@@ -203,6 +221,8 @@ def simulate_sampled(scenario: Scenario, controller: str = "unfolding", h: float
     rest_velocity : rebound speed under which an impact becomes resting contact.
     observer : ``"discrete"`` (pole-matched, default) or ``"hold"``
         (:func:`~billiard_unfolding.sampled.observer_step_matrices`).
+    assumed_noise_std : the noise level the controller's estimator is told, if not
+        ``noise_std`` (see :func:`simulate_sampled_batch`).
 
     Returns
     -------
@@ -222,4 +242,4 @@ def simulate_sampled(scenario: Scenario, controller: str = "unfolding", h: float
     (True, 'B')
     """
     return simulate_sampled_batch([scenario], controller, h, noise_std, saturation, [seed], rest_velocity,
-                                  observer)[0]
+                                  observer, assumed_noise_std=assumed_noise_std)[0]
