@@ -294,6 +294,19 @@ def test_reconstruction_breaks_when_the_ball_crosses_two_edges_per_step(fmu_dir)
     assert np.max(np.abs(bad.q_inf - bad.info["q_inf_true"])) > 1.0
 
 
+@pytest.mark.parametrize("bad", [0.0, 1.5, float("nan")])
+def test_controller_rejects_a_bad_restitution(fmu_dir, capfd, bad):
+    """The controller's restitution (what its estimator's filter assumes at the edges) must be in (0, 1]."""
+    from fmpy import simulate_fmu
+    from fmpy.fmi1 import FMICallException  # fmpy raises it for every FMI version
+
+    with pytest.raises(FMICallException, match="SetReal"):
+        simulate_fmu(str(fmu_path(fmu_dir, 2, "UnfoldingController")), start_values={"restitution": bad},
+                     stop_time=0.1)
+    out = capfd.readouterr().out
+    assert "restitution" in out and ("(0, 1]" in out or "not a finite number" in out), out
+
+
 def test_cosim_rejects_bad_arguments(fmu_dir):
     s = paper_example(horizon=1.0, points=11)
     for kw, word in (({"step": 0.0}, "step"), ({"fmi": 4}, "fmi"), ({"plant": "x"}, "plant")):

@@ -358,6 +358,15 @@ def test_inelastic_edges_with_noise(controller):
         assert not e[-1].any()
 
 
+@pytest.mark.parametrize("bad", [0.0, -0.5, 1.5, float("nan")])
+def test_the_estimator_rejects_a_bad_restitution(bad):
+    sc = paper_example(horizon=1.0)
+    with pytest.raises(ValueError, match=r"restitution must be in \(0, 1\]"):
+        S.parameters(sc, restitution=bad)
+    with pytest.raises(ValueError, match=r"restitution must be in \(0, 1\]"):
+        simulate_sampled_batch([sc], "unfolding", 0.01, 0.05, assumed_restitution=bad)
+
+
 # ------------------------------------------------------------------ the prediction across an edge line
 def _crossing_map(q, v, u, dt, L, e=1.0):
     """The unfolded motion over dt (numpy, written for this test): acceleration sigma(q) u, flipping
