@@ -186,6 +186,49 @@ def test_controller_fmu_with_noise_is_the_studies_controller(fmu_dir, fmi):
     assert (copy_index_error(r, sc) != 0).any()  # the run has wrong picks near edges: a real test
 
 
+@pytest.mark.parametrize("told", [0.01, 0.05])
+def test_controller_fmu_warns_when_the_samples_are_noisier_than_told(fmu_dir, capfd, told):
+    """Told noise_std = 0.01 on samples with noise 0.05, the controller FMU (FMI 2 co-simulation)
+    returns the studies' forces for that case (its filter raises the level from the residuals as
+    theirs does) and says so once: one doStep returns fmi2Warning, with a message that names
+    noise_std and restitution.  Told the true level, it never warns."""
+    from billiard_unfolding.cosim.loop import fmu_parameters
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2OK, fmi2Warning
+
+    sc = paper_example(horizon=15.0)
+    r = simulate_sampled_batch([sc], "unfolding", 0.01, 0.05, seeds=[3], assumed_noise_std=told)[0]
+    start, _ = fmu_parameters(sc)
+    path = str(Path(fmu_dir) / "fmi2" / "UnfoldingController.fmu")
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="UnfoldingController",
+                    instanceName="controller")
+    fmu.instantiate(loggingOn=True)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    ints = {v.name for v in md.modelVariables if v.type == "Integer"}
+    for k, v in {**start, "noise_std": told}.items():
+        (fmu.setInteger if k in ints else fmu.setReal)([vr[k]], [int(v) if k in ints else float(v)])
+    fmu.exitInitializationMode()
+    u, status = [], []
+    for k, t in enumerate(r.t):
+        fmu.setReal([vr["q1"], vr["q2"]], list(r.info["q_meas"][k]))
+        u.append(fmu.getReal([vr["u1"], vr["u2"]]))
+        if k + 1 < len(r.t):
+            status.append(fmu.fmi2DoStep(fmu.component, t, 0.01, 1))  # the status (doStep drops it)
+    fmu.terminate()
+    fmu.freeInstance()
+    assert np.abs(np.array(u) - r.u).max() < 1e-9
+    out = capfd.readouterr().out
+    if told < 0.05:
+        assert status.count(fmi2Warning) == 1 and set(status) == {fmi2OK, fmi2Warning}
+        assert "noise_std = 0.01" in out and "restitution" in out, out
+    else:
+        assert set(status) == {fmi2OK}
+        assert "noise_std" not in out
+
+
 # ------------------------------------------------------------------ the two-sided update, against quadrature
 def _posterior_by_quadrature(qpr, vpr, M, y, sn, L):
     """Moments of the exact posterior of (q, v) for the Gaussian prior N((qpr, vpr), M) and one

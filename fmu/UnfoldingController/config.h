@@ -14,6 +14,7 @@ typedef struct {
     int32_t iv[NI];        /* Integer variables, value reference NR + index */
     double x[SAMPLED_NX];  /* the controller's state (copy index, last q_inf, observer, ...) */
     double h_last;         /* the last communication step size (outputs between steps) */
+    int noise_warned;      /* the warning that the samples disagree with noise_std was given */
 } ModelData;
 
 #endif

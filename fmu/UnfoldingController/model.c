@@ -32,6 +32,7 @@ void setStartValues(ModelInstance *comp) {
     }
     memset(comp->s.M.x, 0, sizeof comp->s.M.x);
     comp->s.M.h_last = 0.01;
+    comp->s.M.noise_warned = 0;
 }
 
 /* the parameter vector p of the generated functions */
@@ -205,6 +206,31 @@ Status eventUpdate(ModelInstance *comp) { return commit(comp); }
 
 Status completedIntegratorStep(ModelInstance *comp) { return commit(comp); }
 
+/* The noise std the estimator's filter uses, sqrt(max(noise_std^2, kr)) with kr its running mean
+ * of the squared residuals (state X_kr1, X_kr2), above NOISE_WARN times noise_std: the samples
+ * scatter more about its prediction than noise_std says, because the sensor is noisier or the
+ * edges are not as it assumes (restitution).  Said once per instance, with the status Warning. */
+#define NOISE_WARN 3.0
+
+static Status warnNoise(ModelInstance *comp, const double x[SAMPLED_NX]) {
+    ModelData *M = &comp->s.M;
+    double sn = R(noise_std);
+    if (M->noise_warned || !(sn > 0.0)) return OK;
+    for (int j = 0; j < 2; ++j) {
+        double level = sqrt(fmax(sn * sn, x[X_kr1 + j]));
+        if (level > NOISE_WARN * sn) {
+            M->noise_warned = 1;
+            logWarning(comp, "t = %.15g: along axis %d the samples scatter %.3g about the copy-index estimator's "
+                             "prediction, %.3g times noise_std = %g: the sensor is noisier than noise_std (the "
+                             "estimator now uses the larger level), or the edges are not as it assumes "
+                             "(restitution = %g): set noise_std and restitution to the true values.",
+                       comp->s.time, j + 1, level, level / sn, sn, R(restitution));
+            return Warning;
+        }
+    }
+    return OK;
+}
+
 Status doStep(ModelInstance *comp, double h) {
     ModelData *M = &comp->s.M;
     double xn[SAMPLED_NX];
@@ -215,7 +241,7 @@ Status doStep(ModelInstance *comp, double h) {
     M->h_last = h;
     comp->s.time += h;
     R(qhat1) = M->x[X_qhat1], R(qhat2) = M->x[X_qhat2], R(vhat1) = M->x[X_vhat1], R(vhat2) = M->x[X_vhat2];
-    return OK;
+    return warnNoise(comp, M->x);
 }
 
 /* d(unknowns) = J d(knowns), knowns among the inputs q1, q2 and the states (Model Exchange) */

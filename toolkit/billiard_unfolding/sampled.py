@@ -622,7 +622,7 @@ _FILTER_STATE = ("kq1", "kv1", "kp11_1", "kp12_1", "kp22_1", "kr1")
 
 
 def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
-    """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf)``.
+    """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf, coast)``.
 
     With ``xn`` (the next state), its filter's state is stored there (kept on a repeated
     instant, and by the ``exact`` mode, which has no filter).
