@@ -268,3 +268,28 @@ def test_first_noisy_sample_outside_p_is_unfolded_as_it_is():
     assert d[DIAG["copy1"]] == c[0] and d[DIAG["copy2"]] == c[1]
     assert d[DIAG["qinf1"]] == pytest.approx(sc.table.unfold(q, sc.copy0)[0], abs=1e-15)
     assert d[DIAG["qinf2"]] == pytest.approx(sc.table.unfold(q, sc.copy0)[1], abs=1e-15)
+
+
+@pytest.mark.parametrize("f", [zoh_segment_function, zoh_impact_function])
+def test_zoh_a_ball_at_rest_on_an_edge_pushed_into_it_rests_without_an_impact(f):
+    # at rest on L, not yet in contact, pushed into it: it comes to rest there (contact -1), no impact,
+    # the copy index unchanged (an impact would move it into the neighbouring copy)
+    o = _zoh(f(), [0.0, 0.5, 0.0, 0.0], [-1.0, 0.0], 0.5)
+    assert not o["hit"].any() and o["c_next"].tolist() == [0, 0]
+    assert o["k_next"].tolist() == [-1, 0] and o["x_next"][0] == 0.0 and o["x_next"][2] == 0.0
+
+
+def test_the_estimator_initialises_its_filter_at_the_first_sample_only():
+    """The second sample (samples = 1) is a Kalman update of the filter's state, not a new start:
+    with a prior of std 1e-4 and a sample 0.02 away (noise 0.05), the estimate moves by the gain
+    p11 / (p11 + noise^2) of the innovation, not onto the sample."""
+    from billiard_unfolding import sampled as S
+
+    f = S.copy_estimate_function()
+    L, sn, dt, kq, kv, p11 = 1.0, 0.05, 0.01, 0.5, 0.1, 1e-8
+    qpr = kq + kv * dt
+    out = dict(zip(S._EST_OUT, (float(x) for x in f(qpr + 0.02, 0, kq, 0, 0, 0, dt, 0, 1, kv, sn, L, 1.0, kq, kv,
+                                                    p11, 0.0, 1e-8, 0.0, 0)), strict=True))
+    m11 = p11 + dt * dt * 1e-8  # the prediction's variance (the white acceleration is ~1e-16 here)
+    assert out["kq_next"] == pytest.approx(qpr + m11 / (m11 + sn * sn) * 0.02, abs=1e-9)
+    assert out["kp11_next"] == pytest.approx(m11 - m11 * m11 / (m11 + sn * sn), rel=1e-6)
