@@ -293,3 +293,16 @@ def test_the_estimator_initialises_its_filter_at_the_first_sample_only():
     m11 = p11 + dt * dt * 1e-8  # the prediction's variance (the white acceleration is ~1e-16 here)
     assert out["kq_next"] == pytest.approx(qpr + m11 / (m11 + sn * sn) * 0.02, abs=1e-9)
     assert out["kp11_next"] == pytest.approx(m11 - m11 * m11 / (m11 + sn * sn), rel=1e-6)
+
+
+def test_the_exact_rule_predicts_with_the_force_held():
+    """Without noise the copy is the one nearest to q + v dt + a dt^2 / 2: at rest at 0.95 (L = 1) under
+    the unfolded force 20 for 0.1, the prediction is 1.05, in copy 1, whose unfolding of the sample
+    (0.95 in P, copy 1 odd) is 1.05; with the force's sign flipped it would be 0.85, in copy 0."""
+    from billiard_unfolding import sampled as S
+
+    f = S.copy_estimate_function("full")
+    out = dict(zip(S._EST_OUT, (float(x) for x in f(0.95, 0, 0.95, 0.95, 20.0, 0.0, 0.1, 0.1, 2, 0.0, 0.0, 1.0, 1.0,
+                                                    0, 0, 0, 0, 0, 0, 0)), strict=True))
+    assert out["pred"] == pytest.approx(1.05, abs=1e-12)
+    assert out["copy_next"] == 1 and out["qinf"] == pytest.approx(1.05, abs=1e-12)
