@@ -262,9 +262,6 @@ def test_cause_names_a_far_observer_beyond_1000_lengths(gap, far):
     assert ("the observer state" in _cause(model, x, p, np.array([0.0, 1.0]))) == far
 
 
-@pytest.mark.xfail(strict=True, reason="found during the mutation runs (Hypothesis): the hybrid model misses the "
-                   "first impacts of a ball that starts 2e-6 from an edge of an odd copy, at rest and pulled "
-                   "into that edge (impacts at t = 0.002 s and 0.44 s in the closed form and by Theorem 2)")
 def test_hybrid_sees_the_impacts_of_a_start_just_off_an_edge():
     tab = Table(1.0, 2.0)
     sc = Scenario(table=tab, reference=FreeBallReference(tab, [0.0, 0.0], [0.0, 1.0]), q0=[0.5, 2e-6],
@@ -281,9 +278,6 @@ def test_a_slow_free_ball_rebounds_instead_of_resting():
     assert r.q[-1, 0] == pytest.approx(1e-6, abs=1e-12) and r.dq[-1, 0] == pytest.approx(5e-7, rel=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="found while killing the mutants of the release rule: a ball that starts "
-                   "resting on an edge keeps its contact flag after a smoothly turning force lifts it off (the "
-                   "motion is right while the force pulls, but the flag then clips the acceleration to >= 0)")
 def test_a_smoothly_turning_force_releases_the_contact():
     # starts on B, force t / 3.5 - 1 on axis 1: pushes until t = 3.5, then pulls: q2 = (t - 3.5)^3 / 21
     t = np.linspace(0.0, 5.0, 51)

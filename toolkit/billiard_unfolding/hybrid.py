@@ -68,6 +68,11 @@ __all__ = ["HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 NX = 18
 NP = 18
 EDGE_EPS = 1e-9
+#: the contact-release indicators are ``k_j u_j + RELEASE_EPS``: strictly positive where the
+#: force is exactly 0, so that a force turning away exactly on an output time is reported
+#: (CasADi 3.8 sees a crossing only from > 0 to < 0 across an output interval; an indicator
+#: that is exactly 0 at an output time is missed, see ``tests/test_mutants_hybrid.py``)
+RELEASE_EPS = 1e-300
 _SL = {n: slice(2 * i, 2 * i + 2) for i, n in enumerate(("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL"))}
 
 
@@ -138,7 +143,8 @@ class HybridModel:
         off = ca.fabs(k) * L
         zero = ca.vertcat(
             q[0] - b0[0] + off[0], bL[0] - q[0] + off[0], q[1] - b0[1] + off[1], bL[1] - q[1] + off[1],
-            ca.if_else(k[0] == 0, 1, k[0] * u[0]), ca.if_else(k[1] == 0, 1, k[1] * u[1]),
+            ca.if_else(k[0] == 0, 1, k[0] * u[0] + RELEASE_EPS),
+            ca.if_else(k[1] == 0, 1, k[1] * u[1] + RELEASE_EPS),
         )
         self.dae = {"t": tau, "x": x, "p": p, "ode": ode, "zero": zero}
         self.force_fn = ca.Function("force", [tau, x, p], [u], ["t", "x", "p"], ["u"])
@@ -188,7 +194,11 @@ class HybridModel:
         k_rest = ca.if_else(rest, ca.if_else(at0, -1, 1), k)
         dq_new = ca.if_else(rest, 0, dq_imp)
         q_new = ca.if_else(rest, ca.if_else(at0, 0, L), q_new)
-        release = ca.logic_and(k != 0, k * u <= 0)
+        # a contact ends when the force turns away, or when its release indicator fired: CasADi
+        # locates the crossing up to ~1e-6 s early, where k u is still (barely) > 0, and does
+        # not report the same crossing again after the transition
+        fired_release = ca.vertcat(index == 4, index == 5)
+        release = ca.logic_and(k != 0, ca.logic_or(k * u <= 0, fired_release))
         k_new = ca.if_else(release, 0, k_rest)
         b0_new = ca.fmin(q_new, 0) - EDGE_EPS * L
         bL_new = ca.fmax(q_new, L) + EDGE_EPS * L
@@ -321,6 +331,27 @@ def _refine(rel: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([inner, rel[-1:]])
 
 
+#: a retry's grid also has the points ``h 2^-m`` (m = 1 .. GRADE_DEPTH, >= GRADE_FLOOR s) before
+#: its first point ``h``: see :func:`_graded`
+GRADE_DEPTH = 30
+GRADE_FLOOR = 1e-12
+
+
+def _graded(rel: np.ndarray) -> np.ndarray:
+    """``rel`` with the points ``rel[1] 2^-m`` (m = 1 .. ``GRADE_DEPTH``) added before ``rel[1]``.
+
+    CVODES starts each integration (each chunk, and again after every event) with a tiny
+    step that then grows by a bounded factor per step; CasADi 3.8 locates a crossing only
+    within the last step of its output interval.  A crossing a few milliseconds after the
+    start (a ball starting a few micrometres from an edge) is then several steps back in
+    any uniform grid the retries try; output intervals that double from the start follow
+    the growing steps.
+    """
+    h = rel[1] - rel[0]
+    pts = rel[0] + h * 2.0 ** -np.arange(GRADE_DEPTH, 0, -1)
+    return np.concatenate([rel[:1], pts[pts - rel[0] >= GRADE_FLOOR], rel[1:]])
+
+
 def _first_miss(x: np.ndarray) -> tuple[int, int] | None:
     """First row of ``x`` (states) past an armed edge threshold, and that edge's indicator.
 
@@ -385,8 +416,11 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
     missed = None
     for attempt in range(RETRIES + 1):
         n = 3**attempt
-        grid = _refine(rel, n)
-        F, rec = _chunk_integrator(model, tuple(np.round(grid[1:], 14)), tol)
+        grid = np.round(_refine(rel, n), 14)
+        if attempt:
+            grid = _graded(grid)
+        pick = np.searchsorted(grid[1:], np.round(rel[1:], 14))  # the rows of seg[1:]
+        F, rec = _chunk_integrator(model, tuple(grid[1:]), tol)
         rec.log = []
         rec.limit, rec.overflow = limit, False
         try:
@@ -395,7 +429,7 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
             if rec.overflow:
                 raise _TooManyEvents(rec.log[-1] if rec.log else (seg[0], x0, x0)) from None
             continue
-        xf = xf[n - 1 :: n]
+        xf = xf[pick]
         log = [(seg[0] + tt, pre, post) for tt, pre, post in rec.log]
         miss = _first_miss(xf)
         if miss is None:
