@@ -279,9 +279,30 @@ def test_a_slow_free_ball_rebounds_instead_of_resting():
 
 
 def test_a_smoothly_turning_force_releases_the_contact():
-    # starts on B, force t / 3.5 - 1 on axis 1: pushes until t = 3.5, then pulls: q2 = (t - 3.5)^3 / 21
+    # starts on B, force t / 3.5 - 1 on axis 1: pushes until t = 3.5, then pulls: q2 = (t - 3.5)^3 / 21.
+    # The force is exactly 0 at the output time t = 3.5, where CasADi 3.8 reported no crossing of a
+    # release indicator k u that was exactly 0 there (hence RELEASE_EPS)
     t = np.linspace(0.0, 5.0, 51)
     r = simulate_plant(TAB, [1.0, 0.0], [0.0, 0.0], t, force=lambda s: [0.0, s / 3.5 - 1.0], restitution=0.5)
     late = t >= 3.6
     assert np.allclose(r.q[late, 1], (t[late] - 3.5) ** 3 / 21, atol=1e-6)
     assert np.all(r.contact[late, 1] == 0)
+
+
+@pytest.mark.parametrize("w", [1.0, 2.0])
+def test_a_contact_is_released_where_its_indicator_fired(w):
+    # starts on B, force 1 - 2 exp(-w t) on axis 1: pushes until t* = ln 2 / w, then pulls; after t*, with
+    # s = t - t*: q2 = s^2 / 2 + (2 / w) ((1/2 - exp(-w t)) / w - s / 2).  CasADi locates the release a hair
+    # before t*, where k u is still > 0, and does not report it again: the transition releases on the fired
+    # index (a flag left at -1 would clip the acceleration to >= 0 once the force pushed again)
+    import casadi as ca
+
+    t = np.linspace(0.0, 2.0, 21)
+    r = simulate_plant(TAB, [1.0, 0.0], [0.0, 0.0], t, force=lambda s: [0.0, 1.0 - 2.0 * ca.exp(-w * s)],
+                       restitution=0.5)
+    t_star = np.log(2.0) / w
+    late, s = t > t_star, t - t_star
+    q2 = s**2 / 2 + (2 / w) * ((0.5 - np.exp(-w * t)) / w - s / 2)
+    assert np.allclose(r.q[late, 1], q2[late], rtol=0, atol=1e-9)
+    assert np.all(r.q[~late, 1] == 0.0)
+    assert np.all(r.contact[late, 1] == 0) and np.all(r.contact[1:][~late[1:], 1] == -1)

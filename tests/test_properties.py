@@ -8,7 +8,9 @@ fast), copies, grids (uniform and not) and horizons:
 * a free ball (observer and reference on the ball: the controller applies no force) has
   exactly the analytic lattice crossings ``t = (k L - q0) / v`` in ``[0, T)``, with the edge
   rule (an edge start moving out of P is an impact at t = 0), in both solvers;
-* the hybrid model and the closed form agree in P_inf and in the impact list;
+* the hybrid model and the closed form agree in P_inf and in the impact list, also for a
+  start at rest within 1e-5 of an edge that the controller pulls it into (its first impact
+  then comes within milliseconds of the start);
 * the hybrid model keeps the ball in P.
 
 Budgets are modest (CI); a per-example deadline of a minute is a hang guard, not a speed
@@ -32,6 +34,7 @@ from billiard_unfolding import (
     simulate_plant,
 )
 from billiard_unfolding.exact import axis_matrix
+from billiard_unfolding.hybrid import EDGE_EPS
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.linalg import expm
@@ -234,3 +237,56 @@ def test_hybrid_and_exact_agree_in_p_inf_and_impacts(sc):
     L = sc.table.lengths
     assert np.all(hy.q >= 0.0) and np.all(hy.q <= L)
     assert hy.info["max_outside"] < 1e-6 * L.max()
+
+
+@st.composite
+def start_just_off_an_edge(draw):
+    """A closed loop whose ball starts at rest within (0, 1e-5] of an edge (any of the four).
+
+    The other axis starts inside P: on an edge too, at rest or moving out, an event at t = 0
+    would find the ball on the first edge with no normal velocity, and the hybrid model rests it
+    there (grazing contact) where the closed form mirrors (see ``well_posed``)."""
+    sc = draw(closed_loop())
+    j, side = draw(st.integers(0, 1)), draw(st.integers(0, 1))
+    d = draw(st.one_of(st.floats(1e-9, 1e-7), st.floats(0.0, 1e-5)))
+    L = sc.table.lengths
+    q0, dq0 = sc.q0.copy(), sc.dq0.copy()
+    q0[j], dq0[j] = (d if side == 0 else L[j] - d), 0.0
+    q0[1 - j] = draw(st.floats(0.01, 0.99)) * L[1 - j]
+    return sc.replace(q0=q0, dq0=dq0, horizon=draw(st.floats(0.5, 2.0))), j, side, d
+
+
+@settings(max_examples=25, deadline=HANG_GUARD, suppress_health_check=[HealthCheck.too_slow])
+@given(start_just_off_an_edge())
+def test_hybrid_sees_the_first_impacts_of_a_start_just_off_an_edge(case):
+    # CVODES restarts with tiny steps, and CasADi 3.8 locates a crossing only inside the last step of
+    # its output interval: the first impact, milliseconds after the start, was never located (and the
+    # ball was put at rest there) until the retries graded their grid towards the start
+    sc, j, side, d = case
+    L = sc.table.lengths[j]
+    # within EDGE_EPS L the ball is on the edge for the hybrid model: at rest and pushed, it rests there
+    # (grazing contact), where the closed form mirrors (see ``well_posed``)
+    assume(d > EDGE_EPS * L)
+    ex = simulate_exact(sc)
+    assume(ex.u[0, j] < 0 if side == 0 else ex.u[0, j] > 0)  # pulled into that edge
+    wall = "LRBT"[2 * j + side]
+    first = next((i for i in ex.impacts if i.wall == wall), None)  # the start's impact, however slow
+    # the other impacts well posed as in ``well_posed``: not grazing, not at the horizon, no two
+    # crossings of one line within 0.2 s (the start's edge counted as crossed at t = 0)
+    last = {wall: 0.0}
+    for i in ex.impacts:
+        if i is not first:
+            assume(abs(i.v_before[0 if i.wall in "LR" else 1]) >= 1e-3 and sc.horizon - i.time >= 1e-5)
+            assume(i.time - last.get(i.wall, -1.0) >= 0.2)
+        last[i.wall] = i.time
+    hy = simulate_hybrid(sc)
+    assert np.abs(hy.q_inf - ex.q_inf).max() < 1e-8 * (1.0 + np.abs(ex.q_inf).max())
+    for w in "LRBT":
+        got = [i.time for i in hy.impacts if i.wall == w]
+        want = [i.time for i in ex.impacts if i.wall == w]
+        assert len(got) == len(want), w
+        # the hybrid model reports a crossing where its event fired (past the edge by EDGE_EPS L or
+        # more), moved back to first order in the speed there: for a ball from rest at distance d
+        # from the edge, that is late by up to ~t EDGE_EPS L / d
+        tol = [1e-6 + (t * EDGE_EPS * L / d if w == wall and k == 0 else 0.0) for k, t in enumerate(want)]
+        assert np.all(np.abs(np.subtract(got, want)) <= tol), w

@@ -331,27 +331,6 @@ def _refine(rel: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([inner, rel[-1:]])
 
 
-#: a retry's grid also has the points ``h 2^-m`` (m = 1 .. GRADE_DEPTH, >= GRADE_FLOOR s) before
-#: its first point ``h``: see :func:`_graded`
-GRADE_DEPTH = 30
-GRADE_FLOOR = 1e-12
-
-
-def _graded(rel: np.ndarray) -> np.ndarray:
-    """``rel`` with the points ``rel[1] 2^-m`` (m = 1 .. ``GRADE_DEPTH``) added before ``rel[1]``.
-
-    CVODES starts each integration (each chunk, and again after every event) with a tiny
-    step that then grows by a bounded factor per step; CasADi 3.8 locates a crossing only
-    within the last step of its output interval.  A crossing a few milliseconds after the
-    start (a ball starting a few micrometres from an edge) is then several steps back in
-    any uniform grid the retries try; output intervals that double from the start follow
-    the growing steps.
-    """
-    h = rel[1] - rel[0]
-    pts = rel[0] + h * 2.0 ** -np.arange(GRADE_DEPTH, 0, -1)
-    return np.concatenate([rel[:1], pts[pts - rel[0] >= GRADE_FLOOR], rel[1:]])
-
-
 def _first_miss(x: np.ndarray) -> tuple[int, int] | None:
     """First row of ``x`` (states) past an armed edge threshold, and that edge's indicator.
 
@@ -391,6 +370,60 @@ def _rest_near_edges(model, x, p, reach: float = 1e-3):
     return x if changed else None
 
 
+#: the scan of an interval CasADi's event location cannot pass: points per level, levels
+SCAN_POINTS = 64
+SCAN_LEVELS = 3
+
+
+@lru_cache(maxsize=16)
+def _plain_integrator(model: HybridModel, rel: tuple[float, ...], tol: float):
+    """The model's ODE without events (no ``zero``) on the grid ``rel``."""
+    dae = {key: model.dae[key] for key in ("t", "x", "p", "ode")}
+    opts = dict(abstol=tol, reltol=tol, max_num_steps=100_000, **_OPTS)
+    return ca.integrator("billiard_plain", "cvodes", dae, 0.0, list(rel), opts)
+
+
+def _scan(model, x0, p, a: float, b: float, tol: float):
+    """The first crossing of an armed edge in ``[a, b]`` from ``x0``, integrated without events.
+
+    Each level integrates ``SCAN_POINTS`` equal steps of the bracket found by the previous
+    one, from its last state before the crossing: after ``SCAN_LEVELS`` levels the ball is
+    past the edge by at most ``(b - a) / SCAN_POINTS**SCAN_LEVELS`` s of motion.  Returns
+    ``(t, x, index)``, the first output time past the edge, the state there and the edge's
+    indicator, or None if the ball crosses no edge in ``[a, b]``.
+    """
+    t0, x = a, np.asarray(x0, dtype=float)
+    width = b - a
+    for _ in range(SCAN_LEVELS):
+        rel = np.round(width * np.arange(1, SCAN_POINTS + 1) / SCAN_POINTS, 14)
+        q = np.array(p, dtype=float)
+        q[15] = t0
+        xs = np.array(_plain_integrator(model, tuple(rel), tol)(x0=x, p=q)["xf"]).T
+        miss = _first_miss(xs)
+        if miss is None:
+            return None
+        i, index = miss
+        t_past, x_past = t0 + rel[i], xs[i]
+        if i > 0:
+            t0, x = t0 + rel[i - 1], xs[i - 1]
+        width = rel[0]
+    return t_past, x_past, index
+
+
+def _replay(model, p, t: float, x, index: int):
+    """The transition at ``t`` for the edge ``index`` (and, at a corner, the other edge too)."""
+    q = np.array(p, dtype=float)
+    q[15] = t
+
+    def apply(idx, xx):
+        return np.array(model.transition(index=idx, t=0.0, x=xx, p=q)["post_x"]).ravel()
+
+    post = apply(index, x)
+    while (m := _first_miss(post[None])) is not None:
+        post = apply(m[1], post)
+    return post
+
+
 class _TooManyEvents(Exception):
     """More events in a chunk than the run's budget (see ``max_events``)."""
 
@@ -398,17 +431,20 @@ class _TooManyEvents(Exception):
 def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = None):
     """Integrate over the grid ``seg`` from ``x0``; returns states at ``seg[1:]`` and events.
 
-    CasADi 3.8 locates an event by interpolating in the last CVODES step only: when the
-    crossing lies in an earlier step of the same output interval, CVODES stops with
-    ``CV_ILL_INPUT`` ("tout too far back"); and it sometimes does not report a crossing at
-    all (seen for an edge approached again shortly after a bounce, while the other axis
-    rests on an edge).  Both become unlikely on a denser grid, so a chunk that fails, or
-    ends with a state past an armed edge, is retried on a 3x finer grid (up to
-    ``RETRIES`` times).  If CVODES still fails, the chunk is split in two, down to one
-    output interval, where an axis near an edge and pushed into it is put at rest on it (the
-    tail of a Zeno sequence) and the interval is tried once more.  If a crossing is still
-    missed, the impact is applied at the first output time past it: the transition replays
-    it at the crossing (``lag = d / v_n``).
+    CasADi 3.8 stops CVODES at the next output time or at the crossing time projected
+    linearly from the last stop (``t - g / g'``), whichever is first, and locates a crossing by
+    interpolating in the last CVODES step only: when the crossing lies in an earlier step,
+    CVODES stops with ``CV_ILL_INPUT`` ("tout too far back").  That happens when the
+    projection lies past the crossing, i.e. for a ball accelerating into an edge.  CasADi also
+    sometimes does not report a crossing at all (seen for an edge approached again shortly
+    after a bounce, while the other axis rests on an edge).  Both become unlikely on a denser
+    grid, so a chunk that fails, or ends with a state past an armed edge, is retried on a 3x
+    finer grid (up to ``RETRIES`` times).  If CVODES still fails, the chunk is split in two,
+    down to one output interval, where the first crossing is found by integrating without
+    events (:func:`_scan`) and the impact is replayed there; if there is none, an axis near an
+    edge and pushed into it is put at rest on it (the tail of a Zeno sequence) and the
+    interval is tried once more.  If a crossing is still missed, the impact is applied at the
+    first output time past it: the transition replays it at the crossing (``lag = d / v_n``).
     """
     p = np.array(p, dtype=float)
     p[15] = seg[0]
@@ -416,11 +452,8 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
     missed = None
     for attempt in range(RETRIES + 1):
         n = 3**attempt
-        grid = np.round(_refine(rel, n), 14)
-        if attempt:
-            grid = _graded(grid)
-        pick = np.searchsorted(grid[1:], np.round(rel[1:], 14))  # the rows of seg[1:]
-        F, rec = _chunk_integrator(model, tuple(grid[1:]), tol)
+        grid = _refine(rel, n)
+        F, rec = _chunk_integrator(model, tuple(np.round(grid[1:], 14)), tol)
         rec.log = []
         rec.limit, rec.overflow = limit, False
         try:
@@ -429,7 +462,7 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
             if rec.overflow:
                 raise _TooManyEvents(rec.log[-1] if rec.log else (seg[0], x0, x0)) from None
             continue
-        xf = xf[pick]
+        xf = xf[n - 1 :: n]
         log = [(seg[0] + tt, pre, post) for tt, pre, post in rec.log]
         miss = _first_miss(xf)
         if miss is None:
@@ -441,6 +474,23 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
         xa, ea = _advance(model, x0, p, seg[: mid + 1], tol, _rested, limit)
         xb, eb = _advance(model, xa[-1], p, seg[mid:], tol, _rested, None if limit is None else limit - len(ea))
         return np.vstack([xa, xb]), ea + eb
+    if missed is None:
+        # one output interval that CVODES cannot pass on any grid.  CasADi 3.8 stops CVODES at
+        # the next output time or at the crossing projected from the last one (t - g / g'),
+        # whichever comes first, and locates a crossing only within CVODES's last step before
+        # that stop.  A ball accelerating into an edge (a start at rest just off it, the slow
+        # bounces of a Zeno sequence) has its projected crossing past the real one, often
+        # several steps past.  Find the crossing without events and replay the impact there.
+        found = _scan(model, x0, p, seg[0], seg[-1], tol)
+        if found is not None:
+            t_c, pre, index = found
+            post = _replay(model, p, t_c, pre, index)
+            events = [(t_c, pre, post)]
+            if t_c >= seg[-1]:
+                return post[None], events
+            xb, eb = _advance(model, post, p, np.array([t_c, seg[-1]]), tol, _rested,
+                              None if limit is None else limit - 1)
+            return xb, events + eb
     if missed is None and not _rested:
         # one output interval that CVODES cannot pass on any grid: seen only in the tail of a
         # Zeno sequence (e close to 1: events ~10 ms apart and shrinking).  Cut the tail: an
