@@ -331,13 +331,15 @@ def _refine(rel: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([inner, rel[-1:]])
 
 
-def _first_miss(x: np.ndarray) -> tuple[int, int] | None:
+def _first_miss(x: np.ndarray, slack: bool = True) -> tuple[int, int] | None:
     """First row of ``x`` (states) past an armed edge threshold, and that edge's indicator.
 
-    An indicator that is negative at an output time is a crossing CasADi did not report.
+    An indicator that is negative at an output time is a crossing CasADi did not report
+    (with ``slack``, only beyond ``EDGE_EPS |bL|`` past the threshold: CasADi's own location
+    may leave the ball that far past it; without, where the indicator itself is negative).
     """
     q, k, b0, bL = x[:, _SL["q"]], x[:, _SL["k"]], x[:, _SL["b0"]], x[:, _SL["bL"]]
-    slack = EDGE_EPS * np.abs(bL)
+    slack = EDGE_EPS * np.abs(bL) if slack else 0.0
     past0 = (q < b0 - slack) & (k == 0)
     pastL = (q > bL + slack) & (k == 0)
     rows = np.nonzero(past0.any(axis=1) | pastL.any(axis=1))[0]
@@ -399,7 +401,7 @@ def _scan(model, x0, p, a: float, b: float, tol: float):
         q = np.array(p, dtype=float)
         q[15] = t0
         xs = np.array(_plain_integrator(model, tuple(rel), tol)(x0=x, p=q)["xf"]).T
-        miss = _first_miss(xs)
+        miss = _first_miss(xs, slack=False)
         if miss is None:
             return None
         i, index = miss
