@@ -372,9 +372,12 @@ def _rest_near_edges(model, x, p, reach: float = 1e-3):
     return x if changed else None
 
 
-#: the scan of an interval CasADi's event location cannot pass: points per level, levels
+#: the scan of an interval CasADi's event location cannot pass: points per level, levels,
+#: and at most this many scanned impacts in a row in one output interval (a Zeno tail needs
+#: a few dozen before it comes to rest; a runaway loop needs thousands and is stopped instead)
 SCAN_POINTS = 64
 SCAN_LEVELS = 3
+MAX_SCANS = 64
 
 
 @lru_cache(maxsize=16)
@@ -430,7 +433,7 @@ class _TooManyEvents(Exception):
     """More events in a chunk than the run's budget (see ``max_events``)."""
 
 
-def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = None):
+def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = None, _scans: int = 0):
     """Integrate over the grid ``seg`` from ``x0``; returns states at ``seg[1:]`` and events.
 
     CasADi 3.8 stops CVODES at the next output time or at the crossing time projected
@@ -483,15 +486,20 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
         # that stop.  A ball accelerating into an edge (a start at rest just off it, the slow
         # bounces of a Zeno sequence) has its projected crossing past the real one, often
         # several steps past.  Find the crossing without events and replay the impact there.
-        found = _scan(model, x0, p, seg[0], seg[-1], tol)
+        # (not for a loop that _cause finds hopeless: impacts every few microseconds, from a far
+        # observer or too large gains, are stopped with that diagnosis as before)
+        scan = _scans < MAX_SCANS and _cause(model, x0, p, seg) == _NO_CAUSE
+        found = _scan(model, x0, p, seg[0], seg[-1], tol) if scan else None
         if found is not None:
             t_c, pre, index = found
             post = _replay(model, p, t_c, pre, index)
             events = [(t_c, pre, post)]
             if t_c >= seg[-1]:
                 return post[None], events
+            if limit is not None and limit <= 1:
+                raise _TooManyEvents(events[-1])
             xb, eb = _advance(model, post, p, np.array([t_c, seg[-1]]), tol, _rested,
-                              None if limit is None else limit - 1)
+                              None if limit is None else limit - 1, _scans + 1)
             return xb, events + eb
     if missed is None and not _rested:
         # one output interval that CVODES cannot pass on any grid: seen only in the tail of a
@@ -549,7 +557,11 @@ def _cause(model, x0, p, seg) -> str:
                 f"{np.min(flight):.2g} s (the ball is at q_inf = {q_inf.tolist()}, far from the reference "
                 "or with too large gains or initial velocity); reduce the initial distance to the "
                 "reference (copy0, q0, observer state) or the gains")
-    return "try a smaller h_max or a looser tol"
+    return _NO_CAUSE
+
+
+#: what :func:`_cause` says when it finds no specific cause
+_NO_CAUSE = "try a smaller h_max or a looser tol"
 
 
 def _check_force(model: HybridModel, x0, p, t, what: str) -> None:
