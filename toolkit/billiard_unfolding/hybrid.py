@@ -40,7 +40,9 @@ then, for every edge the ball is on while moving into it:
 
 Grazing contact (the ball reaches an edge with zero normal velocity) is not an impact:
 ``s`` is unchanged; it becomes resting contact if the force pushes into the edge and
-is otherwise ignored.  A resting contact ends when the normal force turns away.
+is otherwise ignored.  A resting contact ends when the normal force turns away (its release
+indicator ``k_j u_j + RELEASE_EPS`` fired: the transition releases on the fired index, since
+CasADi may locate the crossing where ``k_j u_j`` is still barely positive).
 """
 
 from __future__ import annotations
