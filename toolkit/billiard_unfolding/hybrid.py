@@ -496,7 +496,7 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
             t_c, pre, index = found
             post = _replay(model, p, t_c, pre, index)
             events = [(t_c, pre, post)]
-            if t_c >= seg[-1]:
+            if t_c >= seg[-1] - 1e-13 * max(1.0, abs(seg[-1])):  # at the interval's end (to rounding)
                 return post[None], events
             if limit is not None and limit <= 1:
                 raise _TooManyEvents(events[-1])
