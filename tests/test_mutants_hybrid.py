@@ -262,9 +262,6 @@ def test_cause_names_a_far_observer_beyond_1000_lengths(gap, far):
     assert ("the observer state" in _cause(model, x, p, np.array([0.0, 1.0]))) == far
 
 
-@pytest.mark.xfail(strict=True, reason="found during the mutation runs (Hypothesis): the hybrid model misses the "
-                   "first impacts of a ball that starts 2e-6 from an edge of an odd copy, at rest and pulled "
-                   "into that edge (impacts at t = 0.002 s and 0.44 s in the closed form and by Theorem 2)")
 def test_hybrid_sees_the_impacts_of_a_start_just_off_an_edge():
     tab = Table(1.0, 2.0)
     sc = Scenario(table=tab, reference=FreeBallReference(tab, [0.0, 0.0], [0.0, 1.0]), q0=[0.5, 2e-6],
@@ -281,13 +278,31 @@ def test_a_slow_free_ball_rebounds_instead_of_resting():
     assert r.q[-1, 0] == pytest.approx(1e-6, abs=1e-12) and r.dq[-1, 0] == pytest.approx(5e-7, rel=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="found while killing the mutants of the release rule: a ball that starts "
-                   "resting on an edge keeps its contact flag after a smoothly turning force lifts it off (the "
-                   "motion is right while the force pulls, but the flag then clips the acceleration to >= 0)")
 def test_a_smoothly_turning_force_releases_the_contact():
-    # starts on B, force t / 3.5 - 1 on axis 1: pushes until t = 3.5, then pulls: q2 = (t - 3.5)^3 / 21
+    # starts on B, force t / 3.5 - 1 on axis 1: pushes until t = 3.5, then pulls: q2 = (t - 3.5)^3 / 21.
+    # The force is exactly 0 at the output time t = 3.5, where CasADi 3.8 reported no crossing of a
+    # release indicator k u that was exactly 0 there (hence RELEASE_EPS)
     t = np.linspace(0.0, 5.0, 51)
     r = simulate_plant(TAB, [1.0, 0.0], [0.0, 0.0], t, force=lambda s: [0.0, s / 3.5 - 1.0], restitution=0.5)
     late = t >= 3.6
     assert np.allclose(r.q[late, 1], (t[late] - 3.5) ** 3 / 21, atol=1e-6)
     assert np.all(r.contact[late, 1] == 0)
+
+
+@pytest.mark.parametrize("w", [1.0, 2.0])
+def test_a_contact_is_released_where_its_indicator_fired(w):
+    # starts on B, force 1 - 2 exp(-w t) on axis 1: pushes until t* = ln 2 / w, then pulls; after t*, with
+    # s = t - t*: q2 = s^2 / 2 + (2 / w) ((1/2 - exp(-w t)) / w - s / 2).  CasADi locates the release a hair
+    # before t*, where k u is still > 0, and does not report it again: the transition releases on the fired
+    # index (a flag left at -1 would clip the acceleration to >= 0 once the force pushed again)
+    import casadi as ca
+
+    t = np.linspace(0.0, 2.0, 21)
+    r = simulate_plant(TAB, [1.0, 0.0], [0.0, 0.0], t, force=lambda s: [0.0, 1.0 - 2.0 * ca.exp(-w * s)],
+                       restitution=0.5)
+    t_star = np.log(2.0) / w
+    late, s = t > t_star, t - t_star
+    q2 = s**2 / 2 + (2 / w) * ((0.5 - np.exp(-w * t)) / w - s / 2)
+    assert np.allclose(r.q[late, 1], q2[late], rtol=0, atol=1e-9)
+    assert np.all(r.q[~late, 1] == 0.0)
+    assert np.all(r.contact[late, 1] == 0) and np.all(r.contact[1:][~late[1:], 1] == -1)

@@ -40,7 +40,9 @@ then, for every edge the ball is on while moving into it:
 
 Grazing contact (the ball reaches an edge with zero normal velocity) is not an impact:
 ``s`` is unchanged; it becomes resting contact if the force pushes into the edge and
-is otherwise ignored.  A resting contact ends when the normal force turns away.
+is otherwise ignored.  A resting contact ends when the normal force turns away (its release
+indicator ``k_j u_j + RELEASE_EPS`` fired: the transition releases on the fired index, since
+CasADi may locate the crossing where ``k_j u_j`` is still barely positive).
 """
 
 from __future__ import annotations
@@ -68,6 +70,11 @@ __all__ = ["HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 NX = 18
 NP = 18
 EDGE_EPS = 1e-9
+#: the contact-release indicators are ``k_j u_j + RELEASE_EPS``: strictly positive where the
+#: force is exactly 0, so that a force turning away exactly on an output time is reported
+#: (CasADi 3.8 sees a crossing only from > 0 to < 0 across an output interval; an indicator
+#: that is exactly 0 at an output time is missed, see ``tests/test_mutants_hybrid.py``)
+RELEASE_EPS = 1e-300
 _SL = {n: slice(2 * i, 2 * i + 2) for i, n in enumerate(("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL"))}
 
 
@@ -138,7 +145,8 @@ class HybridModel:
         off = ca.fabs(k) * L
         zero = ca.vertcat(
             q[0] - b0[0] + off[0], bL[0] - q[0] + off[0], q[1] - b0[1] + off[1], bL[1] - q[1] + off[1],
-            ca.if_else(k[0] == 0, 1, k[0] * u[0]), ca.if_else(k[1] == 0, 1, k[1] * u[1]),
+            ca.if_else(k[0] == 0, 1, k[0] * u[0] + RELEASE_EPS),
+            ca.if_else(k[1] == 0, 1, k[1] * u[1] + RELEASE_EPS),
         )
         self.dae = {"t": tau, "x": x, "p": p, "ode": ode, "zero": zero}
         self.force_fn = ca.Function("force", [tau, x, p], [u], ["t", "x", "p"], ["u"])
@@ -188,7 +196,11 @@ class HybridModel:
         k_rest = ca.if_else(rest, ca.if_else(at0, -1, 1), k)
         dq_new = ca.if_else(rest, 0, dq_imp)
         q_new = ca.if_else(rest, ca.if_else(at0, 0, L), q_new)
-        release = ca.logic_and(k != 0, k * u <= 0)
+        # a contact ends when the force turns away, or when its release indicator fired: CasADi
+        # locates the crossing up to ~1e-6 s early, where k u is still (barely) > 0, and does
+        # not report the same crossing again after the transition
+        fired_release = ca.vertcat(index == 4, index == 5)
+        release = ca.logic_and(k != 0, ca.logic_or(k * u <= 0, fired_release))
         k_new = ca.if_else(release, 0, k_rest)
         b0_new = ca.fmin(q_new, 0) - EDGE_EPS * L
         bL_new = ca.fmax(q_new, L) + EDGE_EPS * L
@@ -321,13 +333,15 @@ def _refine(rel: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([inner, rel[-1:]])
 
 
-def _first_miss(x: np.ndarray) -> tuple[int, int] | None:
+def _first_miss(x: np.ndarray, slack: bool = True) -> tuple[int, int] | None:
     """First row of ``x`` (states) past an armed edge threshold, and that edge's indicator.
 
-    An indicator that is negative at an output time is a crossing CasADi did not report.
+    An indicator that is negative at an output time is a crossing CasADi did not report
+    (with ``slack``, only beyond ``EDGE_EPS |bL|`` past the threshold: CasADi's own location
+    may leave the ball that far past it; without, where the indicator itself is negative).
     """
     q, k, b0, bL = x[:, _SL["q"]], x[:, _SL["k"]], x[:, _SL["b0"]], x[:, _SL["bL"]]
-    slack = EDGE_EPS * np.abs(bL)
+    slack = EDGE_EPS * np.abs(bL) if slack else 0.0
     past0 = (q < b0 - slack) & (k == 0)
     pastL = (q > bL + slack) & (k == 0)
     rows = np.nonzero(past0.any(axis=1) | pastL.any(axis=1))[0]
@@ -360,24 +374,84 @@ def _rest_near_edges(model, x, p, reach: float = 1e-3):
     return x if changed else None
 
 
+#: the scan of an interval CasADi's event location cannot pass: points per level, levels,
+#: and at most this many scanned impacts in a row in one output interval (a Zeno tail needs
+#: a few dozen before it comes to rest; a runaway loop needs thousands and is stopped instead)
+SCAN_POINTS = 64
+SCAN_LEVELS = 3
+MAX_SCANS = 64
+
+
+@lru_cache(maxsize=16)
+def _plain_integrator(model: HybridModel, rel: tuple[float, ...], tol: float):
+    """The model's ODE without events (no ``zero``) on the grid ``rel``."""
+    dae = {key: model.dae[key] for key in ("t", "x", "p", "ode")}
+    opts = dict(abstol=tol, reltol=tol, max_num_steps=100_000, **_OPTS)
+    return ca.integrator("billiard_plain", "cvodes", dae, 0.0, list(rel), opts)
+
+
+def _scan(model, x0, p, a: float, b: float, tol: float):
+    """The first crossing of an armed edge in ``[a, b]`` from ``x0``, integrated without events.
+
+    Each level integrates ``SCAN_POINTS`` equal steps of the bracket found by the previous
+    one, from its last state before the crossing: after ``SCAN_LEVELS`` levels the ball is
+    past the edge by at most ``(b - a) / SCAN_POINTS**SCAN_LEVELS`` s of motion.  Returns
+    ``(t, x, index)``, the first output time past the edge, the state there and the edge's
+    indicator, or None if the ball crosses no edge in ``[a, b]``.
+    """
+    t0, x = a, np.asarray(x0, dtype=float)
+    width = b - a
+    for _ in range(SCAN_LEVELS):
+        rel = np.round(width * np.arange(1, SCAN_POINTS + 1) / SCAN_POINTS, 14)
+        q = np.array(p, dtype=float)
+        q[15] = t0
+        xs = np.array(_plain_integrator(model, tuple(rel), tol)(x0=x, p=q)["xf"]).T
+        miss = _first_miss(xs, slack=False)
+        if miss is None:
+            return None
+        i, index = miss
+        t_past, x_past = t0 + rel[i], xs[i]
+        if i > 0:
+            t0, x = t0 + rel[i - 1], xs[i - 1]
+        width = rel[0]
+    return t_past, x_past, index
+
+
+def _replay(model, p, t: float, x, index: int):
+    """The transition at ``t`` for the edge ``index`` (and, at a corner, the other edge too)."""
+    q = np.array(p, dtype=float)
+    q[15] = t
+
+    def apply(idx, xx):
+        return np.array(model.transition(index=idx, t=0.0, x=xx, p=q)["post_x"]).ravel()
+
+    post = apply(index, x)
+    while (m := _first_miss(post[None])) is not None:
+        post = apply(m[1], post)
+    return post
+
+
 class _TooManyEvents(Exception):
     """More events in a chunk than the run's budget (see ``max_events``)."""
 
 
-def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = None):
+def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = None, _scans: int = 0):
     """Integrate over the grid ``seg`` from ``x0``; returns states at ``seg[1:]`` and events.
 
-    CasADi 3.8 locates an event by interpolating in the last CVODES step only: when the
-    crossing lies in an earlier step of the same output interval, CVODES stops with
-    ``CV_ILL_INPUT`` ("tout too far back"); and it sometimes does not report a crossing at
-    all (seen for an edge approached again shortly after a bounce, while the other axis
-    rests on an edge).  Both become unlikely on a denser grid, so a chunk that fails, or
-    ends with a state past an armed edge, is retried on a 3x finer grid (up to
-    ``RETRIES`` times).  If CVODES still fails, the chunk is split in two, down to one
-    output interval, where an axis near an edge and pushed into it is put at rest on it (the
-    tail of a Zeno sequence) and the interval is tried once more.  If a crossing is still
-    missed, the impact is applied at the first output time past it: the transition replays
-    it at the crossing (``lag = d / v_n``).
+    CasADi 3.8 stops CVODES at the next output time or at the crossing time projected
+    linearly from the last stop (``t - g / g'``), whichever is first, and locates a crossing by
+    interpolating in the last CVODES step only: when the crossing lies in an earlier step,
+    CVODES stops with ``CV_ILL_INPUT`` ("tout too far back").  That happens when the
+    projection lies past the crossing, i.e. for a ball accelerating into an edge.  CasADi also
+    sometimes does not report a crossing at all (seen for an edge approached again shortly
+    after a bounce, while the other axis rests on an edge).  Both become unlikely on a denser
+    grid, so a chunk that fails, or ends with a state past an armed edge, is retried on a 3x
+    finer grid (up to ``RETRIES`` times).  If CVODES still fails, the chunk is split in two,
+    down to one output interval, where the first crossing is found by integrating without
+    events (:func:`_scan`) and the impact is replayed there; if there is none, an axis near an
+    edge and pushed into it is put at rest on it (the tail of a Zeno sequence) and the
+    interval is tried once more.  If a crossing is still missed, the impact is applied at the
+    first output time past it: the transition replays it at the crossing (``lag = d / v_n``).
     """
     p = np.array(p, dtype=float)
     p[15] = seg[0]
@@ -407,6 +481,28 @@ def _advance(model, x0, p, seg, tol, _rested: bool = False, limit: int | None = 
         xa, ea = _advance(model, x0, p, seg[: mid + 1], tol, _rested, limit)
         xb, eb = _advance(model, xa[-1], p, seg[mid:], tol, _rested, None if limit is None else limit - len(ea))
         return np.vstack([xa, xb]), ea + eb
+    if missed is None:
+        # one output interval that CVODES cannot pass on any grid.  CasADi 3.8 stops CVODES at
+        # the next output time or at the crossing projected from the last one (t - g / g'),
+        # whichever comes first, and locates a crossing only within CVODES's last step before
+        # that stop.  A ball accelerating into an edge (a start at rest just off it, the slow
+        # bounces of a Zeno sequence) has its projected crossing past the real one, often
+        # several steps past.  Find the crossing without events and replay the impact there.
+        # (not for a loop that _cause finds hopeless: impacts every few microseconds, from a far
+        # observer or too large gains, are stopped with that diagnosis as before)
+        scan = _scans < MAX_SCANS and _cause(model, x0, p, seg) == _NO_CAUSE
+        found = _scan(model, x0, p, seg[0], seg[-1], tol) if scan else None
+        if found is not None:
+            t_c, pre, index = found
+            post = _replay(model, p, t_c, pre, index)
+            events = [(t_c, pre, post)]
+            if t_c >= seg[-1] - 1e-13 * max(1.0, abs(seg[-1])):  # at the interval's end (to rounding)
+                return post[None], events
+            if limit is not None and limit <= 1:
+                raise _TooManyEvents(events[-1])
+            xb, eb = _advance(model, post, p, np.array([t_c, seg[-1]]), tol, _rested,
+                              None if limit is None else limit - 1, _scans + 1)
+            return xb, events + eb
     if missed is None and not _rested:
         # one output interval that CVODES cannot pass on any grid: seen only in the tail of a
         # Zeno sequence (e close to 1: events ~10 ms apart and shrinking).  Cut the tail: an
@@ -463,7 +559,11 @@ def _cause(model, x0, p, seg) -> str:
                 f"{np.min(flight):.2g} s (the ball is at q_inf = {q_inf.tolist()}, far from the reference "
                 "or with too large gains or initial velocity); reduce the initial distance to the "
                 "reference (copy0, q0, observer state) or the gains")
-    return "try a smaller h_max or a looser tol"
+    return _NO_CAUSE
+
+
+#: what :func:`_cause` says when it finds no specific cause
+_NO_CAUSE = "try a smaller h_max or a looser tol"
 
 
 def _check_force(model: HybridModel, x0, p, t, what: str) -> None:
