@@ -435,8 +435,8 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     flips where the motion crosses an edge line (the crossing time is the root
     of a quadratic) and whose speed there is scaled by the restitution ``e`` it is told
     (``p[restitution]``, the scenario's in the studies: with ``e = 0.95`` and the filter
-    assuming ``e = 1`` both noisy controllers lost the ball, settled error ~1 against 0.05
-    without noise), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
+    assuming ``e = 1`` the noisy loop loses the ball, settled error ~1 against 0.05 without
+    noise, ``bench/bench_noise.py --misspecified``), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
     ESTIMATOR["accel_floor"]``) for what the model misses.  Near an edge line the mean and
     covariance are predicted by the unscented transform (five sigma points of ``(kq, kv)``
     through that map, ``ESTIMATOR["unscented"]``): the crossing time, hence the velocity
@@ -451,8 +451,9 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     of the squared residual in P, ``(q - fold(pred))^2`` (clipped at the gate), minus the
     prediction's variance; ``noise_std`` is a floor.  A user who tells the estimator too small a
     noise (a sensor noisier than its data sheet) thus gets the residuals' level instead: told
-    half of it, the filter made the copy index go wrong for good in 2 of 4 seeds of the paper's
-    example before (``bench/bench_noise.py``).  Too large a level costs nothing measurable.
+    half of it and keeping it, the filter lets the copy index go wrong for good in 2 of 4 seeds
+    of the paper's example (``bench/bench_noise.py --misspecified --no-adapt``; none of 4 with
+    the residuals' level).  Too large a level costs nothing measurable.
 
     *Settled* (``pred_std^2 <= noise_std^2 / ESTIMATOR["settle"]``), the update is
     two-sided (``ESTIMATOR["two_sided"]``): a sample in P is the fold of the unfolded
