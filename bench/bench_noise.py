@@ -24,11 +24,12 @@ prediction near the edges too (no unscented transform, no sign variance, no coas
 what the unscented prediction fixes.  ``--one-sided`` runs the filter's first version instead
 (one-sided measurement update, linearised prediction, white acceleration 1e-4, no coasting).
 
-``--no-adapt`` keeps the noise level the estimator is told (no raising from the residuals).
+``--no-adapt`` keeps the noise level the estimator is told (no raising from the residuals);
+``--no-trust`` coasts whatever the residuals say (``ESTIMATOR["coast_trust"] = inf``).
 ``--misspecified`` runs that section alone.
 
 Run: ``.venv/bin/python bench/bench_noise.py [--scenarios N] [--seeds N] [--no-coast] [--no-adapt]
-[--one-sided | --ekf] [--misspecified]``.
+[--no-trust] [--one-sided | --ekf] [--misspecified]``.
 """
 
 from __future__ import annotations
@@ -139,6 +140,7 @@ if __name__ == "__main__":
     ap.add_argument("--ekf", action="store_true", help="the prediction linearised near the edges too")
     ap.add_argument("--no-coast", action="store_true", help="no coasting through crossings (the filter before it)")
     ap.add_argument("--no-adapt", action="store_true", help="the noise level told, not raised from the residuals")
+    ap.add_argument("--no-trust", action="store_true", help="coast whatever the filter's residuals say")
     ap.add_argument("--misspecified", action="store_true", help="only the section on a wrong noise level / restitution")
     a = ap.parse_args()
     from billiard_unfolding import sampled  # ESTIMATOR is read once, when the Functions are built
@@ -151,6 +153,8 @@ if __name__ == "__main__":
         sampled.ESTIMATOR.update(unscented=0.0, coast=0.0)
     if a.no_adapt or a.one_sided or a.ekf:
         sampled.ESTIMATOR.update(noise_memory=math.inf)
+    if a.no_trust:
+        sampled.ESTIMATOR.update(coast_trust=math.inf)
     if a.misspecified:
         misspecified()
     else:

@@ -386,6 +386,21 @@ def test_an_underestimated_noise_is_raised_from_the_residuals():
         simulate_sampled_batch([short], "unfolding", 0.01, 0.05, assumed_noise_std=-1.0)
 
 
+def test_coasting_stops_when_the_residuals_exceed_the_noise_told():
+    """Told a quarter of the true noise, the filter's level rises above ESTIMATOR["coast_trust"]
+    noise_std: it no longer coasts (no period with the force exactly 0 once the level is raised,
+    t >= 30 s), while told the true level it does (test above): a filter made confident by
+    coasting must not be trusted when its residuals disagree with its model."""
+    sc = paper_example(horizon=200.0)
+    told = 0.0125
+    r = simulate_sampled_batch([sc], "unfolding", 0.01, 0.05, seeds=[5], assumed_noise_std=told)[0]
+    rp = replay_estimator(r, sc, told)
+    late = r.t[:-1] >= 30.0
+    assert (rp["noise"][:-1][late] > S.ESTIMATOR["coast_trust"] * told).all()
+    assert not (r.u[:-1][late] == 0.0).any()
+    assert np.median(r.tracking_error[-1000:]) < 0.01  # and it still tracks
+
+
 @pytest.mark.parametrize("controller", ["unfolding", "mirror"])
 def test_inelastic_edges_with_noise(controller):
     """e = 0.9 at the edges, noise 0.05, paper's example, 300 s: the filter, told e (the speed at

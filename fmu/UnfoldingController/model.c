@@ -207,10 +207,10 @@ Status eventUpdate(ModelInstance *comp) { return commit(comp); }
 Status completedIntegratorStep(ModelInstance *comp) { return commit(comp); }
 
 /* The noise std the estimator's filter uses, sqrt(max(noise_std^2, kr)) with kr its running mean
- * of the squared residuals (state X_kr1, X_kr2), above NOISE_WARN times noise_std: the samples
- * scatter more about its prediction than noise_std says, because the sensor is noisier or the
- * edges are not as it assumes (restitution).  Said once per instance, with the status Warning. */
-#define NOISE_WARN 3.0
+ * of the squared residuals (state X_kr1, X_kr2), above ESTIMATOR_COAST_TRUST times noise_std
+ * (generated from billiard_unfolding.sampled.ESTIMATOR, where the estimator stops coasting): the
+ * samples scatter more about its prediction than noise_std says, because the sensor is noisier
+ * or the edges are not as it assumes (restitution).  Said once per instance, status Warning. */
 
 static Status warnNoise(ModelInstance *comp, const double x[SAMPLED_NX]) {
     ModelData *M = &comp->s.M;
@@ -218,12 +218,13 @@ static Status warnNoise(ModelInstance *comp, const double x[SAMPLED_NX]) {
     if (M->noise_warned || !(sn > 0.0)) return OK;
     for (int j = 0; j < 2; ++j) {
         double level = sqrt(fmax(sn * sn, x[X_kr1 + j]));
-        if (level > NOISE_WARN * sn) {
+        if (level > ESTIMATOR_COAST_TRUST * sn) {
             M->noise_warned = 1;
             logWarning(comp, "t = %.15g: along axis %d the samples scatter %.3g about the copy-index estimator's "
                              "prediction, %.3g times noise_std = %g: the sensor is noisier than noise_std (the "
-                             "estimator now uses the larger level), or the edges are not as it assumes "
-                             "(restitution = %g): set noise_std and restitution to the true values.",
+                             "estimator now uses the larger level and no longer coasts through crossings), "
+                             "or the edges are not as it assumes (restitution = %g): set noise_std and "
+                             "restitution to the true values.",
                        comp->s.time, j + 1, level, level / sn, sn, R(restitution));
             return Warning;
         }

@@ -274,6 +274,10 @@ ESTIMATOR = {
     # the ball at least this probability of being beyond the nearest edge line now or then (0: never)
     "coast": 1e-3,
     "coast_window": 30.0,  # ... and only while it knows the crossing time to this many periods
+    # ... and only while the noise std the filter uses (raised from its residuals) is at most this
+    # many noise_std: larger residuals mean a noisier sensor or a wrong model (restitution), and a
+    # filter made confident by coasting then diverges (the controller FMU warns at the same level)
+    "coast_trust": 3.0,
     # the noise variance the filter uses is max(noise_std^2, kr), kr the running mean (over about
     # this many samples) of the squared residual in P minus the prediction's variance
     "noise_memory": 500.0,
@@ -435,8 +439,9 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     flips where the motion crosses an edge line (the crossing time is the root
     of a quadratic) and whose speed there is scaled by the restitution ``e`` it is told
     (``p[restitution]``, the scenario's in the studies: with ``e = 0.95`` and the filter
-    assuming ``e = 1`` the noisy loop loses the ball, settled error ~1 against 0.05 without
-    noise, ``bench/bench_noise.py --misspecified``), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
+    assuming ``e = 1`` the noisy loop tracks worse, settled error up to 0.31 against 0.053
+    without noise, and up to 1.3 if it kept coasting, ``bench/bench_noise.py --misspecified``
+    and ``--no-trust``), with a small white acceleration (``ESTIMATOR["accel_std"] |u| +
     ESTIMATOR["accel_floor"]``) for what the model misses.  Near an edge line the mean and
     covariance are predicted by the unscented transform (five sigma points of ``(kq, kv)``
     through that map, ``ESTIMATOR["unscented"]``): the crossing time, hence the velocity
@@ -480,7 +485,10 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     *Coasting* (output ``coast``, :func:`coast_through`): once settled, when the filter gives
     the ball a probability of at least ``ESTIMATOR["coast"]`` of being beyond the nearest edge
     line now or at the next sample, and knows the crossing time to ``ESTIMATOR["coast_window"]``
-    periods, the controller applies no force along the axis over the next period.  A force
+    periods, and the noise level it uses is at most ``ESTIMATOR["coast_trust"]`` times
+    ``noise_std`` (larger residuals mean a wrong model or noise_std, and a filter made confident
+    by coasting would then diverge), the controller applies no force along the axis over the
+    next period.  A force
     held in P flips its unfolded sign at the crossing, so the velocity after it depends on the
     crossing time, known only to ``pred_std / |v|``; that coupling turns position uncertainty
     into velocity uncertainty at every crossing, and the small noise-driven force kept
@@ -611,7 +619,8 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     qinf = ca.if_else(ca.logic_and(noisy, n > 0), z, _unfold(q, best, L))
     pred = ca.if_else(noisy, qpr, pred0)
     settled = ca.logic_and(ca.logic_not(first), p11_n * ESTIMATOR["settle"] <= sn * sn)
-    coast = ca.logic_and(ca.logic_and(noisy, settled),
+    trusted = kr_n <= ESTIMATOR["coast_trust"] ** 2 * sn0 * sn0  # the residuals agree with the model
+    coast = ca.logic_and(ca.logic_and(ca.logic_and(noisy, settled), trusted),
                          coast_through(kq_n, kv_n, p11_n, p12_n, p22_n, ca.if_else(dt > 0, dt, dtp), L))
     return ca.Function("copy_estimate" if near else "copy_estimate_far",
                        [q, c, qp, qpp, ap, app, dt, dtp, n, vh, sn0, L, e, kq, kv, p11, p12, p22, kr, rule],

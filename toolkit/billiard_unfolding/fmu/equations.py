@@ -108,7 +108,8 @@ def layout_header() -> str:
              "#ifndef SAMPLED_LAYOUT_H", "#define SAMPLED_LAYOUT_H",
              f"#define SAMPLED_NX {S.NX}", f"#define SAMPLED_NP {S.NP}", f"#define SAMPLED_ND {S.ND}",
              f"#define ZOH_MAX_SEGMENTS {S.MAX_SEGMENTS}L", *S.zoh_work_defines("#define ", " "),
-             *S.controller_work_defines("#define ", " ")]
+             *S.controller_work_defines("#define ", " "),
+             f"#define ESTIMATOR_COAST_TRUST {float(S.ESTIMATOR['coast_trust'])!r}"]
     for prefix, table in (("X_", S.STATE), ("P_", S.PARAMS), ("D_", S.DIAG)):
         lines += [f"#define {prefix}{name} {i}" for name, i in table.items()]
     return "\n".join([*lines, "#endif", ""])

@@ -51,7 +51,8 @@ def copy_index_error(result: SimulationResult, scenario: Scenario) -> np.ndarray
     return err - err[0]
 
 
-def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: float) -> dict[str, np.ndarray]:
+def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: float,
+                     restitution: float | None = None) -> dict[str, np.ndarray]:
     """Re-run the copy-index estimator (its filter rule, ``p[estimator] = 0``) in Python on a recorded noisy run.
 
     The inputs are what the controller saw and did (``info["q_meas"]``, ``u``, the first
@@ -60,8 +61,10 @@ def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: fl
     ``sigma`` (its standard deviation) and ``noise`` (the noise std the filter uses after the
     sample: ``noise_std``, or more if the residuals say so), each ``(n, 2)``.  The unfolding and mirror
     controllers store the unfolded force ``sigma(c) u`` for the estimator, so both replay.
+    ``noise_std`` and ``restitution`` (``None``: the scenario's) are what the controller was told.
     """
     f = S.copy_estimate_function()
+    e = scenario.restitution if restitution is None else restitution
     L = scenario.table.lengths
     qm = result.info["q_meas"]
     h = result.info["h"]
@@ -78,7 +81,7 @@ def replay_estimator(result: SimulationResult, scenario: Scenario, noise_std: fl
         for k in range(n):
             dt = 0.0 if k == 0 else h
             out = f(qm[k, j], c, 0.0, 0.0, acc, 0.0, dt, 0.0 if k < 2 else h, min(k, 2),
-                    result.vhat[0, j], noise_std, L[j], scenario.restitution, kq, kv, p11, p12, p22, kr, 0.0)
+                    result.vhat[0, j], noise_std, L[j], e, kq, kv, p11, p12, p22, kr, 0.0)
             c, _, pr, kq, kv, p11, p12, p22, kr, sd, _ = (float(v) for v in out)
             copy[k, j] = c
             noise[k, j] = math.sqrt(max(noise_std * noise_std, kr))
