@@ -495,7 +495,7 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
     ``pred_std`` at 1.8e-3 on the short side of the paper's example (``--no-coast``).  With no force the
     unfolded motion is the same on both sides of the line, the prediction is exact, and the
     filter's memory carries across crossings: ``pred_std`` keeps falling like
-    ``2 noise_std / sqrt(k)`` (6.5e-4 on both sides at 200-300 s, ``bench/bench_noise.py``),
+    ``2 noise_std / sqrt(k)`` (6.4e-4 and 6.5e-4 on the two sides at 200-300 s, ``bench/bench_noise.py``),
     which cuts the wrong picks, whose count per crossing is about ``0.8 pred_std / (|v| h)``.
     A coasted period is a few samples per crossing once settled (the ball moves freely for
     ``~6 pred_std / |v|``); the window keeps a ball that hovers at a line under control.
