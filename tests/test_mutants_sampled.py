@@ -306,3 +306,67 @@ def test_the_exact_rule_predicts_with_the_force_held():
                                                     0, 0, 0, 0, 0, 0, 0)), strict=True))
     assert out["pred"] == pytest.approx(1.05, abs=1e-12)
     assert out["copy_next"] == 1 and out["qinf"] == pytest.approx(1.05, abs=1e-12)
+
+
+def _estimate_out(**kw):
+    """One call of copy_estimate (the full variant) with named inputs; defaults: a settled filter mid-cell."""
+    from billiard_unfolding import sampled as S
+
+    args = {"q": 0.5, "copy": 0, "qinf_prev": 0.5, "qinf_pp": 0.5, "acc_prev": 0.0, "acc_pp": 0.0, "dt": 0.01,
+            "dtp": 0.01, "samples": 2, "vhat": 0.0, "noise_std": 0.05, "L": 1.0, "e": 1.0, "kq": 0.5, "kv": 0.0,
+            "kp11": 1e-6, "kp12": 0.0, "kp22": 1e-8, "kr": 0.0025, "rule": 0}
+    args.update(kw)
+    f = S.copy_estimate_function()
+    return dict(zip(S._EST_OUT, (float(x) for x in f(*(args[n] for n in S._EST_IN))), strict=True))
+
+
+def test_the_estimator_coasts_only_once_settled():
+    # 1e-3 before an edge line at 0.2 per s: settled (std 1e-3) it coasts; unsettled (std 0.04 > noise / 2) not
+    near = {"q": 0.999 + 0.002, "kq": 0.999, "kv": 0.2, "qinf_prev": 0.999}
+    assert _estimate_out(**near)["coast"] == 1.0
+    assert _estimate_out(**near, kp11=0.04**2, kp22=1e-4)["coast"] == 0.0
+
+
+def test_the_estimator_coasts_not_at_all_with_coast_0(monkeypatch):
+    import casadi as ca
+    from billiard_unfolding import sampled as S
+
+    sym = [ca.SX.sym(n) for n in ("kq", "kv", "p11", "p12", "p22", "dt", "L")]
+    case = (0.999, 0.2, 1e-6, 0.0, 1e-8, 0.01, 1.0)
+    assert float(ca.Function("c", sym, [S.coast_through(*sym)])(*case)) == 1.0
+    monkeypatch.setitem(S.ESTIMATOR, "coast", 0.0)  # coast_through reads it when it builds the expression
+    assert float(ca.Function("c", sym, [S.coast_through(*sym)])(*case)) == 0.0
+
+
+def test_the_same_instant_again_keeps_the_noise_estimate():
+    # dt = 0 (an FMU event after a completed step): the residual is not counted again
+    out = _estimate_out(dt=0.0, q=0.9, kr=0.004)
+    assert out["kr_next"] == 0.004
+    moved = _estimate_out(q=0.9, kr=0.004)  # the same sample a period later is counted
+    assert moved["kr_next"] != 0.004
+
+
+def test_zoh_a_slow_impact_pulled_away_from_the_edge_rebounds():
+    # on L moving out at 1e-7, the force 0.5 pulling it back into the table: a rebound (not rest), k = 0
+    o = _zoh(zoh_impact_function(), [0.0, 0.5, -1e-7, 0.0], [0.5, 0.0], 1e-9, par=[3.0, 1.0, 0.5, 1e-6])
+    assert o["k_next"].tolist() == [0, 0]
+    assert o["x_next"][2] == pytest.approx(-0.5 * o["v_before"][0], rel=1e-12) and o["x_next"][2] > 0
+
+
+def test_the_unfolding_controllers_diagnostic_error_is_qinf_minus_yinf():
+    from billiard_unfolding import paper_example
+    from billiard_unfolding import sampled as S
+
+    sc = paper_example(horizon=1.0)
+    f = S.controller_step_function("unfolding")
+    p = S.parameters(sc)
+    obs = S.observer_coefficients_function()(p, 0.01)
+    x = S.initial_state(sc)
+    for k in range(5):
+        _, x, d = f(sc.table.fold(sc.reference.y_inf(k * 0.01)) + 0.01, x, k * 0.01, p, np.zeros(6), obs)
+        d = np.array(d).ravel()
+        D = S.DIAG
+        assert d[D["err1"]] == pytest.approx(d[D["qinf1"]] - d[D["yinf1"]], abs=1e-15)
+        assert d[D["err2"]] == pytest.approx(d[D["qinf2"]] - d[D["yinf2"]], abs=1e-15)
+        assert abs(d[D["err1"]]) > 1e-3  # the sample is off the reference: a real check
+        x = np.array(x).ravel()

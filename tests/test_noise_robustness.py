@@ -252,12 +252,12 @@ def _posterior_by_quadrature(qpr, vpr, M, y, sn, L):
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-4.0, 4.0), st.floats(-0.3, 0.3), st.floats(-3.0, 3.0), st.integers(-3, 3),
-       st.floats(0.02, 0.08), st.floats(0.02, 0.3), st.booleans())
-def test_two_sided_update_is_the_exact_posterior(off, v, ynoise, copy, sn, rel_sd, upper):
+       st.floats(0.02, 0.08), st.floats(0.02, 0.3), st.booleans(), st.sampled_from([1.3, 0.4]))
+def test_two_sided_update_is_the_exact_posterior(off, v, ynoise, copy, sn, rel_sd, upper, L):
     """Settled filter, prior near an edge line: the estimator's next state (mean and covariance
     of q and v) and its copy equal the exact posterior's moments and its more likely side,
     computed by quadrature of prior x folded likelihood."""
-    L = 1.3
+    # L: the table's side (0.4 < 1: the nearest edge line is found with L, not 1 / L)
     f = S.copy_estimate_function()
     sd = rel_sd * sn / 2  # settled: the prediction's variance is below noise^2 / settle
     E = (copy + 1) * L if upper else copy * L
