@@ -370,3 +370,12 @@ def test_the_unfolding_controllers_diagnostic_error_is_qinf_minus_yinf():
         assert d[D["err2"]] == pytest.approx(d[D["qinf2"]] - d[D["yinf2"]], abs=1e-15)
         assert abs(d[D["err1"]]) > 1e-3  # the sample is off the reference: a real check
         x = np.array(x).ravel()
+
+
+def test_the_unsettled_filter_moves_one_copy_at_a_time():
+    # not settled yet (std 0.01 > noise / 2 = 0.0025): the prediction 2.97, more than one std below the
+    # lower edge 3 of copy 3, is in copy 2 (not 1); 2.995, within one std, keeps copy 3 (the hysteresis)
+    fast = {"copy": 3, "kq": 3.02, "kv": -5.0, "kp11": 1e-4, "kp22": 1e-2, "noise_std": 0.005, "kr": 0.0,
+            "q": 0.03, "qinf_prev": 3.02}
+    assert _estimate_out(**fast)["copy_next"] == 2
+    assert _estimate_out(**{**fast, "kv": -2.5})["copy_next"] == 3
