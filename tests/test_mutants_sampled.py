@@ -379,3 +379,21 @@ def test_the_unsettled_filter_moves_one_copy_at_a_time():
             "q": 0.03, "qinf_prev": 3.02}
     assert _estimate_out(**fast)["copy_next"] == 2
     assert _estimate_out(**{**fast, "kv": -2.5})["copy_next"] == 3
+
+
+def test_the_naive_controllers_diagnostics():
+    # no unfolding: q_inf is the sample itself, sigma is +1, err is q - y in P
+    from billiard_unfolding import paper_example
+    from billiard_unfolding import sampled as S
+
+    sc = paper_example(horizon=1.0)
+    f = S.controller_step_function("naive")
+    p = S.parameters(sc)
+    obs = S.observer_coefficients_function()(p, 0.01)
+    q = np.array([0.7, 0.4])
+    _, _, d = f(q, S.initial_state(sc, "naive"), 0.5, p, np.zeros(6), obs)
+    d, D = np.array(d).ravel(), S.DIAG
+    y = sc.table.fold(sc.reference.y_inf(0.5))
+    assert d[D["sigma1"]] == 1 and d[D["sigma2"]] == 1
+    assert np.allclose([d[D["qinf1"]], d[D["qinf2"]]], q, rtol=0, atol=1e-15)
+    assert np.allclose([d[D["err1"]], d[D["err2"]]], q - y, rtol=0, atol=1e-15)
