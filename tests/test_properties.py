@@ -231,8 +231,15 @@ def test_hybrid_and_exact_agree_in_p_inf_and_impacts(sc):
                     sorted(ex.impacts, key=lambda i: (i.time, i.wall)), strict=True):
         assert abs(a.time - b.time) < 1e-6
     assert sorted(i.wall for i in hy.impacts) == sorted(i.wall for i in ex.impacts)
-    # both record a corner's velocities before and after both reflections
-    assert np.allclose(sorted(i.v_after for i in hy.impacts), sorted(i.v_after for i in ex.impacts), atol=1e-5)
+    # both record a corner's velocities before and after both reflections; the hybrid model's
+    # impact is located ~1e-9 L past the edge, where a force |u| has changed a normal speed |v| by
+    # up to |u| 1e-9 L / |v| (measured: 1.6e-5 for |v| = 1e-3 under |u| = 4)
+    umax = float(np.nanmax(np.abs(ex.u))) if ex.u.size else 0.0
+    for a, b in zip(sorted(hy.impacts, key=lambda i: (i.time, i.wall)),
+                    sorted(ex.impacts, key=lambda i: (i.time, i.wall)), strict=True):
+        vn = min(abs(v) for v in b.v_before if abs(v) > 0) if any(b.v_before) else 1.0
+        tol = 1e-5 + 2 * 1e-9 * sc.table.lengths.max() * umax / vn
+        assert np.allclose(a.v_after, b.v_after, atol=tol), (a, b, tol)
     # the hybrid model keeps the ball in P
     L = sc.table.lengths
     assert np.all(hy.q >= 0.0) and np.all(hy.q <= L)
