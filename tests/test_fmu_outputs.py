@@ -206,16 +206,7 @@ def test_plant_cs_outputs_by_value(fmu_dir, version, e):
             past = [ev for ev in events if ev[0] <= t_end]
             if any(abs(ev[0] - t_end) < 1e-6 for ev in events):
                 continue  # an impact at the step's end: on either side by rounding
-            q, dq = flight_state(L, q0, v0, a, past, t_end)
-            copy = (1, -2)
-            for ev in past:
-                copy = copy_after(copy, ev[1])
-            expected = {"q1": q[0], "q2": q[1], "dq1": dq[0], "dq2": dq[1], "impacts": len(past),
-                        "copy1": copy[0], "copy2": copy[1], "contact1": 0, "contact2": 0}
-            for w in walls:
-                on_w = [ev[0] for ev in past if ev[1] == w]
-                expected[f"impacts_{w}"] = len(on_w)
-                expected[f"t_impact_{w}"] = on_w[-1] if on_w else -1.0
+            expected = expected_plant_outputs(L, q0, v0, a, past, t_end)
             assert set(expected) == set(names), set(names) ^ set(expected)
             for x in names:
                 assert got[x] == pytest.approx(expected[x], abs=1e-9), (t_end, x)
@@ -223,6 +214,21 @@ def test_plant_cs_outputs_by_value(fmu_dir, version, e):
     finally:
         p.close()
     assert checked > 900 and len(events) >= 5 and {ev[1] for ev in events} == set(walls)
+
+
+def expected_plant_outputs(L, q0, v0, a, past, t):
+    """Every output of RectangularBilliard at t from the flights (started in copy (1, -2)) and the impacts so far."""
+    q, dq = flight_state(L, q0, v0, a, past, t)
+    copy = (1, -2)
+    for ev in past:
+        copy = copy_after(copy, ev[1])
+    expected = {"q1": q[0], "q2": q[1], "dq1": dq[0], "dq2": dq[1], "impacts": len(past),
+                "copy1": copy[0], "copy2": copy[1], "contact1": 0, "contact2": 0}
+    for w in ("R", "T", "L", "B"):
+        on_w = [ev[0] for ev in past if ev[1] == w]
+        expected[f"impacts_{w}"] = len(on_w)
+        expected[f"t_impact_{w}"] = on_w[-1] if on_w else -1.0
+    return expected
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -246,16 +252,7 @@ def test_plant_me_outputs_by_value(fmu_dir, version, e):
         if min(abs(t - ev[0]) for ev in events) < 1e-3:
             continue  # at an impact: the rows before and after it
         past = [ev for ev in events if ev[0] <= t]
-        q, dq = flight_state(L, q0, v0, a, past, t)
-        copy = (1, -2)
-        for ev in past:
-            copy = copy_after(copy, ev[1])
-        expected = {"q1": q[0], "q2": q[1], "dq1": dq[0], "dq2": dq[1], "impacts": len(past),
-                    "copy1": copy[0], "copy2": copy[1], "contact1": 0, "contact2": 0}
-        for w in ("R", "T", "L", "B"):
-            on_w = [ev[0] for ev in past if ev[1] == w]
-            expected[f"impacts_{w}"] = len(on_w)
-            expected[f"t_impact_{w}"] = on_w[-1] if on_w else -1.0
+        expected = expected_plant_outputs(L, q0, v0, a, past, t)
         assert set(expected) == set(names), set(names) ^ set(expected)
         for x in names:  # CVode: positions, velocities and event times to its tolerance
             assert float(row[x]) == pytest.approx(expected[x], abs=1e-5), (t, x)

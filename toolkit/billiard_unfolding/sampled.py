@@ -284,7 +284,7 @@ ESTIMATOR = {
 }
 
 
-def _filter_predict(kq, kv, u, dt, L, e=1.0):
+def _filter_predict(kq, kv, u, dt, L, e):
     """The ball's unfolded motion over ``dt`` from ``(kq, kv)`` under the force ``u`` held in P.
 
     In P_inf the acceleration is ``sigma(q_inf) u``: it flips where the motion crosses an
@@ -336,7 +336,7 @@ ESTIMATOR_MODES = ("full", "far", "exact")
 FAR_SIGMAS = 12.0
 
 
-def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e=1.0):
+def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e):
     """The prediction by the unscented transform (sigma points of ``(kq, kv)``, alpha 1, beta 2, kappa 0)."""
     l11 = ca.sqrt(ca.fmax(p11, 0))
     l21 = ca.if_else(l11 > 0, p12 / ca.fmax(l11, 1e-300), 0)
@@ -355,7 +355,7 @@ def _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e=1.0):
     return qm, vm, m11, m12, m22
 
 
-def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa, unscented=False, e=1.0):
+def _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e, unscented=False):
     """The filter's prediction over ``dt``: mean ``(qpr, vpr)`` and covariance ``(m11, m12, m22)``."""
     if unscented:
         return _unscented_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e)
@@ -539,8 +539,8 @@ def copy_estimate_function(mode: str = "full") -> ca.Function:
         # +-u with variance 4 u^2 pw (1 - pw)
         pw = 0.5 * (1 - ca.erf(_edge_distance(kq, L) / ca.sqrt(2 * ca.fmax(p11, 1e-300))))
         qa = qa + ESTIMATOR["flip"] * 4 * u * u * pw * (1 - pw)
-    qpr, vpr, m11, m12, m22 = _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa,
-                                            unscented=near and bool(ESTIMATOR["unscented"]), e=e)
+    qpr, vpr, m11, m12, m22 = _filter_prior(kq, kv, p11, p12, p22, u, dt, L, qa, e,
+                                            unscented=near and bool(ESTIMATOR["unscented"]))
     # the noise level: the given one, or more if the residuals in P say so (a sensor noisier
     # than the user thought); kr from the samples before this one
     r = ca.fmax(sn0 * sn0, kr)
