@@ -28,7 +28,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/ruff check toolkit tests derivations paper_repro shape_figures bench mutation docs
+	$(BIN)/ruff check toolkit tests derivations paper_repro bench mutation docs
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py

@@ -31,7 +31,7 @@ def solve_ivp_baseline(scenario, method="RK45"):
     l2 = np.array([g.observer[1], g.observer[3]])
     k1 = np.array([g.controller[0], g.controller[2]])
     k2 = np.array([g.controller[1], g.controller[3]])
-    c, s = table.offsets(scenario.copy0)
+    c, s = table.copy_transform(scenario.copy0)
     c, s = c.copy(), s.copy()
 
     def rhs(t, x):

@@ -9,13 +9,8 @@ import sys
 import time
 
 import numpy as np
-from billiard_unfolding.shapes import (
-    ShapeScenario,
-    impacts_agree,
-    make_shape,
-    simulate_shape_exact,
-    simulate_shape_hybrid,
-)
+from billiard_unfolding import FreeBallReference, Scenario, impacts_agree, make_shape
+from billiard_unfolding.shapes import simulate_shape_exact, simulate_shape_hybrid
 
 
 def run(n: int = 20, seed: int = 13) -> dict:
@@ -25,8 +20,8 @@ def run(n: int = 20, seed: int = 13) -> dict:
         devs, imps, bad, secs = [], [], [], 0.0
         for k in range(n):
             table = make_shape(name, *rng.uniform(0.3, 3.0, dims))
-            sc = ShapeScenario(table, table.sample(rng, 1)[0], rng.normal(size=table.dim),
-                               gains=rng.uniform(0.3, 4.0, (table.dim, 4)), q0=table.sample(rng, 1)[0],
+            ref = FreeBallReference(table, table.sample(rng, 1)[0], rng.normal(size=table.dim))
+            sc = Scenario(table, ref, gains=rng.uniform(0.3, 4.0, (table.dim, 4)), q0=table.sample(rng, 1)[0],
                                dq0=rng.normal(scale=2.0, size=table.dim), qhat0=rng.normal(size=table.dim),
                                horizon=60.0, points=601)
             t0 = time.perf_counter()

@@ -13,10 +13,10 @@ def main(out_dir, show=False):
         "figure": "Fig. 1",
         "caption": "The angles of incidence and of reflection are equal. A free ball in the table "
                    f"P = [0, {r.table.L1:g}] x [0, {r.table.L2:g}] simulated by the CasADi hybrid plant "
-                   f"(impacts as integrator events): the impact on edge {r.wall} at t = {r.time:.6g} "
+                   f"(impacts as integrator events): the impact on edge {r.edge} at t = {r.time:.6g} "
                    "flips the normal velocity component and keeps the tangential one (1a).",
         "parameters": {"table": (r.table.L1, r.table.L2), "q0": r.q[0].tolist(), "dq0": r.v_before.tolist()},
-        "numbers": {"impact time": r.time, "wall": r.wall, "v before": r.v_before.tolist(),
+        "numbers": {"impact time": r.time, "edge": r.edge, "v before": r.v_before.tolist(),
                     "v after": r.v_after.tolist(), "incidence (deg)": r.incidence,
                     "reflection (deg)": r.reflection},
         "files": [f.name for f in files],

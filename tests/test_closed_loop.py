@@ -19,12 +19,12 @@ from billiard_unfolding.controller import error_dynamics_matrix
 
 def _match_impacts(exact, hybrid, horizon, tol):
     """Every impact of the closed form (before T) is in the hybrid list, same wall, within tol."""
-    hyb = [(i.time, i.wall) for i in hybrid.impacts]
+    hyb = [(i.time, i.edge) for i in hybrid.impacts]
     worst = 0.0
     for i in exact.impacts:
         if i.time > horizon - 1e-6:
             continue
-        d = min((abs(t - i.time) for t, w in hyb if w == i.wall), default=np.inf)
+        d = min((abs(t - i.time) for t, w in hyb if w == i.edge), default=np.inf)
         worst = max(worst, d)
     assert worst <= tol
     assert abs(len(hyb) - len([i for i in exact.impacts if i.time <= horizon - 1e-6])) == 0
@@ -107,7 +107,7 @@ def test_corner_hit_reverses_velocity():
     table = Table(3, 1)
     q0, dq0 = np.array([1.5, 0.5]), np.array([1.5, 0.5])  # aimed at the corner (3, 1), hit at t = 1
     r = simulate_plant(table, q0, dq0, [0.0, 0.5, 1.5, 2.0])
-    assert sorted(i.wall for i in r.impacts) == ["R", "T"]
+    assert sorted(i.edge for i in r.impacts) == ["R", "T"]
     assert all(abs(i.time - 1.0) < 1e-12 for i in r.impacts)
     np.testing.assert_allclose(r.q[-1], q0, atol=1e-12)
     np.testing.assert_allclose(r.dq[-1], -dq0, atol=1e-12)
@@ -120,7 +120,7 @@ def test_pushed_ball_with_restitution_comes_to_rest():
     r = simulate_plant(table, [1.0, 0.5], [0.25, 0.0], np.linspace(0, 10, 101),
                        force=lambda t: [0.0, -1.0], restitution=e)
     # analytic: first hit at t = 1 with speed 1, then flights 2 e^n -> rest at 1 + 2e/(1-e) = 3
-    bottom = [i.time for i in r.impacts if i.wall == "B"]
+    bottom = [i.time for i in r.impacts if i.edge == "B"]
     assert bottom[0] == pytest.approx(1.0, abs=1e-8)
     assert bottom[1] == pytest.approx(2.0, abs=1e-8)
     assert bottom[2] == pytest.approx(2.5, abs=1e-8)
@@ -142,7 +142,7 @@ def test_contact_releases_when_force_turns_away():
                        force=lambda t: [0.0, 1.0 - t], restitution=0.5)  # pushes up, then down
     # free flight up until t=2 brings it back: q2(t) = t^2/2 - t^3/6 for t <= ..., hits B at t = 3
     np.testing.assert_allclose(r.q[r.t <= 2.9, 1], (r.t**2 / 2 - r.t**3 / 6)[r.t <= 2.9], atol=1e-9)
-    assert r.impacts[0].wall == "B" and r.impacts[0].time == pytest.approx(3.0, abs=1e-8)
+    assert r.impacts[0].edge == "B" and r.impacts[0].time == pytest.approx(3.0, abs=1e-8)
 
 
 @pytest.mark.parametrize(

@@ -250,8 +250,8 @@ def test_cosim_with_impacts_converges_at_order_one(fmu_dir):
     errs = []
     for step in steps:
         r = cosimulate(s, step=step, plant="fmu", fmu_dir=fmu_dir)
-        early = [i.wall for i in r.impacts if i.time < 19.0]  # one near T = 20 may fall after it
-        assert early == [i.wall for i in h.impacts if i.time < 19.0]
+        early = [i.edge for i in r.impacts if i.time < 19.0]  # one near T = 20 may fall after it
+        assert early == [i.edge for i in h.impacts if i.time < 19.0]
         errs.append(float(np.abs(r.q_inf - h.q_inf).max()))
     ok, ratio = _is_order_one(steps, errs)
     assert ok and errs[-1] < 2e-3, (errs, ratio)
@@ -270,7 +270,7 @@ def test_cosim_paper_example_tracks(fmu_dir):
     assert np.max(np.abs(r2.q_inf - h.q_inf)) < 0.1
     late = r2.t > 50
     assert np.max(r2.tracking_error_inf[late]) < 0.02  # the O(h) offset of the sampled loop
-    assert [i.wall for i in r2.impacts[:10]] == [i.wall for i in h.impacts[:10]]
+    assert [i.edge for i in r2.impacts[:10]] == [i.edge for i in h.impacts[:10]]
 
 
 def test_cosim_tracks_random_initial_states(fmu_dir, rng):

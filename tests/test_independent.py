@@ -123,12 +123,12 @@ def test_hybrid_plant_impacts_are_analytic_reflections(L, q0, v0, a, e):
     r = simulate_plant(Table(*L), q0, v0, np.linspace(0, HORIZON, 25), force=lambda t: [a[0] + 0 * t, a[1] + 0 * t],
                        restitution=e)
     # velocities: the state at the located event, up to ~1e-6 s past the crossing (|a| <= 0.37)
-    assert_impacts_match([(i.time, i.wall, i.v_before, i.v_after) for i in r.impacts], expected, 1e-6)
+    assert_impacts_match([(i.time, i.edge, i.v_before, i.v_after) for i in r.impacts], expected, 1e-6)
     # the same plant stepped under the force held over steps of 0.25 s (co-simulation's casadi plant)
     pl = HeldForcePlant(Table(*L), q0, v0, restitution=e)
     for k in range(round(HORIZON / 0.25)):
         pl.step(0.25 * k, 0.25, a)
-    assert_impacts_match([(i.time, i.wall, i.v_before, i.v_after) for i in pl.impacts], expected, 1e-6)
+    assert_impacts_match([(i.time, i.edge, i.v_before, i.v_after) for i in pl.impacts], expected, 1e-6)
 
 
 @pytest.mark.parametrize(("L", "q0", "v0", "a", "e"), FLIGHTS)
@@ -200,7 +200,7 @@ def _normal(wall):
 
 def assert_reflection(impact, e, tol):
     """The edge's normal velocity points out of P before, reversed and scaled by e after; the tangential kept."""
-    j, out = _normal(impact.wall)
+    j, out = _normal(impact.edge)
     vb, va = np.array(impact.v_before), np.array(impact.v_after)
     assert vb[j] * out > 0, impact
     assert va[j] == pytest.approx(-e * vb[j], abs=tol), impact
@@ -217,7 +217,7 @@ def test_closed_loop_impacts_exact_and_hybrid_reflect_and_agree():
     for a, b in zip(ex.impacts, hy.impacts, strict=True):
         assert_reflection(a, 1.0, 1e-12)
         assert_reflection(b, 1.0, 1e-9)
-        assert a.wall == b.wall and abs(a.time - b.time) < 1e-7
+        assert a.edge == b.edge and abs(a.time - b.time) < 1e-7
         np.testing.assert_allclose(a.v_before, b.v_before, atol=1e-5)  # the hybrid's event is ~1e-6 s late
         speed = [abs(s.reference.velocity[j] + (expm(A[j] * a.time) @ e0[j])[1]) for j in (0, 1)]
         np.testing.assert_allclose(np.abs(a.v_before), speed, atol=1e-9)

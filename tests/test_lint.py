@@ -14,6 +14,6 @@ def test_ruff_is_clean():
     ruff = shutil.which("ruff") or str(Path(sys.executable).with_name("ruff"))
     if not Path(ruff).exists():
         pytest.skip("ruff not installed (pip install -e '.[test]')")
-    res = subprocess.run([ruff, "check", "toolkit", "tests", "derivations", "paper_repro", "shape_figures", "bench",
+    res = subprocess.run([ruff, "check", "toolkit", "tests", "derivations", "paper_repro", "bench",
                           "mutation", "docs"], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr

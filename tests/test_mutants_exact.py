@@ -78,7 +78,7 @@ def test_impact_count_is_the_analytic_count():
     sc = _on_reference([1.0, 0.3], [0.9, -0.35], 20.0)
     analytic = sc.reference.impacts(20.0)
     r = simulate_exact(sc)
-    assert [i.wall for i in r.impacts] == [w for _, w in analytic]
+    assert [i.edge for i in r.impacts] == [w for _, w in analytic]
     assert np.allclose([i.time for i in r.impacts], [t for t, _ in analytic], atol=1e-9)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(analytic) == 13
 
@@ -88,7 +88,7 @@ def test_two_walls_close_in_time_are_not_a_corner():
     # is 1e-8 apart in space (> 1e-9 L): two impacts, each reflecting only its own axis
     sc = _on_reference([2.0 - 1e-8, 0.0], [100.0, 100.0], 0.015, points=16)
     r = simulate_exact(sc)
-    assert [i.wall for i in r.impacts] == ["T", "R"]
+    assert [i.edge for i in r.impacts] == ["T", "R"]
     assert r.impacts[0].time == pytest.approx(0.01, abs=1e-13)
     assert r.impacts[1].time == pytest.approx(0.01 + 1e-10, abs=1e-13)
     assert np.allclose(r.impacts[0].v_before, [100.0, 100.0]) and np.allclose(r.impacts[0].v_after, [100.0, -100.0])
@@ -118,7 +118,7 @@ def test_impacts_after_a_first_block_without_any():
     # one crossing, at t = (3 - 1) / 0.005 = 400 s, after thousands of anchors without crossings
     sc = _on_reference([1.0, 0.5], [0.005, 0.0], 600.0, points=61)
     r = simulate_exact(sc)
-    assert [i.wall for i in r.impacts] == ["R"]
+    assert [i.edge for i in r.impacts] == ["R"]
     assert r.impacts[0].time == pytest.approx(400.0, abs=1e-8)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 1
 
@@ -134,7 +134,7 @@ def test_edge_starts_on_the_reference(start, velocity, first):
     sc = _on_reference(start, velocity, 8.0)
     r = simulate_exact(sc)
     want = first + sc.reference.impacts(8.0)
-    assert [i.wall for i in r.impacts] == [w for _, w in want]
+    assert [i.edge for i in r.impacts] == [w for _, w in want]
     assert np.allclose([i.time for i in r.impacts], [t for t, _ in want], atol=1e-9)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(want)
     for imp in r.impacts[:len(first)]:
@@ -153,7 +153,7 @@ def test_edge_start_in_any_copy_is_one_impact_at_most(copy, q0, dq0):
     ref = FreeBallReference(TAB, start=[1.0, 0.5], velocity=[0.3, 0.2])
     sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=q0, dq0=dq0, copy0=copy, horizon=2.0, points=21)
     r = simulate_exact(sc)
-    early = [(i.time, i.wall) for i in r.impacts if i.time < 0.1]
+    early = [(i.time, i.edge) for i in r.impacts if i.time < 0.1]
     moving_out = (q0[0] == 0.0 and dq0[0] < 0) or (q0[0] == 3.0 and dq0[0] > 0)
     assert early == ([(0.0, "L" if q0[0] == 0.0 else "R")] if moving_out else [])
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)

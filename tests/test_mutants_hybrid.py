@@ -57,10 +57,10 @@ def test_hybrid_on_the_reference_has_its_analytic_impacts():
                   vhat0=[0.9, -0.35], horizon=10.0, points=101)
     r = simulate_hybrid(sc)
     want = ref.impacts(10.0)
-    assert [i.wall for i in r.impacts] == [w for _, w in want]
+    assert [i.edge for i in r.impacts] == [w for _, w in want]
     assert np.allclose([i.time for i in r.impacts], [t for t, _ in want], atol=1e-8)
     for imp in r.impacts:
-        axis = 0 if imp.wall in "LR" else 1
+        axis = 0 if imp.edge in "LR" else 1
         assert np.isclose(abs(imp.v_before[axis]), [0.9, 0.35][axis], rtol=1e-8)
         assert np.isclose(imp.v_after[axis], -imp.v_before[axis], rtol=1e-8)
         assert np.isclose(imp.v_after[1 - axis], imp.v_before[1 - axis], rtol=1e-8)
@@ -69,7 +69,7 @@ def test_hybrid_on_the_reference_has_its_analytic_impacts():
 def test_free_ball_with_restitution_by_hand():
     # speed 1 from q1 = 1 towards R (L1 = 3): t = 2 (R, speed 1 -> e = 0.5), t = 2 + 3/0.5 = 8 (L), 8 + 3/0.25 = 20 (R)
     r = simulate_plant(TAB, [1.0, 0.5], [1.0, 0.0], np.linspace(0.0, 25.0, 51), restitution=0.5)
-    assert [i.wall for i in r.impacts] == ["R", "L", "R"]
+    assert [i.edge for i in r.impacts] == ["R", "L", "R"]
     assert np.allclose([i.time for i in r.impacts], [2.0, 8.0, 20.0], atol=1e-8)
     assert np.allclose([i.v_before[0] for i in r.impacts], [1.0, -0.5, 0.25], rtol=1e-8)
     assert np.allclose([i.v_after[0] for i in r.impacts], [-0.5, 0.25, -0.125], rtol=1e-8)
@@ -82,7 +82,7 @@ def test_pushed_ball_comes_to_rest_at_the_zeno_time():
     r = simulate_plant(TAB, [1.0, 0.5], [0.0, 0.0], np.linspace(0.0, 4.0, 41), force=lambda t: [0.0, -1.0],
                        restitution=0.5)
     times = [i.time for i in r.impacts]
-    assert all(i.wall == "B" for i in r.impacts)
+    assert all(i.edge == "B" for i in r.impacts)
     assert np.allclose(times[:4], [1.0, 2.0, 2.5, 2.75], atol=1e-8)
     assert np.allclose([i.v_before[1] for i in r.impacts[:3]], [-1.0, -0.5, -0.25], rtol=1e-7)
     assert np.allclose([i.v_after[1] for i in r.impacts[:3]], [0.5, 0.25, 0.125], rtol=1e-7)
@@ -99,7 +99,7 @@ def test_held_force_plant_by_hand():
     for k in range(30):
         pl.step(0.1 * k, 0.1, [0.5, 0.0])
     (imp,) = pl.impacts
-    assert imp.wall == "R" and imp.time == pytest.approx(2 * np.sqrt(2), abs=1e-9)
+    assert imp.edge == "R" and imp.time == pytest.approx(2 * np.sqrt(2), abs=1e-9)
     # velocities at the located event, 1e-9 L past the edge (EDGE_EPS)
     assert imp.v_before[0] == pytest.approx(np.sqrt(2), rel=1e-7)
     assert imp.v_after[0] == pytest.approx(-np.sqrt(2), rel=1e-7)
@@ -273,7 +273,7 @@ def test_hybrid_sees_the_impacts_of_a_start_just_off_an_edge():
 def test_a_slow_free_ball_rebounds_instead_of_resting():
     # no force: an impact slower than rest_velocity = 1e-6 is still an impact (resting needs a push)
     r = simulate_plant(TAB, [1e-6, 0.5], [-5e-7, 0.0], [0.0, 2.0, 4.0])
-    assert [i.wall for i in r.impacts] == ["L"] and r.impacts[0].time == pytest.approx(2.0, abs=1e-6)
+    assert [i.edge for i in r.impacts] == ["L"] and r.impacts[0].time == pytest.approx(2.0, abs=1e-6)
     assert np.all(r.contact == 0)
     assert r.q[-1, 0] == pytest.approx(1e-6, abs=1e-12) and r.dq[-1, 0] == pytest.approx(5e-7, rel=1e-6)
 

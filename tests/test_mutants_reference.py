@@ -75,7 +75,7 @@ def test_unfold_sampled_extrapolates_from_the_third_sample():
     y = np.array([[0.5, 0.5], [0.9, 0.5], [0.7, 0.5]])
     u = unfold_sampled(tab, t, y)
     assert np.allclose(u.y_inf[:, 0], [0.5, 0.9, 1.3])
-    assert u.impact_walls == ("R",)
+    assert u.impact_edges == ("R",)
     assert np.allclose(u.impact_times, [0.125])      # 0.9 -> 1.3 reaches 1.0 a quarter of the way
 
 
@@ -125,7 +125,7 @@ def test_unfold_sampled_predicts_with_the_first_velocity():
     tab = Table(1.0, 1.0)
     u = unfold_sampled(tab, [0.0, 0.1], [[0.9, 0.5], [0.7, 0.5]], dy=[[4.0, 0.0], [-4.0, 0.0]])
     assert np.allclose(u.y_inf[:, 0], [0.9, 1.3])
-    assert u.impact_walls == ("R",) and np.allclose(u.impact_times, [0.025])
+    assert u.impact_edges == ("R",) and np.allclose(u.impact_times, [0.025])
 
 
 def test_unfold_sampled_names_the_wall_on_a_long_axis():
@@ -134,7 +134,7 @@ def test_unfold_sampled_names_the_wall_on_a_long_axis():
     ref = FreeBallReference(tab, start=[2.0, 0.5], velocity=[2.0, 0.0])
     ts = np.linspace(0.0, 2.0, 81)
     u = unfold_sampled(tab, ts, ref.y(ts))
-    assert u.impact_walls == ("R", "L")
+    assert u.impact_edges == ("R", "L")
     assert np.allclose(u.impact_times, [0.25, 1.5])
 
 
@@ -142,9 +142,9 @@ def test_unfold_sampled_impact_times_stay_in_their_sample_interval():
     # samples within check_in_table's 1e-9 outside P: the interpolated crossing is clipped to [t0, t1]
     tab = Table(1.0, 1.0)
     u = unfold_sampled(tab, [0.0, 1.0], [[1.0 + 5e-10, 0.5], [0.9, 0.5]])
-    assert u.impact_walls == ("R",) and u.impact_times[0] == 0.0
+    assert u.impact_edges == ("R",) and u.impact_times[0] == 0.0
     u = unfold_sampled(tab, [0.0, 1.0], [[0.9, 0.5], [1.0 + 5e-10, 0.5]])
-    assert u.impact_walls == ("R",) and u.impact_times[0] == 1.0
+    assert u.impact_edges == ("R",) and u.impact_times[0] == 1.0
     # the previous sample and the new one (in the next copy) at the same unfolded value: the crossing is at t0
     u = unfold_sampled(tab, [0.0, 1.0], [[1.0 - 1e-10, 0.5], [1.0 + 1e-10, 0.5]])
-    assert u.impact_walls == ("R",) and u.impact_times[0] == 0.0
+    assert u.impact_edges == ("R",) and u.impact_times[0] == 0.0

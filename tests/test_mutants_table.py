@@ -68,9 +68,9 @@ def test_check_in_table_clips_within_its_tolerance():
     assert batch.tolist() == [[0.5, 0.5], [1.0, 0.2], [2.0, 0.9]]
     with pytest.raises(ValueError, match="lies outside"):
         TAB.check_in_table("q", [L1 + 1e-9, 0.0])
-    with pytest.raises(ValueError, match="must be two finite numbers"):
+    with pytest.raises(ValueError, match="must be 2 finite numbers"):
         TAB.check_in_table("q", [1.0, 0.5, 0.2])
-    with pytest.raises(ValueError, match="must be two finite numbers"):
+    with pytest.raises(ValueError, match="must be 2 finite numbers"):
         TAB.check_in_table("q", [np.nan, 0.5])
 
 

@@ -72,7 +72,7 @@ def test_unknown_figure_name_is_refused():
 def test_fig1_angles_equal_the_analytic_angle(reproduced):
     n = _numbers(reproduced, "fig1_reflection")
     # ball from (0.5, 0.1) with velocity (1, 0.6) hits the top edge q2 = 1 at t = 0.9 / 0.6
-    assert n["wall"] == "T" and n["impact time"] == pytest.approx(1.5, abs=1e-9)
+    assert n["edge"] == "T" and n["impact time"] == pytest.approx(1.5, abs=1e-9)
     expected = np.degrees(np.arctan2(1.0, 0.6))  # angle of the velocity with the edge normal
     assert n["incidence (deg)"] == pytest.approx(expected, abs=1e-6)
     assert n["reflection (deg)"] == pytest.approx(expected, abs=1e-6)

@@ -146,7 +146,7 @@ def test_exact_impacts_do_not_depend_on_the_grid(data):
     inner = data.draw(st.lists(st.floats(0.0, sc.horizon), min_size=1, max_size=100))
     t = np.unique(np.concatenate([[0.0], inner, [sc.horizon]]))
     b = simulate_exact(sc, t=t)
-    assert [i.wall for i in a.impacts] == [i.wall for i in b.impacts]
+    assert [i.edge for i in a.impacts] == [i.edge for i in b.impacts]
     assert np.allclose([i.time for i in a.impacts], [i.time for i in b.impacts], rtol=0, atol=1e-9)
 
 
@@ -159,15 +159,15 @@ def test_exact_free_ball_impacts_are_the_lattice_crossings(case):
     r = simulate_exact(free_scenario(table, q0, v0, horizon, points=2))
     want = analytic_impacts(table, q0, v0, horizon)
     assert len(r.impacts) == len(want)
-    got = sorted((round(i.time, 9), i.wall) for i in r.impacts)
+    got = sorted((round(i.time, 9), i.edge) for i in r.impacts)
     want = sorted((round(t, 9), w) for t, w in want)
     assert [w for _, w in got] == [w for _, w in want]
     assert np.allclose([t for t, _ in got], [t for t, _ in want], rtol=1e-12, atol=2e-9)
     # each impact reverses the normal velocity in P and keeps the tangential one
     for i in r.impacts:
-        j = 0 if i.wall in "LR" else 1
+        j = 0 if i.edge in "LR" else 1
         assert i.v_after[j] == pytest.approx(-i.v_before[j])
-        assert np.sign(i.v_before[j]) == (1 if i.wall in "RT" else -1)
+        assert np.sign(i.v_before[j]) == (1 if i.edge in "RT" else -1)
 
 
 @SLOW
@@ -178,7 +178,7 @@ def test_hybrid_plant_free_ball_impacts_are_the_lattice_crossings(case):
     r = simulate_plant(table, q0, v0, np.linspace(0.0, horizon, 5))
     want = analytic_impacts(table, q0, v0, horizon)
     assert len(r.impacts) == len(want)
-    got = sorted((i.time, i.wall) for i in r.impacts)
+    got = sorted((i.time, i.edge) for i in r.impacts)
     assert np.allclose([t for t, _ in got], [t for t, _ in want], rtol=0, atol=1e-7)
     assert sorted(w for _, w in got) == sorted(w for _, w in want)
 
@@ -200,7 +200,7 @@ def well_posed(sc, exact) -> bool:
     """Away from the measure-zero cases where the two models may legitimately differ."""
     L = sc.table.lengths
     for i in exact.impacts:
-        j = 0 if i.wall in "LR" else 1
+        j = 0 if i.edge in "LR" else 1
         if abs(i.v_before[j]) < 1e-3:  # grazing: the hybrid model may call it resting contact
             return False
         if sc.horizon - i.time < 1e-5:  # at the horizon: [0, T) is a convention
@@ -209,9 +209,9 @@ def well_posed(sc, exact) -> bool:
     for i in exact.impacts:  # a shallow excursion past an edge (two crossings of one line
         # within 0.2 s): CasADi 3.8 locates such near-grazing events less precisely on a
         # coarse output grid (measured: 4e-4 in the velocity at 2 points, 1e-9 at 3001)
-        if i.time - same_wall.get(i.wall, -1.0) < 0.2:
+        if i.time - same_wall.get(i.edge, -1.0) < 0.2:
             return False
-        same_wall[i.wall] = i.time
+        same_wall[i.edge] = i.time
     # starts on (or within 1e-9 L of) an edge with no normal velocity, sliding along it: the
     # hybrid model may rest there, the closed form mirrors
     on_edge = (sc.q0 <= 1e-9 * L) | (sc.q0 >= L * (1 - 1e-9))
@@ -227,16 +227,16 @@ def test_hybrid_and_exact_agree_in_p_inf_and_impacts(sc):
     scale = 1.0 + np.abs(ex.q_inf).max()
     assert np.abs(hy.q_inf - ex.q_inf).max() < 1e-6 * scale
     assert len(hy.impacts) == len(ex.impacts)
-    for a, b in zip(sorted(hy.impacts, key=lambda i: (i.time, i.wall)),
-                    sorted(ex.impacts, key=lambda i: (i.time, i.wall)), strict=True):
+    for a, b in zip(sorted(hy.impacts, key=lambda i: (i.time, i.edge)),
+                    sorted(ex.impacts, key=lambda i: (i.time, i.edge)), strict=True):
         assert abs(a.time - b.time) < 1e-6
-    assert sorted(i.wall for i in hy.impacts) == sorted(i.wall for i in ex.impacts)
+    assert sorted(i.edge for i in hy.impacts) == sorted(i.edge for i in ex.impacts)
     # both record a corner's velocities before and after both reflections; the hybrid model's
     # impact is located ~1e-9 L past the edge, where a force |u| has changed a normal speed |v| by
     # up to |u| 1e-9 L / |v| (measured: 1.6e-5 for |v| = 1e-3 under |u| = 4)
     umax = float(np.nanmax(np.abs(ex.u))) if ex.u.size else 0.0
-    for a, b in zip(sorted(hy.impacts, key=lambda i: (i.time, i.wall)),
-                    sorted(ex.impacts, key=lambda i: (i.time, i.wall)), strict=True):
+    for a, b in zip(sorted(hy.impacts, key=lambda i: (i.time, i.edge)),
+                    sorted(ex.impacts, key=lambda i: (i.time, i.edge)), strict=True):
         vn = min(abs(v) for v in b.v_before if abs(v) > 0) if any(b.v_before) else 1.0
         tol = 1e-5 + 2 * 1e-9 * sc.table.lengths.max() * umax / vn
         assert np.allclose(a.v_after, b.v_after, atol=tol), (a, b, tol)
@@ -277,20 +277,20 @@ def test_hybrid_sees_the_first_impacts_of_a_start_just_off_an_edge(case):
     ex = simulate_exact(sc)
     assume(ex.u[0, j] < 0 if side == 0 else ex.u[0, j] > 0)  # pulled into that edge
     wall = "LRBT"[2 * j + side]
-    first = next((i for i in ex.impacts if i.wall == wall), None)  # the start's impact, however slow
+    first = next((i for i in ex.impacts if i.edge == wall), None)  # the start's impact, however slow
     # the other impacts well posed as in ``well_posed``: not grazing, not at the horizon, no two
     # crossings of one line within 0.2 s (the start's edge counted as crossed at t = 0)
     last = {wall: 0.0}
     for i in ex.impacts:
         if i is not first:
-            assume(abs(i.v_before[0 if i.wall in "LR" else 1]) >= 1e-3 and sc.horizon - i.time >= 1e-5)
-            assume(i.time - last.get(i.wall, -1.0) >= 0.2)
-        last[i.wall] = i.time
+            assume(abs(i.v_before[0 if i.edge in "LR" else 1]) >= 1e-3 and sc.horizon - i.time >= 1e-5)
+            assume(i.time - last.get(i.edge, -1.0) >= 0.2)
+        last[i.edge] = i.time
     hy = simulate_hybrid(sc)
     assert np.abs(hy.q_inf - ex.q_inf).max() < 1e-8 * (1.0 + np.abs(ex.q_inf).max())
     for w in "LRBT":
-        got = [i.time for i in hy.impacts if i.wall == w]
-        want = [i.time for i in ex.impacts if i.wall == w]
+        got = [i.time for i in hy.impacts if i.edge == w]
+        want = [i.time for i in ex.impacts if i.edge == w]
         assert len(got) == len(want), w
         # the hybrid model reports a crossing where its event fired (past the edge by EDGE_EPS L or
         # more), moved back to first order in the speed there: for a ball from rest at distance d

@@ -23,7 +23,7 @@ def test_free_ball_impacts_hybrid_vs_analytic(seed):
     res = simulate_plant(table, y0, v, np.linspace(0, T, 401))
     expected = [p for p in ref.impacts(T) if p[0] < T - 1e-6]
     assert len(expected) > 10
-    got = sorted((i.time, i.wall) for i in res.impacts)
+    got = sorted((i.time, i.edge) for i in res.impacts)
     assert len(got) == len(expected)
     for (te, we), (tg, wg) in zip(sorted(expected), got, strict=False):
         assert abs(te - tg) <= 1e-10
@@ -40,7 +40,7 @@ def test_unfold_sampled_recovers_free_ball():
     np.testing.assert_allclose(u.y_inf, ref.y_inf(t), atol=1e-12)
     exp = list(ref.impacts(30.0))
     np.testing.assert_allclose(u.impact_times, [p[0] for p in exp], atol=1e-9)
-    assert list(u.impact_walls) == [p[1] for p in exp]
+    assert list(u.impact_edges) == [p[1] for p in exp]
 
 
 def test_unfold_sampled_recovers_controlled_trajectory(paper):

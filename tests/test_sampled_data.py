@@ -51,7 +51,7 @@ def test_cosim_and_studies_run_the_same_code(fmu_dir, rng):
             assert np.abs(c.q - r.q[idx]).max() < 1e-9
             assert np.abs(c.u - r.u[idx]).max() < 1e-9
             assert np.abs(c.q_inf - r.info["q_inf_controller"][idx]).max() < 1e-9
-            assert [(round(i.time, 9), i.wall) for i in c.impacts] == [(round(i.time, 9), i.wall)
+            assert [(round(i.time, 9), i.edge) for i in c.impacts] == [(round(i.time, 9), i.edge)
                                                                         for i in r.impacts]
 
 

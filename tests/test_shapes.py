@@ -1,4 +1,4 @@
-"""Tables beyond the rectangle (issue 13): the three triangles that tile the plane and boxes.
+"""Tables beyond the rectangle: the three triangles that tile the plane and boxes.
 
 Independent references: a ray-casting billiard in P itself (impact times, no unfolding),
 the straight line in P_inf (free ball, vertex hits), the eigenvalues of the error
@@ -10,24 +10,29 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from billiard_unfolding import CSV_COLUMNS, Table, paper_example, simulate_exact
-from billiard_unfolding.shapes import (
-    Box,
-    EquilateralTriangle,
-    RightIsoscelesTriangle,
-    ShapeScenario,
-    TableProtocol,
-    Triangle306090,
-    as_shape,
+from billiard_unfolding import (
+    CSV_COLUMNS,
+    FreeBallReference,
+    Impact,
+    Scenario,
+    Table,
+    UnfoldedReference,
     csv_columns,
     free_ball_impacts,
     impacts_agree,
     make_shape,
-    shape_torus_map,
-    simulate_shape_exact,
-    simulate_shape_free,
-    simulate_shape_hybrid,
-    unfold_sampled_shape,
+    paper_example,
+    simulate_exact,
+    torus_map,
+    unfold_sampled,
+)
+from billiard_unfolding.shapes import simulate_shape_exact, simulate_shape_free, simulate_shape_hybrid
+from billiard_unfolding.tables import (
+    Box,
+    EquilateralTriangle,
+    RightIsoscelesTriangle,
+    TableProtocol,
+    Triangle306090,
 )
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -83,7 +88,7 @@ def test_fold_unfold_roundtrip(which, word, w):
     else:
         q = np.array(w) * table.lengths
     g = table.copy_of_word(word)
-    x = table.unfold(q, g)
+    x = table.place(q, g)
     q2, R, c = table.fold_with_copy(x)
     assert np.allclose(q2, q, atol=1e-10)
     assert np.allclose(R, g[0], atol=1e-10) and np.allclose(c, g[1], atol=1e-9)
@@ -91,30 +96,29 @@ def test_fold_unfold_roundtrip(which, word, w):
 
 def test_rectangle_through_the_protocol_is_the_table():
     tab = Table(3.0, 1.0)
-    s = as_shape(tab)
+    s = Box(3.0, 1.0)
+    assert s == tab and isinstance(s, Table) and s.edge_names == ("L", "R", "B", "T")
     rng = np.random.default_rng(2)
     x = rng.uniform(-20, 20, (500, 2))
     assert np.array_equal(s.fold(x), tab.fold(x))
     _, R, c = s.fold_with_copy(x)
-    c_t, s_t = tab.offsets(tab.copy_index(x))
+    c_t, s_t = tab.copy_transform(tab.copy_index(x))
     inside = np.all(np.abs(x / tab.lengths - np.round(x / tab.lengths)) > 1e-9, axis=1)
     assert np.allclose(np.diagonal(R, axis1=1, axis2=2)[inside], s_t[inside])
     assert np.allclose(c[inside], c_t[inside])
 
 
 def test_box2_closed_loop_is_the_rectangles():
-    """The generic closed form on Box(3, 1) equals the rectangle's own solver (paper example)."""
+    """The generic closed form of the reflection tables on the rectangle equals the rectangle's own (paper example)."""
     sc = paper_example(horizon=40.0, points=401)
     ref = simulate_exact(sc)
     # copy P_{0,2} of the rectangle is the word T, B (edges L, R, B, T = 0..3)
-    ss = ShapeScenario(as_shape(sc.table), sc.reference.start, sc.reference.velocity, gains=sc.gains, q0=sc.q0,
-                       dq0=sc.dq0, copy0=(3, 2), horizon=40.0, points=401)
-    assert np.allclose(ss.q0_inf, sc.q0_inf)
-    r = simulate_shape_exact(ss)
+    assert np.allclose(sc.table.place(sc.q0, sc.table.copy_of_word((3, 2))), sc.q0_inf)
+    r = simulate_shape_exact(sc)
     assert np.max(np.abs(r.q_inf - ref.q_inf)) < 1e-10
     assert np.max(np.abs(r.q - ref.q)) < 1e-10
     assert np.max(np.abs(r.u - ref.u)) < 1e-9
-    assert [i.wall for i in ref.impacts] == [i.edge for i in r.impacts]
+    assert [i.edge for i in ref.impacts] == [i.edge for i in r.impacts]
     assert np.allclose([i.time for i in ref.impacts], [i.time for i in r.impacts], atol=1e-9)
 
 
@@ -123,7 +127,7 @@ def test_box2_closed_loop_is_the_rectangles():
 def test_hybrid_matches_exact_over_100s(name):
     table = TABLES[IDS.index(name)]
     y0, v, q0, dq0 = RUNS[name]
-    sc = ShapeScenario(table, y0, v, q0=q0, dq0=dq0, horizon=100.0, points=1001)
+    sc = Scenario(table, FreeBallReference(table, y0, v), q0=q0, dq0=dq0, horizon=100.0, points=1001)
     ex, hy = simulate_shape_exact(sc), simulate_shape_hybrid(sc)
     assert len(ex.impacts) >= 24
     assert np.max(np.abs(hy.q_inf - ex.q_inf)) <= 1e-8
@@ -176,7 +180,7 @@ def test_vertex_hit_continues_straight(table, vertex):
     assert np.allclose(table.fold(q0 + t[:, None] * v), r.q, atol=1e-9)
     # and in closed loop (ball on the reference, observer exact) both solvers pass the vertex
     # with the same number of impacts (the order around a vertex is either way round)
-    sc = ShapeScenario(table, q0, v, q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=t[-1], points=61)
+    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=t[-1], points=61)
     hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
     assert np.max(np.abs(hy.q_inf - (q0 + t[:, None] * v))) < 1e-12
     assert np.max(np.abs(ex.q_inf - (q0 + t[:, None] * v))) < 1e-12
@@ -191,7 +195,8 @@ def test_decay_rate_matches_the_eigenvalues(name):
     table = TABLES[IDS.index(name)]
     y0, v, q0, dq0 = RUNS[name]
     # per axis: observer s^2 + 3 s + 2 (-1, -2), controller s^2 + 5 s + 6 (-2, -3): rate 1, simple
-    sc = ShapeScenario(table, y0, v, gains=[3.0, 2.0, 5.0, 6.0], q0=q0, dq0=dq0, horizon=20.0, points=401)
+    sc = Scenario(table, FreeBallReference(table, y0, v), gains=[3.0, 2.0, 5.0, 6.0], q0=q0, dq0=dq0, horizon=20.0,
+                  points=401)
     assert sc.decay_rate() == pytest.approx(1.0)
     r = simulate_shape_hybrid(sc)
     assert len(r.impacts) >= 10
@@ -208,7 +213,7 @@ def test_sampled_trajectory_unfolds_to_the_straight_line():
     q0, v = np.array([0.3, 0.4]), np.array([0.9, -0.55])
     t = np.linspace(0.0, 10.0, 2001)
     y = simulate_shape_free(table, q0, v, t).q
-    u = unfold_sampled_shape(table, t, y)
+    u = unfold_sampled(table, t, y)
     assert np.max(np.abs(u.y_inf - (q0 + t[:, None] * v))) < 1e-9
 
 
@@ -218,9 +223,9 @@ def test_torus_map_is_periodic_and_one_to_one_on_the_cell(table):
     x = rng.uniform(-5, 5, (300, table.dim))
     B = table.lattice_basis
     k = rng.integers(-3, 4, (300, table.dim))
-    assert np.allclose(shape_torus_map(table, x), shape_torus_map(table, x + k @ B.T), atol=1e-12)
+    assert np.allclose(torus_map(table, x), torus_map(table, x + k @ B.T), atol=1e-12)
     cell = rng.random((400, table.dim)) @ B.T
-    X = shape_torus_map(table, cell)
+    X = torus_map(table, cell)
     d_img = np.linalg.norm(X[:, None] - X[None], axis=-1)
     d_src = np.linalg.norm(cell[:, None] - cell[None], axis=-1)
     off = ~np.eye(len(cell), dtype=bool)
@@ -231,7 +236,8 @@ def test_csv_columns_generalise_the_rectangles(tmp_path):
     assert csv_columns(2) == CSV_COLUMNS
     cols = csv_columns(3)
     assert cols[:4] == ("t", "q1", "q2", "q3") and cols[-1] == "vhat3" and len(cols) == 1 + 8 * 3
-    sc = ShapeScenario(Box(1.0, 0.7, 0.5), *RUNS["box3"][:2], horizon=2.0, points=21)
+    box = Box(1.0, 0.7, 0.5)
+    sc = Scenario(box, FreeBallReference(box, *RUNS["box3"][:2]), q0=RUNS["box3"][2], horizon=2.0, points=21)
     path = simulate_shape_exact(sc).save(tmp_path / "run.csv")
     head = path.read_text().splitlines()[0]
     assert head == ",".join(cols)
@@ -245,11 +251,15 @@ def test_bad_input_names_the_parameter():
     with pytest.raises(ValueError, match="shape must be one of"):
         make_shape("pentagon", 1.0)
     with pytest.raises(ValueError, match="box side L2"):
-        Box(1.0, float("nan"))
+        Box(1.0, float("nan"), 1.0)
+    tri = EquilateralTriangle(1.0)
+    ref = FreeBallReference(tri, [0.3, 0.2], [1, 0])
     with pytest.raises(ValueError, match=r"q0 .* outside"):
-        ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [1, 0], q0=[0.9, 0.9])
-    with pytest.raises(ValueError, match="edge index"):
-        ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [1, 0], copy0=(3,))
+        Scenario(tri, ref, q0=[0.9, 0.9])
+    with pytest.raises(ValueError, match="edge indices"):
+        Scenario(tri, ref, copy0=(3,))
+    with pytest.raises(ValueError, match=r"restitution e = 0\.9 < 1 needs the contact model"):
+        Scenario(tri, ref, restitution=0.9)
 
 
 # ------------------------------------------------------------------ claims
@@ -301,7 +311,7 @@ def test_verify_cli_runs_the_shape_claims():
 
 def test_box_edge_crossing_on_an_output_time_counts_both_faces():
     """The reference of the box example crosses the edge x2 = L2, x3 = 0 at t = 34 (a grid time)."""
-    from billiard_unfolding.shapes import shape_example
+    from billiard_unfolding import shape_example
 
     sc = shape_example("box", gains=(3.0, 2.0, 5.0, 6.0), horizon=40.0, points=801)
     hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
@@ -310,27 +320,22 @@ def test_box_edge_crossing_on_an_output_time_counts_both_faces():
     assert impacts_agree(hy.impacts, ex.impacts)  # simultaneous reflections commute: any order
 
 
-def test_figure_scripts_write_their_pngs(tmp_path, monkeypatch):
-    import importlib
-    from pathlib import Path
+def test_figure_scripts_write_their_pngs(tmp_path):
+    from billiard_unfolding.repro import SETS, run_figures
 
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1]))
-    from shape_figures.run_all import SCRIPTS
-
-    options = {"triangle_tilings": {"shapes": ["30-60-90"]}, "triangle_tori": {"shapes": ["equilateral"]},
-               "triangle_tracking": {"shapes": ["right-isosceles"], "horizon": 12.0, "points": 241},
-               "box3d_run": {"horizon": 12.0, "points": 241}}
-    assert set(options) == set(SCRIPTS)
-    for name in SCRIPTS:
-        res = importlib.import_module(f"shape_figures.{name}").main(tmp_path, **options[name])
+    options = {"shapes_triangle_tilings": {"shapes": ["30-60-90"]}, "shapes_triangle_tori": {"shapes": ["equilateral"]},
+               "shapes_triangle_tracking": {"shapes": ["right-isosceles"], "horizon": 12.0, "points": 241},
+               "shapes_box3d_run": {"horizon": 12.0, "points": 241}}
+    assert set(options) == set(SETS["shapes"][0])
+    for res in run_figures(tmp_path, SETS["shapes"][0], echo=None, **options):
         assert res["files"] and all((tmp_path / f).stat().st_size > 5000 for f in res["files"])
     assert len(list(tmp_path.glob("*.png"))) == 4
 
 
 # ------------------------------------------------------------------- CLI
 def test_simulate_shape_cli_writes_the_runs_columns(tmp_path):
+    from billiard_unfolding import shape_example
     from billiard_unfolding.cli import main
-    from billiard_unfolding.shapes import shape_example
     from click.testing import CliRunner
 
     run = CliRunner()
@@ -349,17 +354,29 @@ def test_simulate_shape_cli_writes_the_runs_columns(tmp_path):
                             "--out", str(out2)])
     assert res.exit_code == 0, res.output
     assert "impacts" in res.output and out2.read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
+    # the rectangle's --ball / --reference and the per-axis options are one option set on every 2-D table
+    out3 = tmp_path / "tri2.csv"
+    res = run.invoke(main, ["simulate", "--shape", "30-60-90", "--size", "2", "--ball", "0.5", "0.5", "0", "0",
+                            "--reference", "1", "0.2", "0.5", "0.4", "--axis-gains", "3", "2", "5", "6",
+                            "--horizon", "10", "--points", "101", "--out", str(out3)])
+    assert res.exit_code == 0, res.output
+    assert np.array_equal(np.loadtxt(out2, delimiter=",", skiprows=1), np.loadtxt(out3, delimiter=",", skiprows=1))
 
 
-def test_simulate_shape_cli_refuses_options_of_the_other_kind():
+def test_simulate_cli_refuses_options_that_do_not_fit_the_table():
     from billiard_unfolding.cli import main
     from click.testing import CliRunner
 
     run = CliRunner()
     res = run.invoke(main, ["simulate", "--shape", "equilateral", "--table", "3", "1"])
-    assert res.exit_code == 2 and "--table applies to --shape rectangle only" in res.output
+    assert res.exit_code == 2 and "--table gives the rectangle's sides" in res.output and "--size" in res.output
     res = run.invoke(main, ["simulate", "--size", "2"])
-    assert res.exit_code == 2 and "--size applies to the shapes other than the rectangle" in res.output
+    assert res.exit_code == 2 and "the rectangle has 2 sides" in res.output
+    res = run.invoke(main, ["simulate", "--shape", "box", "--size", "1", "--size", "2", "--size", "3", "--ball",
+                            "0.1", "0.1", "0", "0"])
+    assert res.exit_code == 2 and "--ball holds 2 axes; this table has 3" in res.output
+    res = run.invoke(main, ["simulate", "--shape", "equilateral", "--restitution", "0.9"])
+    assert res.exit_code == 2 and "e must be 1" in res.output
     res = run.invoke(main, ["simulate", "--shape", "equilateral", "--size", "0"])
     assert res.exit_code == 2 and "side length a must be a finite number > 0" in res.output
     res = run.invoke(main, ["simulate", "--shape", "box", "--size", "1", "--size", "2"])
@@ -367,19 +384,17 @@ def test_simulate_shape_cli_refuses_options_of_the_other_kind():
 
 
 def test_impacts_agree_is_strict_about_times_and_edges():
-    from billiard_unfolding.shapes import ShapeImpact
-
-    a = [ShapeImpact(1.0, "B", (0, 0), (0, 0)), ShapeImpact(1.0, "R", (0, 0), (0, 0))]
+    a = [Impact(1.0, "B", (0, 0), (0, 0)), Impact(1.0, "R", (0, 0), (0, 0))]
     assert impacts_agree(a, a[::-1])
-    assert not impacts_agree(a, [a[0], ShapeImpact(1.0, "L", (0, 0), (0, 0))])
-    assert not impacts_agree(a, [a[0], ShapeImpact(1.1, "R", (0, 0), (0, 0))])
+    assert not impacts_agree(a, [a[0], Impact(1.0, "L", (0, 0), (0, 0))])
+    assert not impacts_agree(a, [a[0], Impact(1.1, "R", (0, 0), (0, 0))])
     assert not impacts_agree(a, a[:1])
 
 
 # ------------------------------------------------------- a curved reference
 @pytest.mark.parametrize("name", ["equilateral", "box3"])
 def test_a_curved_reference_is_tracked_at_the_predicted_rate(name):
-    """reference_fn: y_inf curved (its second derivative enters the law as feedforward)."""
+    """A curved y_inf (its second derivative enters the law as feedforward)."""
     table = TABLES[IDS.index(name)]
     n = table.dim
 
@@ -389,7 +404,8 @@ def test_a_curved_reference_is_tracked_at_the_predicted_rate(name):
         return [0.3 + 0.3 * t + 0.2 * ca.sin(t), 0.2 + 0.2 * t + 0.1 * ca.cos(2 * t), 0.25 + 0.1 * ca.sin(3 * t)][:n]
 
     q0 = table.centroid
-    sc = ShapeScenario(table, gains=[3.0, 2.0, 5.0, 6.0], q0=q0, reference_fn=ref, horizon=30.0, points=601)
+    sc = Scenario(table, UnfoldedReference.from_position(table, ref), gains=[3.0, 2.0, 5.0, 6.0], q0=q0,
+                  horizon=30.0, points=601)
     assert np.allclose(sc.y_inf([0.0, 1.0])[1], [float(c) for c in ref(1.0)])
     r = simulate_shape_hybrid(sc)
     assert len(r.impacts) >= 10
@@ -398,7 +414,5 @@ def test_a_curved_reference_is_tracked_at_the_predicted_rate(name):
     assert r.tracking_error_inf[-1] < 1e-9
     with pytest.raises(ValueError, match="method 'exact' needs a free-ball reference"):
         simulate_shape_exact(sc)
-    with pytest.raises(ValueError, match="reference_fn replaces"):
-        ShapeScenario(table, q0, q0, reference_fn=ref)
-    with pytest.raises(ValueError, match="give reference_start and reference_velocity"):
-        ShapeScenario(table, q0)
+    with pytest.raises(ValueError, match=f"must return the {n} components"):
+        UnfoldedReference.from_position(table, lambda t: [t] * (n + 1))

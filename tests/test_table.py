@@ -49,7 +49,7 @@ def test_unfold_velocity_matches_finite_difference(table, rng):
     h = 1e-7
     fd = (table.unfold(q + h * dq, copy) - table.unfold(q, copy)) / h
     np.testing.assert_allclose(table.unfold_velocity(dq, copy), fd, atol=1e-6)
-    c, s = table.offsets(copy)
+    c, s = table.copy_transform(copy)
     np.testing.assert_allclose(c + s * q, table.unfold(q, copy))
 
 

@@ -39,7 +39,7 @@ result = simulate(scenario, method="hybrid")
 for key, value in result.summary().items():
     print(f"{key:26s} {value}")
 for imp in result.impacts[:4]:
-    print(f"t = {imp.time:7.4f}  edge {imp.wall}  v before {np.round(imp.v_before, 4)}  "
+    print(f"t = {imp.time:7.4f}  edge {imp.edge}  v before {np.round(imp.v_before, 4)}  "
           f"after {np.round(imp.v_after, 4)}")
 for t in (0.0, 10.0, 20.0, 30.0):
     k = int(np.searchsorted(result.t, t))

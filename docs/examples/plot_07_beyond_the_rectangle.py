@@ -11,10 +11,9 @@ checked against the closed form). Then a closed loop in the box 1 x 0.7 x 0.5.
 from pathlib import Path
 
 import numpy as np
-from billiard_unfolding.plotting import save_figure
-from billiard_unfolding.shapes import ShapeScenario, Triangle306090, shape_example, simulate_shape
+from billiard_unfolding import FreeBallReference, Scenario, Triangle306090, shape_example, simulate
+from billiard_unfolding.plotting import figure_box_run, figure_tiling, figure_tracking, save_figure
 from billiard_unfolding.shapes.figures_data import line_unfolding, tracking_study
-from billiard_unfolding.shapes.plotting import figure_box_run, figure_tiling, figure_tracking
 
 out = Path("out") / "shapes"
 table = Triangle306090(1.0)
@@ -39,8 +38,8 @@ save_figure(figure_tiling(table, unf), out, "tiling_30_60_90")
 # With gains (3, 2, 5, 6) on each axis the error dynamics have the eigenvalues -1, -2, -2,
 # -3, so the errors decay at the rate 1.
 
-scenario = ShapeScenario(table, [0.4, 0.2], [0.5, 0.4], gains=[3, 2, 5, 6], q0=[0.2, 0.5], dq0=[1.0, -0.3],
-                         horizon=40.0, points=801)
+scenario = Scenario(table, FreeBallReference(table, [0.4, 0.2], [0.5, 0.4]), gains=[3, 2, 5, 6], q0=[0.2, 0.5],
+                    dq0=[1.0, -0.3], horizon=40.0, points=801)
 study = tracking_study(scenario)
 hy, ex = study["hybrid"], study["exact"]
 print(f"{len(hy.impacts)} impacts; max |q_inf hybrid - closed form| = {study['max_dev']:.1e}; "
@@ -55,6 +54,6 @@ save_figure(figure_tracking(study, table), out, "tracking_30_60_90")
 box = shape_example("box", gains=(3.0, 2.0, 5.0, 6.0), horizon=40.0, points=801)
 study3 = tracking_study(box)
 print(f"{box.table!r}: {len(study3['hybrid'].impacts)} impacts, max deviation {study3['max_dev']:.1e}")
-r = simulate_shape(box, method="exact")
+r = simulate(box, method="exact")
 print("final |q - y| =", float(np.round(r.tracking_error[-1], 16)))
 save_figure(figure_box_run(study3, box.table), out, "box3d")

@@ -4,8 +4,9 @@ A toolkit around Menini, Possieri and Tornambe, "Trajectory tracking in rectangu
 billiards by unfolding the billiard table": geometry of the table and its unfoldings,
 admissible references, controller (4) as CasADi Functions, the closed loop as a hybrid
 CasADi model with impacts as integrator events, and its closed-form twin in P_inf.
-The same on the three triangles that tile the plane and on boxes in n dimensions:
-:mod:`billiard_unfolding.shapes` (its main names are also importable from here).
+Every table goes through the same :class:`Scenario` and :func:`simulate`: the paper's
+rectangle :class:`Table`, boxes in n dimensions and the three triangles whose reflections
+tile the plane (:mod:`billiard_unfolding.tables`).
 
 The whole public API:
 
@@ -20,34 +21,51 @@ from __future__ import annotations
 from .controller import Gains, controller_function, sigma_function
 from .exact import simulate_exact
 from .hybrid import HeldForcePlant, HybridModel, simulate_hybrid, simulate_plant
-from .reference import FreeBallReference, Reference, SampledUnfolding, UnfoldedReference, unfold_sampled
-from .result import CSV_COLUMNS, Impact, SimulationResult, validate_result
-from .scenario import SCENARIOS, Scenario, named_scenario, paper_example
-from .table import EDGES, Table
+from .reference import (
+    FreeBallReference,
+    Reference,
+    SampledUnfolding,
+    UnfoldedReference,
+    free_ball_impacts,
+    impacts_agree,
+    unfold_sampled,
+)
+from .result import CSV_COLUMNS, Impact, SimulationResult, csv_columns, validate_result
+from .scenario import SCENARIOS, Scenario, named_scenario, paper_example, shape_example
+from .tables import EDGES, SHAPES, Box, Table, make_shape
 from .torus import torus_implicit, torus_inverse, torus_map
 
-#: tables beyond the rectangle (issue 13), imported on first use from :mod:`.shapes` (SymPy)
-_SHAPE_NAMES = ("Box", "EquilateralTriangle", "RightIsoscelesTriangle", "ShapeScenario", "Triangle306090",
-                "as_shape", "make_shape", "shape_example", "simulate_shape")
+#: the triangles, imported on first use from :mod:`.tables` (their exact data need SymPy)
+_TRIANGLES = ("EquilateralTriangle", "RightIsoscelesTriangle", "Triangle306090")
 
 __all__ = [
     "CSV_COLUMNS",
     "EDGES",
     "SCENARIOS",
+    "SHAPES",
+    "Box",
+    "EquilateralTriangle",
     "FreeBallReference",
     "Gains",
     "HeldForcePlant",
     "HybridModel",
     "Impact",
     "Reference",
+    "RightIsoscelesTriangle",
     "SampledUnfolding",
     "Scenario",
     "SimulationResult",
     "Table",
+    "Triangle306090",
     "UnfoldedReference",
     "controller_function",
+    "csv_columns",
+    "free_ball_impacts",
+    "impacts_agree",
+    "make_shape",
     "named_scenario",
     "paper_example",
+    "shape_example",
     "sigma_function",
     "simulate",
     "simulate_exact",
@@ -58,24 +76,39 @@ __all__ = [
     "torus_map",
     "unfold_sampled",
     "validate_result",
-    *_SHAPE_NAMES,
 ]
 
 __version__ = "0.1.0"
 
 
 def simulate(scenario: Scenario, method: str = "hybrid", **options) -> SimulationResult:
-    """Simulate a scenario with ``method="hybrid"`` (CasADi events) or ``"exact"`` (closed form)."""
-    if method == "hybrid":
-        return simulate_hybrid(scenario, **options)
+    """Simulate a scenario on any table with ``method="hybrid"`` (CasADi events) or ``"exact"`` (closed form).
+
+    ``"exact"`` is the closed form of the boxes (the rectangle among them) or of the
+    reflection tables; ``"hybrid"`` is the contact model with restitution and resting contact
+    on the rectangle, the reflection model on the other tables (:mod:`billiard_unfolding.shapes`).
+
+    >>> from billiard_unfolding import shape_example
+    >>> r = simulate(shape_example("equilateral", horizon=20.0, points=201), method="exact")
+    >>> r.dim, bool(r.tracking_error[-1] < 1e-3)
+    (2, True)
+    """
+    if method not in ("hybrid", "exact"):
+        raise ValueError(f"method must be 'hybrid' or 'exact', got {method!r}")
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if method == "exact":
         return simulate_exact(scenario, **options)
-    raise ValueError(f"method must be 'hybrid' or 'exact', got {method!r}")
+    if isinstance(scenario.table, Table):
+        return simulate_hybrid(scenario, **options)
+    from .shapes import simulate_shape_hybrid
+
+    return simulate_shape_hybrid(scenario, **options)
 
 
 def __getattr__(name: str):
-    if name in _SHAPE_NAMES:
-        from . import shapes
+    if name in _TRIANGLES:
+        from . import tables
 
-        return getattr(shapes, name)
+        return getattr(tables, name)
     raise AttributeError(f"module 'billiard_unfolding' has no attribute {name!r}")

@@ -15,10 +15,9 @@ import numpy as np
 from .controller import Gains
 from .reference import FreeBallReference
 from .scenario import SCENARIOS, Scenario, named_scenario, paper_example
-from .shape_cli import run_shape_simulation, shape_options, split_shape_options
-from .table import Table
+from .tables import SHAPES, Table
 
-__all__ = ["main", "scenario_from_options", "scenario_options"]
+__all__ = ["main", "scenario_from_options", "scenario_options", "shape_options"]
 
 _PAPER = paper_example()
 
@@ -149,10 +148,155 @@ def scenario_from_options(scenario="paper", table=None, ball=None, copy=None, re
         raise click.BadParameter(str(exc)) from None
 
 
+SHAPE_NAMES = tuple(SHAPES)
+#: the options that hold a vector of one value per axis (repeat the option): name -> what it sets
+_AXIS_OPTIONS = {"start": "initial ball position in P", "velocity": "initial ball velocity",
+                 "ref_start": "free-ball reference start in P", "ref_velocity": "reference velocity"}
+
+
+def shape_options(f):
+    """``--shape`` and the options that take one value per axis, for any table (``simulate``)."""
+    opts = [
+        click.option("--shape", type=click.Choice(SHAPE_NAMES), default="rectangle", show_default=True,
+                     help="Table: the paper's rectangle, a triangle whose reflections tile the plane, or a box in "
+                          "n dimensions. Every other option applies to every table with as many axes as it has "
+                          "values; the rectangle's named scenarios (--scenario) are its defaults, the other tables "
+                          "start from their canonical run."),
+        click.option("--size", type=float, multiple=True, metavar="X",
+                     help="The table's size, repeated per parameter: the rectangle's or a box's sides L1 ... Ln "
+                          "(--table L1 L2 is the same for the rectangle), a triangle's side a (equilateral: side; "
+                          "right-isosceles: leg; 30-60-90: short leg); > 0."),
+        *[click.option(f"--{k.replace('_', '-')}", k, type=float, multiple=True, metavar=k.upper().replace("_", ""),
+                       help=f"{v.capitalize()}, one value per axis (repeat the option); on a 2-D table "
+                            + ("--ball" if k in ("start", "velocity") else "--reference") + " gives both at once.")
+          for k, v in _AXIS_OPTIONS.items()],
+        click.option("--axis-gains", type=float, nargs=4, default=None, metavar="L1 L2 K1 K2",
+                     help="Gains l_j1 l_j2 k_j1 k_j2 used on every axis (> 0); --observer-gains and "
+                          "--controller-gains set them per axis on a 2-D table."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _given(ctx: click.Context | None, name: str, value) -> bool:
+    if ctx is None:
+        return value not in (None, ())
+    src = ctx.get_parameter_source(name)
+    return src is not None and src != click.core.ParameterSource.DEFAULT
+
+
+def table_scenario_from_options(shape: str = "rectangle", size=(), start=(), velocity=(), ref_start=(),
+                                ref_velocity=(), axis_gains=None, ctx: click.Context | None = None,
+                                **kw) -> Scenario:
+    """One :class:`Scenario` on any table from the options of ``simulate``.
+
+    On the rectangle the named scenario (``--scenario``) gives the defaults, as
+    :func:`scenario_from_options`; on another table its canonical run
+    (:func:`billiard_unfolding.shape_example`).  Each option applies to every table whose
+    number of axes matches its number of values (``--ball`` and ``--reference`` hold 2 axes);
+    ``--scenario`` and ``--copy`` are the rectangle's, ``--restitution`` a box's.  Bad values
+    become ``click.BadParameter`` naming the option.
+
+    Examples
+    --------
+    >>> s = table_scenario_from_options("equilateral", size=(2.0,), ball=(0.5, 0.5, 0.1, 0.0))
+    >>> s.table, s.q0.tolist(), s.dq0.tolist()
+    (EquilateralTriangle(2.0), [0.5, 0.5], [0.1, 0.0])
+    >>> table_scenario_from_options(size=(2.5, 1.7)).table
+    Table(2.5, 1.7)
+    """
+    from .scenario import shape_example
+    from .tables import make_shape
+
+    def flag(name):
+        return "--" + name.replace("_", "-")
+
+    if shape == "rectangle":
+        if size and kw.get("table") is not None:
+            raise click.UsageError("give the rectangle's sides once: --table L1 L2 or --size L1 --size L2")
+        if size:
+            if len(size) != 2:
+                raise click.BadParameter(f"the rectangle has 2 sides: give --size twice, got {len(size)}",
+                                         param_hint="--size")
+            kw["table"] = tuple(size)
+        if not any(_given(ctx, k, v) for k, v in (("start", start), ("velocity", velocity), ("ref_start", ref_start),
+                                                 ("ref_velocity", ref_velocity), ("axis_gains", axis_gains))):
+            return scenario_from_options(**kw)
+        base = scenario_from_options(**kw)
+    else:
+        for name in ("scenario", "table", "copy"):
+            if _given(ctx, name, kw.get(name)):
+                what = {"scenario": "names the rectangle's scenarios",
+                        "table": "gives the rectangle's sides L1 L2 (give --size for other tables)",
+                        "copy": "gives the rectangle's copy index P_{J1,J2}"}[name]
+                raise click.UsageError(f"{flag(name)} {what}; it does not apply to --shape {shape}")
+        try:
+            base = shape_example(shape)
+            if size and shape == "box" and len(size) != base.dim:
+                missing = [flag(k) for k, v in (("start", start), ("velocity", velocity), ("ref_start", ref_start),
+                                                ("ref_velocity", ref_velocity)) if len(v) != len(size)]
+                if missing:
+                    raise ValueError(f"a {len(size)}-dimensional box has no default run: give "
+                                     f"{', '.join(missing)} {len(size)} times each")
+                box = make_shape(shape, *size)
+                base = Scenario(box, FreeBallReference(box, ref_start, ref_velocity), q0=start, dq0=velocity,
+                                horizon=base.horizon, points=base.points)
+            elif size:
+                base = shape_example(shape, table=make_shape(shape, *size))
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--size") from None
+    n = base.dim
+    try:
+        fields = {}
+        ball, reference = kw.get("ball"), kw.get("reference")
+        for name, value in (("ball", ball), ("reference", reference), ("observer", kw.get("observer")),
+                            ("observer_gains", kw.get("observer_gains")),
+                            ("controller_gains", kw.get("controller_gains"))):
+            if value is not None and n != 2 and _given(ctx, name, value):
+                raise ValueError(f"{flag(name)} holds 2 axes; this table has {n}: "
+                                 + ("repeat --start / --velocity" if name == "ball" else
+                                    "repeat --ref-start / --ref-velocity" if name == "reference" else
+                                    "give --axis-gains" if "gains" in name else "its observer starts at 0"))
+        q0, dq0 = base.q0, base.dq0
+        if ball is not None and shape != "rectangle":
+            q0, dq0 = ball[:2], ball[2:]
+        y0, v = base.reference.start, base.reference.velocity
+        if reference is not None and shape != "rectangle":
+            y0, v = reference[:2], reference[2:]
+
+        def vec(name, values, default):
+            if not values:
+                return default
+            if len(values) != n:
+                raise ValueError(f"{flag(name)} needs {n} values, one per axis (repeat the option), got {len(values)}")
+            return values
+
+        q0, dq0 = vec("start", start, q0), vec("velocity", velocity, dq0)
+        y0, v = vec("ref_start", ref_start, y0), vec("ref_velocity", ref_velocity, v)
+        gains = base.gains
+        if shape != "rectangle" and n == 2 and (kw.get("observer_gains") or kw.get("controller_gains")):
+            gains = Gains(kw.get("observer_gains") or gains.observer, kw.get("controller_gains") or gains.controller)
+        if axis_gains:
+            gains = Gains.per_axis(tuple(axis_gains), n)
+        fields = {"q0": q0, "dq0": dq0, "gains": gains, "reference": FreeBallReference(base.table, y0, v)}
+        if shape != "rectangle":
+            if kw.get("observer") is not None:
+                fields.update(qhat0=kw["observer"][:2], vhat0=kw["observer"][2:])
+            for name in ("horizon", "points", "restitution"):
+                if kw.get(name) is not None:
+                    fields[name] = kw[name]
+        return base.replace(**fields)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 def print_summary(result, seconds: float, scenario: Scenario | None = None) -> None:
     s = result.summary()
     click.echo(f"method            {s['method']}")
-    if scenario is not None:
+    if scenario is not None and not isinstance(scenario.table, Table):
+        click.echo(f"table             {scenario.table!r}")
+    if scenario is not None and isinstance(scenario.table, Table):
         c = scenario.copy0
         click.echo(f"start copy        P_{{{c[0]},{c[1]}}}  (q(0) = ({_pair(scenario.q0)}) in P, "
                    f"q_inf(0) = ({_pair(scenario.q0_inf)}); --copy J1 J2 to change)")
@@ -203,15 +347,18 @@ def report_run(result, seconds: float, out, scenario: Scenario | None = None) ->
 @shape_options
 @click.pass_context
 def simulate(ctx, out, method, figure, **kw) -> None:
-    """Simulate the closed loop with controller (4) and print a summary."""
+    """Simulate the closed loop with controller (4) on any table and print a summary.
+
+    \b
+    Examples:
+      billiard-unfolding simulate --out run.csv --figure run.png
+      billiard-unfolding simulate --table 2.5 1.7 --ball 0.3 1.2 0.9 -0.7
+      billiard-unfolding simulate --shape 30-60-90 --size 2 --ball 0.5 0.5 0 0 --method exact
+      billiard-unfolding simulate --shape box --size 1 --size 0.7 --size 0.5 --out box.csv
+    """
     from . import simulate as run
 
-    shape_kw = split_shape_options(ctx, kw)
-    if shape_kw["shape"] != "rectangle":  # the tables beyond the rectangle (shape_cli.py)
-        run_shape_simulation(shape_kw, method=method, horizon=kw["horizon"], points=kw["points"], out=out,
-                             figure=figure)
-        return
-    scenario = scenario_from_options(**kw)
+    scenario = table_scenario_from_options(ctx=ctx, **kw)
 
     def draw(result, path):
         from .plotting import plot_run

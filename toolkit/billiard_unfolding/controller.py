@@ -28,42 +28,90 @@ __all__ = ["Gains", "controller_function", "error_dynamics_matrix", "sigma_funct
 GAIN_NAMES = ("l11", "l12", "l21", "l22", "k11", "k12", "k21", "k22")
 
 
+def _gain_names(kind: str, n: int) -> tuple[str, ...]:
+    return tuple(f"{kind}{j + 1}{i}" for j in range(n) for i in (1, 2))
+
+
 @dataclass(frozen=True)
 class Gains:
-    """Observer gains ``l_{j,1}, l_{j,2}`` and controller gains ``k_{j,1}, k_{j,2}``.
+    """Observer gains ``l_{j,1}, l_{j,2}`` and controller gains ``k_{j,1}, k_{j,2}`` of n axes.
+
+    One order everywhere: axis after axis, ``(l11, l12, l21, l22, ...)`` and
+    ``(k11, k12, k21, k22, ...)``; :attr:`rows` gives the same numbers as one row
+    ``(l_j1, l_j2, k_j1, k_j2)`` per axis.
 
     Parameters
     ----------
-    observer : 4 floats ``(l11, l12, l21, l22)``, all > 0.
-    controller : 4 floats ``(k11, k12, k21, k22)``, all > 0.
+    observer : 2n floats ``(l11, l12, ..., ln1, ln2)``, all > 0 (default: 1, two axes).
+    controller : 2n floats ``(k11, k12, ..., kn1, kn2)``, all > 0.
 
     Examples
     --------
     >>> g = Gains(observer=(1, 1, 1, 1), controller=(2, 1, 2, 1))
-    >>> round(g.decay_rate(), 9)
-    0.5
+    >>> round(g.decay_rate(), 9), g.dim
+    (0.5, 2)
+    >>> Gains.per_axis([3, 2, 5, 6], 3).observer
+    (3.0, 2.0, 3.0, 2.0, 3.0, 2.0)
     """
 
-    observer: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    controller: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    observer: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    controller: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        for label, vals, names in (
-            ("observer", self.observer, GAIN_NAMES[:4]),
-            ("controller", self.controller, GAIN_NAMES[4:]),
-        ):
-            vals = tuple(vals)
-            if len(vals) != 4:
-                raise ValueError(f"{label} gains must be 4 numbers {names}, got {len(vals)}")
-            checked = tuple(positive(f"gain {n}", v) for n, v in zip(names, vals, strict=True))
-            object.__setattr__(self, label, checked)
+        try:
+            obs, ctl = tuple(self.observer), tuple(self.controller)
+        except TypeError:
+            raise ValueError("observer and controller gains must be sequences of numbers (l11, l12, ...), "
+                             "(k11, k12, ...)") from None
+        n = len(obs) // 2
+        for label, vals, kind in (("observer", obs, "l"), ("controller", ctl, "k")):
+            if len(vals) < 2 or len(vals) % 2 or len(vals) != 2 * n:
+                want = _gain_names(kind, max(n, 2))
+                raise ValueError(f"{label} gains must be 2 numbers per axis {want}, got {len(vals)}")
+            names = _gain_names(kind, n)
+            object.__setattr__(self, label, tuple(positive(f"gain {m}", v) for m, v in zip(names, vals, strict=True)))
+
+    @classmethod
+    def per_axis(cls, gains, n: int) -> Gains:
+        """Gains of n axes from a :class:`Gains`, a number (all gains), one row ``(l1, l2, k1, k2)``
+        used on every axis, or n such rows."""
+        if isinstance(gains, Gains):
+            if gains.dim != n:
+                raise ValueError(f"the gains hold {gains.dim} axes; this table has {n}: give {n} rows (l1, l2, k1, k2)")
+            return gains
+        if isinstance(gains, (bool, np.bool_)):
+            raise ValueError(f"gains must be numbers (l1, l2, k1, k2), got {gains!r}")
+        try:
+            g = np.asarray(gains, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"gains must be numbers (l1, l2, k1, k2), got {gains!r}") from None
+        if g.shape == ():
+            g = np.full(4, float(g))
+        if g.shape == (4,):
+            g = np.tile(g, (n, 1))
+        if g.shape != (n, 4):
+            raise ValueError(f"gains must be 4 numbers (l1, l2, k1, k2) or {n} rows of them, got shape {g.shape}")
+        for j in range(n):
+            for name, v in zip(("l1", "l2", "k1", "k2"), g[j], strict=True):
+                positive(f"gain {name} of axis {j + 1}", v)
+        return cls(tuple(g[:, :2].reshape(-1)), tuple(g[:, 2:].reshape(-1)))
+
+    @property
+    def dim(self) -> int:
+        """The number of axes n."""
+        return len(self.observer) // 2
+
+    @property
+    def rows(self) -> np.ndarray:
+        """(n, 4): ``(l_j1, l_j2, k_j1, k_j2)`` per axis."""
+        return np.array([self.axis(j) for j in range(self.dim)])
 
     def vector(self) -> np.ndarray:
-        """All eight gains in the order ``l11 l12 l21 l22 k11 k12 k21 k22``."""
+        """All gains in the order ``l11 l12 l21 l22 ... k11 k12 k21 k22 ...``."""
         return np.array(self.observer + self.controller, dtype=float)
 
     def axis(self, j: int) -> tuple[float, float, float, float]:
-        """``(l_j1, l_j2, k_j1, k_j2)`` for axis ``j`` in {0, 1}."""
+        """``(l_j1, l_j2, k_j1, k_j2)`` for axis ``j`` in ``0 .. n-1``."""
         return (
             self.observer[2 * j],
             self.observer[2 * j + 1],
@@ -72,8 +120,8 @@ class Gains:
         )
 
     def eigenvalues(self) -> np.ndarray:
-        """Eigenvalues of the closed-loop error dynamics of both axes (8 values)."""
-        return np.concatenate([np.linalg.eigvals(error_dynamics_matrix(*self.axis(j))) for j in (0, 1)])
+        """Eigenvalues of the closed-loop error dynamics of every axis (4n values)."""
+        return np.concatenate([np.linalg.eigvals(error_dynamics_matrix(*self.axis(j))) for j in range(self.dim)])
 
     def decay_rate(self) -> float:
         """``-max Re(lambda)``: the exponential rate the errors decay at (Theorem 2)."""
@@ -102,13 +150,24 @@ def sigma_function() -> ca.Function:
     return ca.Function("sigma", [q, L], [s], ["q_inf", "L"], ["sigma"])
 
 
-@lru_cache(maxsize=1)
-def controller_function() -> ca.Function:
-    """Controller (4) as the CasADi Function ``unfolding_controller``.
+@lru_cache(maxsize=16)
+def controller_function(n: int = 2, copy: str = "sigma") -> ca.Function:
+    """Controller (4) in n unfolded axes as a named CasADi Function.
 
-    Inputs ``q_inf, sigma, y_inf, dy_inf, ddy_inf, qhat, vhat, gains`` (2-vectors, gains
-    an 8-vector ``l11 l12 l21 l22 k11 k12 k21 k22``); outputs ``u`` (the force in P),
-    ``dqhat``, ``dvhat`` (the observer derivative).
+    Per axis j the observer-based PD law ``a_j = ddy_j + k_j1 (dy_j - vh_j) + k_j2 (y_j - qh_j)``
+    and the observer ``dqh_j = vh_j + l_j1 (q_j - qh_j)``, ``dvh_j = a_j + l_j2 (q_j - qh_j)``;
+    the force in P is ``u = R^T a`` for the ball's copy ``(R, c)``.
+
+    Parameters
+    ----------
+    n : the number of axes.
+    copy : how the copy enters: ``"sigma"`` (a box: ``R = diag(sigma)``, input ``sigma``, the
+        Function ``unfolding_controller`` of the FMUs for n = 2) or ``"R"`` (any table: input
+        ``R``, n x n, the Function ``reflection_controller``).
+
+    Inputs ``q_inf, sigma | R, y_inf, dy_inf, ddy_inf, qhat, vhat, gains`` (gains: 4n in the
+    order of :meth:`Gains.vector`, ``l11 l12 ... ln2 k11 k12 ... kn2``); outputs ``u`` (the
+    force in P), ``dqhat``, ``dvhat`` (the observer derivative).
 
     Examples
     --------
@@ -117,26 +176,41 @@ def controller_function() -> ca.Function:
     ...         qhat=[0, 0], vhat=[0, 0], gains=[1] * 8)
     >>> np.array(out["u"]).ravel().tolist()
     [2.0, 0.2]
+    >>> g = controller_function(2, "R")
+    >>> out = g(q_inf=[1, 0], R=np.diag([1, -1]), y_inf=[1, 0], dy_inf=[1, 0.2], ddy_inf=[0, 0],
+    ...         qhat=[0, 0], vhat=[0, 0], gains=[1] * 8)
+    >>> np.array(out["u"]).ravel().tolist()
+    [2.0, -0.2]
     """
-    q = ca.SX.sym("q_inf", 2)
-    s = ca.SX.sym("sigma", 2)
-    y = ca.SX.sym("y_inf", 2)
-    dy = ca.SX.sym("dy_inf", 2)
-    ddy = ca.SX.sym("ddy_inf", 2)
-    qh = ca.SX.sym("qhat", 2)
-    vh = ca.SX.sym("vhat", 2)
-    g = ca.SX.sym("gains", 8)
-    l1 = ca.vertcat(g[0], g[2])
-    l2 = ca.vertcat(g[1], g[3])
-    k1 = ca.vertcat(g[4], g[6])
-    k2 = ca.vertcat(g[5], g[7])
-    u = s * (ddy + k1 * (dy - vh) + k2 * (y - qh))
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n (number of axes) must be an integer >= 1, got {n!r}")
+    if copy not in ("sigma", "R"):
+        raise ValueError(f"copy must be 'sigma' or 'R', got {copy!r}")
+    q = ca.SX.sym("q_inf", n)
+    y = ca.SX.sym("y_inf", n)
+    dy = ca.SX.sym("dy_inf", n)
+    ddy = ca.SX.sym("ddy_inf", n)
+    qh = ca.SX.sym("qhat", n)
+    vh = ca.SX.sym("vhat", n)
+    g = ca.SX.sym("gains", 4 * n)
+    l1, l2 = g[0 : 2 * n : 2], g[1 : 2 * n : 2]
+    k1, k2 = g[2 * n :: 2], g[2 * n + 1 :: 2]
+    a = ddy + k1 * (dy - vh) + k2 * (y - qh)
     dqh = vh + l1 * (q - qh)
-    dvh = s * u + l2 * (q - qh)
+    if copy == "sigma":
+        frame = ca.SX.sym("sigma", n)
+        u = frame * a
+        dvh = frame * u + l2 * (q - qh)  # (4b), (4d): the observer sees the unfolded force sigma u
+        name = "unfolding_controller" if n == 2 else f"unfolding_controller_{n}"
+    else:
+        frame = ca.SX.sym("R", n, n)
+        u = ca.mtimes(frame.T, a)
+        dvh = a + l2 * (q - qh)  # R u = a (R orthogonal)
+        name = "reflection_controller" if n == 2 else f"reflection_controller_{n}"
     return ca.Function(
-        "unfolding_controller",
-        [q, s, y, dy, ddy, qh, vh, g],
+        name,
+        [q, frame, y, dy, ddy, qh, vh, g],
         [u, dqh, dvh],
-        ["q_inf", "sigma", "y_inf", "dy_inf", "ddy_inf", "qhat", "vhat", "gains"],
+        ["q_inf", copy, "y_inf", "dy_inf", "ddy_inf", "qhat", "vhat", "gains"],
         ["u", "dqhat", "dvhat"],
     )

@@ -1,4 +1,8 @@
-"""The closed loop in the unfolded plane, in closed form.
+"""The closed loop in the unfolded plane, in closed form, on a box in any dimension.
+
+The paper's rectangle is the 2-D box; a box's faces are along the axes, so every axis j
+below is one axis of the box (n of them).  The other tables have their own closed form
+(:mod:`billiard_unfolding.shapes.exact`), which :func:`simulate_exact` calls for them.
 
 In P_inf the plant is ``ddq_inf = sigma u`` (2) and controller (4) applies
 ``u = sigma w`` with ``w = ddy + k1 (dy - vh) + k2 (y - qh)``; with ``sigma^2 = 1`` the
@@ -39,9 +43,10 @@ import numpy as np
 from scipy.linalg import expm
 
 from ._validate import time_grid
-from .reference import FreeBallReference, wall_name
+from .reference import FreeBallReference
 from .result import Impact, SimulationResult
 from .scenario import Scenario
+from .tables import Box
 
 __all__ = ["MAX_ANCHORS", "axis_matrix", "simulate_exact"]
 
@@ -114,9 +119,11 @@ def _orbit(M: np.ndarray, z0: np.ndarray, h: float, n: int) -> np.ndarray:
 
 @lru_cache(maxsize=256)
 def _axis_matrices(gains: bytes, start: bytes, velocity: bytes) -> np.ndarray:
-    """``M`` of both axes (2, 6, 6), cached per gains and reference."""
+    """``M`` of every axis (n, 6, 6), cached per gains (``Gains.vector`` order) and reference."""
     g, y0, v = np.frombuffer(gains), np.frombuffer(start), np.frombuffer(velocity)
-    Ms = np.stack([axis_matrix(g[2 * j], g[2 * j + 1], g[4 + 2 * j], g[5 + 2 * j], y0[j], v[j]) for j in (0, 1)])
+    n = y0.size
+    Ms = np.stack([axis_matrix(g[2 * j], g[2 * j + 1], g[2 * n + 2 * j], g[2 * n + 2 * j + 1], y0[j], v[j])
+                   for j in range(n)])
     Ms.setflags(write=False)
     return Ms
 
@@ -156,7 +163,7 @@ def _check_span(Ms: np.ndarray, t0: float, t1: float) -> int:
 
 
 class _Series:
-    """The closed form of both axes on ``[t0, t1]``: anchors and their Taylor series."""
+    """The closed form of every axis on ``[t0, t1]``: anchors and their Taylor series."""
 
     def __init__(self, Ms: np.ndarray, z0s: np.ndarray, t0: float, t1: float):
         self.Ms, self.t0, self.t1 = Ms, t0, t1
@@ -170,7 +177,7 @@ class _Series:
         # the last anchor is t1: the series of anchor n - 1 there (not another expm)
         self.h = np.full(n, H)
         self.h[-1] = span - (n - 1) * H
-        for a in (0, 1):
+        for a in range(len(Ms)):
             c = self.coefficients(n - 1, n, (a,))[a][:, 0]  # (NT, 6)
             self.Z[a, n] = (c * (self.h[-1] ** np.arange(NT))[:, None]).sum(axis=0)
         if not np.all(np.isfinite(self.Z)):
@@ -179,9 +186,10 @@ class _Series:
                 f"horizon T = {t1:.6g} are too large for double precision"
             )
 
-    def coefficients(self, lo: int, hi: int, axes=(0, 1)) -> np.ndarray:
-        """Taylor coefficients ``M^n z_m / n!`` of anchors ``lo:hi``: (2, NT, hi - lo, 6)."""
-        C = np.empty((2, NT, hi - lo, 6))
+    def coefficients(self, lo: int, hi: int, axes=None) -> np.ndarray:
+        """Taylor coefficients ``M^n z_m / n!`` of anchors ``lo:hi``: (n, NT, hi - lo, 6)."""
+        axes = range(len(self.Ms)) if axes is None else axes
+        C = np.empty((len(self.Ms), NT, hi - lo, 6))
         for a in axes:
             K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
             C[a] = (self.Z[a, lo:hi] @ K).reshape(hi - lo, NT, 6).transpose(1, 0, 2)
@@ -195,17 +203,17 @@ class _Series:
         return C[:, :, 0], C[:, :, 1]
 
     def states(self, t: np.ndarray) -> np.ndarray:
-        """``z(t_k)`` of both axes: (2, N, 6), by Horner on the series of each point's anchor."""
+        """``z(t_k)`` of every axis: (n, N, 6), by Horner on the series of each point's anchor."""
         m = np.clip(np.floor((t - self.t0) / self.H).astype(np.int64), 0, self.n - 1)
         d = t - (self.t0 + m * self.H)
-        out = np.empty((2, t.size, 6))
+        out = np.empty((len(self.Ms), t.size, 6))
         for c0 in range(0, t.size, 8192):  # chunks that stay in cache
             c1 = min(c0 + 8192, t.size)
             mc = m[c0:c1]  # sorted (t is increasing): unique anchors without a sort
             new_anchor = np.concatenate([[True], mc[1:] != mc[:-1]])
             u, inv = mc[new_anchor], np.cumsum(new_anchor) - 1
             dc = d[c0:c1, None]
-            for a in (0, 1):
+            for a in range(len(self.Ms)):
                 K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
                 C = (self.Z[a, u] @ K).reshape(u.size, NT, 6)
                 acc = C[inv, NT - 1]
@@ -217,17 +225,17 @@ class _Series:
 
 
 def _states(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, uniform: bool) -> np.ndarray:
-    """``z(t_k)`` of both axes for a grid ``t`` starting at or after 0: (2, N, 6)."""
+    """``z(t_k)`` of every axis for a grid ``t`` starting at or after 0: (n, N, 6)."""
     if t.size == 1:
         return np.stack([expm(M * t[0]) @ z for M, z in zip(Ms, z0s, strict=True)])[:, None]
     if uniform and t[0] == 0.0:
         # z_k = E^k z0 with E = expm(M h), E^k cached per (M, h, N); on a long grid in two
         # levels: block starts E^(B b) z0, then the cached E^k (k < B) within each block
         h = float(t[1] - t[0])
-        out = np.empty((2, t.size, 6))
+        out = np.empty((len(Ms), t.size, 6))
         B = min(t.size, _UNIFORM_BLOCK)
         nb = -(-t.size // B)
-        for a in (0, 1):
+        for a in range(len(Ms)):
             Phi = _powers(np.ascontiguousarray(Ms[a]).tobytes(), h, B)  # (B, 6, 6)
             starts = _orbit(Ms[a], z0s[a], h * B, nb) if nb > 1 else z0s[a][None]
             full = (Phi.reshape(-1, 6) @ starts.T).reshape(B, 6, nb).transpose(2, 0, 1).reshape(-1, 6)
@@ -254,6 +262,15 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     >>> bool(r.tracking_error[-1] < 1e-4), len(r.impacts) > 5
     (True, True)
     """
+    if not isinstance(scenario.table, Box):
+        from .shapes.exact import simulate_shape_exact
+
+        if t is not None:
+            raise ValueError("an output grid t other than the scenario's is an option of the boxes' closed form")
+        r = simulate_shape_exact(scenario, impacts=bool(impacts))
+        if impacts == "count":
+            r.info["impact_count"] = len(r.impacts)
+        return r
     ref = scenario.reference
     if not isinstance(ref, FreeBallReference):
         raise ValueError(
@@ -272,16 +289,17 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         t = time_grid("t (output grid)", t, min_size=1)
     q0, dq0 = scenario.q0_inf, scenario.dq0_inf
     Ms = _axis_matrices(scenario.gains.vector().tobytes(), ref.start.tobytes(), ref.velocity.tobytes())
-    z0s = np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in (0, 1)])
+    n = scenario.dim
+    z0s = np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in range(n)])
     _check_span(Ms, float(t[0]), float(t[-1]))
-    Z = _states(Ms, z0s, t, uniform)  # (2, N, 6)
+    Z = _states(Ms, z0s, t, uniform)  # (n, N, 6)
     if not np.all(np.isfinite(Z)):
         raise ValueError(
             "the closed-form state is not finite (float overflow): the velocities, gains or "
             f"horizon T = {t[-1]:.6g} are too large for double precision"
         )
     q_inf, dq_inf, qhat, vhat = (Z[:, :, i].T for i in range(4))
-    w = np.column_stack([Z[a] @ Ms[a, 1] for a in (0, 1)])  # unfolded acceleration of each axis
+    w = np.column_stack([Z[a] @ Ms[a, 1] for a in range(n)])  # unfolded acceleration of each axis
     L = table.lengths
     m4 = np.mod(q_inf, 2.0 * L)  # fold and sigma from one mod (Table.fold / Table.sigma)
     sigma = np.where(m4 <= L, 1.0, -1.0)
@@ -305,9 +323,12 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         qhat=qhat,
         vhat=vhat,
         impacts=imp,
-        contact=np.zeros((t.size, 2), dtype=int),
+        contact=np.zeros((t.size, n), dtype=int),
         method="exact",
         info=info,
+        R=sigma[:, :, None] * np.eye(n),
+        c=q_inf - sigma * (L - np.abs(m4 - L)),
+        table=table,
         owned=True,
     )
 
@@ -321,7 +342,7 @@ def start_impacts(q0, dq0, lengths, tol=(0.0, 0.0)) -> list[tuple[int, int]]:
     the edge (the closed form's rounding of the lines).
     """
     out = []
-    for j in (0, 1):
+    for j in range(len(lengths)):
         if q0[j] <= tol[j] and dq0[j] < 0.0:
             out.append((j, 0))
         elif q0[j] >= lengths[j] - tol[j] and dq0[j] > 0.0:
@@ -518,9 +539,9 @@ def _count(scenario: Scenario, ser: _Series) -> int:
     """The number of impacts :func:`_impacts` would list (without locating them)."""
     L = scenario.table.lengths
     at_start = ser.t0 == 0.0
-    tol = [_line_tol(ser, j, L[j]) for j in (0, 1)]
+    tol = [_line_tol(ser, j, L[j]) for j in range(scenario.dim)]
     n = len(start_impacts(scenario.q0, scenario.dq0, L, tol)) if at_start else 0
-    for j in (0, 1):
+    for j in range(scenario.dim):
         excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
         n += _crossings(ser, j, L[j], excl, locate=False)
     return n
@@ -534,11 +555,12 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     """Every crossing of ``q_inf_j`` with a line ``k L_j`` in ``(t0, t1]``, and the edge starts."""
     table = scenario.table
     L = table.lengths
+    n, names = scenario.dim, table.edge_names
     at_start = ser.t0 == 0.0
-    tol = [_line_tol(ser, j, L[j]) for j in (0, 1)]
+    tol = [_line_tol(ser, j, L[j]) for j in range(n)]
     starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
     hits = []  # (time, axis, k, direction)
-    for j in (0, 1):
+    for j in range(n):
         excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
         tj, kj, dj = _crossings(ser, j, L[j], excl)
         hits.extend(zip(tj.tolist(), [j] * tj.size, kj.tolist(), dj.tolist(), strict=True))
@@ -554,7 +576,7 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
         return ()
     hits.sort()
     times = np.array([h[0] for h in hits])
-    st = ser.states(times)  # (2, n, 6)
+    st = ser.states(times)  # (n, hits, 6)
     q, v = st[:, :, 0].T, st[:, :, 1].T
     # corners: crossings of both axes within 1e-9 L of the same point
     partner = [-1] * len(hits)
@@ -573,17 +595,17 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
             # an edge start: the velocity in P is dq0; the axes that start moving out reflect
             flip = set(start_axes) | ({hits[partner[i]][1]} if partner[i] >= 0 else set())
             vb = tuple(float(x) for x in scenario.dq0)
-            va = tuple(-vb[a] if a in flip else vb[a] for a in (0, 1))
-            out.append(Impact(time=0.0, wall=wall_name(j, int(k) % 2), v_before=vb, v_after=va))
+            va = tuple(-vb[a] if a in flip else vb[a] for a in range(n))
+            out.append(Impact(time=0.0, edge=names[2 * j + int(k) % 2], v_before=vb, v_after=va))
             continue
-        before = [np.floor(q[i, a] / L[a]) for a in (0, 1)]
+        before = [np.floor(q[i, a] / L[a]) for a in range(n)]
         after = list(before)
         for idx in (i, partner[i]):
             if idx < 0:
                 continue
             _, jj, kk, dd = hits[idx]
             before[jj], after[jj] = (kk - 1, kk) if dd > 0 else (kk, kk - 1)
-        vb = tuple(_parity(before[a]) * float(v[i, a]) for a in (0, 1))
-        va = tuple(_parity(after[a]) * float(v[i, a]) for a in (0, 1))
-        out.append(Impact(time=float(ti), wall=wall_name(j, int(k) % 2), v_before=vb, v_after=va))
+        vb = tuple(_parity(before[a]) * float(v[i, a]) for a in range(n))
+        va = tuple(_parity(after[a]) * float(v[i, a]) for a in range(n))
+        out.append(Impact(time=float(ti), edge=names[2 * j + int(k) % 2], v_before=vb, v_after=va))
     return tuple(out)

@@ -50,7 +50,7 @@ class Reflection:
     Attributes
     ----------
     q : (N, 2) positions of the ball in P on the grid ``t``.
-    point : impact point on the edge.  wall : edge name.  time : impact time.
+    point : impact point on the edge.  edge : edge name.  time : impact time.
     v_before, v_after : velocity just before / after the impact (from the hybrid model).
     normal : inward unit normal of the edge.
     incidence, reflection : angles (degrees) of ``-v_before`` and ``v_after`` with the normal.
@@ -60,7 +60,7 @@ class Reflection:
     t: np.ndarray
     q: np.ndarray
     time: float
-    wall: str
+    edge: str
     point: np.ndarray
     v_before: np.ndarray
     v_after: np.ndarray
@@ -85,7 +85,7 @@ def reflection_example(table: Table | None = None, q0=(0.5, 0.1), dq0=(1.0, 0.6)
     Examples
     --------
     >>> r = reflection_example()
-    >>> r.wall, round(r.time, 9), round(r.incidence - r.reflection, 9)
+    >>> r.edge, round(r.time, 9), round(r.incidence - r.reflection, 9)
     ('T', 1.5, 0.0)
     """
     from .hybrid import simulate_plant
@@ -100,9 +100,9 @@ def reflection_example(table: Table | None = None, q0=(0.5, 0.1), dq0=(1.0, 0.6)
     if len(run.impacts) > 1 and run.impacts[1].time - imp.time < 1e-9:
         raise ValueError("the first impact is a corner hit; choose another q0 / dq0")
     vb, va = np.array(imp.v_before), np.array(imp.v_after)
-    n = np.array(_NORMALS[imp.wall])
+    n = np.array(_NORMALS[imp.edge])
     point = np.asarray(q0, dtype=float) + vb * imp.time  # free flight up to the impact
-    return Reflection(table, t, run.q, float(imp.time), imp.wall, point, vb, va, n,
+    return Reflection(table, t, run.q, float(imp.time), imp.edge, point, vb, va, n,
                       _angle_to(vb, n), _angle_to(va, n))
 
 

@@ -653,7 +653,7 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     --------
     >>> from billiard_unfolding import paper_example
     >>> r = simulate_hybrid(paper_example(horizon=20.0, points=201))
-    >>> r.impacts[0].wall, round(r.impacts[0].time, 6), bool(r.tracking_error[-1] < 1e-2)
+    >>> r.impacts[0].edge, round(r.impacts[0].time, 6), bool(r.tracking_error[-1] < 1e-2)
     ('B', 1.817177, True)
     """
     positive("tol", tol)
@@ -664,7 +664,7 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
         _check_reference(ref, scenario.t)
     model = _model("controller", key, float(rest_velocity), float(rest_time))
     table = scenario.table
-    c0, s0 = table.offsets(scenario.copy0)
+    c0, s0 = table.copy_transform(scenario.copy0)
     x0 = np.concatenate([scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, c0, s0, [0, 0],
                          _arm(table)])
     p = _params(scenario)
@@ -709,6 +709,7 @@ def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
         method=method,
         info={"events": len(log), "q_raw": q_raw,
               "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))},
+        table=table,
     )
 
 
@@ -759,7 +760,7 @@ class HeldForcePlant:
     >>> pl = HeldForcePlant(Table(3, 1), [1.0, 0.5], [1.0, 0.0])
     >>> for k in range(30):
     ...     pl.step(0.1 * k, 0.1, [0.0, 0.0])
-    >>> [(round(i.time, 9), i.wall) for i in pl.impacts], np.round(pl.q, 9).tolist()
+    >>> [(round(i.time, 9), i.edge) for i in pl.impacts], np.round(pl.q, 9).tolist()
     ([(2.0, 'R')], [2.0, 0.5])
     """
 
@@ -774,7 +775,7 @@ class HeldForcePlant:
         dq0 = finite_vector("initial ball velocity dq0", dq0, 2)
         self.tol = positive("tol", tol)
         self._model = _model("input", None, float(rest_velocity), float(rest_time))
-        c, s = table.offsets(copy)
+        c, s = table.copy_transform(copy)
         self.x = np.concatenate([q0, dq0, np.zeros(4), c, s, [0, 0], _arm(table)])
         self.p = np.concatenate([table.lengths, [e], np.ones(8), np.zeros(NP - 11)])
         self._log: list = []

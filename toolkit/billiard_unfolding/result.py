@@ -1,4 +1,10 @@
-"""The frozen result of a closed-loop simulation, and its CSV / NPZ form."""
+"""The frozen result of a closed-loop simulation on any table, and its CSV / NPZ form.
+
+CSV columns of a run in n dimensions (:func:`csv_columns`): ``t``, then ``q1..qn``,
+``dq1..dqn`` (ball in P), ``qinf1..qinfn`` (unfolded), ``y1..yn`` (reference in P),
+``yinf1..yinfn``, ``u1..un`` (force in P), ``qhat1..qhatn``, ``vhat1..vhatn`` (observer,
+unfolded); for n = 2 they are :data:`CSV_COLUMNS`.
+"""
 
 from __future__ import annotations
 
@@ -7,31 +13,38 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CSV_COLUMNS", "Impact", "RunErrors", "SimulationResult", "validate_result"]
+__all__ = ["CSV_COLUMNS", "Impact", "SimulationResult", "csv_columns", "validate_result"]
 
-#: Columns of the CSV written by ``billiard-unfolding simulate`` (one row per grid point).
-CSV_COLUMNS = (
-    "t", "q1", "q2", "dq1", "dq2", "qinf1", "qinf2", "y1", "y2", "yinf1", "yinf2",
-    "u1", "u2", "qhat1", "qhat2", "vhat1", "vhat2",
-)  # fmt: skip
+_BLOCKS = ("q", "dq", "qinf", "y", "yinf", "u", "qhat", "vhat")
+
+
+def csv_columns(n: int) -> tuple[str, ...]:
+    """The CSV header of a run in n dimensions (n = 2: :data:`CSV_COLUMNS`)."""
+    return ("t", *(f"{b}{j + 1}" for b in _BLOCKS for j in range(n)))
+
+
+#: Columns of the CSV written by ``billiard-unfolding simulate`` on the rectangle (one row per grid point).
+CSV_COLUMNS = csv_columns(2)
 
 
 @dataclass(frozen=True)
 class Impact:
-    """One impact of the ball: time, edge name, velocity in P before and after."""
+    """One impact of the ball: time, edge name (the table's ``edge_names``), velocity in P before and after."""
 
     time: float
-    wall: str
-    v_before: tuple[float, float]
-    v_after: tuple[float, float]
+    edge: str
+    v_before: tuple[float, ...]
+    v_after: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "time", float(self.time))
+        object.__setattr__(self, "v_before", tuple(float(v) for v in self.v_before))
+        object.__setattr__(self, "v_after", tuple(float(v) for v in self.v_after))
 
 
-class RunErrors:
-    """The errors of a run, shared by :class:`SimulationResult` and the shapes' ``ShapeResult``.
-
-    Needs the arrays ``q, y`` (in the table), ``q_inf, y_inf, dq_inf`` (unfolded), ``qhat,
-    vhat`` (observer), ``impacts`` and ``method``.
-    """
+class _RunErrors:
+    """The error measures of a run: needs ``q, y`` (in the table), ``q_inf, y_inf, dq_inf``
+    (unfolded), ``qhat, vhat`` (observer), ``impacts`` and ``method``."""
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -66,15 +79,17 @@ class RunErrors:
 
 
 @dataclass(frozen=True)
-class SimulationResult(RunErrors):
-    """A closed-loop run sampled on a time grid (arrays of shape (N,) or (N, 2)).
+class SimulationResult(_RunErrors):
+    """A closed-loop run sampled on a time grid (arrays of shape (N,) or (N, n)).
 
     Attributes
     ----------
     t : grid.  q, dq : ball in P.  q_inf, dq_inf : ball unfolded.
     y, y_inf, dy_inf : reference in P and unfolded.  u : applied force in P.
     qhat, vhat : observer state (unfolded).  impacts : tuple of :class:`Impact`.
-    contact : (N, 2) int, -1/+1 while the ball rests on the edge q_j = 0 / q_j = L_j.
+    contact : (N, n) int, -1/+1 while the ball rests on the face q_j = 0 / q_j = L_j (a box), or None.
+    R, c : (N, n, n), (N, n): the copy of the ball at each grid point (``q_inf = R q + c``), or None.
+    table : the table of the run, or None.
     method : ``"hybrid"``, ``"exact"`` or a co-simulation label.
     """
 
@@ -93,12 +108,18 @@ class SimulationResult(RunErrors):
     contact: np.ndarray | None = None
     method: str = ""
     info: dict = field(default_factory=dict)
+    R: np.ndarray | None = None
+    c: np.ndarray | None = None
+    #: the table of the run (its edge names, for the NPZ and the plots), or None
+    table: object = field(default=None, repr=False, compare=False)
     #: set by the simulators, whose arrays are fresh: they are frozen in place, not copied
     owned: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("t", "q", "dq", "q_inf", "dq_inf", "y", "y_inf", "dy_inf", "u", "qhat", "vhat"):
+        for name in ("t", "q", "dq", "q_inf", "dq_inf", "y", "y_inf", "dy_inf", "u", "qhat", "vhat", "R", "c"):
             value = getattr(self, name)
+            if value is None and name in ("R", "c"):
+                continue
             if self.owned and isinstance(value, np.ndarray) and value.dtype == float:
                 arr = value
             else:
@@ -106,7 +127,11 @@ class SimulationResult(RunErrors):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
-    # ------------------------------------------------------------------ metrics (RunErrors)
+    @property
+    def dim(self) -> int:
+        """The number of axes n."""
+        return self.q.shape[1]
+
     @property
     def resting(self) -> bool:
         """True if the ball ends in resting contact with an edge."""
@@ -114,29 +139,38 @@ class SimulationResult(RunErrors):
 
     # ---------------------------------------------------------------------- io
     def table_columns(self) -> np.ndarray:
-        """The CSV columns :data:`CSV_COLUMNS` as an (N, 17) array."""
+        """The CSV columns :func:`csv_columns` as an (N, 1 + 8 n) array."""
         return np.column_stack(
             [self.t, self.q, self.dq, self.q_inf, self.y, self.y_inf, self.u, self.qhat, self.vhat]
         )
 
     def save(self, path: str | Path) -> Path:
-        """Write to ``.csv`` (the columns :data:`CSV_COLUMNS`) or ``.npz`` (every array)."""
+        """Write to ``.csv`` (the columns :func:`csv_columns`) or ``.npz`` (every array).
+
+        In the NPZ, ``impacts`` has one row ``(time, edge index, v_before, v_after)`` per
+        impact (the edge index in the table's face order; ``impact_edges`` holds the names).
+        """
         path = Path(path)
         suffix = path.suffix.lower()
         if suffix not in (".csv", ".npz"):
             raise ValueError(f"output path must end in .csv or .npz, got {path.name!r}")
         path.parent.mkdir(parents=True, exist_ok=True)
         if suffix == ".csv":
-            np.savetxt(path, self.table_columns(), delimiter=",", header=",".join(CSV_COLUMNS),
+            np.savetxt(path, self.table_columns(), delimiter=",", header=",".join(csv_columns(self.dim)),
                        comments="", fmt="%.17g")
         else:
-            imp = np.array([[i.time, "RTLB".index(i.wall), *i.v_before, *i.v_after] for i in self.impacts])
+            names = tuple(self.table.edge_names) if self.table is not None else ()
+            imp = np.array([[i.time, names.index(i.edge) if i.edge in names else -1, *i.v_before, *i.v_after]
+                            for i in self.impacts])
+            extra = {} if self.R is None else {"R": self.R, "c": self.c}
             np.savez(
                 path,
                 **{n: getattr(self, n) for n in ("t", "q", "dq", "q_inf", "dq_inf", "y", "y_inf",
                                                  "dy_inf", "u", "qhat", "vhat")},
-                impacts=imp.reshape(-1, 6),
-                contact=np.zeros((len(self.t), 2)) if self.contact is None else self.contact,
+                **extra,
+                impacts=imp.reshape(-1, 2 + 2 * self.dim),
+                impact_edges=np.array([i.edge for i in self.impacts], dtype=str),
+                contact=np.zeros((len(self.t), self.dim)) if self.contact is None else self.contact,
                 method=np.array(self.method),
             )
         return path
@@ -153,7 +187,7 @@ def validate_result(actual, expected, *, rtol: float, atol: float, names=None) -
     def cols(r):
         if isinstance(r, SimulationResult):
             data = r.table_columns()
-            return {n: data[:, i] for i, n in enumerate(CSV_COLUMNS)}
+            return {n: data[:, i] for i, n in enumerate(csv_columns(r.dim))}
         return {k: np.asarray(v, dtype=float) for k, v in r.items()}
 
     a, e = cols(actual), cols(expected)

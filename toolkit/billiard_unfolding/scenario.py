@@ -17,7 +17,7 @@ the default everywhere.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -25,66 +25,105 @@ import numpy as np
 from ._validate import finite_vector, positive, restitution
 from .controller import Gains
 from .reference import FreeBallReference, Reference
-from .table import Table
+from .tables import Box, ReflectionTable, Table, make_shape
 
-__all__ = ["SCENARIOS", "Scenario", "named_scenario", "paper_example"]
+__all__ = ["EXAMPLES", "SCENARIOS", "Scenario", "named_scenario", "paper_example", "shape_example"]
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything that defines a closed-loop run.
+    """Everything that defines a closed-loop run, on any table.
 
     Parameters
     ----------
-    table : Table
+    table : a table of :mod:`billiard_unfolding.tables` (the rectangle :class:`Table`, a
+        :class:`Box` in n dimensions, a triangle).
     reference : Reference
-        Admissible reference (unfolded form known).
-    gains : Gains
-    q0, dq0 : initial ball position (in P) and velocity (in P).
-    copy0 : initial copy index of the ball in P_inf (integers; Theorem 1 uses (0, 0)).
-    qhat0, vhat0 : initial observer state (unfolded).
+        Admissible reference (unfolded form known) on the same table.
+    gains : Gains, or what :meth:`Gains.per_axis` takes (a number, one row
+        ``(l1, l2, k1, k2)`` for every axis, n rows); default all 1.
+    q0, dq0 : initial ball position (in P) and velocity (in P); default 0.
+    copy0 : the initial copy of the ball in the table's own label: the copy index
+        ``(j1, ..., jn)`` on a box (Theorem 1 uses 0), an edge word on a triangle (``()``: P).
+    qhat0, vhat0 : initial observer state (unfolded); default 0.
     horizon : final time T > 0.
     points : number of output grid points (>= 2) on ``[0, T]``.
-    restitution : e in (0, 1] (Remark 3).
+    restitution : e in (0, 1] (Remark 3); e < 1 on boxes only (their faces have the
+        contact model with resting contact).
     """
 
-    table: Table
+    table: ReflectionTable
     reference: Reference
-    gains: Gains = field(default_factory=Gains)
-    q0: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    dq0: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    copy0: tuple[int, int] = (0, 0)
-    qhat0: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    vhat0: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    gains: Gains | object = None
+    q0: np.ndarray | None = None
+    dq0: np.ndarray | None = None
+    copy0: tuple[int, ...] | None = None
+    qhat0: np.ndarray | None = None
+    vhat0: np.ndarray | None = None
     horizon: float = 100.0
     points: int = 1001
     restitution: float = 1.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.table, Table):
-            raise ValueError("table must be a Table")
+        if not isinstance(self.table, ReflectionTable):
+            raise ValueError(f"table must be a table of billiard_unfolding.tables (Table, Box, a triangle), "
+                             f"got {type(self.table).__name__}")
+        if not isinstance(self.reference, Reference):
+            raise ValueError(f"reference must be a Reference (FreeBallReference, UnfoldedReference), "
+                             f"got {type(self.reference).__name__}")
         if self.reference.table != self.table:
             raise ValueError("reference.table must be the scenario's table")
         set_ = object.__setattr__
-        set_(self, "q0", self.table.check_in_table("initial ball position q0", finite_vector("q0", self.q0, 2)))
-        set_(self, "dq0", finite_vector("initial ball velocity dq0", self.dq0, 2))
-        set_(self, "qhat0", finite_vector("observer qhat0", self.qhat0, 2))
-        set_(self, "vhat0", finite_vector("observer vhat0", self.vhat0, 2))
-        try:
-            c = tuple(self.copy0)
-        except TypeError:
-            raise ValueError(f"copy0 must be two integers, got {self.copy0!r}") from None
-        if len(c) != 2:
-            raise ValueError(f"copy0 must be two integers, got {self.copy0!r}")
-        c = self.table.check_copy("copy0", c)
-        set_(self, "copy0", (int(c[0]), int(c[1])))
+        n = self.table.dim
+        zero = np.zeros(n)
+
+        def vec(name, label, value):
+            return zero if value is None else finite_vector(label, value, n)
+
+        q0 = vec("q0", "q0", self.q0)
+        set_(self, "q0", self.table.check_in_table("initial ball position q0", q0))
+        set_(self, "dq0", vec("dq0", "initial ball velocity dq0", self.dq0))
+        set_(self, "qhat0", vec("qhat0", "observer qhat0", self.qhat0))
+        set_(self, "vhat0", vec("vhat0", "observer vhat0", self.vhat0))
+        set_(self, "gains", Gains.per_axis(1.0 if self.gains is None else self.gains, n))
+        copy0 = self.table.identity_label if self.copy0 is None else self.copy0
+        if isinstance(self.table, Box):
+            try:
+                c = tuple(copy0)
+            except TypeError:
+                raise ValueError(f"copy0 must be {n} integers, got {copy0!r}") from None
+            if len(c) != n:
+                raise ValueError(f"copy0 must be {n} integers, got {copy0!r}")
+            set_(self, "copy0", tuple(int(j) for j in self.table.check_copy("copy0", c)))
+        else:
+            set_(self, "copy0", self.table.check_copy("copy0", copy0))
         set_(self, "horizon", positive("horizon T", self.horizon))
         if isinstance(self.points, bool) or not float(self.points).is_integer() or self.points < 2:
             raise ValueError(f"points (output grid size) must be an integer >= 2, got {self.points!r}")
         set_(self, "points", int(self.points))
         set_(self, "restitution", restitution(self.restitution))
-        if not isinstance(self.gains, Gains):
-            raise ValueError("gains must be a Gains")
+        if self.restitution < 1.0 and not isinstance(self.table, Box):
+            raise ValueError(f"restitution e = {self.restitution} < 1 needs the contact model with resting "
+                             f"contact, which the boxes have (faces along the axes); on {self.table!r} an impact "
+                             "is a reflection of the unfolded motion only when it is elastic: e must be 1")
+
+    @property
+    def dim(self) -> int:
+        """The number of axes n."""
+        return self.table.dim
+
+    @cached_property
+    def copy(self) -> tuple[np.ndarray, np.ndarray]:
+        """The initial copy ``(R0, c0)`` of the ball (``q_inf(0) = R0 q0 + c0``)."""
+        return self.table.copy(self.copy0)
+
+    def y_inf(self, t) -> np.ndarray:
+        """The unfolded reference on the times ``t`` (shape ``t.shape + (n,)``)."""
+        return self.reference.y_inf(t)
+
+    def decay_rate(self) -> float:
+        """``-max Re(lambda)`` over the error dynamics of every axis (Theorem 2)."""
+        return self.gains.decay_rate()
 
     @cached_property
     def t(self) -> np.ndarray:
@@ -96,12 +135,12 @@ class Scenario:
     @cached_property
     def q0_inf(self) -> np.ndarray:
         """Initial ball position in P_inf."""
-        return self.table.unfold(self.q0, self.copy0)
+        return self.table.place(self.q0, self.copy)
 
     @cached_property
     def dq0_inf(self) -> np.ndarray:
         """Initial ball velocity in P_inf."""
-        return self.table.unfold_velocity(self.dq0, self.copy0)
+        return self.table.place_velocity(self.dq0, self.copy)
 
     def replace(self, **changes) -> Scenario:
         """A copy with some fields changed (validated again)."""
@@ -178,3 +217,45 @@ def named_scenario(name: str = "paper", **changes) -> Scenario:
     if name == "paper-axis-gains":
         return paper_example(gains="axis", **changes)
     raise ValueError(f"scenario must be one of {', '.join(SCENARIOS)}; got {name!r}")
+
+
+#: the canonical run of each table beyond the rectangle (``simulate --shape NAME`` without
+#: options): (parameters, reference start, reference velocity, q0, dq0)
+EXAMPLES: dict[str, tuple] = {
+    "equilateral": ((1.0,), (0.3, 0.2), (0.7, 0.3), (0.5, 0.5), (-0.4, 0.9)),
+    "right-isosceles": ((1.0,), (0.2, 0.1), (0.6, 0.25), (0.5, 0.3), (0.0, 0.0)),
+    "30-60-90": ((1.0,), (0.4, 0.2), (0.5, 0.4), (0.2, 0.5), (1.0, -0.3)),
+    "box": ((1.0, 0.7, 0.5), (0.2, 0.3, 0.1), (0.5, 0.3, 0.35), (0.6, 0.1, 0.4), (0.0, 0.2, -0.5)),
+}
+
+
+def shape_example(shape: str, *, reference_start=None, reference_velocity=None, **changes) -> Scenario:
+    """The canonical closed-loop run on ``shape`` (``"rectangle"``: the paper's example; else a
+    key of :data:`EXAMPLES`): a free-ball reference, all gains 1 (as the paper's example),
+    observer at 0, T = 100 s.
+
+    ``reference_start`` and ``reference_velocity`` change the free-ball reference; a new
+    ``table`` keeps the example's reference on it.
+
+    Examples
+    --------
+    >>> s = shape_example("30-60-90")
+    >>> s.table, s.q0.tolist()
+    (Triangle306090(1.0), [0.2, 0.5])
+    """
+    if shape == "rectangle":
+        base = paper_example()
+        y0, v = base.reference.start, base.reference.velocity
+        fields = {"table": base.table, "q0": base.q0, "dq0": base.dq0, "copy0": base.copy0, "gains": base.gains}
+    elif shape in EXAMPLES:
+        params, y0, v, q0, dq0 = EXAMPLES[shape]
+        fields = {"table": make_shape(shape, *params), "q0": q0, "dq0": dq0}
+    else:
+        raise ValueError(f"shape must be rectangle or one of {', '.join(EXAMPLES)}, got {shape!r}")
+    fields.update(changes)
+    table = fields["table"]
+    y0 = y0 if reference_start is None else reference_start
+    v = v if reference_velocity is None else reference_velocity
+    if "reference" not in fields:
+        fields["reference"] = FreeBallReference(table, y0, v)
+    return Scenario(**fields)

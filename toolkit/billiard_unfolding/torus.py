@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .table import Table
+from .tables import ReflectionTable, Table
 
-__all__ = ["radii", "torus_implicit", "torus_inverse", "torus_map"]
+__all__ = ["radii", "rectangular_table", "torus_implicit", "torus_inverse", "torus_map"]
 
 
 def _table(table) -> Table:
@@ -50,7 +50,7 @@ def radii(table: Table) -> tuple[float, float]:
     return t.L1 / (2.0 * np.pi), t.L2 / (2.0 * np.pi)
 
 
-def torus_map(table: Table, q) -> np.ndarray:
+def _rectangle_torus_map(table: Table, q) -> np.ndarray:
     """The torus map (5): points ``q`` of P4 (or P_inf), last axis 2 -> points of R^3, last axis 3."""
     R, r = radii(table)
     q = _points("q", q, 2)
@@ -96,3 +96,50 @@ def torus_inverse(table: Table, xyz, tol: float = 1e-9) -> np.ndarray:
     q = np.stack([L[0] / np.pi * np.arctan2(s1, c1), L[1] / np.pi * np.arctan2(s2, c2)], axis=-1)
     q = np.mod(q, 2.0 * L)                                        # (6c), corrected
     return np.where(q >= 2.0 * L, 0.0, q)  # mod of a tiny negative number can round up to 2L
+
+
+def rectangular_table(table: ReflectionTable) -> Table:
+    """The rectangle ``Table(2 |b1|, |b2|)`` whose torus (5) the 2-D table's torus is mapped to."""
+    B = table.lattice_basis
+    if B.shape != (2, 2):
+        raise ValueError("rectangular_table is for tables in the plane")
+    return Table(2 * float(np.linalg.norm(B[:, 0])), float(np.linalg.norm(B[:, 1])))
+
+
+def torus_map(table: ReflectionTable, q_inf) -> np.ndarray:
+    """Points of P_inf (last axis n) -> the torus: R^3 for n = 2, R^{2n} otherwise.
+
+    On the rectangle this is the map (5) of ``P4 = mod(q_inf, 2L)``.  On another table
+    ``P_inf / Lambda`` is built from ``|G0|`` copies of it: in the lattice coordinates
+    ``s = B^-1 q_inf`` the lattice is ``Z^n``; the linear map ``A = 2 diag(L1, L2) B^-1``
+    with ``L1 = 2 |b1|`` and ``L2 = |b2|`` takes it to the rectangular lattice of
+    :func:`rectangular_table`, whose torus map (5) then embeds the quotient in R^3 (Proposition
+    1 applies).  In n dimensions the quotient is embedded as the product of n circles in
+    R^{2n}, circle j of radius ``|b_j| / (2 pi)``.  The map is periodic with the lattice and
+    one-to-one on the cell ``B [0, 1)^n`` (claim ``<shape>_torus``).
+
+    Examples
+    --------
+    >>> from billiard_unfolding.tables import EquilateralTriangle
+    >>> tri = EquilateralTriangle(1.0)
+    >>> x = torus_map(tri, [0.3, 0.2])
+    >>> bool(np.allclose(x, torus_map(tri, np.array([0.3, 0.2]) + tri.lattice_basis[:, 0])))
+    True
+    """
+    if isinstance(table, Table):
+        return _rectangle_torus_map(table, q_inf)
+    if not isinstance(table, ReflectionTable):
+        raise TypeError(f"table must be a table of billiard_unfolding.tables, got {type(table).__name__}")
+    B = table.lattice_basis
+    x = np.asarray(q_inf, dtype=float)
+    if x.shape[-1:] != (table.dim,):
+        raise ValueError(f"q_inf must have last axis {table.dim}, got shape {x.shape}")
+    s = np.linalg.solve(B, x.reshape(-1, table.dim).T).T  # lattice coordinates
+    if table.dim == 2:
+        rect = rectangular_table(table)
+        out = _rectangle_torus_map(rect, 2.0 * s * rect.lengths)
+        return out.reshape(*x.shape[:-1], 3)
+    rad = np.linalg.norm(B, axis=0) / (2 * np.pi)
+    th = 2 * np.pi * s
+    out = np.stack([rad * np.cos(th), rad * np.sin(th)], axis=-1).reshape(len(s), -1)
+    return out.reshape(*x.shape[:-1], 2 * table.dim)

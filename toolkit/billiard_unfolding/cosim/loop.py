@@ -321,4 +321,5 @@ def cosimulate(
         contact=contact[idx],
         method=f"cosim-fmi{fmi}-{plant}",
         info=info,
+        table=scenario.table,
     )

@@ -291,7 +291,7 @@ def _fold_unfold(prefix: str) -> ClaimResult:
         word = rng.integers(0, m, rng.integers(0, 15))
         qn = table.sample(rng, 1)[0] * 0.98 + 0.02 * table.centroid
         gn = table.copy_of_word(word)
-        qf, R, c = table.fold_with_copy(table.unfold(qn, gn))
+        qf, R, c = table.fold_with_copy(table.place(qn, gn))
         dev = max(dev, float(np.max(np.abs(qf - qn))), float(np.max(np.abs(R - gn[0]))),
                   float(np.max(np.abs(c - gn[1]))))
     # the bound: reflections the fold needs from the cell (random points and the corners)
@@ -363,8 +363,7 @@ def _error_dynamics(prefix: str) -> ClaimResult:
 
 
 def _torus(prefix: str) -> ClaimResult:
-    from ..shapes.torus import rectangular_table, shape_torus_map
-    from ..torus import torus_inverse
+    from ..torus import rectangular_table, torus_inverse, torus_map
 
     table, params, label = TABLES[prefix]
     E = _exact(prefix)
@@ -389,10 +388,10 @@ def _torus(prefix: str) -> ClaimResult:
     cell = rng.random((300, dim)) @ table.lattice_basis.T
     vals = [float(v) for v in _num_params(table)]
     Xs = np.array([np.array(f(*p, *vals), dtype=float).ravel() for p in cell])
-    dev = float(np.max(np.abs(Xs - shape_torus_map(table, cell))))
+    dev = float(np.max(np.abs(Xs - torus_map(table, cell))))
     # the package's map is periodic with the lattice (X is, by its construction from B^-1 q)
-    per_dev = max(float(np.max(np.abs(shape_torus_map(table, cell + table.lattice_basis[:, k])
-                                      - shape_torus_map(table, cell)))) for k in range(dim))
+    per_dev = max(float(np.max(np.abs(torus_map(table, cell + table.lattice_basis[:, k])
+                                      - torus_map(table, cell)))) for k in range(dim))
     if dim == 2:
         rect = rectangular_table(table)
         s_back = torus_inverse(rect, Xs) / (2 * rect.lengths)

@@ -18,18 +18,20 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from ..exact import axis_matrix
-from .scenario import ShapeImpact, ShapeResult, ShapeScenario
+from ..reference import FreeBallReference
+from ..result import Impact, SimulationResult
+from ..scenario import Scenario
 
 __all__ = ["axis_matrices", "simulate_shape_exact"]
 
 
-def axis_matrices(scenario: ShapeScenario) -> np.ndarray:
+def axis_matrices(scenario: Scenario) -> np.ndarray:
     """``M_j`` for every axis, (n, 6, 6)."""
-    y0, v = scenario.reference_start, scenario.reference_velocity
-    return np.stack([axis_matrix(*scenario.gains[j], y0[j], v[j]) for j in range(scenario.dim)])
+    y0, v = scenario.reference.start, scenario.reference.velocity
+    return np.stack([axis_matrix(*scenario.gains.axis(j), y0[j], v[j]) for j in range(scenario.dim)])
 
 
-def _z0(scenario: ShapeScenario) -> np.ndarray:
+def _z0(scenario: Scenario) -> np.ndarray:
     q0, dq0 = scenario.q0_inf, scenario.dq0_inf
     return np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in range(scenario.dim)])
 
@@ -54,21 +56,25 @@ def _states(Ms: np.ndarray, z0: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
-def simulate_shape_exact(scenario: ShapeScenario, impacts: bool = True) -> ShapeResult:
+def simulate_shape_exact(scenario: Scenario, impacts: bool = True) -> SimulationResult:
     """Closed-form closed loop (e = 1) on the scenario's table.
 
     Examples
     --------
-    >>> from billiard_unfolding.shapes import EquilateralTriangle, ShapeScenario
-    >>> s = ShapeScenario(EquilateralTriangle(1.0), [0.3, 0.2], [0.7, 0.3], q0=[0.5, 0.5],
-    ...                   horizon=30.0, points=301)
+    >>> from billiard_unfolding import FreeBallReference, Scenario
+    >>> from billiard_unfolding.tables import EquilateralTriangle
+    >>> tri = EquilateralTriangle(1.0)
+    >>> s = Scenario(tri, FreeBallReference(tri, [0.3, 0.2], [0.7, 0.3]), q0=[0.5, 0.5], horizon=30.0, points=301)
     >>> r = simulate_shape_exact(s)
     >>> bool(r.tracking_error[-1] < 1e-4), len(r.impacts) > 20
     (True, True)
     """
-    if scenario.reference_fn is not None:
-        raise ValueError("method 'exact' needs a free-ball reference (reference_start, reference_velocity); "
-                         "use method 'hybrid' for reference_fn")
+    if not isinstance(scenario.reference, FreeBallReference):
+        raise ValueError("method 'exact' needs a free-ball reference (FreeBallReference); "
+                         "use method 'hybrid' for any other reference")
+    if scenario.restitution != 1.0:
+        raise ValueError(f"method 'exact' is the elastic closed form (e = 1); restitution e = {scenario.restitution}: "
+                         "use method 'hybrid'")
     table, t = scenario.table, scenario.t
     Ms, z0 = axis_matrices(scenario), _z0(scenario)
     Z = _states(Ms, z0, t)
@@ -77,10 +83,10 @@ def simulate_shape_exact(scenario: ShapeScenario, impacts: bool = True) -> Shape
     q, R, c = table.fold_with_copy(q_inf)
     y_inf = scenario.y_inf(t)
     imp = _impacts(scenario, Ms, z0) if impacts else ()
-    return ShapeResult(
+    return SimulationResult(
         t=t, q=q, dq=np.einsum("kji,kj->ki", R, dq_inf), q_inf=q_inf, dq_inf=dq_inf,
-        y=table.fold(y_inf), y_inf=y_inf, u=np.einsum("kji,kj->ki", R, a), qhat=qhat, vhat=vhat,
-        R=R, c=c, impacts=imp, method="exact",
+        y=table.fold(y_inf), y_inf=y_inf, dy_inf=scenario.reference.dy_inf(t),
+        u=np.einsum("kji,kj->ki", R, a), qhat=qhat, vhat=vhat, R=R, c=c, impacts=imp, method="exact", table=table,
     )
 
 
@@ -100,7 +106,7 @@ def _local(V, d: float) -> np.ndarray:
     return np.tensordot(d ** np.arange(_TAYLOR), V, axes=1)
 
 
-def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
+def _impacts(scenario: Scenario, Ms, z0) -> tuple[Impact, ...]:
     """Mirror crossings of the closed form, carrying the copy from interval to interval."""
     table = scenario.table
     T = scenario.horizon
@@ -121,7 +127,7 @@ def _impacts(scenario: ShapeScenario, Ms, z0) -> tuple[ShapeImpact, ...]:
         nonlocal R, c
         S, s = table.reflection(j)
         R_new, c_new = R @ S, R @ s + c
-        out.append(ShapeImpact(float(ti), table.edge_names[j], tuple(R.T @ dv), tuple(R_new.T @ dv)))
+        out.append(Impact(float(ti), table.edge_names[j], tuple(R.T @ dv), tuple(R_new.T @ dv)))
         R, c = R_new, c_new
 
     for k in todo:

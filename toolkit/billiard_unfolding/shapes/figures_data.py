@@ -6,13 +6,34 @@ import itertools
 
 import numpy as np
 
+from ..reference import free_ball_impacts
+from ..scenario import Scenario
+from ..tables import ReflectionTable
+from ..torus import torus_map
 from .exact import simulate_shape_exact
-from .geometry import ReflectionTable
 from .hybrid import simulate_shape_hybrid
-from .scenario import ShapeScenario, free_ball_impacts
-from .torus import shape_torus_map
 
-__all__ = ["decay_fit", "line_unfolding", "torus_curve", "tracking_study"]
+__all__ = ["LINES", "TRACKING_GAINS", "TRIANGLES", "decay_fit", "line_unfolding", "shape_table", "torus_curve",
+           "tracking_study"]
+
+#: shape -> (line start in P, line velocity, duration) for the tiling and torus figures
+LINES = {
+    "equilateral": ((0.3, 0.2), (1.0, 0.43), 4.2),
+    "right-isosceles": ((0.2, 0.1), (1.0, 0.37), 4.5),
+    "30-60-90": ((0.4, 0.2), (1.0, 0.55), 5.0),
+}
+TRIANGLES = tuple(LINES)
+#: gains with a simple dominant eigenvalue -1 per axis (observer s^2+3s+2, controller s^2+5s+6),
+#: so the decay is a pure exponential with the predicted rate 1
+TRACKING_GAINS = (3.0, 2.0, 5.0, 6.0)
+
+
+
+def shape_table(name: str) -> ReflectionTable:
+    """The triangle ``name`` with side (leg) 1, as the figures draw it."""
+    from ..tables import make_shape
+
+    return make_shape(name, 1.0)
 
 
 def line_unfolding(table: ReflectionTable, q0, v, t_end: float, points: int = 4001) -> dict:
@@ -40,7 +61,7 @@ def torus_curve(table: ReflectionTable, q_inf, n: int = 60) -> dict:
     s = np.linspace(0.0, 1.0, n)
     S1, S2 = np.meshgrid(s, s, indexing="ij")
     grid = np.stack([S1, S2], axis=-1) @ B.T
-    return {"surface": shape_torus_map(table, grid), "curve": shape_torus_map(table, q_inf),
+    return {"surface": torus_map(table, grid), "curve": torus_map(table, q_inf),
             "R": float(np.linalg.norm(B[:, 0]) / np.pi), "r": float(np.linalg.norm(B[:, 1]) / (2 * np.pi))}
 
 
@@ -54,7 +75,7 @@ def decay_fit(t, err, lo: float = 1e-10, hi: float = 1e-2) -> dict:
     return {"rate": float(-slope), "window": (float(t[m][0]), float(t[m][-1]))}
 
 
-def tracking_study(scenario: ShapeScenario) -> dict:
+def tracking_study(scenario: Scenario) -> dict:
     """Hybrid and closed-form runs, the predicted decay rate and the fitted one."""
     hy = simulate_shape_hybrid(scenario)
     ex = simulate_shape_exact(scenario)

@@ -28,8 +28,10 @@ import numpy as np
 
 from .._validate import positive
 from ..hybrid import MAX_EVENTS, _internal_grid, _Recorder, _refine, _TooManyEvents
-from .geometry import ReflectionTable
-from .scenario import ShapeImpact, ShapeResult, ShapeScenario
+from ..reference import FreeBallReference
+from ..result import Impact, SimulationResult
+from ..scenario import Scenario
+from ..tables import ReflectionTable
 
 __all__ = ["EDGE_EPS", "ShapeHybridModel", "shape_controller_function", "simulate_shape_free",
            "simulate_shape_hybrid"]
@@ -237,7 +239,7 @@ def _integrate(model, x0, p, t, tol, h_max, max_events: int = MAX_EVENTS):
     return np.array(xs)[idx], log
 
 
-def _impacts(model: ShapeHybridModel, log) -> tuple[ShapeImpact, ...]:
+def _impacts(model: ShapeHybridModel, log) -> tuple[Impact, ...]:
     """One impact per reflection the transitions applied (found from ``g_pre^-1 g_post``)."""
     table, sl = model.table, model.sl
     gens = [table.reflection(i) for i in range(model.m)]
@@ -254,7 +256,7 @@ def _impacts(model: ShapeHybridModel, log) -> tuple[ShapeImpact, ...]:
             d, vn = n_i @ q - h_i, n_i @ dq
             t_hit = tt - d / vn if vn > 0 else tt
             dq_new = dq - 2 * vn * n_i
-            out.append(ShapeImpact(float(t_hit), table.edge_names[i], tuple(dq), tuple(dq_new)))
+            out.append(Impact(float(t_hit), table.edge_names[i], tuple(dq), tuple(dq_new)))
             q, dq = q - 2 * d * n_i, dq_new
     out.sort(key=lambda m: m.time)
     return tuple(out)
@@ -283,7 +285,7 @@ def _x0(model: ShapeHybridModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
     return np.concatenate([q0, dq0, qh0, vh0, np.asarray(copy[0]).reshape(-1, order="F"), copy[1], b])
 
 
-def _result(model, t, xs, p, log, y_inf, method) -> ShapeResult:
+def _result(model, t, xs, p, log, y_inf, method, dy_inf=None) -> SimulationResult:
     table, sl, n = model.table, model.sl, model.n
     q_raw, dq = xs[:, sl["q"]], xs[:, sl["dq"]]
     R = model.R_of(xs)
@@ -292,9 +294,10 @@ def _result(model, t, xs, p, log, y_inf, method) -> ShapeResult:
     u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T.reshape(len(t), n)
     y = table.fold(y_inf) if np.all(np.isfinite(y_inf)) else y_inf
     q, Rf, cf = table.fold_with_copy(q_inf)
-    return ShapeResult(
+    return SimulationResult(
         t=t, q=q, dq=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, dq)), q_inf=q_inf,
         dq_inf=np.einsum("kij,kj->ki", R, dq), y=y, y_inf=y_inf,
+        dy_inf=np.full_like(y_inf, np.nan) if dy_inf is None else dy_inf, table=table,
         u=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, u)),
         qhat=xs[:, sl["qh"]], vhat=xs[:, sl["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
         info={"events": len(log), "q_raw": q_raw,
@@ -302,7 +305,7 @@ def _result(model, t, xs, p, log, y_inf, method) -> ShapeResult:
     )
 
 
-def simulate_shape_hybrid(scenario: ShapeScenario, *, tol: float = 1e-12, h_max: float = 0.1) -> ShapeResult:
+def simulate_shape_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1) -> SimulationResult:
     """Simulate the closed loop in the table with CasADi/CVODES and event location.
 
     The reported ``q`` is ``fold(q_inf)`` (always in P), with ``R, c`` its copy; the raw
@@ -311,32 +314,38 @@ def simulate_shape_hybrid(scenario: ShapeScenario, *, tol: float = 1e-12, h_max:
 
     Examples
     --------
-    >>> from billiard_unfolding.shapes import RightIsoscelesTriangle, ShapeScenario
-    >>> s = ShapeScenario(RightIsoscelesTriangle(1.0), [0.2, 0.1], [0.6, 0.25], q0=[0.5, 0.3],
-    ...                   horizon=20.0, points=201)
+    >>> from billiard_unfolding import FreeBallReference, Scenario
+    >>> from billiard_unfolding.tables import RightIsoscelesTriangle
+    >>> tri = RightIsoscelesTriangle(1.0)
+    >>> s = Scenario(tri, FreeBallReference(tri, [0.2, 0.1], [0.6, 0.25]), q0=[0.5, 0.3], horizon=20.0, points=201)
     >>> r = simulate_shape_hybrid(s)
     >>> bool(r.tracking_error[-1] < 1e-2), len(r.impacts) > 10
     (True, True)
     """
     positive("tol", tol)
     positive("h_max", h_max)
-    model = _model(scenario.table, "controller", scenario.reference_fn)
+    if scenario.restitution != 1.0:
+        raise ValueError(f"the reflection model is elastic; restitution e = {scenario.restitution} needs the "
+                         "contact model of the boxes")
+    ref = scenario.reference
+    free = isinstance(ref, FreeBallReference)
+    model = _model(scenario.table, "controller", None if free else ref.y_inf_fn)
     x0 = _x0(model, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy)
     n = scenario.dim
-    free = scenario.reference_fn is None
-    y0 = scenario.reference_start if free else np.zeros(n)
-    v = scenario.reference_velocity if free else np.zeros(n)
-    p = np.concatenate([scenario.gains.reshape(-1), y0, v, [0.0]])
+    y0 = ref.start if free else np.zeros(n)
+    v = ref.velocity if free else np.zeros(n)
+    p = np.concatenate([scenario.gains.rows.reshape(-1), y0, v, [0.0]])
     xs, log = _integrate(model, x0, p, scenario.t, tol, h_max)
-    return _result(model, scenario.t, xs, p, log, scenario.y_inf(scenario.t), "hybrid")
+    return _result(model, scenario.t, xs, p, log, ref.y_inf(scenario.t), "hybrid", ref.dy_inf(scenario.t))
 
 
-def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12, h_max: float = 0.1) -> ShapeResult:
+def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12,
+                        h_max: float = 0.1) -> SimulationResult:
     """The free ball in the table (no force), hybrid model; reference columns NaN.
 
     Examples
     --------
-    >>> from billiard_unfolding.shapes import EquilateralTriangle
+    >>> from billiard_unfolding.tables import EquilateralTriangle
     >>> r = simulate_shape_free(EquilateralTriangle(1.0), [0.5, 0.2], [1.0, 0.0], [0.0, 0.4, 0.8])
     >>> [(round(i.time, 9), i.edge) for i in r.impacts]
     [(0.384529946, 'R'), (0.615470054, 'B')]

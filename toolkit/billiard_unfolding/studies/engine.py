@@ -26,8 +26,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .. import simulate
 from ..exact import simulate_exact
-from ..hybrid import simulate_hybrid
 from .metrics import metrics
 from .sampled import check_sampled, sampled_metrics_batch, simulate_sampled
 from .spec import SweepSpec, build_scenario, method_for
@@ -45,7 +45,7 @@ def simulate_row(row: dict):
         r = simulate_exact(sc, impacts="count")
         return method, r, r.info["impact_count"]
     if method == "hybrid":
-        r = simulate_hybrid(sc)
+        r = simulate(sc, method="hybrid")
         return method, r, len(r.impacts)
     r = simulate_sampled(sc, controller=row["controller"], h=row["h"], noise_std=row["noise_std"],
                          saturation=row["saturation"], seed=row["noise_seed"], observer=row["observer"])

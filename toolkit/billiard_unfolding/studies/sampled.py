@@ -98,7 +98,7 @@ def _result(sc: Scenario, controller, h, observer, t, rec, events, noise, error)
     return SimulationResult(
         t=t, q=q, dq=dq, q_inf=q_inf, dq_inf=dq_inf, y=table.fold(y_inf), y_inf=y_inf, dy_inf=ref.dy_inf(t),
         u=rec[:, 8:10], qhat=rec[:, 10:12], vhat=rec[:, 12:14], impacts=impacts,
-        contact=np.nan_to_num(rec[:, 6:8]).astype(int), method=f"sampled-{controller}", info=info,
+        contact=np.nan_to_num(rec[:, 6:8]).astype(int), method=f"sampled-{controller}", info=info, table=table,
     )
 
 
@@ -238,7 +238,7 @@ def simulate_sampled(scenario: Scenario, controller: str = "unfolding", h: float
     --------
     >>> from billiard_unfolding import paper_example
     >>> r = simulate_sampled(paper_example(horizon=40.0), h=0.01)
-    >>> bool(r.tracking_error[-1] < 1e-3), r.impacts[0].wall
+    >>> bool(r.tracking_error[-1] < 1e-3), r.impacts[0].edge
     (True, 'B')
     """
     return simulate_sampled_batch([scenario], controller, h, noise_std, saturation, [seed], rest_velocity,

@@ -25,6 +25,14 @@ vh2`` (observer start), ``e`` (restitution), ``noise_std`` (position samples), `
 (``|u_j|`` bound, ``inf`` = none), ``h`` (sampling period, 0 = continuous time),
 ``controller`` (``unfolding``, ``naive``, ``mirror``), ``observer`` (its discretisation,
 ``discrete`` or ``hold``), ``horizon``, ``points`` (output grid of continuous-time runs).
+
+Any table: ``shape`` (``rectangle``, the default, or ``equilateral``, ``right-isosceles``,
+``30-60-90``, ``box``); a triangle's side a is ``L1``.  A box in n > 2 dimensions has the
+per-axis parameters of every axis j <= n (``L{j} q{j} dq{j} copy{j} y{j} dy{j} l{j}1 l{j}2
+k{j}1 k{j}2 qh{j} vh{j}``), the vector alias ``size`` giving ``L1 ... Ln`` (its length
+is n); an axis j > 2 left out starts at the centre at rest, with the reference from
+``L_j / 4`` at velocity 0.3 and all gains 1.  The sampled-data controllers (``h > 0``) run
+on the rectangle only.
 Vector aliases: ``table``, ``ball``, ``position``, ``velocity``, ``copy``, ``reference``,
 ``observer_gains``, ``controller_gains``, ``gains``, ``observer_state``; scalar aliases
 ``restitution`` (= ``e``) and ``sampling_period`` (= ``h``).  In ``[random]`` a vector
@@ -52,7 +60,7 @@ import numpy as np
 from ..controller import Gains
 from ..reference import FreeBallReference
 from ..scenario import Scenario, paper_example
-from ..table import Table
+from ..tables import SHAPES, Box, Table, make_shape
 from .controllers import CONTROLLERS, OBSERVERS
 
 try:  # Python >= 3.11
@@ -76,7 +84,25 @@ _VECTORS = {
 }
 _SCALAR_ALIASES = {"restitution": "e", "sampling_period": "h"}
 _INTS = ("copy1", "copy2", "points")
-_STRINGS = ("controller", "observer")
+_STRINGS = ("controller", "observer", "shape")
+#: per-axis parameters of axis j (j = 1, 2 are in PARAMETERS; a box's axes j > 2 follow the pattern)
+_AXIS_KEYS = ("L{}", "q{}", "dq{}", "copy{}", "y{}", "dy{}", "l{}1", "l{}2", "k{}1", "k{}2", "qh{}", "vh{}")
+_MAX_AXES = 9
+
+
+def _axis_key(key: str) -> tuple[str, int] | None:
+    """``("q{}", 3)`` for ``"q3"``: a per-axis parameter of an axis 3..9 of a box, else None."""
+    for pat in _AXIS_KEYS:
+        head, tail = pat.split("{}")
+        if key.startswith(head) and key.endswith(tail):
+            mid = key[len(head):len(key) - len(tail)] if tail else key[len(head):]
+            if mid.isdigit() and 3 <= int(mid) <= _MAX_AXES:
+                return pat, int(mid)
+    return None
+
+
+def _is_int(key: str) -> bool:
+    return key in _INTS or (_axis_key(key) or ("", 0))[0] == "copy{}"
 
 
 def _defaults() -> dict:
@@ -88,7 +114,7 @@ def _defaults() -> dict:
                  [*p.reference.start.tolist(), *p.reference.velocity.tolist()], strict=True))
     d.update(zip(_VECTORS["gains"], p.gains.vector().tolist(), strict=True))
     d.update(qh1=0.0, qh2=0.0, vh1=0.0, vh2=0.0, e=1.0, noise_std=0.0, saturation=math.inf, h=0.0,
-             controller="unfolding", observer="discrete", horizon=p.horizon, points=p.points)
+             controller="unfolding", observer="discrete", horizon=p.horizon, points=p.points, shape="rectangle")
     return d
 
 
@@ -100,6 +126,13 @@ def _expand(section: str, key: str, value, random: bool = False) -> dict:
     """``{parameter: value}`` for one entry of a spec table (aliases expanded)."""
     if key in _SCALAR_ALIASES:
         key = _SCALAR_ALIASES[key]
+    if key == "size":
+        if not isinstance(value, list) or not 1 <= len(value) <= _MAX_AXES:
+            raise ValueError(f"[{section}] size must be a list of 1 to {_MAX_AXES} side lengths (L1 ... Ln), "
+                             f"got {value!r}")
+        return {f"L{j + 1}": v for j, v in enumerate(value)}
+    if _axis_key(key) is not None:
+        return {key: value}
     if key in _VECTORS:
         names = _VECTORS[key]
         if not isinstance(value, list) or len(value) != len(names):
@@ -178,7 +211,7 @@ class SweepSpec:
         random: dict = {}
         for k, v in data.get("random", {}).items():
             for col, r in _expand("random", k, v).items():
-                if col in _STRINGS or col in _INTS:
+                if col in _STRINGS or _is_int(col):
                     raise ValueError(f"[random] {col} cannot be drawn at random; put it in [grid]")
                 random[col] = _check_range("random", col, r)
         return cls(seed=seed, samples=sw.get("samples", 1), batch_size=sw.get("batch_size", 20),
@@ -224,7 +257,13 @@ class SweepSpec:
         rows = []
         for values in points:
             for r, d in enumerate(draws):
-                rows.append({**base, **values, **d, "sid": len(rows), "sample": r})
+                row = {**base, **values, **d, "sid": len(rows), "sample": r}
+                if row["shape"] != "rectangle":  # the table's own example for what the spec leaves out
+                    given = set(self.base) | set(values) | set(d)
+                    sides = [int(k[1:]) for k in given if k.startswith("L") and k[1:].isdigit()]
+                    defaults = _shape_defaults(row["shape"], max(sides) if row["shape"] == "box" and sides else None)
+                    row.update({k: v for k, v in defaults.items() if k not in given})
+                rows.append(row)
         return rows
 
     def batches(self) -> list[list[dict]]:
@@ -233,10 +272,30 @@ class SweepSpec:
         return [rows[i:i + self.batch_size] for i in range(0, len(rows), self.batch_size)]
 
 
+def _shape_defaults(shape: str, dim: int | None = None) -> dict:
+    """The per-axis parameters of the canonical run of ``shape`` (:func:`~billiard_unfolding.shape_example`),
+    for its first ``dim`` axes (a box whose sides the spec gives)."""
+    from ..scenario import EXAMPLES, shape_example
+
+    if shape not in EXAMPLES:
+        return {}
+    sc = shape_example(shape)
+    params = EXAMPLES[shape][0]
+    dim = sc.dim if dim is None else min(dim, sc.dim)
+    out = {f"L{j + 1}": float(v) for j, v in enumerate(params[:dim]) if shape == "box" or j == 0}
+    for j in range(dim):
+        l1, l2, k1, k2 = sc.gains.axis(j)
+        out.update({f"q{j + 1}": float(sc.q0[j]), f"dq{j + 1}": float(sc.dq0[j]), f"copy{j + 1}": 0,
+                    f"y{j + 1}": float(sc.reference.start[j]), f"dy{j + 1}": float(sc.reference.velocity[j]),
+                    f"l{j + 1}1": l1, f"l{j + 1}2": l2, f"k{j + 1}1": k1, f"k{j + 1}2": k2,
+                    f"qh{j + 1}": 0.0, f"vh{j + 1}": 0.0})
+    return out
+
+
 def _normalise(row: dict) -> dict:
     """Types of the parameters in ``row`` (ints, strings, floats), checked in place."""
     for k, v in row.items():
-        if k in _INTS:
+        if _is_int(k):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer():
                 raise ValueError(f"{k} must be an integer, got {v!r}")
             row[k] = int(v)
@@ -271,6 +330,9 @@ def method_for(row: dict) -> str:
         raise ValueError(f"sampling period h = {row['h']!r} must not exceed the horizon T = {row['horizon']!r} "
                          "(h in [0, T]; 0 = continuous time)")
     if row["h"] > 0.0:
+        if row.get("shape", "rectangle") != "rectangle":
+            raise ValueError(f"the sampled-data controllers (h > 0) run on the rectangle only; shape "
+                             f"{row['shape']!r} runs in continuous time (h = 0)")
         return "sampled"
     if row["controller"] != "unfolding":
         raise ValueError(f"controller {row['controller']!r} runs sampled only: set a sampling period h > 0")
@@ -282,6 +344,9 @@ def method_for(row: dict) -> str:
 
 def build_scenario(row: dict) -> Scenario:
     """The validated :class:`~billiard_unfolding.Scenario` of a row (errors name the parameter)."""
+    shape = row.get("shape", "rectangle")
+    if shape != "rectangle":
+        return _build_table_scenario(row, shape)
     table = Table(row["L1"], row["L2"])
     return Scenario(
         table=table,
@@ -293,6 +358,53 @@ def build_scenario(row: dict) -> Scenario:
         copy0=(row["copy1"], row["copy2"]),
         qhat0=np.array([row["qh1"], row["qh2"]]),
         vhat0=np.array([row["vh1"], row["vh2"]]),
+        horizon=row["horizon"],
+        points=row["points"],
+        restitution=row["e"],
+    )
+
+
+def _build_table_scenario(row: dict, shape: str) -> Scenario:
+    """A row on a table other than the rectangle: a triangle (side ``L1``) or a box (``L1 ... Ln``)."""
+    if shape not in SHAPES:
+        raise ValueError(f"shape must be one of {', '.join(SHAPES)}, got {shape!r}")
+    if shape == "box":
+        n = 2
+        while f"L{n + 1}" in row:
+            n += 1
+        table = make_shape("box", *(row[f"L{j}"] for j in range(1, n + 1)))
+    else:
+        table = make_shape(shape, row["L1"])
+    n = table.dim
+    L = np.asarray(table.vertices.max(axis=0) - table.vertices.min(axis=0))
+
+    def axis(pat: str, j: int, default: float) -> float:
+        return row.get(pat.format(j), default)
+
+    def vec(pat: str, default) -> list:
+        return [axis(pat, j, default(j)) for j in range(1, n + 1)]
+
+    def default(pat: str):  # axes 1, 2 have PARAMETERS' values; a box's others their own
+        return lambda j: row[pat.format(j)] if j <= 2 else {
+            "q{}": L[j - 1] / 2, "dq{}": 0.0, "copy{}": 0, "y{}": L[j - 1] / 4, "dy{}": 0.3, "qh{}": 0.0,
+            "vh{}": 0.0}.get(pat, 1.0)
+
+    gains = Gains(tuple(x for j in range(1, n + 1) for x in (axis("l{}1", j, default("l{}1")(j)),
+                                                            axis("l{}2", j, default("l{}2")(j)))),
+                  tuple(x for j in range(1, n + 1) for x in (axis("k{}1", j, default("k{}1")(j)),
+                                                            axis("k{}2", j, default("k{}2")(j)))))
+    copy0 = tuple(int(c) for c in vec("copy{}", default("copy{}"))) if isinstance(table, Box) else ()
+    if not isinstance(table, Box) and any(row.get(f"copy{j}", 0) != 0 for j in (1, 2)):
+        raise ValueError(f"copy1, copy2 are the copy index of a box; a ball on {table!r} starts in P (copy 0)")
+    return Scenario(
+        table=table,
+        reference=FreeBallReference(table, vec("y{}", default("y{}")), vec("dy{}", default("dy{}"))),
+        gains=gains,
+        q0=vec("q{}", default("q{}")),
+        dq0=vec("dq{}", default("dq{}")),
+        copy0=copy0,
+        qhat0=vec("qh{}", default("qh{}")),
+        vhat0=vec("vh{}", default("vh{}")),
         horizon=row["horizon"],
         points=row["points"],
         restitution=row["e"],

@@ -2,11 +2,8 @@
 
 from pathlib import Path
 
-from billiard_unfolding.plotting import save_figure
-from billiard_unfolding.shapes.figures_data import line_unfolding, torus_curve
-from billiard_unfolding.shapes.plotting import figure_shape_torus
-
-from ._common import LINES, table
+from billiard_unfolding.plotting import figure_shape_torus, save_figure
+from billiard_unfolding.shapes.figures_data import LINES, line_unfolding, shape_table, torus_curve
 
 
 def main(out_dir, show=False, shapes=None):
@@ -14,7 +11,7 @@ def main(out_dir, show=False, shapes=None):
     numbers, files = {}, []
     for name in shapes or LINES:
         q0, v, T = LINES[name]
-        tab = table(name)
+        tab = shape_table(name)
         unf = line_unfolding(tab, q0, v, 6 * T)
         tor = torus_curve(tab, unf["q_inf"])
         files += save_figure(figure_shape_torus(tor, start=tor["curve"][0]), out_dir, f"{stem}_{name}", show)
@@ -28,4 +25,4 @@ def main(out_dir, show=False, shapes=None):
 
 
 if __name__ == "__main__":
-    print(main(Path("out/shapes"), show=True))
+    print(main(Path("out/paper"), show=True))

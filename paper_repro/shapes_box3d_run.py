@@ -2,12 +2,9 @@
 
 from pathlib import Path
 
-from billiard_unfolding.plotting import save_figure
-from billiard_unfolding.shapes import shape_example
-from billiard_unfolding.shapes.figures_data import tracking_study
-from billiard_unfolding.shapes.plotting import figure_box_run
-
-from ._common import TRACKING_GAINS
+from billiard_unfolding import shape_example
+from billiard_unfolding.plotting import figure_box_run, save_figure
+from billiard_unfolding.shapes.figures_data import TRACKING_GAINS, tracking_study
 
 
 def main(out_dir, show=False, horizon=40.0, points=801):
@@ -28,4 +25,4 @@ def main(out_dir, show=False, horizon=40.0, points=801):
 
 
 if __name__ == "__main__":
-    print(main(Path("out/shapes"), show=True))
+    print(main(Path("out/paper"), show=True))

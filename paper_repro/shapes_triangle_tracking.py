@@ -2,12 +2,9 @@
 
 from pathlib import Path
 
-from billiard_unfolding.plotting import save_figure
-from billiard_unfolding.shapes import shape_example
-from billiard_unfolding.shapes.figures_data import tracking_study
-from billiard_unfolding.shapes.plotting import figure_tracking
-
-from ._common import TRACKING_GAINS, TRIANGLES
+from billiard_unfolding import shape_example
+from billiard_unfolding.plotting import figure_tracking, save_figure
+from billiard_unfolding.shapes.figures_data import TRACKING_GAINS, TRIANGLES, tracking_study
 
 
 def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
@@ -16,8 +13,8 @@ def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
     for name in shapes or TRIANGLES:
         sc = shape_example(name, gains=TRACKING_GAINS, horizon=horizon, points=points)
         st = tracking_study(sc)
-        title = (f"{sc.table!r}: reference from {sc.reference_start.tolist()} with velocity "
-                 f"{sc.reference_velocity.tolist()}, ball from {sc.q0.tolist()} with velocity {sc.dq0.tolist()},\n"
+        title = (f"{sc.table!r}: reference from {sc.reference.start.tolist()} with velocity "
+                 f"{sc.reference.velocity.tolist()}, ball from {sc.q0.tolist()} with velocity {sc.dq0.tolist()},\n"
                  f"observer at 0, gains (l1, l2, k1, k2) = {TRACKING_GAINS} on each axis (eigenvalues -1, -2, -2, -3)")
         files += save_figure(figure_tracking(st, sc.table, title), out_dir, f"{stem}_{name}", show)
         numbers[name] = {"impacts (hybrid)": len(st["hybrid"].impacts), "impacts (exact)": len(st["exact"].impacts),
@@ -34,4 +31,4 @@ def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
 
 
 if __name__ == "__main__":
-    print(main(Path("out/shapes"), show=True))
+    print(main(Path("out/paper"), show=True))

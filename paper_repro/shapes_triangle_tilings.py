@@ -2,11 +2,8 @@
 
 from pathlib import Path
 
-from billiard_unfolding.plotting import save_figure
-from billiard_unfolding.shapes.figures_data import line_unfolding
-from billiard_unfolding.shapes.plotting import figure_tiling
-
-from ._common import LINES, table
+from billiard_unfolding.plotting import figure_tiling, save_figure
+from billiard_unfolding.shapes.figures_data import LINES, line_unfolding, shape_table
 
 
 def main(out_dir, show=False, shapes=None):
@@ -14,7 +11,7 @@ def main(out_dir, show=False, shapes=None):
     numbers, files = {}, []
     for name in shapes or LINES:
         q0, v, T = LINES[name]
-        tab = table(name)
+        tab = shape_table(name)
         unf = line_unfolding(tab, q0, v, T)
         fig = figure_tiling(tab, unf, title=f"{tab!r}: the line from {q0} with velocity {v}, 0 <= t <= {T}")
         files += save_figure(fig, out_dir, f"{stem}_{name}", show)
@@ -30,4 +27,4 @@ def main(out_dir, show=False, shapes=None):
 
 
 if __name__ == "__main__":
-    print(main(Path("out/shapes"), show=True))
+    print(main(Path("out/paper"), show=True))

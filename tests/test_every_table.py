@@ -1,0 +1,115 @@
+"""Every table through the one toolkit: the same Scenario, simulate (hybrid and exact) and sweep.
+
+The tables: the paper's rectangle, the three triangles whose reflections tile the plane and
+boxes in 2, 3 and 4 dimensions.  Independent references: the free ball's impacts by ray
+casting in P (no unfolding), the closed form against the hybrid model, and Theorem 2's
+error decay.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from billiard_unfolding import (
+    Box,
+    EquilateralTriangle,
+    FreeBallReference,
+    RightIsoscelesTriangle,
+    Scenario,
+    Table,
+    Triangle306090,
+    free_ball_impacts,
+    impacts_agree,
+    simulate,
+)
+from billiard_unfolding.studies import SweepSpec, run_scenario, run_sweep
+
+TABLES = {
+    "rectangle": Table(3.0, 1.0),
+    "equilateral": EquilateralTriangle(1.0),
+    "right-isosceles": RightIsoscelesTriangle(1.3),
+    "30-60-90": Triangle306090(0.8),
+    "box2": Box(1.2, 0.7),
+    "box3": Box(1.0, 0.7, 0.5),
+    "box4": Box(1.0, 0.7, 0.5, 0.9),
+}
+
+
+def _scenario(table, horizon=30.0, points=301) -> Scenario:
+    """A ball away from the reference, the observer at 0, gains with a simple dominant eigenvalue -1."""
+    rng = np.random.default_rng(7)
+    y0, q0 = table.sample(rng, 2)
+    v = np.linspace(0.5, 0.3, table.dim)
+    return Scenario(table, FreeBallReference(table, y0, v), gains=(3.0, 2.0, 5.0, 6.0), q0=q0,
+                    dq0=np.linspace(-0.4, 0.6, table.dim), horizon=horizon, points=points)
+
+
+@pytest.mark.parametrize("name", list(TABLES))
+def test_hybrid_and_exact_agree_on_every_table(name):
+    table = TABLES[name]
+    sc = _scenario(table)
+    hy, ex = simulate(sc, method="hybrid"), simulate(sc, method="exact")
+    assert hy.dim == ex.dim == table.dim and hy.table == table
+    assert len(ex.impacts) >= 10
+    assert impacts_agree(hy.impacts, ex.impacts, atol=1e-6)
+    assert np.max(np.abs(hy.q_inf - ex.q_inf)) <= 1e-8
+    assert np.all(table.contains(hy.q, 1e-9 * table.scale)) and np.all(table.contains(ex.q, 1e-9 * table.scale))
+    # Theorem 2 on every axis: the errors settle at the rate of the gains (1 here)
+    assert ex.tracking_error_inf[-1] < 10 * np.exp(-0.9 * sc.horizon)
+
+
+@pytest.mark.parametrize("name", list(TABLES))
+def test_a_free_ball_hits_the_edges_the_ray_count_gives(name):
+    """No force (the reference is the ball): the closed form's impacts are the ray-cast ones in P."""
+    table = TABLES[name]
+    rng = np.random.default_rng(11)
+    q0 = table.sample(rng, 1)[0]
+    v = rng.normal(size=table.dim)
+    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=6.0, points=61)
+    ex = simulate(sc, method="exact")
+    rays = [(t, e) for t, e in free_ball_impacts(table, q0, v, 6.0) if t < 6.0]
+    assert [round(i.time, 7) for i in ex.impacts] == pytest.approx([round(t, 7) for t, _ in rays], abs=1e-7)
+    by_time = {}
+    for t, e in rays:
+        by_time.setdefault(round(t, 6), set()).add(e)
+    assert all(i.edge in by_time[round(i.time, 6)] for i in ex.impacts)
+
+
+def test_a_sweep_runs_every_table(tmp_path):
+    """One spec format for every table: its rows give the same runs as simulate on the same scenario."""
+    specs = {
+        "rectangle": {"shape": "rectangle"},
+        "equilateral": {"shape": "equilateral", "L1": 1.0},
+        "right-isosceles": {"shape": "right-isosceles", "L1": 1.3},
+        "30-60-90": {"shape": "30-60-90", "L1": 0.8},
+        "box2": {"shape": "box", "size": [1.2, 0.7], "position": [0.3, 0.2], "reference": [0.6, 0.5, 0.4, 0.3]},
+        "box3": {"shape": "box"},
+        "box4": {"shape": "box", "size": [1.0, 0.7, 0.5, 0.9]},
+    }
+    rows = []
+    for name, base in specs.items():
+        spec = SweepSpec.from_dict({"sweep": {"samples": 1}, "base": {**base, "horizon": 20.0, "points": 201}})
+        row = spec.scenarios()[0]
+        out = run_scenario(row)
+        assert out["error"] == "", (name, out["error"])
+        from billiard_unfolding.studies.spec import build_scenario
+
+        sc = build_scenario(row)
+        assert sc.table == TABLES[name] if name not in ("rectangle", "box3") else sc.table.dim == {"rectangle": 2,
+                                                                                                "box3": 3}[name]
+        direct = simulate(sc, method="exact")
+        assert out["impacts"] == len(direct.impacts)
+        assert out["final_error"] == pytest.approx(float(direct.tracking_error[-1]), rel=1e-9, abs=1e-15)
+        rows.append(out)
+    # and the Dask sweep on a grid over the shapes, in one process
+    spec = SweepSpec.from_dict({"base": {"horizon": 10.0, "points": 101},
+                                "grid": {"shape": ["rectangle", "equilateral", "box"]}})
+    table = run_sweep(spec, tmp_path / "sweep", in_process=True, progress=False).table
+    assert list(table["shape"]) == ["rectangle", "equilateral", "box"]
+    assert (table["error"] == "").all() and (table["impacts"] > 0).all()
+
+
+def test_the_sampled_controllers_refuse_other_tables():
+    spec = SweepSpec.from_dict({"base": {"shape": "equilateral", "sampling_period": 0.05}})
+    out = run_scenario(spec.scenarios()[0])
+    assert "rectangle only" in out["error"]
