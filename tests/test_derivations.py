@@ -426,8 +426,9 @@ def test_reflection_recursion_order_matters():
     left = dunfolding.reflection_matrices(forms.A_reflection, "left")
     assert left.verdict == "fails" and "an edge point moves by 0 (R), 0 (T), 0 (L), 0 (B)" in left.evidence
     cx = left.counterexample
-    # second impact of the free ball from (1, 0), velocity (1, 0.2): on L at t = 2 + 3 = 5, y_inf = (6, 1)
-    assert (cx["point"]["tau_1"], cx["point"]["wall"]) == (5.0, "L")
+    # second impact of the free ball from (1, 0), velocity (1, 0.2): on L at t = 2 + 3 = 5, y_inf = (6, 1),
+    # a corner (L and T at once; the claim names the last of the two in face order L, R, B, T)
+    assert (cx["point"]["tau_1"], cx["point"]["wall"]) == (5.0, "T")
     assert np.allclose(cx["expected"], [6.0, 1.0]) and not np.allclose(cx["printed"], cx["expected"])
 
 
@@ -627,10 +628,10 @@ def test_shape_error_dynamics_reads_the_shape_controller(monkeypatch):
 
 def test_shape_torus_checks_the_packages_map(monkeypatch):
     """A package torus map that is not lattice-periodic (q scaled by 1.1) fails <shape>_torus."""
-    from billiard_unfolding.shapes import torus as storus
+    from billiard_unfolding import torus as storus
 
-    good = storus.shape_torus_map
-    monkeypatch.setattr(storus, "shape_torus_map", lambda table, q: good(table, 1.1 * np.asarray(q)))
+    good = storus.torus_map
+    monkeypatch.setattr(storus, "torus_map", lambda table, q: good(table, 1.1 * np.asarray(q)))
     from billiard_unfolding.derivations import shapes as dshapes
 
     res = dshapes.box3_torus()

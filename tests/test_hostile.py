@@ -101,7 +101,7 @@ API = [
     # scenario parameters at their boundaries
     ("copy0 int32 max", lambda: paper_example().replace(copy0=(2**31 - 1, 0)), ValueError, ["copy0", "resolve"]),
     ("copy0 0.5", lambda: paper_example().replace(copy0=(0.5, 0)), ValueError, ["copy0", "integers"]),
-    ("copy0 three", lambda: paper_example().replace(copy0=(0, 0, 0)), ValueError, ["copy0", "two integers"]),
+    ("copy0 three", lambda: paper_example().replace(copy0=(0, 0, 0)), ValueError, ["copy0", "2 integers"]),
     ("horizon 0", lambda: paper_example(horizon=0.0), ValueError, ["horizon T", "> 0"]),
     ("horizon nan", lambda: paper_example(horizon=NAN), ValueError, ["horizon T", "> 0"]),
     ("points 1", lambda: paper_example(points=1), ValueError, ["points", ">= 2"]),

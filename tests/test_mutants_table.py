@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from billiard_unfolding import Table
 from billiard_unfolding.reference import wall_name
-from billiard_unfolding.table import EDGES, MAX_COPY
+from billiard_unfolding.tables import EDGES, MAX_COPY
 
 TAB = Table(3.0, 1.0)
 EPS = np.finfo(float).eps

@@ -356,7 +356,7 @@ def test_simulate_shape_cli_writes_the_runs_columns(tmp_path):
     assert "impacts" in res.output and out2.read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
     # the rectangle's --ball / --reference and the per-axis options are one option set on every 2-D table
     out3 = tmp_path / "tri2.csv"
-    res = run.invoke(main, ["simulate", "--shape", "30-60-90", "--size", "2", "--ball", "0.5", "0.5", "0", "0",
+    res = run.invoke(main, ["simulate", "--shape", "30-60-90", "--size", "2", "--ball", "0.5", "0.5", "1", "-0.3",
                             "--reference", "1", "0.2", "0.5", "0.4", "--axis-gains", "3", "2", "5", "6",
                             "--horizon", "10", "--points", "101", "--out", str(out3)])
     assert res.exit_code == 0, res.output

@@ -160,7 +160,8 @@ def fmu_page() -> list[str]:
 # ----------------------------------------------------------------------------- API
 #: The public API: each package and what its ``__all__`` exports (the pages follow the code).
 API_PACKAGES = (
-    ("billiard_unfolding", "The toolkit: table, references, controller, hybrid and closed-form closed loop"),
+    ("billiard_unfolding", "The toolkit: tables, references, controller, hybrid and closed-form closed loop"),
+    ("billiard_unfolding.tables", "Every table behind one protocol: the rectangle, boxes, the triangles"),
     ("billiard_unfolding.sampled", "The sampled-data controllers and the zero-order-hold plant (CasADi Functions)"),
     ("billiard_unfolding.native", "The sampled-data loop compiled (the generated steps in a C loop)"),
     ("billiard_unfolding.studies", "Studies: sampled-data loop, controllers, sweeps on Dask"),
@@ -189,11 +190,15 @@ def api_page() -> list[str]:
         "Import from the package named in each section's title.",
         "",
     ]
+    seen: set[int] = set()  # a name a package re-exports from an earlier one is documented once
     for mod_name, title in API_PACKAGES:
         mod = importlib.import_module(mod_name)
+        objs = {n: getattr(mod, n) for n in mod.__all__}
+        names = [n for n, o in objs.items() if not callable(o) or id(o) not in seen]
+        seen.update(id(objs[n]) for n in names if callable(objs[n]))
         head = f"``{mod_name}``: {title}"
         lines += [head, "-" * len(head), "", f".. automodule:: {mod_name}", "   :no-members:", "",
-                  ".. autosummary::", "   :toctree: api", "", *[f"   {n}" for n in mod.__all__], ""]
+                  ".. autosummary::", "   :toctree: api", "", *[f"   {n}" for n in names], ""]
     return lines
 
 

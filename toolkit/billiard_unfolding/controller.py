@@ -63,11 +63,12 @@ class Gains:
         except TypeError:
             raise ValueError("observer and controller gains must be sequences of numbers (l11, l12, ...), "
                              "(k11, k12, ...)") from None
-        n = len(obs) // 2
+        n = len(obs) // 2 if len(obs) % 2 == 0 and len(obs) >= 2 else max(len(ctl) // 2, 1)
         for label, vals, kind in (("observer", obs, "l"), ("controller", ctl, "k")):
-            if len(vals) < 2 or len(vals) % 2 or len(vals) != 2 * n:
-                want = _gain_names(kind, max(n, 2))
-                raise ValueError(f"{label} gains must be 2 numbers per axis {want}, got {len(vals)}")
+            if len(vals) != 2 * n:
+                want = _gain_names(kind, n)
+                raise ValueError(f"{label} gains must be {2 * n} numbers {want}, got {len(vals)} "
+                                 f"(2 per axis; the observer's give the number of axes)")
             names = _gain_names(kind, n)
             object.__setattr__(self, label, tuple(positive(f"gain {m}", v) for m, v in zip(names, vals, strict=True)))
 
@@ -107,7 +108,10 @@ class Gains:
         return np.array([self.axis(j) for j in range(self.dim)])
 
     def vector(self) -> np.ndarray:
-        """All gains in the order ``l11 l12 l21 l22 ... k11 k12 k21 k22 ...``."""
+        """All gains, the observer's then the controller's, axis after axis.
+
+        For two axes ``l11 l12 l21 l22 k11 k12 k21 k22``.
+        """
         return np.array(self.observer + self.controller, dtype=float)
 
     def axis(self, j: int) -> tuple[float, float, float, float]:

@@ -24,7 +24,7 @@ import numpy as np
 from ._validate import finite_vector, positive
 from .controller import Gains
 from .reference import FreeBallReference
-from .table import Table
+from .tables import Table
 
 __all__ = [
     "LineUnfolding",

@@ -63,7 +63,7 @@ from .controller import controller_function
 from .reference import FreeBallReference, Reference, wall_name
 from .result import Impact, SimulationResult
 from .scenario import Scenario
-from .table import Table
+from .tables import Table
 
 __all__ = ["HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 

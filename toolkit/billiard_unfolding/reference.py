@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from ._validate import finite_vector
-from .tables import Box, ReflectionTable
+from .tables import Box, ReflectionTable, Table  # noqa: F401 (the doctests use Table)
 
 __all__ = [
     "FreeBallReference",
@@ -193,7 +193,7 @@ class UnfoldedReference(Reference):
             raise ValueError(f"the reference must return the {table.dim} components of y_inf(t), got {y.numel()}")
         dy = ca.jacobian(y, tau)
         f = ca.Function("reference", [tau], [y, dy, ca.jacobian(dy, tau)])
-        return cls(table, lambda t: f(t)[0], lambda t: f(t)[1], lambda t: f(t)[2])
+        return cls(table, y_inf_fn, lambda t: f(t)[1], lambda t: f(t)[2])
 
     def _eval(self, fn: Callable, t) -> np.ndarray:
         t = np.asarray(t, dtype=float)
@@ -365,7 +365,7 @@ def unfold_sampled(table: ReflectionTable, t, y, dy=None) -> SampledUnfolding:
         raise ValueError(f"table must be a table of billiard_unfolding.tables, got {type(table).__name__}")
     t, y, dy = _check_samples(table, t, y, dy)
     if isinstance(table, Box):
-        y = table.check_in_table("y (sampled reference)", y, tol=1e-9)
+        table.check_in_table("y (sampled reference)", y, tol=1e-9)  # the samples as given, not clipped
         return _unfold_box(table, t, y, dy)
     return _unfold_reflections(table, t, y, dy)
 

@@ -25,8 +25,8 @@ from functools import cache
 import numpy as np
 import sympy as sp
 
-from ..shapes.geometry import Box, EquilateralTriangle, ReflectionTable, RightIsoscelesTriangle, Triangle306090
 from ..shapes.hybrid import shape_controller_function
+from ..tables import Box, EquilateralTriangle, ReflectionTable, RightIsoscelesTriangle, Triangle306090
 from ._casadi import sympy_call
 from ._claim import ClaimResult, is_zero, reduce_cos_sin
 from .error_dynamics import error_matrix

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from ..table import EDGES, Table
+from ..tables import EDGES, Table
 from . import forms
 from ._claim import ClaimResult, failed_checks, is_zero, on_open_interval, residual_text
 

@@ -212,7 +212,7 @@ def lemma1_implicit(g=forms.torus_implicit_printed) -> ClaimResult:
 
 def _package_matches_implicit() -> float:
     """Largest relative deviation of the package's ``torus_implicit`` from the corrected SymPy g."""
-    from ..table import Table
+    from ..tables import Table
     from ..torus import torus_implicit
 
     f = sp.lambdify((_x, _y, _z, _Rs, _rs), forms.torus_implicit(_x, _y, _z, _Rs, _rs), "numpy")
@@ -345,7 +345,7 @@ def _inverse_ok(inverse) -> bool:
 
 
 def _numeric_inverse_error():
-    from ..table import Table
+    from ..tables import Table
     from ..torus import torus_inverse, torus_map
 
     tab = Table(3.0, 1.0)
@@ -355,7 +355,7 @@ def _numeric_inverse_error():
 
 def _package_matches_inverse() -> float:
     """Largest deviation of the package's ``torus_inverse`` from the lambdified corrected form."""
-    from ..table import Table
+    from ..tables import Table
     from ..torus import torus_inverse, torus_map
 
     f = sp.lambdify((_x, _y, _z, L1, L2), forms.torus_inverse(_x, _y, _z), "numpy")

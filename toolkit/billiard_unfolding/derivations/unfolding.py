@@ -52,7 +52,7 @@ def _recursion_check(A, order):
         fixed[w] = sol[0] if sol else None
         jump[w] = [sp.simplify(c) for c in list(M * _edge_point(w, s) - _edge_point(w, s))[:2]]
     from ..reference import FreeBallReference
-    from ..table import Table
+    from ..tables import Table
 
     tab = Table(3.0, 1.0)
     ref = FreeBallReference(tab, [1.0, 0.0], [1.0, 0.2])

@@ -182,7 +182,7 @@ class Box(ReflectionTable):
         return np.all((q >= -tol) & (q <= self.lengths + tol), axis=-1)
 
     def describe(self) -> str:
-        """``P = [0, L1] x ... x [0, Ln]`` with the numbers."""
+        """The box as intervals with its numbers, e.g. ``P = [0, 3] x [0, 1]``."""
         return "P = " + " x ".join(f"[0, {v:g}]" for v in self.lengths)
 
     def check_in_table(self, name: str, q, tol: float = 1e-12) -> np.ndarray:
