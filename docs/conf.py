@@ -9,11 +9,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "_ext"))
 
 import billiard_unfolding  # noqa: E402
-from billiard_unfolding import hybrid  # noqa: E402
+from billiard_unfolding.hybrid import driver  # noqa: E402
 
 # CasADi's "Event support is experimental" is let through once per process; the build is
 # one process for all examples, so the note would land in the first example's output.
-hybrid._event_note_shown = True
+driver._event_note_shown = True
 
 project = "billiard-unfolding"
 author = "the billiard-unfolding developers"

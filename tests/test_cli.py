@@ -97,8 +97,8 @@ def test_casadi_event_note_at_most_once_per_process():
     code = ("from billiard_unfolding import paper_example, simulate\n"
             "for e, T in ((1.0, 3.0), (0.9, 4.0), (0.8, 30.0)):\n"
             "    simulate(paper_example(horizon=T, points=31, restitution=e))\n"
-            "from billiard_unfolding import hybrid\n"
-            "print(hybrid._chunk_integrator.cache_info().currsize)\n")
+            "from billiard_unfolding.hybrid import driver\n"
+            "print(driver._chunk_integrator.cache_info().currsize)\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert int(p.stdout.split()[-1]) >= 3  # several integrators were built
     assert p.stderr.count("Event support is experimental") == 1, p.stderr

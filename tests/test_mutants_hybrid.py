@@ -1,4 +1,4 @@
-"""Tests that kill the mutants of hybrid.py the other tests let live (docs/guide/mutation.md).
+"""Tests that kill the mutants of the hybrid driver and contact model the other tests let live (docs/guide/mutation.md).
 
 Oracles the hybrid model does not compute: the error dynamics of Theorem 2 (``expm(E t) e0``
 with ``E = controller.error_dynamics_matrix``, for any admissible reference, free or not);
@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from billiard_unfolding import FreeBallReference, Gains, HeldForcePlant, Scenario, Table, UnfoldedReference
 from billiard_unfolding.controller import error_dynamics_matrix
-from billiard_unfolding.hybrid import simulate_hybrid, simulate_plant
+from billiard_unfolding.hybrid import EDGE_EPS, HybridModel, simulate_hybrid, simulate_plant
+from billiard_unfolding.hybrid.contact import PARAMS, STATE
 from scipy.linalg import expm
 
 TAB = Table(3.0, 1.0)
@@ -154,7 +155,7 @@ def test_pushed_ball_is_released_when_the_force_turns():
 
 
 def test_refine_splits_each_interval():
-    from billiard_unfolding.hybrid import _refine
+    from billiard_unfolding.hybrid.driver import _refine
 
     assert _refine(np.array([0.0, 1.0, 3.0]), 4).tolist() == [0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0]
     assert _refine(np.array([0.0, 1.0, 3.0]), 1).tolist() == [0.0, 1.0, 3.0]
@@ -162,7 +163,7 @@ def test_refine_splits_each_interval():
 
 
 def test_internal_grid_and_its_limits():
-    from billiard_unfolding.hybrid import _internal_grid
+    from billiard_unfolding.hybrid.driver import internal_grid as _internal_grid
 
     tin, idx = _internal_grid(np.array([0.0, 1.0, 1.25]), 0.3)
     assert np.allclose(tin, [0.0, 0.25, 0.5, 0.75, 1.0, 1.25]) and idx.tolist() == [0, 4, 5]
@@ -175,19 +176,17 @@ def test_internal_grid_and_its_limits():
 
 
 def _states(rows):
-    from billiard_unfolding.hybrid import _SL, NX
-
-    x = np.zeros((len(rows), NX))
+    x = np.zeros((len(rows), STATE.size))
     for i, (q, k) in enumerate(rows):
-        x[i, _SL["q"]] = q
-        x[i, _SL["k"]] = k
-        x[i, _SL["b0"]] = [-3e-9, -1e-9]      # armed just past the edges of Table(3, 1)
-        x[i, _SL["bL"]] = [3.0 + 3e-9, 1.0 + 1e-9]
+        x[i, STATE["q"]] = q
+        x[i, STATE["k"]] = k
+        x[i, STATE["b0"]] = [-3e-9, -1e-9]      # armed just past the edges of Table(3, 1)
+        x[i, STATE["bL"]] = [3.0 + 3e-9, 1.0 + 1e-9]
     return x
 
 
 def test_first_miss_names_the_first_row_and_edge():
-    from billiard_unfolding.hybrid import _first_miss
+    from billiard_unfolding.hybrid.contact import _first_miss
 
     inside = ([1.0, 0.5], [0, 0])
     assert _first_miss(_states([inside, inside])) is None
@@ -202,23 +201,19 @@ def test_first_miss_names_the_first_row_and_edge():
 
 
 def test_event_note_is_shown_once_per_process(monkeypatch, capsys):
-    import billiard_unfolding.hybrid as hy
+    import billiard_unfolding.hybrid.driver as hy
 
     monkeypatch.setattr(hy, "_event_note_shown", False)
-    m = hy.HybridModel(lambda t: [0.0, 0.0])
+    m = HybridModel(lambda t: [0.0, 0.0])
     for name in ("a", "b"):
         hy._integrator(name, "cvodes", m.dae, 0.0, [0.5, 1.0], {"transition": m.transition})
     assert capsys.readouterr().err.count(hy.EVENT_NOTE) == 1
 
 
 def _plant_state(q, dq, k=(0, 0)):
-    from billiard_unfolding.hybrid import _SL, NX, _arm
+    from billiard_unfolding.hybrid.contact import _arm
 
-    x = np.zeros(NX)
-    x[_SL["q"]], x[_SL["dq"]], x[_SL["k"]] = q, dq, k
-    x[_SL["s"]] = 1.0
-    x[_SL["b0"].start:] = _arm(TAB)
-    return x
+    return STATE.pack(q=q, dq=dq, qh=0.0, vh=0.0, c=0.0, s=1.0, k=k, **_arm(TAB))
 
 
 @pytest.mark.parametrize(("u", "q", "want_q", "want_k"), [
@@ -227,19 +222,16 @@ def _plant_state(q, dq, k=(0, 0)):
     ([0.0, 1.0], [1.0, 1.0 - 5e-4], [1.0, 1.0], [0, 1]),  # pushed into T
 ])
 def test_rest_near_edges(u, q, want_q, want_k):
-    from billiard_unfolding.hybrid import _SL, NP, HybridModel, _rest_near_edges
+    from billiard_unfolding.hybrid.contact import _rest_near_edges
 
     model = HybridModel("input")
-    p = np.concatenate([TAB.lengths, [1.0], np.ones(8), np.zeros(NP - 11)])
-    p[16:18] = u
+    p = PARAMS.pack(lengths=TAB.lengths, restitution=1.0, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=u)
     x = _rest_near_edges(model, _plant_state(q, [0.3, -0.2]), p)
-    assert x[_SL["q"]].tolist() == want_q and x[_SL["k"]].tolist() == want_k
-    assert x[_SL["dq"]].tolist() == [0.0 if want_k[j] else [0.3, -0.2][j] for j in (0, 1)]
+    assert x[STATE["q"]].tolist() == want_q and x[STATE["k"]].tolist() == want_k
+    assert x[STATE["dq"]].tolist() == [0.0 if want_k[j] else [0.3, -0.2][j] for j in (0, 1)]
     j = want_k.index(next(k for k in want_k if k))
-    from billiard_unfolding.hybrid import EDGE_EPS
-
-    assert x[_SL["b0"]][j] == -EDGE_EPS * TAB.lengths[j] and x[_SL["bL"]][j] == (1 + EDGE_EPS) * TAB.lengths[j]
-    assert x[_SL["b0"]][1 - j] == _plant_state(q, [0.3, -0.2])[_SL["b0"]][1 - j]
+    assert x[STATE["b0"]][j] == -EDGE_EPS * TAB.lengths[j] and x[STATE["bL"]][j] == (1 + EDGE_EPS) * TAB.lengths[j]
+    assert x[STATE["b0"]][1 - j] == _plant_state(q, [0.3, -0.2])[STATE["b0"]][1 - j]
     # pulled away from the edge, or too far from it: nothing to do
     assert _rest_near_edges(model, _plant_state([0.5, 0.5], [0.3, -0.2]), p) is None
 
@@ -253,12 +245,12 @@ def test_plant_result_has_no_reference():
 
 @pytest.mark.parametrize(("gap", "far"), [(999.5, False), (1000.5, True)])
 def test_cause_names_a_far_observer_beyond_1000_lengths(gap, far):
-    from billiard_unfolding.hybrid import _SL, NP, HybridModel, _cause
+    from billiard_unfolding.hybrid.contact import _cause
 
     model = HybridModel("input")
-    p = np.concatenate([TAB.lengths, [1.0], np.ones(8), np.zeros(NP - 11)])
+    p = PARAMS.pack(lengths=TAB.lengths, restitution=1.0, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=0.0)
     x = _plant_state([1.0, 0.5], [0.0, 0.0])
-    x[_SL["qh"]] = [1.0 + gap * 3.0, 0.5]
+    x[STATE["qh"]] = [1.0 + gap * 3.0, 0.5]
     assert ("the observer state" in _cause(model, x, p, np.array([0.0, 1.0]))) == far
 
 

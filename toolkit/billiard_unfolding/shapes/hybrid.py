@@ -27,7 +27,8 @@ import casadi as ca
 import numpy as np
 
 from .._validate import positive
-from ..hybrid import MAX_EVENTS, _internal_grid, _Recorder, _refine, _TooManyEvents
+from ..hybrid.driver import MAX_EVENTS, _Recorder, _refine, _TooManyEvents
+from ..hybrid.driver import internal_grid as _internal_grid
 from .geometry import ReflectionTable
 from .scenario import ShapeImpact, ShapeResult, ShapeScenario
 
