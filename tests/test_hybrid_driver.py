@@ -1,5 +1,7 @@
-"""The hybrid event driver apart from its models: named layouts, and a model of its own
-written here (a free ball between two walls, whose impacts are known in closed form)."""
+"""The hybrid event driver apart from its models: named layouts, a model of its own written
+here (a free ball between two walls, whose impacts are known in closed form), and the
+fallbacks the driver gives every model (a start at rest just off an edge the ball is pulled
+into, where CasADi 3.8's event location fails, on a box run by the reflection model)."""
 
 from __future__ import annotations
 
@@ -83,3 +85,18 @@ def test_the_driver_runs_any_model_of_its_interface():
     assert len(log) == int(np.sum(hits <= t[-1])) == 14
     # each event fires 1e-9 past its wall, 1e-9 / v = 1.4e-9 s after the hit
     assert np.allclose([e[0] for e in log], hits[:14], rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("word", [(3,), (2,)])
+def test_reflection_model_starts_at_rest_just_off_an_edge_it_is_pulled_into(word):
+    # the ball at rest 2e-6 from x2 = 0 (seen from the copy of the word), pulled into it by the
+    # controller: CasADi 3.8 projects the crossing past the real one and CVODES stops inside the
+    # first output interval on every grid; the driver's scan finds the crossing (closed form:
+    # the ball moves as Theorem 2 says in P_inf, impacts where it crosses the copies' edges)
+    from billiard_unfolding.shapes import Box, ShapeScenario, impacts_agree, simulate_shape_exact, simulate_shape_hybrid
+
+    sc = ShapeScenario(Box(1.0, 2.0), [0.0, 0.0], [0.0, 1.0], q0=[0.5, 2e-6], dq0=[0.0, 0.0], copy0=word,
+                       horizon=1.0, points=11)
+    hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
+    assert np.abs(hy.q_inf - ex.q_inf).max() < 1e-9
+    assert len(ex.impacts) >= 1 and impacts_agree(hy.impacts, ex.impacts, atol=1e-5)
