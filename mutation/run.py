@@ -104,10 +104,15 @@ def env() -> dict:
 HYPOTHESIS_SEED = 20261215
 
 
+def paths(spec: dict) -> list[str]:
+    """The files of a module entry: ``path`` is one file or a list of files mutated together."""
+    return [spec["path"]] if isinstance(spec["path"], str) else list(spec["path"])
+
+
 def test_command(spec: dict) -> list[str]:
     tests = [t for t in spec["tests"] if (TREE / t).exists()]
     pytest = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:randomly",
-              f"--hypothesis-seed={HYPOTHESIS_SEED}", *tests, spec["path"]]
+              f"--hypothesis-seed={HYPOTHESIS_SEED}", *tests, *paths(spec)]
     return ["sh", "-c", "rm -rf .hypothesis && exec " + shlex.join(pytest)]
 
 
@@ -118,20 +123,21 @@ def run_tests(cmd: list[str], timeout: float | None = None) -> tuple[int, float,
 
 
 def sanity(name: str, spec: dict) -> float:
-    """The tests pass on the copy and fail when the copied module is broken; returns the baseline time."""
+    """The tests pass on the copy and fail when each copied file is broken; returns the baseline time."""
     cmd = test_command(spec)
     rc, dt, out = run_tests(cmd)
     if rc != 0:
         sys.exit(f"{name}: the tests fail on the unmutated code:\n{out}")
-    target = TREE / spec["path"]
-    original = target.read_text()
-    target.write_text('raise RuntimeError("mutation sanity check: the copied module is imported")\n' + original)
-    try:
-        rc_broken, _, out = run_tests(cmd)
-    finally:
-        target.write_text(original)
-    if rc_broken == 0:
-        sys.exit(f"{name}: the tests pass with the copied module broken: they do not import {target}")
+    for path in paths(spec):
+        target = TREE / path
+        original = target.read_text()
+        target.write_text('raise RuntimeError("mutation sanity check: the copied module is imported")\n' + original)
+        try:
+            rc_broken, _, out = run_tests(cmd)
+        finally:
+            target.write_text(original)
+        if rc_broken == 0:
+            sys.exit(f"{name}: the tests pass with the copied module broken: they do not import {target}")
     return dt
 
 
@@ -140,7 +146,7 @@ def stable_hash(*parts) -> int:
 
 
 def source_line(spec: dict, mutation) -> str:
-    lines = (TREE / spec["path"]).read_text().splitlines()
+    lines = (TREE / mutation.module_path).read_text().splitlines()
     return lines[mutation.start_pos[0] - 1].strip()
 
 
@@ -150,7 +156,7 @@ def write_config(name: str, spec: dict, timeout: float) -> Path:
     config = d / "config.toml"
     config.write_text(
         "[cosmic-ray]\n"
-        f'module-path = "{spec["path"]}"\n'
+        f"module-path = {json.dumps(paths(spec))}\n"
         f"timeout = {timeout:.0f}\n"
         "excluded-modules = []\n"
         f"test-command = {json.dumps(shlex.join(test_command(spec)))}\n"
@@ -272,8 +278,9 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         use_tree(n)
         copy_tree()
-        for pyc in (TREE / spec["path"]).parent.glob(f"__pycache__/{Path(spec['path']).stem}.*.pyc"):
-            pyc.unlink()
+        for path in paths(spec):
+            for pyc in (TREE / path).parent.glob(f"__pycache__/{Path(path).stem}.*.pyc"):
+                pyc.unlink()
         baseline = sanity(n, spec)
         db = WORK / n / "session.sqlite"
         if args.survivors and db.exists():
