@@ -87,6 +87,34 @@ def test_the_driver_runs_any_model_of_its_interface():
     assert np.allclose([e[0] for e in log], hits[:14], rtol=0, atol=1e-8)
 
 
+@pytest.mark.parametrize(("kwargs", "words"), [
+    ({"x0": [0.3]}, ["x0 (initial state)", "2 entries", "q=1, dq=1", "got 1"]),
+    ({"p": [0.0, 0.0]}, ["p (parameters)", "1 entries", "got 2"]),
+    ({"t": [0.0, 1.0, 1.0]}, ["t (time grid)", "strictly increasing"]),
+    ({"tol": 0.0}, ["tol", "> 0"]),
+    ({"h_max": -1.0}, ["h_max", "> 0"]),
+    ({"max_events": 0}, ["max_events", "integer >= 1"]),
+    ({"max_events": 2.5}, ["max_events", "integer >= 1"]),
+])
+def test_integrate_refuses_bad_input_by_name(kwargs, words):
+    args = {"x0": [0.3, 0.73], "p": [0.0], "t": [0.0, 1.0], "tol": 1e-12, "h_max": 0.1, "max_events": 10} | kwargs
+    with pytest.raises(ValueError) as info:
+        integrate(_Corridor(), **args)
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+@pytest.mark.parametrize(("bound", "when"), [(5, "7.80822"), (12, "17.3973"), (13, "18.7671")])
+def test_integrate_stops_at_the_first_event_beyond_max_events(bound, when):
+    # 14 impacts in 20 s, the k-th at (k - 0.3) / 0.73 s (see above), in three chunks of 250
+    # internal intervals: a bound of n stops the run at the impact n + 1, in any chunk
+    t = np.linspace(0.0, 20.0, 201)
+    _, log = integrate(_Corridor(), [0.3, 0.73], [0.0], t, 1e-12, 0.04, max_events=14)
+    assert len(log) == 14
+    with pytest.raises(RuntimeError, match=rf"more than max_events = {bound} impacts by t = {when} "
+                                           r"\(ball speed 0\.73 there\)"):
+        integrate(_Corridor(), [0.3, 0.73], [0.0], t, 1e-12, 0.04, max_events=bound)
+
+
 @pytest.mark.parametrize("word", [(3,), (2,)])
 def test_reflection_model_starts_at_rest_just_off_an_edge_it_is_pulled_into(word):
     # the ball at rest 2e-6 from x2 = 0 (seen from the copy of the word), pulled into it by the

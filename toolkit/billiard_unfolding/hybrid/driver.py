@@ -44,6 +44,8 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
+from .._validate import positive, time_grid
+
 __all__ = ["CHUNK", "EDGE_EPS", "MAX_EVENTS", "RETRIES", "EventModel", "Layout", "advance", "check_force",
            "integrate", "internal_grid"]
 
@@ -164,8 +166,8 @@ class _Recorder(ca.Callback):
         ca.Callback.__init__(self)
         self._tr = transition
         self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
-        self.limit = None  # stop the integration after this many events (a runaway loop)
-        self.overflow = False
+        self.limit = None  # stop the integration at the event after this many (a runaway loop)
+        self.overflow = None  # (time, state) of the event that exceeded the limit
         self.construct(name, {})
 
     def get_n_in(self):
@@ -188,7 +190,7 @@ class _Recorder(ca.Callback):
 
     def eval(self, arg):
         if self.limit is not None and len(self.log) >= self.limit:
-            self.overflow = True
+            self.overflow = (float(arg[1]), np.array(arg[2]).ravel())
             raise RuntimeError("too many events")
         out = self._tr.call(arg)
         self.log.append((float(arg[1]), np.array(arg[2]).ravel(), np.array(out[0]).ravel()))
@@ -337,7 +339,7 @@ def _replay(model: EventModel, p, tau: float, x, index: int) -> np.ndarray:
 
 
 class _TooManyEvents(Exception):
-    """More events in a chunk than the run's budget (see ``max_events``)."""
+    """An event beyond the run's budget (see ``max_events``); its argument is ``(t, x_pre, x_post)``."""
 
 
 #: what the driver says when the model finds no specific cause of a failure
@@ -347,6 +349,8 @@ _NO_CAUSE = "try a smaller h_max or a looser tol"
 def _advance(model: EventModel, x0, p, seg, tol, _rested: bool = False, limit: int | None = None,
              _scans: int = 0):
     """Integrate over the grid ``seg`` from ``x0``; returns states at ``seg[1:]`` and events.
+
+    With ``limit``, an event beyond the first ``limit`` ones raises :class:`_TooManyEvents`.
 
     A chunk that fails, or ends with a state past an armed edge, is retried on a 3x finer
     grid (up to ``RETRIES`` times); if CVODES still fails, the chunk is split in two, down to
@@ -362,12 +366,13 @@ def _advance(model: EventModel, x0, p, seg, tol, _rested: bool = False, limit: i
         grid = _refine(rel, n)
         F, rec = _chunk_integrator(model, tuple(np.round(grid[1:], 14)), tol)
         rec.log = []
-        rec.limit, rec.overflow = limit, False
+        rec.limit, rec.overflow = limit, None
         try:
             xf = np.array(F(x0=x0, p=p)["xf"]).T
         except RuntimeError:
-            if rec.overflow:
-                raise _TooManyEvents(rec.log[-1] if rec.log else (seg[0], x0, x0)) from None
+            if rec.overflow is not None:
+                t_over, x_over = rec.overflow
+                raise _TooManyEvents((seg[0] + t_over, x_over, x_over)) from None
             continue
         xf = xf[n - 1 :: n]
         log = [(seg[0] + tt, pre, post) for tt, pre, post in rec.log]
@@ -396,7 +401,7 @@ def _advance(model: EventModel, x0, p, seg, tol, _rested: bool = False, limit: i
             events = [(t_c, pre, post)]
             if t_c >= seg[-1] - 1e-13 * max(1.0, abs(seg[-1])):  # at the interval's end (to rounding)
                 return post[None], events
-            if limit is not None and limit <= 1:
+            if limit is not None and limit <= 0:
                 raise _TooManyEvents(events[-1])
             xb, eb = _advance(model, post, p, np.array([t_c, seg[-1]]), tol, _rested,
                               None if limit is None else limit - 1, _scans + 1)
@@ -419,8 +424,11 @@ def _advance(model: EventModel, x0, p, seg, tol, _rested: bool = False, limit: i
     post = _replay(model, p, t_i - seg[0], pre, index)
     head = [*xf[:i], post]
     events = [e for e in log if e[0] < t_i] + [(t_i, pre, post)]
+    if limit is not None and len(events) > limit:
+        raise _TooManyEvents(events[limit])
     if i + 2 < len(seg):
-        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol, limit=limit)
+        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol,
+                                     limit=None if limit is None else limit - len(events))
         head.extend(tail)
         events.extend(tail_events)
     return np.array(head), events
@@ -432,7 +440,8 @@ def advance(model: EventModel, x0, p, seg, tol: float):
     One chunk of :func:`integrate`, with its retries and fallbacks (``seg`` a grid of output
     times; ``p`` the parameters, whose ``t0`` is set here to ``seg[0]``).
     """
-    return _advance(model, x0, p, np.asarray(seg, dtype=float), tol)
+    x0, p = _vectors(model, x0, p)
+    return _advance(model, x0, p, time_grid("seg (output times)", seg), positive("tol", tol))
 
 
 def check_force(model: EventModel, x0, p, t, what: str) -> None:
@@ -446,6 +455,15 @@ def check_force(model: EventModel, x0, p, t, what: str) -> None:
         i = int(bad[0])
         raise ValueError(f"{what} is not finite at t = {t[i]:.6g} (u = {u[:, i].tolist()}); "
                          "it must be finite at every time")
+
+
+def _vectors(model: EventModel, x0, p) -> tuple[np.ndarray, np.ndarray]:
+    """``x0`` and ``p`` as float arrays of the sizes of the model's layouts."""
+    x0, p = np.asarray(x0, dtype=float).reshape(-1), np.asarray(p, dtype=float).reshape(-1)
+    for name, v, layout in (("x0 (initial state)", x0, model.state), ("p (parameters)", p, model.params)):
+        if v.size != layout.size:
+            raise ValueError(f"{name} must have {layout.size} entries ({layout!r}), got {v.size}")
+    return x0, p
 
 
 #: Default bound on the events of one run (a runaway closed loop is stopped, not followed).
@@ -464,13 +482,17 @@ def integrate(model: EventModel, x0, p, t, tol: float, h_max: float, max_events:
     h_max : the integrator reports (internally) at least every ``h_max`` seconds.
     max_events : more events than this raise ``RuntimeError`` (a diverging or chattering loop).
     """
-    tin, idx = internal_grid(np.asarray(t, dtype=float), h_max)
-    xs = [np.asarray(x0, dtype=float)]
+    x0, p = _vectors(model, x0, p)
+    positive("tol", tol)
+    if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
+        raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
+    tin, idx = internal_grid(time_grid("t (time grid)", t), positive("h_max", h_max))
+    xs = [x0]
     log = []
     for k in range(0, len(tin) - 1, CHUNK):
         seg = tin[k : k + CHUNK + 1]
         try:
-            xf, events = _advance(model, xs[-1], p, seg, tol, limit=max_events - len(log) + 1)
+            xf, events = _advance(model, xs[-1], p, seg, tol, limit=max_events - len(log))
         except _TooManyEvents as exc:
             t_last, pre, _ = exc.args[0]
             speed = float(np.max(np.abs(np.asarray(pre)[model.state["dq"]])))
