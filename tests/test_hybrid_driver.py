@@ -128,3 +128,21 @@ def test_reflection_model_starts_at_rest_just_off_an_edge_it_is_pulled_into(word
     hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
     assert np.abs(hy.q_inf - ex.q_inf).max() < 1e-9
     assert len(ex.impacts) >= 1 and impacts_agree(hy.impacts, ex.impacts, atol=1e-5)
+
+
+@pytest.mark.parametrize(("gap", "far"), [(999.0, False), (1001.0, True)])
+def test_reflection_model_names_a_far_observer_beyond_1000_sizes(gap, far):
+    # the observer's distance to the ball in P_inf against 1000 times the table's size (the
+    # diameter of the box 1 x 2, sqrt 5); at rest with gains 1 the force is the observer's pull
+    from billiard_unfolding.hybrid.reflection import ShapeHybridModel, _x0
+    from billiard_unfolding.shapes import Box
+
+    box = Box(1.0, 2.0)
+    model = ShapeHybridModel(box)
+    x = _x0(model, np.array([0.5, 1.0]), np.zeros(2), np.array([0.5 + gap * np.sqrt(5.0), 1.0]), np.zeros(2),
+            box.identity())
+    p = model.params.pack(gains=1.0, y0=[0.5, 1.0], v=0.0, t0=0.0)
+    cause = model.cause(x, p)
+    assert (cause is not None and "the observer state" in cause) == far
+    x[model.state["dq"]] = np.nan
+    assert model.cause(x, p) == "the state is not finite (NaN or inf)"

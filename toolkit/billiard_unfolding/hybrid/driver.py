@@ -399,10 +399,10 @@ def _advance(model: EventModel, x0, p, seg, tol, _rested: bool = False, limit: i
             t_c, pre, index = found
             post = _replay(model, _at(model, p, t_c), 0.0, pre, index)
             events = [(t_c, pre, post)]
-            if t_c >= seg[-1] - 1e-13 * max(1.0, abs(seg[-1])):  # at the interval's end (to rounding)
-                return post[None], events
             if limit is not None and limit <= 0:
                 raise _TooManyEvents(events[-1])
+            if t_c >= seg[-1] - 1e-13 * max(1.0, abs(seg[-1])):  # at the interval's end (to rounding)
+                return post[None], events
             xb, eb = _advance(model, post, p, np.array([t_c, seg[-1]]), tol, _rested,
                               None if limit is None else limit - 1, _scans + 1)
             return xb, events + eb

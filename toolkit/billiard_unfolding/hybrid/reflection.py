@@ -81,7 +81,8 @@ def shape_controller_function(n: int) -> ca.Function:
 
 
 class ShapeHybridModel:
-    """The CasADi pieces (``dae``, ``transition``, ``force_fn``) for one table.
+    """The CasADi pieces (``dae``, ``transition``, ``force_fn``) for one table, and the
+    driver's interface (:class:`~billiard_unfolding.hybrid.driver.EventModel`).
 
     Parameters
     ----------
@@ -90,6 +91,10 @@ class ShapeHybridModel:
         (no force: the free ball).
     reference_fn : a smooth unfolded reference ``f(t) -> n components`` built into the
         expressions (then ``y0, v`` are unused); its derivatives are symbolic.
+
+    Attributes
+    ----------
+    state, params : the layouts of ``x`` and ``p`` (:func:`state_layout`, :func:`params_layout`).
     """
 
     def __init__(self, table: ReflectionTable, force: str = "controller", reference_fn=None):
@@ -100,12 +105,10 @@ class ShapeHybridModel:
         self.n, self.m = n, m
         self.name = "shape_billiard"
         self.state, self.params = X, P = state_layout(n, m), params_layout(n)
-        self.sl = X
-        self.nx, self.np = X.size, P.size
         N, h, scale = table.normals, table.offsets, table.scale
         tau = ca.SX.sym("t")
-        x = ca.SX.sym("x", self.nx)
-        p = ca.SX.sym("p", self.np)
+        x = ca.SX.sym("x", X.size)
+        p = ca.SX.sym("p", P.size)
         t = tau + p[P["t0"]]
         gains, y0, v = p[P["gains"]], p[P["y0"]], p[P["v"]]
         q, dq, qh, vh, Rv, c, b = (x[X[k]] for k in X.names)
@@ -151,7 +154,7 @@ class ShapeHybridModel:
     def R_of(self, x: np.ndarray) -> np.ndarray:
         """The copy's R from state rows (stored column-major)."""
         x = np.asarray(x)
-        return x[..., self.sl["R"]].reshape(*x.shape[:-1], self.n, self.n).swapaxes(-1, -2)
+        return x[..., self.state["R"]].reshape(*x.shape[:-1], self.n, self.n).swapaxes(-1, -2)
 
     # the driver's interface (:class:`~billiard_unfolding.hybrid.driver.EventModel`)
     def first_miss(self, xs: np.ndarray, slack: bool = True) -> tuple[int, int] | None:
@@ -161,7 +164,7 @@ class ShapeHybridModel:
         where CasADi's own event location may leave the ball; without, wherever the
         indicator is negative.
         """
-        q, b = xs[:, self.sl["q"]], xs[:, self.sl["b"]]
+        q, b = xs[:, self.state["q"]], xs[:, self.state["b"]]
         past = (q @ self.table.normals.T - self.table.offsets) > b + (EDGE_EPS * self.table.scale if slack else 0.0)
         rows = np.nonzero(past.any(axis=1))[0]
         if rows.size == 0:
@@ -182,14 +185,14 @@ class ShapeHybridModel:
         if not np.all(np.isfinite(u)):
             return f"the force u = {u.tolist()} is not finite (check the reference)"
         size = self.table.scale
-        q_inf = self.R_of(x) @ x[self.sl["q"]] + x[self.sl["c"]]
-        gap = float(np.max(np.abs(q_inf - x[self.sl["qh"]])))
+        q_inf = self.R_of(x) @ x[self.state["q"]] + x[self.state["c"]]
+        gap = float(np.max(np.abs(q_inf - x[self.state["qh"]])))
         if gap > 1e3 * size:
-            return (f"the observer state qhat = {x[self.sl['qh']].tolist()} is {gap:.3g} away from the ball at "
+            return (f"the observer state qhat = {x[self.state['qh']].tolist()} is {gap:.3g} away from the ball at "
                     f"q_inf = {q_inf.tolist()}: the transient drives impacts faster than they can be located; "
                     "start the ball in a copy near the observer and the reference")
         # the time between impacts under this force from rest, or at this speed
-        speed = float(np.linalg.norm(x[self.sl["dq"]]))
+        speed = float(np.linalg.norm(x[self.state["dq"]]))
         force = float(np.linalg.norm(u))
         flight = min(np.sqrt(2 * size / max(force, 1e-300)), size / speed if speed > 0 else np.inf)
         if flight < 1e-4:
@@ -219,16 +222,16 @@ def _model(table: ReflectionTable, force: str, reference_fn=None) -> ShapeHybrid
 def _impacts(model: ShapeHybridModel, log) -> tuple[ShapeImpact, ...]:
     """One impact per reflection the transitions applied (found from ``g_pre^-1 g_post``)."""
     from ..shapes.scenario import ShapeImpact
-    table, sl = model.table, model.sl
+    table, X = model.table, model.state
     gens = [table.reflection(i) for i in range(model.m)]
     out = []
     for tt, pre, post in log:
         Rp, Rq = model.R_of(pre), model.R_of(post)
-        M, m = Rp.T @ Rq, Rp.T @ (post[sl["c"]] - pre[sl["c"]])
+        M, m = Rp.T @ Rq, Rp.T @ (post[X["c"]] - pre[X["c"]])
         if np.allclose(M, np.eye(model.n), atol=1e-9) and np.allclose(m, 0, atol=1e-9 * table.scale):
             continue
         word = _word((M, m), gens, table, table.fold_bound + 1)
-        q, dq = pre[sl["q"]].copy(), pre[sl["dq"]].copy()
+        q, dq = pre[X["q"]].copy(), pre[X["dq"]].copy()
         for i in word:
             n_i, h_i = table.normals[i], table.offsets[i]
             d, vn = n_i @ q - h_i, n_i @ dq
@@ -267,10 +270,10 @@ def _x0(model: ShapeHybridModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
 def _result(model, t, xs, p, log, y_inf, method) -> ShapeResult:
     from ..shapes.scenario import ShapeResult
 
-    table, sl, n = model.table, model.sl, model.n
-    q_raw, dq = xs[:, sl["q"]], xs[:, sl["dq"]]
+    table, X, n = model.table, model.state, model.n
+    q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     R = model.R_of(xs)
-    c = xs[:, sl["c"]]
+    c = xs[:, X["c"]]
     q_inf = np.einsum("kij,kj->ki", R, q_raw) + c
     u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T.reshape(len(t), n)
     y = table.fold(y_inf) if np.all(np.isfinite(y_inf)) else y_inf
@@ -279,7 +282,7 @@ def _result(model, t, xs, p, log, y_inf, method) -> ShapeResult:
         t=t, q=q, dq=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, dq)), q_inf=q_inf,
         dq_inf=np.einsum("kij,kj->ki", R, dq), y=y, y_inf=y_inf,
         u=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, u)),
-        qhat=xs[:, sl["qh"]], vhat=xs[:, sl["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
+        qhat=xs[:, X["qh"]], vhat=xs[:, X["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
         info={"events": len(log), "q_raw": q_raw,
               "max_outside": float(np.max(np.maximum(q_raw @ table.normals.T - table.offsets, 0)))},
     )
