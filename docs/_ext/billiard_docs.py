@@ -161,6 +161,7 @@ def fmu_page() -> list[str]:
 #: The public API: each package and what its ``__all__`` exports (the pages follow the code).
 API_PACKAGES = (
     ("billiard_unfolding", "The toolkit: table, references, controller, hybrid and closed-form closed loop"),
+    ("billiard_unfolding.hybrid.driver", "The hybrid event driver and the interface its models answer"),
     ("billiard_unfolding.sampled", "The sampled-data controllers and the zero-order-hold plant (CasADi Functions)"),
     ("billiard_unfolding.native", "The sampled-data loop compiled (the generated steps in a C loop)"),
     ("billiard_unfolding.studies", "Studies: sampled-data loop, controllers, sweeps on Dask"),
