@@ -9,8 +9,7 @@ import sys
 import time
 
 import numpy as np
-from billiard_unfolding import FreeBallReference, Scenario, impacts_agree, make_shape
-from billiard_unfolding.shapes import simulate_shape_exact, simulate_shape_hybrid
+from billiard_unfolding import FreeBallReference, Scenario, impacts_agree, make_shape, simulate
 
 
 def run(n: int = 20, seed: int = 13) -> dict:
@@ -25,9 +24,9 @@ def run(n: int = 20, seed: int = 13) -> dict:
                                dq0=rng.normal(scale=2.0, size=table.dim), qhat0=rng.normal(size=table.dim),
                                horizon=60.0, points=601)
             t0 = time.perf_counter()
-            hy = simulate_shape_hybrid(sc)
+            hy = simulate(sc, method="hybrid")
             secs += time.perf_counter() - t0
-            ex = simulate_shape_exact(sc)
+            ex = simulate(sc, method="exact")
             devs.append(float(np.max(np.abs(hy.q_inf - ex.q_inf))))
             imps.append(len(ex.impacts))
             if not impacts_agree(hy.impacts, ex.impacts):

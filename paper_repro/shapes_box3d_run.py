@@ -3,8 +3,8 @@
 from pathlib import Path
 
 from billiard_unfolding import shape_example
+from billiard_unfolding.figures_data import TRACKING_GAINS, tracking_study
 from billiard_unfolding.plotting import figure_box_run, save_figure
-from billiard_unfolding.shapes.figures_data import TRACKING_GAINS, tracking_study
 
 
 def main(out_dir, show=False, horizon=40.0, points=801):

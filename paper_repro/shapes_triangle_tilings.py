@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
+from billiard_unfolding.figures_data import LINES, line_unfolding, shape_table
 from billiard_unfolding.plotting import figure_tiling, save_figure
-from billiard_unfolding.shapes.figures_data import LINES, line_unfolding, shape_table
 
 
 def main(out_dir, show=False, shapes=None):

@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
+from billiard_unfolding.figures_data import LINES, line_unfolding, shape_table, torus_curve
 from billiard_unfolding.plotting import figure_shape_torus, save_figure
-from billiard_unfolding.shapes.figures_data import LINES, line_unfolding, shape_table, torus_curve
 
 
 def main(out_dir, show=False, shapes=None):

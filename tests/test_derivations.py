@@ -614,14 +614,14 @@ def test_each_check_can_fail(case):
 def test_shape_error_dynamics_reads_the_shape_controller(monkeypatch):
     """A shape controller with the feed-forward sign flipped fails <shape>_error_dynamics."""
     import casadi as ca
+    from billiard_unfolding.controller import controller_function
     from billiard_unfolding.derivations import shapes as dshapes
-    from billiard_unfolding.shapes.hybrid import shape_controller_function
 
-    good = shape_controller_function(2)
+    good = controller_function(2, "R")
     x = [ca.SX.sym(n, *good.sparsity_in(i).shape) for i, n in enumerate(good.name_in())]
     out = good.call(dict(zip(good.name_in(), x, strict=True)) | {"ddy_inf": -x[4]})
-    bad = ca.Function("shape_controller", x, [out[n] for n in good.name_out()], good.name_in(), good.name_out())
-    monkeypatch.setattr(dshapes, "shape_controller_function", lambda n: bad)
+    bad = ca.Function("reflection_controller", x, [out[n] for n in good.name_out()], good.name_in(), good.name_out())
+    monkeypatch.setattr(dshapes, "controller_function", lambda n, copy="sigma": bad)
     res = dshapes.right_isosceles_error_dynamics()
     assert res.verdict == "fails" and "point group" in res.residual
 

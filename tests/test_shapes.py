@@ -26,7 +26,8 @@ from billiard_unfolding import (
     torus_map,
     unfold_sampled,
 )
-from billiard_unfolding.shapes import simulate_shape_exact, simulate_shape_free, simulate_shape_hybrid
+from billiard_unfolding.exact import _simulate_reflection_exact as simulate_reflection_exact
+from billiard_unfolding.hybrid import simulate_free_ball, simulate_reflection
 from billiard_unfolding.tables import (
     Box,
     EquilateralTriangle,
@@ -114,7 +115,7 @@ def test_box2_closed_loop_is_the_rectangles():
     ref = simulate_exact(sc)
     # copy P_{0,2} of the rectangle is the word T, B (edges L, R, B, T = 0..3)
     assert np.allclose(sc.table.place(sc.q0, sc.table.copy_of_word((3, 2))), sc.q0_inf)
-    r = simulate_shape_exact(sc)
+    r = simulate_reflection_exact(sc)
     assert np.max(np.abs(r.q_inf - ref.q_inf)) < 1e-10
     assert np.max(np.abs(r.q - ref.q)) < 1e-10
     assert np.max(np.abs(r.u - ref.u)) < 1e-9
@@ -128,7 +129,7 @@ def test_hybrid_matches_exact_over_100s(name):
     table = TABLES[IDS.index(name)]
     y0, v, q0, dq0 = RUNS[name]
     sc = Scenario(table, FreeBallReference(table, y0, v), q0=q0, dq0=dq0, horizon=100.0, points=1001)
-    ex, hy = simulate_shape_exact(sc), simulate_shape_hybrid(sc)
+    ex, hy = simulate_reflection_exact(sc), simulate_reflection(sc)
     assert len(ex.impacts) >= 24
     assert np.max(np.abs(hy.q_inf - ex.q_inf)) <= 1e-8
     assert np.max(np.abs(hy.q - ex.q)) <= 1e-8
@@ -146,7 +147,7 @@ def test_free_ball_impact_times_are_the_ray_cast_ones(table):
     v = rng.normal(size=table.dim)
     v *= 1.7 / np.linalg.norm(v)
     t = np.linspace(0.0, 20.0, 201)
-    r = simulate_shape_free(table, q0, v, t)
+    r = simulate_free_ball(table, q0, v, t)
     ray = free_ball_impacts(table, q0, v, 20.0)
     assert len(ray) >= 15
     assert [e for _, e in ray] == [i.edge for i in r.impacts]
@@ -164,7 +165,7 @@ def test_vertex_hit_continues_straight(table, vertex):
     v = (target - q0) / np.linalg.norm(target - q0)
     t_hit = np.linalg.norm(target - q0)
     t = np.linspace(0.0, 3 * t_hit, 61)
-    r = simulate_shape_free(table, q0, v, t)
+    r = simulate_free_ball(table, q0, v, t)
     assert np.max(np.abs(r.q_inf - (q0 + t[:, None] * v))) < 1e-9
     assert np.all(table.contains(r.q, 1e-12))
     # straight through a vertex of angle pi/m the line crosses the m mirrors through it: m impacts
@@ -181,7 +182,7 @@ def test_vertex_hit_continues_straight(table, vertex):
     # and in closed loop (ball on the reference, observer exact) both solvers pass the vertex
     # with the same number of impacts (the order around a vertex is either way round)
     sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=t[-1], points=61)
-    hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
+    hy, ex = simulate_reflection(sc), simulate_reflection_exact(sc)
     assert np.max(np.abs(hy.q_inf - (q0 + t[:, None] * v))) < 1e-12
     assert np.max(np.abs(ex.q_inf - (q0 + t[:, None] * v))) < 1e-12
     assert sum(abs(i.time - t_hit) < 1e-9 for i in hy.impacts) == m
@@ -198,7 +199,7 @@ def test_decay_rate_matches_the_eigenvalues(name):
     sc = Scenario(table, FreeBallReference(table, y0, v), gains=[3.0, 2.0, 5.0, 6.0], q0=q0, dq0=dq0, horizon=20.0,
                   points=401)
     assert sc.decay_rate() == pytest.approx(1.0)
-    r = simulate_shape_hybrid(sc)
+    r = simulate_reflection(sc)
     assert len(r.impacts) >= 10
     win = (r.t >= 8.0) & (r.t <= 18.0)
     slope = np.polyfit(r.t[win], np.log(r.tracking_error_inf[win]), 1)[0]
@@ -212,7 +213,7 @@ def test_sampled_trajectory_unfolds_to_the_straight_line():
     table = Triangle306090(1.0)
     q0, v = np.array([0.3, 0.4]), np.array([0.9, -0.55])
     t = np.linspace(0.0, 10.0, 2001)
-    y = simulate_shape_free(table, q0, v, t).q
+    y = simulate_free_ball(table, q0, v, t).q
     u = unfold_sampled(table, t, y)
     assert np.max(np.abs(u.y_inf - (q0 + t[:, None] * v))) < 1e-9
 
@@ -238,7 +239,7 @@ def test_csv_columns_generalise_the_rectangles(tmp_path):
     assert cols[:4] == ("t", "q1", "q2", "q3") and cols[-1] == "vhat3" and len(cols) == 1 + 8 * 3
     box = Box(1.0, 0.7, 0.5)
     sc = Scenario(box, FreeBallReference(box, *RUNS["box3"][:2]), q0=RUNS["box3"][2], horizon=2.0, points=21)
-    path = simulate_shape_exact(sc).save(tmp_path / "run.csv")
+    path = simulate_reflection_exact(sc).save(tmp_path / "run.csv")
     head = path.read_text().splitlines()[0]
     assert head == ",".join(cols)
 
@@ -314,7 +315,7 @@ def test_box_edge_crossing_on_an_output_time_counts_both_faces():
     from billiard_unfolding import shape_example
 
     sc = shape_example("box", gains=(3.0, 2.0, 5.0, 6.0), horizon=40.0, points=801)
-    hy, ex = simulate_shape_hybrid(sc), simulate_shape_exact(sc)
+    hy, ex = simulate_reflection(sc), simulate_reflection_exact(sc)
     at34 = sorted(i.edge for i in ex.impacts if abs(i.time - 34.0) < 1e-6)
     assert at34 == ["x2=L2", "x3=0"]
     assert impacts_agree(hy.impacts, ex.impacts)  # simultaneous reflections commute: any order
@@ -345,7 +346,7 @@ def test_simulate_shape_cli_writes_the_runs_columns(tmp_path):
     assert res.exit_code == 0, res.output
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     assert out.read_text().splitlines()[0] == ",".join(csv_columns(3)) and data.shape == (101, 25)
-    ref = simulate_shape_exact(shape_example("box", horizon=10.0, points=101))
+    ref = simulate_reflection_exact(shape_example("box", horizon=10.0, points=101))
     assert np.allclose(data, ref.table_columns(), rtol=0, atol=1e-15)
     out2 = tmp_path / "tri.csv"
     res = run.invoke(main, ["simulate", "--shape", "30-60-90", "--size", "2", "--start", "0.5", "--start", "0.5",
@@ -407,12 +408,12 @@ def test_a_curved_reference_is_tracked_at_the_predicted_rate(name):
     sc = Scenario(table, UnfoldedReference.from_position(table, ref), gains=[3.0, 2.0, 5.0, 6.0], q0=q0,
                   horizon=30.0, points=601)
     assert np.allclose(sc.y_inf([0.0, 1.0])[1], [float(c) for c in ref(1.0)])
-    r = simulate_shape_hybrid(sc)
+    r = simulate_reflection(sc)
     assert len(r.impacts) >= 10
     win = (r.t >= 8.0) & (r.t <= 18.0)
     assert -np.polyfit(r.t[win], np.log(r.tracking_error_inf[win]), 1)[0] == pytest.approx(1.0, rel=0.02)
     assert r.tracking_error_inf[-1] < 1e-9
     with pytest.raises(ValueError, match="method 'exact' needs a free-ball reference"):
-        simulate_shape_exact(sc)
+        simulate_reflection_exact(sc)
     with pytest.raises(ValueError, match=f"must return the {n} components"):
         UnfoldedReference.from_position(table, lambda t: [t] * (n + 1))

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 from billiard_unfolding import FreeBallReference, Scenario, Triangle306090, shape_example, simulate
+from billiard_unfolding.figures_data import line_unfolding, tracking_study
 from billiard_unfolding.plotting import figure_box_run, figure_tiling, figure_tracking, save_figure
-from billiard_unfolding.shapes.figures_data import line_unfolding, tracking_study
 
 out = Path("out") / "shapes"
 table = Triangle306090(1.0)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from .controller import Gains, controller_function, sigma_function
 from .exact import simulate_exact
-from .hybrid import HeldForcePlant, HybridModel, simulate_hybrid, simulate_plant
+from .hybrid import HeldForcePlant, HybridModel, simulate_hybrid, simulate_plant, simulate_reflection
 from .reference import (
     FreeBallReference,
     Reference,
@@ -86,7 +86,7 @@ def simulate(scenario: Scenario, method: str = "hybrid", **options) -> Simulatio
 
     ``"exact"`` is the closed form of the boxes (the rectangle among them) or of the
     reflection tables; ``"hybrid"`` is the contact model with restitution and resting contact
-    on the rectangle, the reflection model on the other tables (:mod:`billiard_unfolding.shapes`).
+    on the rectangle, the reflection model on the other tables (:mod:`billiard_unfolding.hybrid`).
 
     >>> from billiard_unfolding import shape_example
     >>> r = simulate(shape_example("equilateral", horizon=20.0, points=201), method="exact")
@@ -101,9 +101,7 @@ def simulate(scenario: Scenario, method: str = "hybrid", **options) -> Simulatio
         return simulate_exact(scenario, **options)
     if isinstance(scenario.table, Table):
         return simulate_hybrid(scenario, **options)
-    from .shapes import simulate_shape_hybrid
-
-    return simulate_shape_hybrid(scenario, **options)
+    return simulate_reflection(scenario, **options)
 
 
 def __getattr__(name: str):

@@ -11,6 +11,11 @@
 * :func:`decay_fit` and :func:`error_polynomial_power` - Fig. 6: the decay rate of an error
   signal measured on its envelope, and the polynomial factor ``t^m`` that repeated
   closed-loop eigenvalues put in front of ``exp(-rate t)``.
+
+The tables beyond the rectangle (the figures ``reproduce --set shapes`` draws):
+:func:`line_unfolding` (a straight line of the tiling and its fold), :func:`torus_curve`
+(the torus of the lattice) and :func:`tracking_study` (hybrid and closed-form runs with
+their decay rate).
 """
 
 from __future__ import annotations
@@ -23,19 +28,28 @@ import numpy as np
 
 from ._validate import finite_vector, positive
 from .controller import Gains
-from .reference import FreeBallReference
-from .tables import Table
+from .reference import FreeBallReference, free_ball_impacts
+from .scenario import Scenario
+from .tables import ReflectionTable, Table
+from .torus import torus_map as _generic_torus_map
 
 __all__ = [
+    "LINES",
+    "TRACKING_GAINS",
+    "TRIANGLES",
     "LineUnfolding",
     "Reflection",
     "copy_frame",
     "decay_fit",
     "error_polynomial_power",
+    "line_unfolding",
     "reflection_example",
+    "shape_table",
+    "torus_curve",
     "torus_implicit",
     "torus_map",
     "torus_radii",
+    "tracking_study",
     "unfold_line",
 ]
 
@@ -431,3 +445,67 @@ def closed_loop_study(scenario, hybrid: bool = True, impacts: bool = True, lo: f
     crossings = int(np.abs(np.diff(cells, axis=0)).sum())
     return {"exact": ex, "hybrid": hy, "rate": g.decay_rate(), "powers": powers, "fits": fits,
             "eigenvalues": g.eigenvalues(), "crossings": crossings}
+
+
+# ------------------------------------------------- the tables beyond the rectangle
+#: shape -> (line start in P, line velocity, duration) for the tiling and torus figures
+LINES = {
+    "equilateral": ((0.3, 0.2), (1.0, 0.43), 4.2),
+    "right-isosceles": ((0.2, 0.1), (1.0, 0.37), 4.5),
+    "30-60-90": ((0.4, 0.2), (1.0, 0.55), 5.0),
+}
+TRIANGLES = tuple(LINES)
+#: gains with a simple dominant eigenvalue -1 per axis (observer s^2+3s+2, controller s^2+5s+6),
+#: so the decay is a pure exponential with the predicted rate 1
+TRACKING_GAINS = (3.0, 2.0, 5.0, 6.0)
+
+
+
+def shape_table(name: str) -> ReflectionTable:
+    """The triangle ``name`` with side (leg) 1, as the figures draw it."""
+    from .tables import make_shape
+
+    return make_shape(name, 1.0)
+
+
+def line_unfolding(table: ReflectionTable, q0, v, t_end: float, points: int = 4001) -> dict:
+    """A straight line ``q0 + v t`` of P_inf, the copies it crosses and its fold into P.
+
+    Returns ``t``, ``q_inf``, ``q`` (the fold), ``segments`` (index ranges of one copy each),
+    ``copies`` (their ``(R, c)``) and ``impacts`` (ray-cast in P, independent of the fold).
+    """
+    t = np.linspace(0.0, t_end, points)
+    q0, v = np.asarray(q0, dtype=float), np.asarray(v, dtype=float)
+    x = q0 + t[:, None] * v
+    q, R, c = table.fold_with_copy(x)
+    key = np.round(np.concatenate([R.reshape(len(t), -1), c], axis=1), 9)
+    cut = np.nonzero(np.any(np.diff(key, axis=0) != 0, axis=1))[0] + 1
+    bounds = np.concatenate([[0], cut, [len(t)]])
+    segments = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+    copies = [(R[a], c[a]) for a, _ in segments]
+    return {"t": t, "q_inf": x, "q": q, "segments": segments, "copies": copies,
+            "impacts": free_ball_impacts(table, q0, v, t_end)}
+
+
+def torus_curve(table: ReflectionTable, q_inf, n: int = 60) -> dict:
+    """The torus surface (a grid over the lattice cell) and a curve of P_inf on it."""
+    B = table.lattice_basis
+    s = np.linspace(0.0, 1.0, n)
+    S1, S2 = np.meshgrid(s, s, indexing="ij")
+    grid = np.stack([S1, S2], axis=-1) @ B.T
+    return {"surface": _generic_torus_map(table, grid), "curve": _generic_torus_map(table, q_inf),
+            "R": float(np.linalg.norm(B[:, 0]) / np.pi), "r": float(np.linalg.norm(B[:, 1]) / (2 * np.pi))}
+
+
+def tracking_study(scenario: Scenario) -> dict:
+    """Hybrid and closed-form runs, the predicted decay rate and the fitted one."""
+    from . import simulate
+
+    hy = simulate(scenario, method="hybrid")
+    ex = simulate(scenario, method="exact")
+    try:
+        fit = decay_fit(ex.t, ex.tracking_error_inf, block=ex.t[-1] / 50)
+    except ValueError:  # too short a run for a window of the decay
+        fit = {"rate": float("nan"), "t_window": (float("nan"), float("nan"))}
+    return {"hybrid": hy, "exact": ex, "rate": scenario.decay_rate(), "fit": fit,
+            "max_dev": float(np.max(np.abs(hy.q_inf - ex.q_inf)))}

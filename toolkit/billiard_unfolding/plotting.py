@@ -736,9 +736,9 @@ def _predicted_rate(ax, study: dict) -> None:
     """The decay Theorem 2 predicts, from the exact run's error at the start of the fit window."""
     ex, fit = study["exact"], study["fit"]
     if np.isfinite(fit["rate"]):
-        t0 = fit["window"][0]
+        t0 = fit["t_window"][0]
         e0 = np.interp(t0, ex.t, ex.tracking_error_inf)
-        tt = np.linspace(t0, fit["window"][1], 50)
+        tt = np.linspace(t0, fit["t_window"][1], 50)
         ax.semilogy(tt, e0 * np.exp(-study["rate"] * (tt - t0)), "--", color="tab:red",
                     label=f"predicted rate {study['rate']:.3g} (fit {fit['rate']:.3g})")
 

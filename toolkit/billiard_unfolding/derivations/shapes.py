@@ -25,7 +25,7 @@ from functools import cache
 import numpy as np
 import sympy as sp
 
-from ..shapes.hybrid import shape_controller_function
+from ..controller import controller_function
 from ..tables import Box, EquilateralTriangle, ReflectionTable, RightIsoscelesTriangle, Triangle306090
 from ._casadi import sympy_call
 from ._claim import ClaimResult, is_zero, reduce_cos_sin
@@ -328,9 +328,9 @@ def _error_dynamics(prefix: str) -> ClaimResult:
         n = R.shape[0]
         q, dq, qh, vh, y, dy, ddy = (sp.Matrix(sp.symbols(f"{s}1:{n + 1}", real=True))
                                      for s in ("q", "dq", "qh", "vh", "y", "dy", "ddy"))
-        # the law (4) of the package's shape controller (the Function the shape simulator calls)
-        out = sympy_call(shape_controller_function(n), q_inf=q, R=R, y_inf=y, dy_inf=dy, ddy_inf=ddy, qhat=qh,
-                         vhat=vh, gains=sp.Matrix([l1, l2, k1, k2] * n))
+        # the law (4) of the package's controller for a copy (R, c) (the Function the reflection model calls)
+        out = sympy_call(controller_function(n, "R"), q_inf=q, R=R, y_inf=y, dy_inf=dy, ddy_inf=ddy, qhat=qh,
+                         vhat=vh, gains=sp.Matrix([l1, l2] * n + [k1, k2] * n))
         ddq = R * out["u"]                            # ddq_inf = R u
         f = {"q": dq, "dq": ddq, "qh": out["dqhat"], "vh": out["dvhat"], "y": dy, "dy": ddy}
         res = []

@@ -15,73 +15,60 @@ motion integrated a little past the edge in the old copy is the true one.  The e
 fired is reflected if the ball moves out through it (even if the event came a little
 early); any other edge the ball is past and moving out of is reflected too, up to
 ``fold_bound + 1`` passes over the edges, so a vertex hit continues straight in P_inf.
-A crossing CasADi does not report (an output state past an armed edge) is applied at the
-first output time past it, which is exact for the same reason.
+The model is a client of the event driver (:mod:`billiard_unfolding.hybrid.driver`), which
+integrates it with the same retries, grid refinements and scans as the rectangle's contact
+model; a crossing CasADi does not report (an output state past an armed edge) is applied at
+the first output time past it, which is exact for the same reason.  Reflection keeps the
+speed, so there is no resting contact and no Zeno sequence to cut.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from .._validate import positive
-from ..hybrid import MAX_EVENTS, _internal_grid, _Recorder, _refine, _TooManyEvents
+from ..controller import controller_function
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
-from ..tables import ReflectionTable
+from .driver import EDGE_EPS, Layout, integrate
 
-__all__ = ["EDGE_EPS", "ShapeHybridModel", "shape_controller_function", "simulate_shape_free",
-           "simulate_shape_hybrid"]
+if TYPE_CHECKING:
+    from ..tables import ReflectionTable
 
-EDGE_EPS = 1e-9
+__all__ = [
+    "EDGE_EPS",
+    "ReflectionModel",
+    "params_layout",
+    "simulate_free_ball",
+    "simulate_reflection",
+    "state_layout",
+]
+
 #: an event located early: the fired edge is still reflected within this distance (x size)
 LOC_TOL = 1e-4
-CHUNK = 250
-RETRIES = 4
 
 
-@lru_cache(maxsize=8)
-def shape_controller_function(n: int) -> ca.Function:
-    """Controller (4) in n unfolded axes for a copy with linear part R: ``u = R^T a``.
-
-    Inputs ``q_inf, R (n x n), y_inf, dy_inf, ddy_inf, qhat, vhat, gains`` (gains: 4n,
-    ``l_j1, l_j2, k_j1, k_j2`` axis after axis); outputs ``u`` (force in P), ``dqhat``, ``dvhat``.
-
-    Examples
-    --------
-    >>> f = shape_controller_function(2)
-    >>> out = f(q_inf=[1, 0], R=np.diag([1, -1]), y_inf=[1, 0], dy_inf=[1, 0.2], ddy_inf=[0, 0],
-    ...         qhat=[0, 0], vhat=[0, 0], gains=[1] * 8)
-    >>> np.array(out["u"]).ravel().tolist()
-    [2.0, -0.2]
-    """
-    q, y, dy, ddy, qh, vh = (ca.SX.sym(s, n) for s in ("q_inf", "y_inf", "dy_inf", "ddy_inf", "qhat", "vhat"))
-    R = ca.SX.sym("R", n, n)
-    g = ca.SX.sym("gains", 4 * n)
-    G = ca.reshape(g, 4, n)  # column j = (l1, l2, k1, k2) of axis j
-    l1, l2, k1, k2 = (G[i, :].T for i in range(4))
-    a = ddy + k1 * (dy - vh) + k2 * (y - qh)
-    u = ca.mtimes(R.T, a)
-    dqh = vh + l1 * (q - qh)
-    dvh = a + l2 * (q - qh)
-    return ca.Function("shape_controller", [q, R, y, dy, ddy, qh, vh, g], [u, dqh, dvh],
-                       ["q_inf", "R", "y_inf", "dy_inf", "ddy_inf", "qhat", "vhat", "gains"],
-                       ["u", "dqhat", "dvhat"])
-
-
-class ShapeHybridModel:
-    """The CasADi pieces (``dae``, ``transition``, ``force_fn``) for one table.
+class ReflectionModel:
+    """The CasADi pieces (``dae``, ``transition``, ``force_fn``) for one table, and the
+    driver's interface (:class:`~billiard_unfolding.hybrid.driver.EventModel`).
 
     Parameters
     ----------
     table : the table (its normals and offsets enter as constants).
-    force : ``"controller"`` (controller (4), parameters ``gains, y0, v, t0``) or ``"free"``
+    force : ``"controller"`` (controller (4), parameters ``gains`` in the order of
+        :meth:`~billiard_unfolding.Gains.vector`, ``y0, v, t0``) or ``"free"``
         (no force: the free ball).
     reference_fn : a smooth unfolded reference ``f(t) -> n components`` built into the
         expressions (then ``y0, v`` are unused); its derivatives are symbolic.
+
+    Attributes
+    ----------
+    state, params : the layouts of ``x`` and ``p`` (:func:`state_layout`, :func:`params_layout`).
     """
 
     def __init__(self, table: ReflectionTable, force: str = "controller", reference_fn=None):
@@ -90,29 +77,29 @@ class ShapeHybridModel:
         self.table = table
         n, m = table.dim, len(table.edge_names)
         self.n, self.m = n, m
-        self.sl = _slices(n, m)
-        self.nx = self.sl["b"].stop
-        self.np = 6 * n + 1
+        self.name = "reflection_billiard"
+        self.state, self.params = X, P = state_layout(n, m), params_layout(n)
         N, h, scale = table.normals, table.offsets, table.scale
         tau = ca.SX.sym("t")
-        x = ca.SX.sym("x", self.nx)
-        p = ca.SX.sym("p", self.np)
-        t = tau + p[6 * n]
-        gains, y0, v = p[0 : 4 * n], p[4 * n : 5 * n], p[5 * n : 6 * n]
-        q, dq, qh, vh, Rv, c, b = (x[self.sl[k]] for k in ("q", "dq", "qh", "vh", "R", "c", "b"))
+        x = ca.SX.sym("x", X.size)
+        p = ca.SX.sym("p", P.size)
+        t = tau + p[P["t0"]]
+        gains, y0, v = p[P["gains"]], p[P["y0"]], p[P["v"]]
+        q, dq, qh, vh, Rv, c, b = (x[X[k]] for k in X.names)
         R = ca.reshape(Rv, n, n)
         if force == "controller":
             if reference_fn is None:
                 y, dy, ddy = y0 + v * t, v + 0 * t, ca.SX.zeros(n) + 0 * t
             else:
-                y = ca.vertcat(*[ca.SX(comp) for comp in reference_fn(t)])
+                comps = reference_fn(t)
+                y = ca.SX(comps) if isinstance(comps, (ca.SX, ca.DM)) else ca.vertcat(*[ca.SX(c) for c in comps])
                 dy = ca.jacobian(y, tau)
                 ddy = ca.jacobian(dy, tau)
-            out = shape_controller_function(n)(ca.mtimes(R, q) + c, R, y, dy, ddy, qh, vh, gains)
+            out = controller_function(n, "R")(ca.mtimes(R, q) + c, R, y, dy, ddy, qh, vh, gains)
             u, dqh, dvh = out
         else:
             u, dqh, dvh = ca.SX.zeros(n) + 0 * t, ca.SX.zeros(n), ca.SX.zeros(n)
-        ode = ca.vertcat(dq, u, dqh, dvh, ca.SX.zeros(n * n + n + m))
+        ode = ca.vertcat(dq, u, dqh, dvh, ca.SX.zeros(X.size - X["R"].start))
         Nc = ca.DM(N)
         dist = ca.DM(h) - ca.mtimes(Nc, q)  # signed distance per edge (>= 0 inside)
         self.dae = {"t": tau, "x": x, "p": p, "ode": ode, "zero": dist + b}
@@ -142,115 +129,83 @@ class ShapeHybridModel:
     def R_of(self, x: np.ndarray) -> np.ndarray:
         """The copy's R from state rows (stored column-major)."""
         x = np.asarray(x)
-        return x[..., self.sl["R"]].reshape(*x.shape[:-1], self.n, self.n).swapaxes(-1, -2)
+        return x[..., self.state["R"]].reshape(*x.shape[:-1], self.n, self.n).swapaxes(-1, -2)
 
-    def first_miss(self, xs: np.ndarray):
-        """First row of ``xs`` past an armed edge, and that edge (a crossing not reported)."""
-        q, b = xs[:, self.sl["q"]], xs[:, self.sl["b"]]
-        past = (q @ self.table.normals.T - self.table.offsets) > b + EDGE_EPS * self.table.scale
+    # the driver's interface (:class:`~billiard_unfolding.hybrid.driver.EventModel`)
+    def first_miss(self, xs: np.ndarray, slack: bool = True) -> tuple[int, int] | None:
+        """First row of ``xs`` past an armed edge, and that edge (a crossing not reported).
+
+        With ``slack``, only beyond ``EDGE_EPS`` (times the table's size) past the threshold,
+        where CasADi's own event location may leave the ball; without, wherever the
+        indicator is negative.
+        """
+        q, b = xs[:, self.state["q"]], xs[:, self.state["b"]]
+        past = (q @ self.table.normals.T - self.table.offsets) > b + (EDGE_EPS * self.table.scale if slack else 0.0)
         rows = np.nonzero(past.any(axis=1))[0]
         if rows.size == 0:
             return None
         i = int(rows[0])
         return i, int(np.argmax(past[i]))
 
+    def rest_near_edges(self, x: np.ndarray, p: np.ndarray) -> None:
+        """None: reflection keeps the speed, so there is no Zeno sequence to cut."""
+        return None
 
-def _slices(n: int, m: int) -> dict[str, slice]:
-    sizes = [("q", n), ("dq", n), ("qh", n), ("vh", n), ("R", n * n), ("c", n), ("b", m)]
-    out, k = {}, 0
-    for name, size in sizes:
-        out[name] = slice(k, k + size)
-        k += size
-    return out
+    def cause(self, x: np.ndarray, p: np.ndarray) -> str | None:
+        """Why an integration from ``x`` cannot go on: non-finite values, a far observer, too fast impacts."""
+        x = np.asarray(x, dtype=float)
+        if not np.all(np.isfinite(x)):
+            return "the state is not finite (NaN or inf)"
+        u = np.array(self.force_fn(0.0, x, p)).ravel()
+        if not np.all(np.isfinite(u)):
+            return f"the force u = {u.tolist()} is not finite (check the reference)"
+        size = self.table.scale
+        q_inf = self.R_of(x) @ x[self.state["q"]] + x[self.state["c"]]
+        gap = float(np.max(np.abs(q_inf - x[self.state["qh"]])))
+        if gap > 1e3 * size:
+            return (f"the observer state qhat = {x[self.state['qh']].tolist()} is {gap:.3g} away from the ball at "
+                    f"q_inf = {q_inf.tolist()}: the transient drives impacts faster than they can be located; "
+                    "start the ball in a copy near the observer and the reference")
+        # the time between impacts under this force from rest, or at this speed
+        speed = float(np.linalg.norm(x[self.state["dq"]]))
+        force = float(np.linalg.norm(u))
+        flight = min(np.sqrt(2 * size / max(force, 1e-300)), size / speed if speed > 0 else np.inf)
+        if flight < 1e-4:
+            return (f"the force |u| = {force:.3g} and speed {speed:.3g} give an impact every {flight:.2g} s "
+                    f"(the ball is at q_inf = {q_inf.tolist()}); reduce the initial distance to the "
+                    "reference or the gains")
+        return None
+
+
+def state_layout(n: int, m: int) -> Layout:
+    """The state of the reflection model in n dimensions with m edges: ball, observer, copy
+    ``(R, c)`` (R column-major) and one trigger offset per edge."""
+    return Layout(("q", n), ("dq", n), ("qh", n), ("vh", n), ("R", n * n), ("c", n), ("b", m))
+
+
+def params_layout(n: int) -> Layout:
+    """The parameters in n dimensions: gains (``l_j1, l_j2, k_j1, k_j2`` axis after axis), the
+    free-ball reference ``y0 + v t`` and the chunk start ``t0``."""
+    return Layout(("gains", 4 * n), ("y0", n), ("v", n), ("t0", 1))
 
 
 @lru_cache(maxsize=16)
-def _model(table: ReflectionTable, force: str, reference_fn=None) -> ShapeHybridModel:
-    return ShapeHybridModel(table, force, reference_fn)
+def _model(table: ReflectionTable, force: str, reference_fn=None) -> ReflectionModel:
+    return ReflectionModel(table, force, reference_fn)
 
 
-@lru_cache(maxsize=64)
-def _integrator(model: ShapeHybridModel, rel: tuple[float, ...], tol: float):
-    rec = _Recorder(model.transition, "shape_transition_recorder")
-    opts = {"transition": rec, "abstol": tol, "reltol": tol, "max_events": 100_000, "max_num_steps": 100_000,
-            "disable_internal_warnings": True}
-    return ca.integrator("shape_billiard", "cvodes", model.dae, 0.0, list(rel), opts), rec
-
-
-def _advance(model: ShapeHybridModel, x0, p, seg, tol, limit: int | None = None):
-    """States at ``seg[1:]`` from ``x0``, and the events; retries on finer grids, applies
-    a crossing CasADi did not report at the first output time past it."""
-    p = np.array(p, dtype=float)
-    p[-1] = seg[0]
-    rel = seg - seg[0]
-    missed = None
-    for attempt in range(RETRIES + 1):
-        k = 3**attempt
-        F, rec = _integrator(model, tuple(np.round(_refine(rel, k)[1:], 14)), tol)
-        rec.log = []
-        rec.limit, rec.overflow = limit, False
-        try:
-            xf = np.array(F(x0=x0, p=p)["xf"]).T[k - 1 :: k]
-        except RuntimeError:
-            if rec.overflow:
-                raise _TooManyEvents(rec.log[-1] if rec.log else (seg[0], x0, x0)) from None
-            continue
-        log = [(seg[0] + tt, pre, post) for tt, pre, post in rec.log]
-        miss = model.first_miss(xf)
-        if miss is None:
-            return xf, log
-        missed = (xf, log, miss)
-        if attempt >= 1:
-            break
-    if missed is None:
-        if len(seg) > 2:
-            mid = len(seg) // 2
-            xa, ea = _advance(model, x0, p, seg[: mid + 1], tol, limit)
-            xb, eb = _advance(model, xa[-1], p, seg[mid:], tol, None if limit is None else limit - len(ea))
-            return np.vstack([xa, xb]), ea + eb
-        raise RuntimeError(f"the hybrid integration failed between t = {seg[0]:.6g} and {seg[-1]:.6g} "
-                           f"even on a {3**RETRIES}x finer grid (CasADi event location)")
-    xf, log, (i, edge) = missed
-    t_i = seg[i + 1]
-    pre = xf[i]
-    post = np.array(model.transition(index=edge, t=t_i - seg[0], x=pre, p=p)["post_x"]).ravel()
-    head = [*xf[:i], post]
-    events = [e for e in log if e[0] < t_i] + [(t_i, pre, post)]
-    if i + 2 < len(seg):
-        tail, tail_events = _advance(model, post, p, seg[i + 1 :], tol, limit)
-        head.extend(tail)
-        events.extend(tail_events)
-    return np.array(head), events
-
-
-def _integrate(model, x0, p, t, tol, h_max, max_events: int = MAX_EVENTS):
-    tin, idx = _internal_grid(np.asarray(t, dtype=float), h_max)
-    xs, log = [np.asarray(x0, dtype=float)], []
-    for k in range(0, len(tin) - 1, CHUNK):
-        seg = tin[k : k + CHUNK + 1]
-        try:
-            xf, events = _advance(model, xs[-1], p, seg, tol, limit=max_events - len(log) + 1)
-        except _TooManyEvents as exc:
-            t_last = exc.args[0][0]
-            raise RuntimeError(f"more than max_events = {max_events} impacts by t = {t_last:.6g}: the closed loop "
-                               "diverges or chatters") from None
-        xs.extend(xf)
-        log.extend(events)
-    return np.array(xs)[idx], log
-
-
-def _impacts(model: ShapeHybridModel, log) -> tuple[Impact, ...]:
+def _impacts(model: ReflectionModel, log) -> tuple[Impact, ...]:
     """One impact per reflection the transitions applied (found from ``g_pre^-1 g_post``)."""
-    table, sl = model.table, model.sl
+    table, X = model.table, model.state
     gens = [table.reflection(i) for i in range(model.m)]
     out = []
     for tt, pre, post in log:
         Rp, Rq = model.R_of(pre), model.R_of(post)
-        M, m = Rp.T @ Rq, Rp.T @ (post[sl["c"]] - pre[sl["c"]])
+        M, m = Rp.T @ Rq, Rp.T @ (post[X["c"]] - pre[X["c"]])
         if np.allclose(M, np.eye(model.n), atol=1e-9) and np.allclose(m, 0, atol=1e-9 * table.scale):
             continue
         word = _word((M, m), gens, table, table.fold_bound + 1)
-        q, dq = pre[sl["q"]].copy(), pre[sl["dq"]].copy()
+        q, dq = pre[X["q"]].copy(), pre[X["dq"]].copy()
         for i in word:
             n_i, h_i = table.normals[i], table.offsets[i]
             d, vn = n_i @ q - h_i, n_i @ dq
@@ -279,17 +234,18 @@ def _word(g, gens, table, depth):
     raise RuntimeError("a transition applied an unexpected copy change")  # pragma: no cover
 
 
-def _x0(model: ShapeHybridModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
+def _x0(model: ReflectionModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
     table = model.table
     b = np.maximum(table.normals @ q0 - table.offsets, 0) + EDGE_EPS * table.scale
-    return np.concatenate([q0, dq0, qh0, vh0, np.asarray(copy[0]).reshape(-1, order="F"), copy[1], b])
+    return model.state.pack(q=q0, dq=dq0, qh=qh0, vh=vh0, R=np.asarray(copy[0]).reshape(-1, order="F"),
+                            c=copy[1], b=b)
 
 
 def _result(model, t, xs, p, log, y_inf, method, dy_inf=None) -> SimulationResult:
-    table, sl, n = model.table, model.sl, model.n
-    q_raw, dq = xs[:, sl["q"]], xs[:, sl["dq"]]
+    table, X, n = model.table, model.state, model.n
+    q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     R = model.R_of(xs)
-    c = xs[:, sl["c"]]
+    c = xs[:, X["c"]]
     q_inf = np.einsum("kij,kj->ki", R, q_raw) + c
     u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T.reshape(len(t), n)
     y = table.fold(y_inf) if np.all(np.isfinite(y_inf)) else y_inf
@@ -299,26 +255,25 @@ def _result(model, t, xs, p, log, y_inf, method, dy_inf=None) -> SimulationResul
         dq_inf=np.einsum("kij,kj->ki", R, dq), y=y, y_inf=y_inf,
         dy_inf=np.full_like(y_inf, np.nan) if dy_inf is None else dy_inf, table=table,
         u=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, u)),
-        qhat=xs[:, sl["qh"]], vhat=xs[:, sl["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
+        qhat=xs[:, X["qh"]], vhat=xs[:, X["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
         info={"events": len(log), "q_raw": q_raw,
               "max_outside": float(np.max(np.maximum(q_raw @ table.normals.T - table.offsets, 0)))},
     )
 
 
-def simulate_shape_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1) -> SimulationResult:
-    """Simulate the closed loop in the table with CasADi/CVODES and event location.
+def simulate_reflection(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1) -> SimulationResult:
+    """Simulate the closed loop in any table with the reflection model (CasADi/CVODES events).
 
     The reported ``q`` is ``fold(q_inf)`` (always in P), with ``R, c`` its copy; the raw
     integrator state, which may sit past an edge by the event location error, is in
-    ``info["q_raw"]``.
+    ``info["q_raw"]``.  Impacts are elastic (``scenario.restitution`` must be 1).
 
     Examples
     --------
-    >>> from billiard_unfolding import FreeBallReference, Scenario
-    >>> from billiard_unfolding.tables import RightIsoscelesTriangle
+    >>> from billiard_unfolding import FreeBallReference, RightIsoscelesTriangle, Scenario
     >>> tri = RightIsoscelesTriangle(1.0)
     >>> s = Scenario(tri, FreeBallReference(tri, [0.2, 0.1], [0.6, 0.25]), q0=[0.5, 0.3], horizon=20.0, points=201)
-    >>> r = simulate_shape_hybrid(s)
+    >>> r = simulate_reflection(s)
     >>> bool(r.tracking_error[-1] < 1e-2), len(r.impacts) > 10
     (True, True)
     """
@@ -334,19 +289,19 @@ def simulate_shape_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: floa
     n = scenario.dim
     y0 = ref.start if free else np.zeros(n)
     v = ref.velocity if free else np.zeros(n)
-    p = np.concatenate([scenario.gains.rows.reshape(-1), y0, v, [0.0]])
-    xs, log = _integrate(model, x0, p, scenario.t, tol, h_max)
+    p = model.params.pack(gains=scenario.gains.vector(), y0=y0, v=v, t0=0.0)
+    xs, log = integrate(model, x0, p, scenario.t, tol, h_max)
     return _result(model, scenario.t, xs, p, log, ref.y_inf(scenario.t), "hybrid", ref.dy_inf(scenario.t))
 
 
-def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12,
-                        h_max: float = 0.1) -> SimulationResult:
+def simulate_free_ball(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12,
+                       h_max: float = 0.1) -> SimulationResult:
     """The free ball in the table (no force), hybrid model; reference columns NaN.
 
     Examples
     --------
-    >>> from billiard_unfolding.tables import EquilateralTriangle
-    >>> r = simulate_shape_free(EquilateralTriangle(1.0), [0.5, 0.2], [1.0, 0.0], [0.0, 0.4, 0.8])
+    >>> from billiard_unfolding import EquilateralTriangle
+    >>> r = simulate_free_ball(EquilateralTriangle(1.0), [0.5, 0.2], [1.0, 0.0], [0.0, 0.4, 0.8])
     >>> [(round(i.time, 9), i.edge) for i in r.impacts]
     [(0.384529946, 'R'), (0.615470054, 'B')]
     """
@@ -360,6 +315,6 @@ def simulate_shape_free(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-1
         raise ValueError("t must be an increasing grid of at least 2 times")
     model = _model(table, "free")
     x0 = _x0(model, q0, dq0, np.zeros(n), np.zeros(n), table.identity())
-    p = np.zeros(model.np)
-    xs, log = _integrate(model, x0, p, t, tol, h_max)
+    p = model.params.pack(gains=0.0, y0=0.0, v=0.0, t0=0.0)
+    xs, log = integrate(model, x0, p, t, tol, h_max)
     return _result(model, t, xs, p, log, np.full((len(t), n), np.nan), "free")
