@@ -113,3 +113,73 @@ def test_the_sampled_controllers_refuse_other_tables():
     spec = SweepSpec.from_dict({"base": {"shape": "equilateral", "sampling_period": 0.05}})
     out = run_scenario(spec.scenarios()[0])
     assert "rectangle only" in out["error"]
+
+
+def _axis_loop(L, e, gains, y0, v, q0, dq0, t_out):
+    """One axis of a box in closed loop, written here from (1), (2), (4): an event loop of scipy.
+
+    The state in P ``(q, dq, qh, vh)`` with the unfolding ``q_inf = c + s q`` carried across the
+    impacts (``dq -> -e dq`` on a face, ``s -> -s``, ``c`` so that ``q_inf`` is continuous); the
+    observer starts at 0.  Returns ``q_inf`` on ``t_out`` and the impacts ``(time, side)``.
+    """
+    from scipy.integrate import solve_ivp
+
+    l1, l2, k1, k2 = gains
+    c, s, t0 = 0.0, 1.0, 0.0
+    x = np.array([q0, dq0, 0.0, 0.0])
+    q_inf = np.empty(len(t_out))
+    impacts = []
+
+    def rhs(t, z):
+        q, _dq, qh, vh = z
+        a = k1 * (v - vh) + k2 * (y0 + v * t - qh)
+        return [z[1], s * a, vh + l1 * (c + s * q - qh), a + l2 * (c + s * q - qh)]
+
+    def face0(t, z):
+        return z[0]
+
+    def face1(t, z):
+        return L - z[0]
+
+    face0.terminal = face1.terminal = True
+    face0.direction = face1.direction = -1
+    while True:
+        sol = solve_ivp(rhs, (t0, t_out[-1]), x, events=(face0, face1), rtol=1e-12, atol=1e-14, dense_output=True)
+        hits = [(ev[0], side) for side, ev in enumerate(sol.t_events) if len(ev) and ev[0] > t0]
+        t1 = min(hits)[0] if hits else t_out[-1]
+        sel = (t_out >= t0) & ((t_out < t1) if hits else (t_out <= t1))
+        q_inf[sel] = c + s * sol.sol(t_out[sel])[0]
+        if not hits:
+            return q_inf, impacts
+        side = min(hits)[1]
+        z = sol.sol(t1)
+        impacts.append((t1, side))
+        if side:
+            c += 2 * s * L
+        s = -s
+        x = np.array([side * L, -e * z[1], z[2], z[3]])
+        t0 = t1
+
+
+@pytest.mark.parametrize("e", [0.9, 0.7])
+def test_a_3d_box_with_restitution_agrees_with_an_independent_event_loop(e):
+    """The contact model on a 3-D box, e < 1: each axis is the 1-D loop, stepped by scipy's event location."""
+    box = Box(1.0, 0.7, 0.5)
+    y0, v = np.array([0.2, 0.3, 0.1]), np.array([0.5, 0.3, 0.35])
+    q0, dq0 = np.array([0.6, 0.1, 0.4]), np.array([0.0, 0.2, -0.5])
+    gains = (3.0, 2.0, 5.0, 6.0)
+    sc = Scenario(box, FreeBallReference(box, y0, v), gains=gains, q0=q0, dq0=dq0, horizon=15.0, points=301,
+                  restitution=e)
+    r = simulate(sc, method="hybrid")
+    assert not np.any(r.contact)  # no resting contact in this run: the loop above has none either
+    assert len(r.impacts) >= 10
+    for j in range(3):
+        q_inf, imps = _axis_loop(box.lengths[j], e, gains, y0[j], v[j], q0[j], dq0[j], sc.t)
+        assert np.max(np.abs(r.q_inf[:, j] - q_inf)) < 1e-7
+        mine = [(i.time, i.edge) for i in r.impacts if i.edge in box.edge_names[2 * j: 2 * j + 2]]
+        assert [m[1] for m in mine] == [box.edge_names[2 * j + side] for _, side in imps]
+        assert np.allclose([m[0] for m in mine], [t for t, _ in imps], atol=1e-7)
+    # the rebound: the normal velocity scaled by -e, the others kept
+    for i in r.impacts:
+        j = box.edge_names.index(i.edge) // 2
+        assert i.v_after[j] == pytest.approx(-e * i.v_before[j], rel=1e-6, abs=1e-9)

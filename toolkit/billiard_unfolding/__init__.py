@@ -85,8 +85,8 @@ def simulate(scenario: Scenario, method: str = "hybrid", **options) -> Simulatio
     """Simulate a scenario on any table with ``method="hybrid"`` (CasADi events) or ``"exact"`` (closed form).
 
     ``"exact"`` is the closed form of the boxes (the rectangle among them) or of the
-    reflection tables; ``"hybrid"`` is the contact model with restitution and resting contact
-    on the rectangle, the reflection model on the other tables (:mod:`billiard_unfolding.hybrid`).
+    triangles; ``"hybrid"`` is the contact model with restitution and resting contact on every
+    box, the reflection model on the triangles (:mod:`billiard_unfolding.hybrid`).
 
     >>> from billiard_unfolding import shape_example
     >>> r = simulate(shape_example("equilateral", horizon=20.0, points=201), method="exact")
@@ -99,7 +99,7 @@ def simulate(scenario: Scenario, method: str = "hybrid", **options) -> Simulatio
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if method == "exact":
         return simulate_exact(scenario, **options)
-    if isinstance(scenario.table, Table):
+    if isinstance(scenario.table, Box):
         return simulate_hybrid(scenario, **options)
     return simulate_reflection(scenario, **options)
 

@@ -58,21 +58,30 @@ import numpy as np
 from .._validate import finite_number, positive, time_grid
 from .._validate import finite_vector as finite_vector_of
 from ..controller import controller_function
-from ..reference import FreeBallReference, Reference, wall_name
+from ..reference import FreeBallReference, Reference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
-from ..tables import Table
+from ..tables import Box, Table
 from .driver import _NO_CAUSE, EDGE_EPS, MAX_EVENTS, Layout, advance, check_force, integrate
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
-#: the state ``x``: the ball in P, the observer (unfolded), the unfolding bookkeeping
-#: ``q_inf = c + s q``, the contact flags and the edge thresholds (each a 2-vector)
-STATE = Layout(("q", 2), ("dq", 2), ("qh", 2), ("vh", 2), ("c", 2), ("s", 2), ("k", 2), ("b0", 2), ("bL", 2))
-#: the parameters ``p``: the table, the restitution, the gains (8, in the order of
-#: :meth:`Gains.vector`), the free-ball reference ``y0 + v t``, the chunk start ``t0`` (the
-#: model's time is ``t0 + tau``) and the held force ``u`` of ``force="input"``
-PARAMS = Layout(("lengths", 2), ("restitution", 1), ("gains", 8), ("y0", 2), ("v", 2), ("t0", 1), ("u", 2))
+def state_layout(n: int) -> Layout:
+    """The state ``x`` of a box in n dimensions: the ball in P, the observer (unfolded), the
+    unfolding bookkeeping ``q_inf = c + s q``, the contact flags and the edge thresholds (each n)."""
+    return Layout(*((name, n) for name in ("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL")))
+
+
+def params_layout(n: int) -> Layout:
+    """The parameters ``p``: the sides, the restitution, the gains (4n, in the order of
+    :meth:`Gains.vector`), the free-ball reference ``y0 + v t``, the chunk start ``t0`` (the
+    model's time is ``t0 + tau``) and the held force ``u`` of ``force="input"``."""
+    return Layout(("lengths", n), ("restitution", 1), ("gains", 4 * n), ("y0", n), ("v", n), ("t0", 1), ("u", n))
+
+
+#: the rectangle's layouts (n = 2), which the FMUs and the co-simulation read
+STATE = state_layout(2)
+PARAMS = params_layout(2)
 #: the contact-release indicators are ``k_j u_j + RELEASE_EPS``: strictly positive where the
 #: force is exactly 0, so that a force turning away exactly on an output time is reported
 #: (CasADi 3.8 sees a crossing only from > 0 to < 0 across an output interval; an indicator
@@ -103,13 +112,16 @@ class HybridModel:
     """
 
     def __init__(self, force: str | Callable = "controller", reference: Reference | None = None,
-                 rest_velocity: float = 1e-6, rest_time: float = 5e-2):
+                 rest_velocity: float = 1e-6, rest_time: float = 5e-2, n: int = 2):
         if not (force in ("controller", "input") or callable(force)):
-            raise ValueError(f"force must be 'controller', 'input' or a callable f(t) -> 2 values, got {force!r}")
+            raise ValueError(f"force must be 'controller', 'input' or a callable f(t) -> n values, got {force!r}")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n (the box's dimension) must be an integer >= 1, got {n!r}")
         self.rest_velocity = positive("rest_velocity", rest_velocity)
         self.rest_time = positive("rest_time", rest_time)
-        self.name = "billiard"
-        self.state, self.params = X, P = STATE, PARAMS
+        self.n = n = int(n)
+        self.name = "billiard" if n == 2 else f"billiard_{n}d"
+        self.state, self.params = X, P = state_layout(n), params_layout(n)
         tau = ca.SX.sym("t")
         x = ca.SX.sym("x", X.size)
         # the integrator runs in chunks whose own time starts at 0: the model's time is t0 + tau
@@ -124,18 +136,18 @@ class HybridModel:
                 if reference is None or isinstance(reference, FreeBallReference):
                     y = p[P["y0"]] + p[P["v"]] * t
                     dy = p[P["v"]] + 0 * t
-                    ddy = ca.SX.zeros(2) + 0 * t
+                    ddy = ca.SX.zeros(n) + 0 * t
                 else:
                     y, dy, ddy = reference.symbolic(t)
-                out = controller_function()(
+                out = controller_function(n)(
                     cc + ss * qq, ss, y, dy, ddy, xx[X["qh"]], xx[X["vh"]], gains
                 )
                 return out[0], out[1], out[2]
             if force == "input":
-                return p[P["u"]] + 0 * t, ca.SX.zeros(2), ca.SX.zeros(2)
+                return p[P["u"]] + 0 * t, ca.SX.zeros(n), ca.SX.zeros(n)
             fu = force(t)
-            u = ca.vertcat(ca.SX(fu[0]), ca.SX(fu[1])) + 0 * t
-            return u, ca.SX.zeros(2), ca.SX.zeros(2)
+            u = ca.vertcat(*[ca.SX(fu[j]) for j in range(n)]) + 0 * t
+            return u, ca.SX.zeros(n), ca.SX.zeros(n)
 
         u, dqh, dvh = force_of(x)
         acc = ca.if_else(k == 0, u, ca.if_else(k < 0, ca.fmax(u, 0), ca.fmin(u, 0)))
@@ -146,10 +158,10 @@ class HybridModel:
         # ball may sit slightly outside P; each transition re-arms b0, bL past the ball so every
         # indicator restarts positive.  The transition's mirror absorbs these offsets.
         off = ca.fabs(k) * L
+        # indicator 2 j + side for the face q_j = side * L_j (face order), then 2 n + j the release of axis j
         zero = ca.vertcat(
-            q[0] - b0[0] + off[0], bL[0] - q[0] + off[0], q[1] - b0[1] + off[1], bL[1] - q[1] + off[1],
-            ca.if_else(k[0] == 0, 1, k[0] * u[0] + RELEASE_EPS),
-            ca.if_else(k[1] == 0, 1, k[1] * u[1] + RELEASE_EPS),
+            *[z for j in range(n) for z in (q[j] - b0[j] + off[j], bL[j] - q[j] + off[j])],
+            *[ca.if_else(k[j] == 0, 1, k[j] * u[j] + RELEASE_EPS) for j in range(n)],
         )
         self.dae = {"t": tau, "x": x, "p": p, "ode": ode, "zero": zero}
         self.force_fn = ca.Function("force", [tau, x, p], [u], ["t", "x", "p"], ["u"])
@@ -158,8 +170,8 @@ class HybridModel:
         # the edge whose indicator fired is hit; the others only if within tol (corners)
         index = ca.SX.sym("index")
         tol = 1e-9 * L
-        fired0 = ca.vertcat(index == 0, index == 2)
-        firedL = ca.vertcat(index == 1, index == 3)
+        fired0 = ca.vertcat(*[index == 2 * j for j in range(n)])
+        firedL = ca.vertcat(*[index == 2 * j + 1 for j in range(n)])
         at0 = ca.logic_and(ca.logic_or(q <= tol, fired0), k == 0)
         atL = ca.logic_and(ca.logic_or(q >= L - tol, firedL), k == 0)
         into = ca.logic_or(ca.logic_and(at0, dq < 0), ca.logic_and(atL, dq > 0))
@@ -202,7 +214,7 @@ class HybridModel:
         # a contact ends when the force turns away, or when its release indicator fired: CasADi
         # locates the crossing up to ~1e-6 s early, where k u is still (barely) > 0, and does
         # not report the same crossing again after the transition
-        fired_release = ca.vertcat(index == 4, index == 5)
+        fired_release = ca.vertcat(*[index == 2 * n + j for j in range(n)])
         release = ca.logic_and(k != 0, ca.logic_or(k * u <= 0, fired_release))
         k_new = ca.if_else(release, 0, k_rest)
         b0_new = ca.fmin(q_new, 0) - EDGE_EPS * L
@@ -215,7 +227,7 @@ class HybridModel:
     # the driver's interface (:class:`~billiard_unfolding.hybrid.driver.EventModel`)
     def first_miss(self, xs: np.ndarray, slack: bool = True) -> tuple[int, int] | None:
         """First row of the states ``xs`` past an armed edge threshold, and that edge's indicator."""
-        return _first_miss(xs, slack)
+        return _first_miss(xs, slack, self.state)
 
     def rest_near_edges(self, x: np.ndarray, p: np.ndarray) -> np.ndarray | None:
         """``x`` at rest on each free axis near an edge it is pushed into (the tail of a Zeno sequence)."""
@@ -227,18 +239,18 @@ class HybridModel:
 
 
 @lru_cache(maxsize=16)
-def _model(force, reference, rest_velocity: float, rest_time: float) -> HybridModel:
-    return HybridModel(force, reference, rest_velocity, rest_time)
+def _model(force, reference, rest_velocity: float, rest_time: float, n: int = 2) -> HybridModel:
+    return HybridModel(force, reference, rest_velocity, rest_time, n)
 
 
-def _first_miss(x: np.ndarray, slack: bool = True) -> tuple[int, int] | None:
+def _first_miss(x: np.ndarray, slack: bool = True, X: Layout = STATE) -> tuple[int, int] | None:
     """First row of ``x`` (states) past an armed edge threshold, and that edge's indicator.
 
     An indicator that is negative at an output time is a crossing CasADi did not report
     (with ``slack``, only beyond ``EDGE_EPS |bL|`` past the threshold: CasADi's own location
     may leave the ball that far past it; without, where the indicator itself is negative).
     """
-    q, k, b0, bL = x[:, STATE["q"]], x[:, STATE["k"]], x[:, STATE["b0"]], x[:, STATE["bL"]]
+    q, k, b0, bL = x[:, X["q"]], x[:, X["k"]], x[:, X["b0"]], x[:, X["bL"]]
     slack = EDGE_EPS * np.abs(bL) if slack else 0.0
     past0 = (q < b0 - slack) & (k == 0)
     pastL = (q > bL + slack) & (k == 0)
@@ -254,20 +266,21 @@ def _rest_near_edges(model, x, p, reach: float = 1e-3):
     """``x`` with resting contact on each free axis within ``reach * L`` of an edge it is
     pushed into (None if there is none)."""
     x = np.array(x, dtype=float)
+    X = model.state
     u = np.array(model.force_fn(0.0, x, p)).ravel()
-    L = np.asarray(p[PARAMS["lengths"]], dtype=float)
+    L = np.asarray(p[model.params["lengths"]], dtype=float)
     changed = False
-    for j in (0, 1):
-        q, k = x[STATE["q"]][j], x[STATE["k"]][j]
+    for j in range(model.n):
+        q, k = x[X["q"]][j], x[X["k"]][j]
         if k != 0:
             continue
         for side, pushes in ((0, u[j] < 0), (1, u[j] > 0)):
             if pushes and abs(q - side * L[j]) <= reach * L[j]:
-                x[STATE["q"].start + j] = side * L[j]
-                x[STATE["dq"].start + j] = 0.0
-                x[STATE["k"].start + j] = 1.0 if side else -1.0
-                x[STATE["b0"].start + j] = -EDGE_EPS * L[j]
-                x[STATE["bL"].start + j] = (1 + EDGE_EPS) * L[j]
+                x[X["q"].start + j] = side * L[j]
+                x[X["dq"].start + j] = 0.0
+                x[X["k"].start + j] = 1.0 if side else -1.0
+                x[X["b0"].start + j] = -EDGE_EPS * L[j]
+                x[X["bL"].start + j] = (1 + EDGE_EPS) * L[j]
                 changed = True
     return x if changed else None
 
@@ -279,9 +292,10 @@ def _diagnose(model, x0, p) -> str | None:
     u = np.array(model.force_fn(0.0, x0, p)).ravel()
     if not np.all(np.isfinite(u)):
         return f"the force u = {u.tolist()} is not finite (check the force or the reference)"
-    L = np.asarray(p[PARAMS["lengths"]], dtype=float)
-    qh = x0[STATE["qh"]]
-    q_inf = x0[STATE["c"]] + x0[STATE["s"]] * x0[STATE["q"]]
+    X = model.state
+    L = np.asarray(p[model.params["lengths"]], dtype=float)
+    qh = x0[X["qh"]]
+    q_inf = x0[X["c"]] + x0[X["s"]] * x0[X["q"]]
     gap = np.abs(q_inf - qh)
     if np.max(gap / L) > 1e3:
         return (f"the observer state qhat = {qh.tolist()} is {gap.max():.3g} away from the ball "
@@ -290,7 +304,7 @@ def _diagnose(model, x0, p) -> str | None:
                 "copy near the observer and the reference (copy0, observer state)")
     # the time between impacts under this force from rest: sqrt(2 L / |u|)
     fast = np.sqrt(2 * L / np.maximum(np.abs(u), 1e-300))
-    speed = np.abs(x0[STATE["dq"]])
+    speed = np.abs(x0[X["dq"]])
     flight = np.minimum(fast, np.where(speed > 0, L / np.maximum(speed, 1e-300), np.inf))
     if np.min(flight) < 1e-4:
         return (f"the force |u| = {np.abs(u).max():.3g} and speed {speed.max():.3g} give an impact every "
@@ -306,21 +320,22 @@ def _cause(model, x0, p, seg) -> str:
 
 
 def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
+    X = state_layout(table.dim)
     out = []
     for tt, pre, post in log:
-        for j in (0, 1):
-            s_pre, s_post = pre[STATE["s"]][j], post[STATE["s"]][j]
-            k_pre, k_post = pre[STATE["k"]][j], post[STATE["k"]][j]
+        for j in range(table.dim):
+            s_pre, s_post = pre[X["s"]][j], post[X["s"]][j]
+            k_pre, k_post = pre[X["k"]][j], post[X["k"]][j]
             if s_pre != s_post or (k_pre == 0 and k_post != 0):
                 L = table.lengths[j]
-                side = 1 if post[STATE["q"]][j] >= 0.5 * L else 0
+                side = 1 if post[X["q"]][j] >= 0.5 * L else 0
                 # the event is located within ~1e-6 s (and past the EDGE_EPS offset): move
                 # the time to where the motion crossed the edge, to first order
-                q_pre, v_pre = pre[STATE["q"]][j], pre[STATE["dq"]][j]
+                q_pre, v_pre = pre[X["q"]][j], pre[X["dq"]][j]
                 overshoot = (q_pre - L) if side else -q_pre
                 t_hit = max(0.0, tt - overshoot / abs(v_pre)) if v_pre != 0 else tt
-                out.append(Impact(float(t_hit), wall_name(j, side), tuple(pre[STATE["dq"]]),
-                                  tuple(post[STATE["dq"]])))
+                out.append(Impact(float(t_hit), table.edge_names[2 * j + side], tuple(pre[X["dq"]]),
+                                  tuple(post[X["dq"]])))
     out.sort(key=lambda i: i.time)
     return tuple(out)
 
@@ -330,21 +345,23 @@ def _arm(table: Table) -> dict[str, np.ndarray]:
     return {"b0": -EDGE_EPS * table.lengths, "bL": (1 + EDGE_EPS) * table.lengths}
 
 
-def _state(table: Table, q0, dq0, qh0=0.0, vh0=0.0, copy=(0, 0)) -> np.ndarray:
-    """The initial state: the ball at ``q0, dq0`` in the copy ``copy``, free, thresholds armed."""
-    c, s = table.copy_transform(copy)
-    return STATE.pack(q=q0, dq=dq0, qh=qh0, vh=vh0, c=c, s=s, k=0.0, **_arm(table))
+def _state(table: Table, q0, dq0, qh0=0.0, vh0=0.0, copy=None) -> np.ndarray:
+    """The initial state: the ball at ``q0, dq0`` in the copy ``copy`` (default P), free, thresholds armed."""
+    c, s = table.copy_transform(table.identity_label if copy is None else copy)
+    return state_layout(table.dim).pack(q=q0, dq=dq0, qh=qh0, vh=vh0, c=c, s=s, k=0.0, **_arm(table))
 
 
 def _plant_params(table: Table, e: float) -> np.ndarray:
     """Parameters of the plant alone (the gains and reference unused, no held force yet)."""
-    return PARAMS.pack(lengths=table.lengths, restitution=e, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=0.0)
+    return params_layout(table.dim).pack(lengths=table.lengths, restitution=e, gains=1.0, y0=0.0, v=0.0, t0=0.0,
+                                         u=0.0)
 
 
 def _params(scenario: Scenario) -> np.ndarray:
     ref = scenario.reference
-    y0, v = (ref.start, ref.velocity) if isinstance(ref, FreeBallReference) else (np.zeros(2), np.zeros(2))
-    return PARAMS.pack(lengths=scenario.table.lengths, restitution=scenario.restitution,
+    n = scenario.dim
+    y0, v = (ref.start, ref.velocity) if isinstance(ref, FreeBallReference) else (np.zeros(n), np.zeros(n))
+    return params_layout(n).pack(lengths=scenario.table.lengths, restitution=scenario.restitution,
                        gains=scenario.gains.vector(), y0=y0, v=v, t0=0.0, u=0.0)
 
 
@@ -375,8 +392,11 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     key = None if isinstance(ref, FreeBallReference) else ref
     if key is not None:
         _check_reference(ref, scenario.t)
-    model = _model("controller", key, float(rest_velocity), float(rest_time))
     table = scenario.table
+    if not isinstance(table, Box):
+        raise ValueError(f"the contact model is the boxes' (faces along the axes); {table!r} runs the reflection "
+                         "model: use billiard_unfolding.simulate")
+    model = _model("controller", key, float(rest_velocity), float(rest_time), table.dim)
     x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0)
     p = _params(scenario)
     t = scenario.t
@@ -397,12 +417,13 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
 
 
 def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
-    q_raw, dq = xs[:, STATE["q"]], xs[:, STATE["dq"]]
-    c, s = xs[:, STATE["c"]], xs[:, STATE["s"]]
+    X, n = model.state, model.n
+    q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
+    c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
     u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
-    y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), 2), np.nan)
-    dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), 2), np.nan)
+    y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
+    dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     return SimulationResult(
         t=t,
         q=table.fold(q_inf),
@@ -413,10 +434,10 @@ def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
         y_inf=y_inf,
         dy_inf=dy_inf,
         u=u,
-        qhat=xs[:, STATE["qh"]],
-        vhat=xs[:, STATE["vh"]],
+        qhat=xs[:, X["qh"]],
+        vhat=xs[:, X["vh"]],
         impacts=_impacts_from_log(table, log),
-        contact=xs[:, STATE["k"]].astype(int),
+        contact=xs[:, X["k"]].astype(int),
         method=method,
         info={"events": len(log), "q_raw": q_raw,
               "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))},
@@ -441,13 +462,14 @@ def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, rest
     from .._validate import restitution as check_e
 
     e = check_e(restitution)
-    q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, 2))
-    dq0 = finite_vector("initial ball velocity dq0", dq0, 2)
+    n = table.dim
+    q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, n))
+    dq0 = finite_vector("initial ball velocity dq0", dq0, n)
     t = time_grid("t (time grid)", t)
     positive("tol", tol)
     positive("h_max", h_max)
-    f = force if force is not None else (lambda tt: [0.0, 0.0])
-    model = HybridModel(f, None, rest_velocity, rest_time)
+    f = force if force is not None else (lambda tt: [0.0] * n)
+    model = HybridModel(f, None, rest_velocity, rest_time, n)
     p = _plant_params(table, e)
     x0 = _state(table, q0, dq0)
     check_force(model, x0, p, t, "force(t)")
@@ -463,8 +485,9 @@ class HeldForcePlant:
 
     Parameters
     ----------
-    table : Table.  q0, dq0 : initial state in P.  restitution : e in (0, 1].
-    copy : initial copy of the unfolding bookkeeping (``q_inf = c + s q``).
+    table : a box (the rectangle :class:`~billiard_unfolding.Table` or any :class:`~billiard_unfolding.Box`).
+    q0, dq0 : initial state in P.  restitution : e in (0, 1].
+    copy : initial copy index of the unfolding bookkeeping (``q_inf = c + s q``; default P).
 
     Examples
     --------
@@ -475,17 +498,19 @@ class HeldForcePlant:
     ([(2.0, 'R')], [2.0, 0.5])
     """
 
-    def __init__(self, table: Table, q0, dq0, restitution: float = 1.0, copy=(0, 0), *,
+    def __init__(self, table: Table, q0, dq0, restitution: float = 1.0, copy=None, *,
                  tol: float = 1e-12, rest_velocity: float = 1e-6, rest_time: float = 5e-2):
         from .._validate import finite_vector
         from .._validate import restitution as check_e
 
         self.table = table
         e = check_e(restitution)
-        q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, 2))
-        dq0 = finite_vector("initial ball velocity dq0", dq0, 2)
+        n = table.dim
+        q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, n))
+        dq0 = finite_vector("initial ball velocity dq0", dq0, n)
         self.tol = positive("tol", tol)
-        self._model = _model("input", None, float(rest_velocity), float(rest_time))
+        self._model = _model("input", None, float(rest_velocity), float(rest_time), n)
+        self._X, self._P = self._model.state, self._model.params
         self.x = _state(table, q0, dq0, copy=copy)
         self.p = _plant_params(table, e)
         self._log: list = []
@@ -493,7 +518,7 @@ class HeldForcePlant:
     @property
     def q_inf(self) -> np.ndarray:
         """The ball in P_inf (the plant's own unfolding)."""
-        return self.x[STATE["c"]] + self.x[STATE["s"]] * self.x[STATE["q"]]
+        return self.x[self._X["c"]] + self.x[self._X["s"]] * self.x[self._X["q"]]
 
     @property
     def q(self) -> np.ndarray:
@@ -502,12 +527,12 @@ class HeldForcePlant:
 
     @property
     def dq(self) -> np.ndarray:
-        return self.x[STATE["dq"]].copy()
+        return self.x[self._X["dq"]].copy()
 
     @property
     def k(self) -> list[int]:
         """Resting-contact flags per axis (0, -1, +1)."""
-        return [int(v) for v in self.x[STATE["k"]]]
+        return [int(v) for v in self.x[self._X["k"]]]
 
     @property
     def impacts(self) -> tuple[Impact, ...]:
@@ -515,18 +540,18 @@ class HeldForcePlant:
 
     def step(self, t: float, h: float, u) -> None:
         """Advance from ``t`` to ``t + h`` under the force ``u`` (in P) held constant."""
-        u = finite_vector_of("force u", u, 2)
+        u = finite_vector_of("force u", u, self._model.n)
         t = finite_number("step start t", t)
         if t < 0:
             raise ValueError(f"step start t must be >= 0, got {t}")
         h = positive("step h", h)
         if not t + h > t:
             raise ValueError(f"step h = {h:g} is below the time resolution at t = {t:g}")
-        self.p[PARAMS["u"]] = u
+        self.p[self._P["u"]] = u
         # the transition releases a resting contact when the force turns away (k u <= 0) inside
         # an integration; a held force turns at a step's start, where no event fires: release there
-        k = self.x[STATE["k"]]
-        self.x[STATE["k"]] = np.where(k * u > 0, k, 0.0)
+        k = self.x[self._X["k"]]
+        self.x[self._X["k"]] = np.where(k * u > 0, k, 0.0)
         seg = np.array([t, t + h])
         xf, events = advance(self._model, self.x, self.p, seg, self.tol)
         self.x = xf[-1]
