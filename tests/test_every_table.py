@@ -183,3 +183,11 @@ def test_a_3d_box_with_restitution_agrees_with_an_independent_event_loop(e):
     for i in r.impacts:
         j = box.edge_names.index(i.edge) // 2
         assert i.v_after[j] == pytest.approx(-e * i.v_before[j], rel=1e-6, abs=1e-9)
+
+
+def test_the_sampled_loop_names_the_rectangle_on_another_table():
+    from billiard_unfolding import shape_example
+    from billiard_unfolding.studies import simulate_sampled
+
+    with pytest.raises(ValueError, match="run on the rectangle only"):
+        simulate_sampled(shape_example("equilateral", horizon=1.0, points=11), h=0.1)

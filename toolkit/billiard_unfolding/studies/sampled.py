@@ -25,6 +25,7 @@ from ..native import run_sampled
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
+from ..tables import Table
 
 __all__ = ["check_sampled", "sampled_metrics_batch", "simulate_sampled", "simulate_sampled_batch"]
 
@@ -34,6 +35,10 @@ _EDGES = ("R", "T", "L", "B")
 def check_sampled(scenario: Scenario, controller: str, h: float, noise_std: float, saturation: float,
                   rest_velocity: float, observer: str) -> tuple[float, float, float]:
     """Validate the options of a sampled run; return ``(h, saturation, rest_velocity)``."""
+    if not isinstance(scenario.table, Table):
+        raise ValueError(f"the sampled-data controllers and their zero-order-hold plant run on the rectangle "
+                         f"only (the FMUs' C code is written for its two axes); {scenario.table!r} runs in "
+                         "continuous time: billiard_unfolding.simulate")
     if controller not in S.CONTROLLERS:
         raise ValueError(f"controller must be one of {sorted(S.CONTROLLERS)}, got {controller!r}")
     if observer not in S.OBSERVERS:
