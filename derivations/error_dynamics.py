@@ -1,16 +1,11 @@
-"""SymPy checks of Theorem 2: the error dynamics of controller (4) and Routh-Hurwitz.
-
-Thin script: the claims live in :mod:`billiard_unfolding.derivations.error_dynamics` (so that the
-installed ``billiard-unfolding verify`` runs them too). ``python derivations/error_dynamics.py``
-prints the verdicts; ``main()`` returns the results.
-"""
+"""SymPy checks of Theorem 2: the error dynamics of controller (4) and Routh-Hurwitz (this script prints them)."""
 
 from functools import partial
 
 from billiard_unfolding.derivations import run_group
 from billiard_unfolding.derivations.error_dynamics import CLAIMS
 
-main = partial(run_group, CLAIMS)
+main = partial(run_group, CLAIMS)  # the claims live in the package, so that `billiard-unfolding verify` runs them
 
 if __name__ == "__main__":
     main()

@@ -1,16 +1,11 @@
-"""SymPy checks of the tables beyond the rectangle (issue 13): group, cell, fold, Theorem 2, torus.
-
-Thin script: the claims live in :mod:`billiard_unfolding.derivations.shapes` (so that the
-installed ``billiard-unfolding verify --shapes`` runs them too). ``python derivations/shapes.py``
-prints the verdicts; ``main()`` returns the results.
-"""
+"""SymPy checks of the tables beyond the rectangle: group, cell, fold, Theorem 2, torus (this script prints them)."""
 
 from functools import partial
 
 from billiard_unfolding.derivations import run_group
 from billiard_unfolding.derivations.shapes import CLAIMS
 
-main = partial(run_group, CLAIMS)
+main = partial(run_group, CLAIMS)  # the claims live in the package, so that `billiard-unfolding verify` runs them
 
 if __name__ == "__main__":
     main()

@@ -13,9 +13,7 @@ def main(out_dir, show=False, horizon=40.0, points=801):
     st = tracking_study(sc)
     files = save_figure(figure_box_run(st, sc.table, f"controller (4) in {sc.table!r}, gains {TRACKING_GAINS}"),
                         out_dir, stem, show)
-    numbers = {"impacts (hybrid)": len(st["hybrid"].impacts), "impacts (exact)": len(st["exact"].impacts),
-               "max |q_inf hybrid - exact|": st["max_dev"], "predicted rate": st["rate"],
-               "fitted rate": st["fit"]["rate"], "final |q - y| (hybrid)": float(st["hybrid"].tracking_error[-1])}
+    numbers = st["numbers"]
     caption = ("Controller (4) in the box [0, 1] x [0, 0.7] x [0, 0.5]: (a) the ball and the reference in "
                "the box (CasADi hybrid model, one event per face), (b) the errors (closed form, hybrid) and the "
                "hybrid - closed form deviation, against the predicted rate 1.")

@@ -17,10 +17,7 @@ def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
                  f"{sc.reference.velocity.tolist()}, ball from {sc.q0.tolist()} with velocity {sc.dq0.tolist()},\n"
                  f"observer at 0, gains (l1, l2, k1, k2) = {TRACKING_GAINS} on each axis (eigenvalues -1, -2, -2, -3)")
         files += save_figure(figure_tracking(st, sc.table, title), out_dir, f"{stem}_{name}", show)
-        numbers[name] = {"impacts (hybrid)": len(st["hybrid"].impacts), "impacts (exact)": len(st["exact"].impacts),
-                         "max |q_inf hybrid - exact|": st["max_dev"], "predicted rate": st["rate"],
-                         "fitted rate": st["fit"]["rate"],
-                         "final |q - y| (hybrid)": float(st["hybrid"].tracking_error[-1])}
+        numbers[name] = st["numbers"]
     caption = ("Controller (4) on each triangle, u = R^T a with a the observer-based PD law per unfolded "
                "axis: (a) ball and reference in P_inf, (b) the ball in P (CasADi hybrid model, one event per "
                "edge), (c) the force in P, (d) the errors (closed form solid, hybrid dotted) against the "

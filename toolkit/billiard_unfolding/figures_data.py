@@ -507,5 +507,9 @@ def tracking_study(scenario: Scenario) -> dict:
         fit = decay_fit(ex.t, ex.tracking_error_inf, block=ex.t[-1] / 50)
     except ValueError:  # too short a run for a window of the decay
         fit = {"rate": float("nan"), "t_window": (float("nan"), float("nan"))}
-    return {"hybrid": hy, "exact": ex, "rate": scenario.decay_rate(), "fit": fit,
+    numbers = {"impacts (hybrid)": len(hy.impacts), "impacts (exact)": len(ex.impacts),
+               "max |q_inf hybrid - exact|": float(np.max(np.abs(hy.q_inf - ex.q_inf))),
+               "predicted rate": scenario.decay_rate(), "fitted rate": fit["rate"],
+               "final |q - y| (hybrid)": float(hy.tracking_error[-1])}
+    return {"hybrid": hy, "exact": ex, "rate": scenario.decay_rate(), "fit": fit, "numbers": numbers,
             "max_dev": float(np.max(np.abs(hy.q_inf - ex.q_inf)))}

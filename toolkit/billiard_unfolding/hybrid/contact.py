@@ -62,7 +62,7 @@ from ..reference import FreeBallReference, Reference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 from ..tables import Box, Table
-from .driver import _NO_CAUSE, EDGE_EPS, MAX_EVENTS, Layout, advance, check_force, integrate
+from .driver import _NO_CAUSE, EDGE_EPS, MAX_EVENTS, Layout, advance, check_force, integrate, not_finite
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
@@ -287,11 +287,9 @@ def _rest_near_edges(model, x, p, reach: float = 1e-3):
 def _diagnose(model, x0, p) -> str | None:
     """The likely cause of an integration failure from the state ``x0`` (None if none is seen)."""
     x0 = np.asarray(x0, dtype=float)
-    if not np.all(np.isfinite(x0)):
-        return "the state is not finite (NaN or inf)"
+    if (bad := not_finite(model, x0, p)) is not None:
+        return bad
     u = np.array(model.force_fn(0.0, x0, p)).ravel()
-    if not np.all(np.isfinite(u)):
-        return f"the force u = {u.tolist()} is not finite (check the force or the reference)"
     X = model.state
     L = np.asarray(p[model.params["lengths"]], dtype=float)
     qh = x0[X["qh"]]

@@ -444,6 +444,17 @@ def advance(model: EventModel, x0, p, seg, tol: float):
     return _advance(model, x0, p, time_grid("seg (output times)", seg), positive("tol", tol))
 
 
+def not_finite(model: EventModel, x, p) -> str | None:
+    """The first cause a model's diagnosis names: a state or a force that is not finite (None if both are)."""
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return "the state is not finite (NaN or inf)"
+    u = np.array(model.force_fn(0.0, x, p)).ravel()
+    if not np.all(np.isfinite(u)):
+        return f"the force u = {u.tolist()} is not finite (check the force or the reference)"
+    return None
+
+
 def check_force(model: EventModel, x0, p, t, what: str) -> None:
     """Raise ``ValueError`` if the force at the initial state is not finite on the grid ``t``."""
     n = len(t)

@@ -35,7 +35,7 @@ from ..controller import controller_function
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
-from .driver import EDGE_EPS, Layout, integrate
+from .driver import EDGE_EPS, Layout, integrate, not_finite
 
 if TYPE_CHECKING:
     from ..tables import ReflectionTable
@@ -154,11 +154,9 @@ class ReflectionModel:
     def cause(self, x: np.ndarray, p: np.ndarray) -> str | None:
         """Why an integration from ``x`` cannot go on: non-finite values, a far observer, too fast impacts."""
         x = np.asarray(x, dtype=float)
-        if not np.all(np.isfinite(x)):
-            return "the state is not finite (NaN or inf)"
+        if (bad := not_finite(self, x, p)) is not None:
+            return bad
         u = np.array(self.force_fn(0.0, x, p)).ravel()
-        if not np.all(np.isfinite(u)):
-            return f"the force u = {u.tolist()} is not finite (check the reference)"
         size = self.table.scale
         q_inf = self.R_of(x) @ x[self.state["q"]] + x[self.state["c"]]
         gap = float(np.max(np.abs(q_inf - x[self.state["qh"]])))
