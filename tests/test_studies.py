@@ -368,7 +368,7 @@ def test_spec_name_is_the_file_stem_with_random_parameters(tmp_path):
 def test_sweep_report_is_offline_and_groups_by_the_other_parameter(tmp_path):
     import re
 
-    from billiard_unfolding.plotting import plot_convergence_vs
+    from billiard_unfolding.studies.plots import plot_convergence_vs
     from billiard_unfolding.studies.report import write_sweep_report
 
     # e = 1 converges at every h, e = 0.9 never (Remark 3): pooled, the rate would read 50 %

@@ -171,6 +171,7 @@ API_PACKAGES = (
     ("billiard_unfolding.derivations", "SymPy checks of the paper's claims"),
     ("billiard_unfolding.plotting", "Drawing (matplotlib, Agg)"),
     ("billiard_unfolding.repro", "Paper figures and report.html"),
+    ("billiard_unfolding.studies.plots", "The plots of the studies (matplotlib, Agg)"),
     ("billiard_unfolding.studies.report", "The report.html of a sweep"),
     ("billiard_unfolding.studies.robustness", "Robustness to measurement noise: copy-index errors, their bound"),
 )

@@ -12,8 +12,8 @@ same table.
 
 from pathlib import Path
 
-from billiard_unfolding.plotting import plot_convergence_vs
 from billiard_unfolding.studies import SweepSpec, run_sweep
+from billiard_unfolding.studies.plots import plot_convergence_vs
 from dask.distributed import LocalCluster
 
 out = Path("out") / "sweep"

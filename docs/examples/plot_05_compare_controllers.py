@@ -10,10 +10,10 @@ the same comparison from the command line.
 
 from pathlib import Path
 
-from billiard_unfolding.plotting import plot_compare
 from billiard_unfolding.studies import run_sweep
 from billiard_unfolding.studies.cli import compare_spec
 from billiard_unfolding.studies.metrics import compare_summary
+from billiard_unfolding.studies.plots import plot_compare
 
 out = Path("out") / "compare"
 spec = compare_spec(samples=6, h=0.01, horizon=60.0)

@@ -92,7 +92,7 @@ def _report_run(run) -> None:
 
 
 def _sweep_figures(table, out: Path) -> list[Path]:
-    from ..plotting import plot_convergence_vs, plot_success_map
+    from .plots import plot_convergence_vs, plot_success_map
 
     paths = []
     for col, label, name in (("e", "restitution e", "convergence_vs_e"),
@@ -216,8 +216,8 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
     as never), the peak |u| and the median final error; writes the table, summary.csv
     and compare.png to --out.
     """
-    from ..plotting import plot_compare
     from .metrics import compare_summary
+    from .plots import plot_compare
     from .spec import check_scenarios, load_spec
 
     spec_path = _spec_path(spec_path, example)
@@ -267,7 +267,7 @@ def robustness_report(table, out: Path, max_frac: float = 0.05) -> list[str]:
     """
     import numpy as np
 
-    from ..plotting import plot_robustness
+    from .plots import plot_robustness
     from .robustness import copy_error_runs, robustness_summary
     from .spec import build_scenario
 
