@@ -191,3 +191,19 @@ def test_the_sampled_loop_names_the_rectangle_on_another_table():
 
     with pytest.raises(ValueError, match="run on the rectangle only"):
         simulate_sampled(shape_example("equilateral", horizon=1.0, points=11), h=0.1)
+
+
+def test_the_summary_says_whether_the_run_converged_and_why_not():
+    from billiard_unfolding import paper_example
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    r = simulate(paper_example(horizon=60.0, points=601), method="exact")
+    s = r.summary()
+    assert s["converged"] and s["tolerance"] == 1e-3 and s["final_tracking_error"] < 1e-3
+    assert not r.summary(tolerance=s["final_tracking_error"] / 2)["converged"]
+    assert "converged" in repr(s) and "{" not in repr(s)  # a table, not a raw dict
+    inelastic = simulate(paper_example(horizon=20.0, points=201, restitution=0.9), method="hybrid").summary()
+    assert not inelastic["converged"] and "Remark 3" in inelastic["why_not"]
+    res = CliRunner().invoke(main, ["simulate", "--restitution", "0.9", "--horizon", "20", "--points", "201"])
+    assert res.exit_code == 0 and "converged         no (final |q - y| >= 0.001); restitution e = 0.9" in res.output

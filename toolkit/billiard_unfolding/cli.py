@@ -304,6 +304,9 @@ def print_summary(result, seconds: float, scenario: Scenario | None = None) -> N
     click.echo(f"final |q - y|     {s['final_tracking_error']:.3e}  (in P)")
     click.echo(f"final |qinf-yinf| {s['final_tracking_error_inf']:.3e}  (in P_inf)")
     click.echo(f"final estimation  {s['final_estimation_error']:.3e}")
+    verdict = "yes" if s["converged"] else "no"
+    click.echo(f"converged         {verdict} (final |q - y| {'<' if s['converged'] else '>='} {s['tolerance']:g})"
+               + (f"; {s['why_not']}" if "why_not" in s else ""))
     if s["resting_contact"]:
         click.echo("ends in resting contact with an edge")
     click.echo(f"time taken        {seconds:.3f} s")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CSV_COLUMNS", "Impact", "SimulationResult", "csv_columns", "validate_result"]
+__all__ = ["CSV_COLUMNS", "Impact", "SimulationResult", "Summary", "csv_columns", "validate_result"]
 
 _BLOCKS = ("q", "dq", "qinf", "y", "yinf", "u", "qhat", "vhat")
 
@@ -66,16 +66,43 @@ class _RunErrors:
         """True if the ball ends in resting contact with an edge (never on a table without contact)."""
         return False
 
-    def summary(self) -> dict:
-        """Impact count and final errors, for printing."""
-        return {
-            "method": self.method,
-            "impacts": len(self.impacts),
-            "final_tracking_error": float(self.tracking_error[-1]),
-            "final_tracking_error_inf": float(self.tracking_error_inf[-1]),
-            "final_estimation_error": float(self.estimation_error[-1]),
-            "resting_contact": self.resting,
-        }
+    def summary(self, tolerance: float = 1e-3) -> Summary:
+        """Impact count, final errors and whether the run converged (final ``|q - y| < tolerance``).
+
+        A mapping (the keys below) that prints as a table.  On a table with restitution
+        e < 1 (``info["restitution"]``) the loop cannot converge (Remark 3: every impact of the
+        ball takes ``1 - e`` of its normal speed, which the reference keeps); the summary says so.
+        """
+        final = float(self.tracking_error[-1])
+        e = float(self.info.get("restitution", 1.0))
+        out = Summary(
+            method=self.method,
+            impacts=len(self.impacts),
+            final_tracking_error=final,
+            final_tracking_error_inf=float(self.tracking_error_inf[-1]),
+            final_estimation_error=float(self.estimation_error[-1]),
+            resting_contact=self.resting,
+            converged=bool(final < tolerance),
+            tolerance=float(tolerance),
+        )
+        if e < 1.0:
+            out["why_not"] = (f"restitution e = {e:g} < 1: every impact takes {1 - e:.3g} of the ball's normal "
+                              "speed and the reference keeps it, so the error cannot vanish (Remark 3)")
+        return out
+
+
+class Summary(dict):
+    """The summary of a run: a dict of its figures that prints as an aligned table."""
+
+    def __repr__(self) -> str:
+        width = max(len(k) for k in self)
+        rows = []
+        for k, v in self.items():
+            text = f"{v:.3e}" if isinstance(v, float) and k != "tolerance" else f"{v:g}" if isinstance(v, float) else v
+            rows.append(f"{k.ljust(width)}  {text}")
+        return "\n".join(rows)
+
+    __str__ = __repr__
 
 
 @dataclass(frozen=True)

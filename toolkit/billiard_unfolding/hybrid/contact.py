@@ -437,7 +437,7 @@ def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
         impacts=_impacts_from_log(table, log),
         contact=xs[:, X["k"]].astype(int),
         method=method,
-        info={"events": len(log), "q_raw": q_raw,
+        info={"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
               "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))},
         table=table,
     )
