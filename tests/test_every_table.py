@@ -14,6 +14,7 @@ from billiard_unfolding import (
     Box,
     EquilateralTriangle,
     FreeBallReference,
+    Impact,
     RightIsoscelesTriangle,
     Scenario,
     Table,
@@ -23,6 +24,8 @@ from billiard_unfolding import (
     simulate,
 )
 from billiard_unfolding.studies import SweepSpec, run_scenario, run_sweep
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 TABLES = {
     "rectangle": Table(3.0, 1.0),
@@ -207,3 +210,53 @@ def test_the_summary_says_whether_the_run_converged_and_why_not():
     assert not inelastic["converged"] and "Remark 3" in inelastic["why_not"]
     res = CliRunner().invoke(main, ["simulate", "--restitution", "0.9", "--horizon", "20", "--points", "201"])
     assert res.exit_code == 0 and "converged         no (final |q - y| >= 0.001); restitution e = 0.9" in res.output
+
+
+@st.composite
+def _free_balls(draw):
+    """A table of TABLES, a start in P or on an edge, and a velocity (possibly fast, or along the edge)."""
+    name = draw(st.sampled_from(list(TABLES)))
+    table = TABLES[name]
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    q0 = table.sample(rng, 1)[0]
+    v = rng.normal(size=table.dim) * draw(st.sampled_from([0.3, 1.0, 5.0, 30.0]))
+    on_edge = draw(st.sampled_from([None, "out", "in", "along"]))
+    if on_edge is not None:
+        i = draw(st.integers(0, len(table.edge_names) - 1))
+        n_i, h_i = table.normals[i], table.offsets[i]
+        q0 = q0 + (h_i - n_i @ q0) * n_i  # the foot on the edge's line
+        if not table.contains(q0, 1e-12 * table.scale):
+            return None
+        vn = abs(n_i @ v) + 0.1
+        v = v - (n_i @ v) * n_i + {"out": vn, "in": -vn, "along": 0.0}[on_edge] * n_i
+    return table, q0, v
+
+
+@settings(max_examples=60, deadline=None)
+@given(_free_balls())
+def test_free_ball_impacts_are_the_ray_counts_on_every_table(case):
+    """Starts on an edge (moving out: an impact at t = 0; in or along: none), fast balls, any table."""
+    if case is None:
+        return
+    table, q0, v = case
+    T = 2.0
+    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=21)
+    rays = [Impact(t, e, (), ()) for t, e in free_ball_impacts(table, q0, v, T) if t < T * (1 - 1e-9)]
+    ex = simulate(sc, method="exact")
+    assert impacts_agree(ex.impacts, rays, atol=1e-6), ([(i.time, i.edge) for i in ex.impacts][:6],
+                                                        [(i.time, i.edge) for i in rays][:6])
+
+
+@settings(max_examples=25, deadline=None)
+@given(_free_balls())
+def test_the_hybrid_models_count_the_same_free_ball_impacts(case):
+    if case is None:
+        return
+    table, q0, v = case
+    T = 1.0
+    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=11)
+    rays = [Impact(t, e, (), ()) for t, e in free_ball_impacts(table, q0, v, T) if t < T * (1 - 1e-9)]
+    hy = simulate(sc, method="hybrid")
+    assert all(i.time >= 0.0 for i in hy.impacts)
+    assert impacts_agree(hy.impacts, rays, atol=1e-5), ([(i.time, i.edge) for i in hy.impacts][:6],
+                                                        [(i.time, i.edge) for i in rays][:6])

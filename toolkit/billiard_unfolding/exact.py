@@ -701,18 +701,22 @@ def _reflection_local(V, d: float) -> np.ndarray:
     return np.tensordot(d ** np.arange(_REFLECTION_TAYLOR), V, axes=1)
 
 
+#: crossings located in one 0.01 s interval at the most (a ball that fast is refused)
+_MAX_CROSSINGS = 10_000
+
+
 def _reflection_impacts(scenario: Scenario, Ms, z0) -> tuple[Impact, ...]:
-    """Mirror crossings of the closed form, carrying the copy from interval to interval."""
+    """Mirror crossings of the closed form, carrying the copy from interval to interval.
+
+    The copy starts as the scenario's; an interval is searched for crossings where its end
+    lies outside the current copy's tile, so a start on an edge moving out (a crossing at
+    t = 0) is the first impact, as on the rectangle.
+    """
     table = scenario.table
     T = scenario.horizon
     tf = np.linspace(0.0, T, int(np.ceil(T / 0.01)) + 1)
     Z = _reflection_states(Ms, z0, tf)
     X = Z[:, :, 0].T
-    _, Rf, cf = table.fold_with_copy(X)
-    changed = np.nonzero(np.any(np.abs(np.diff(Rf, axis=0)) > 1e-9, axis=(1, 2))
-                         | np.any(np.abs(np.diff(cf, axis=0)) > 1e-9 * table.scale, axis=1))[0]
-    # the intervals where the copy changes, and the next ones (an interval can end on an edge)
-    todo = sorted({int(k) for k in changed} | {int(k) + 1 for k in changed if k + 1 < len(tf) - 1})
     N, h = table.normals, table.offsets
     out_tol = 1e-12 * table.scale
     R, c = (np.asarray(a, dtype=float) for a in scenario.copy)
@@ -725,10 +729,17 @@ def _reflection_impacts(scenario: Scenario, Ms, z0) -> tuple[Impact, ...]:
         out.append(Impact(float(ti), table.edge_names[j], tuple(R.T @ dv), tuple(R_new.T @ dv)))
         R, c = R_new, c_new
 
-    for k in todo:
+    def next_interval(k0: int) -> int | None:
+        """The first interval from ``k0`` whose end lies outside the tile of the current copy."""
+        viol = ((X[k0 + 1:] - c) @ R) @ N.T - h  # rows: n_i . R^T (x - c) - h_i
+        bad = np.nonzero(np.any(viol > out_tol, axis=1))[0]
+        return None if bad.size == 0 else k0 + int(bad[0])
+
+    k = next_interval(0)
+    while k is not None:
         t_lo, t_hi = tf[k], tf[k + 1]
         V = _reflection_series(Ms, Z[:, k])
-        for _ in range(4 * table.fold_bound + 4):
+        for _ in range(_MAX_CROSSINGS):
             viol = N @ (R.T @ (X[k + 1] - c)) - h
             crossing = []
             for i in np.nonzero(viol > out_tol)[0]:
@@ -758,6 +769,10 @@ def _reflection_impacts(scenario: Scenario, Ms, z0) -> tuple[Impact, ...]:
                 p = S @ p + s
                 impact(ti, j, dv)
             t_lo = min(t_past, t_hi)
+        else:
+            raise ValueError(f"more than {_MAX_CROSSINGS} mirror crossings in the 0.01 s after t = {tf[k]:.6g}: "
+                             "the ball is too fast for the closed form's impact location; use method 'hybrid'")
+        k = next_interval(k + 1) if k + 1 < len(tf) - 1 else None
     out.sort(key=lambda m: m.time)
     # a crossing at the final time is not reported (as by the hybrid model, where it is no event)
     return tuple(m for m in out if m.time < T * (1 - 1e-12))
