@@ -80,7 +80,7 @@ def plant_impacts_cs(path, start, t_end, h):
                 if c[w] > counts[w]:
                     out.append((times[w], walls[w]))
                 counts[w] = c[w]
-        return sorted(out, key=lambda p_: (p_[0], "RTLB".index(p_[1])))
+        return sorted(out, key=lambda p_: (p_[0], "LRBT".index(p_[1])))  # face order, as FreeBallReference.impacts
     finally:
         p.close()
 
