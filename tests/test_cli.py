@@ -161,6 +161,6 @@ def test_simulate_restitution_option_reaches_the_hybrid_run(tmp_path):
     bouncing = imp[np.any(imp[:, 4:6] != 0, axis=1)]  # not the entries into resting contact
     assert len(bouncing) >= 4
     for _, edge, *v in bouncing:
-        j = int(edge) % 2  # R, L: axis 1; T, B: axis 2 (edge 0..3 = R, T, L, B)
+        j = int(edge) // 2  # L, R: axis 1; B, T: axis 2 (edge 0..3 = L, R, B, T, the face order)
         assert v[2 + j] == pytest.approx(-0.7 * v[j], abs=1e-6)
         assert v[3 - j] == pytest.approx(v[1 - j], abs=1e-6)

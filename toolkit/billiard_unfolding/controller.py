@@ -115,7 +115,7 @@ class Gains:
         return np.array(self.observer + self.controller, dtype=float)
 
     def axis(self, j: int) -> tuple[float, float, float, float]:
-        """``(l_j1, l_j2, k_j1, k_j2)`` for axis ``j`` in ``0 .. n-1``."""
+        """``(l_j1, l_j2, k_j1, k_j2)`` for axis ``j`` (``0 <= j < n``)."""
         return (
             self.observer[2 * j],
             self.observer[2 * j + 1],

@@ -50,7 +50,7 @@ def face_names(n: int) -> tuple[str, ...]:
 
 
 class Box(ReflectionTable):
-    """The box of sides ``L1, ..., Ln``: ``[0, L1] x ... x [0, Ln]``.
+    """The box of sides ``L1`` to ``Ln``: the product of the intervals ``[0, Lj]``.
 
     Faces ``x{j}=0`` and ``x{j}=L{j}`` in face order; a 2-D box is the paper's rectangle
     with edges L, R, B, T.  A copy's label is its integer index ``(j1, ..., jn)``.
