@@ -143,7 +143,7 @@ def test_plant_zeno_ends_in_resting_contact(fmu_dir, version):
     1, 2, 2.5, 2.75, ... accumulating at t = 3; then the ball rests on B, never below it."""
     p = _Slave(
         fmu_path(fmu_dir, version, "RectangularBilliard"),
-        {"e": 0.5, "q0_1": 1.5, "q0_2": 0.5, "dq0_1": 0.0, "dq0_2": 0.0, "u2": -1.0},
+        {"restitution": 0.5, "q0_1": 1.5, "q0_2": 0.5, "dq0_1": 0.0, "dq0_2": 0.0, "u2": -1.0},
         "zeno",
     )
     try:

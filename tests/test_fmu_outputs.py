@@ -113,7 +113,7 @@ def test_controller_cs_outputs_by_value(fmu_dir, version, observer, external, u_
             u = np.clip(sigma * (ddy + k1 * (dy - vh) + k2 * (y - qh)), -u_max, u_max)
             expected = {"copy1": copies[k, 0], "copy2": copies[k, 1], "qinf1": P[k, 0], "qinf2": P[k, 1],
                         "yinf1": y[0], "yinf2": y[1], "err1": P[k, 0] - y[0], "err2": P[k, 1] - y[1],
-                        "u1": u[0], "u2": u[1]}
+                        "u1": u[0], "u2": u[1], "t_sample": t[k]}
             if prev is None:
                 expected.update(qhat1=s.qhat0[0], qhat2=s.qhat0[1], vhat1=s.vhat0[0], vhat2=s.vhat0[1])
             else:  # the observer's update over the last step, from that step's sample and force
@@ -162,7 +162,8 @@ def test_controller_me_outputs_by_value(fmu_dir, version):
     k1, k2 = np.array(s.gains.controller[0::2]), np.array(s.gains.controller[1::2])
     u = sigma * (k1 * (s.reference.velocity - vh) + k2 * (y - qh))
     expected = {"copy1": copies[:, 0], "copy2": copies[:, 1], "qinf1": P[:, 0], "qinf2": P[:, 1], "yinf1": y[:, 0],
-                "yinf2": y[:, 1], "err1": P[:, 0] - y[:, 0], "err2": P[:, 1] - y[:, 1], "u1": u[:, 0], "u2": u[:, 1]}
+                "yinf2": y[:, 1], "err1": P[:, 0] - y[:, 0], "err2": P[:, 1] - y[:, 1], "u1": u[:, 0], "u2": u[:, 1],
+                "t_sample": t}
     # qhat, vhat: their start here; their trajectory against the hybrid model in test_fmu (controller ME)
     assert set(expected) | {"qhat1", "qhat2", "vhat1", "vhat2"} == set(names)
     for n, v in expected.items():
@@ -170,6 +171,42 @@ def test_controller_me_outputs_by_value(fmu_dir, version):
         np.testing.assert_allclose(np.asarray(res[n], float)[keep], v[keep], atol=1e-6, err_msg=n)
     np.testing.assert_allclose([res["qhat1"][0], res["qhat2"][0], res["vhat1"][0], res["vhat2"][0]],
                                [*s.qhat0, *s.vhat0], atol=1e-12)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_controller_diagnostics_under_jacobi_stepping_describe_their_sample(fmu_dir, version):
+    """A Jacobi master (both FMUs stepped on the outputs of the last point, the outputs read after
+    the step and before the new sample is set): the controller's err, read then, describes the
+    sample of the previous point, t_sample, and equals the plant's true q_inf - y_inf there
+    (the plant's q unfolded with its own copy index, the reference y0 + vy t written here)."""
+    s = paper_example()
+    tab = s.table
+    ctrl_start, plant_start = fmu_parameters(s)
+    c = _Slave(fmu_dir / f"fmi{version}" / "UnfoldingController.fmu", ctrl_start, "controller")
+    p = _Slave(fmu_dir / f"fmi{version}" / "RectangularBilliard.fmu", plant_start, "plant")
+    h, n = 0.01, 2000
+    cvr = [c.vr[k] for k in ("u1", "u2", "err1", "err2", "t_sample")]
+    pvr, pint = [p.vr["q1"], p.vr["q2"]], [p.vr["copy1"], p.vr["copy2"]]
+    try:
+        q, copy, u = p.get_reals(pvr), p.get_ints(pint), c.get_reals(cvr)[:2]
+        true_err, recorded, stamps = [], [], []
+        for k in range(n):
+            t = k * h
+            true_err.append(tab.unfold(np.array(q), copy) - (s.reference.start + s.reference.velocity * t))
+            c.set_reals([c.vr["q1"], c.vr["q2"]], q)  # the sample at t ...
+            p.set_reals([p.vr["u1"], p.vr["u2"]], u)  # ... and the force read at the last point
+            c.step(t, h)
+            p.step(t, h)
+            out = c.get_reals(cvr)  # after the step, before the sample at t + h is set
+            recorded.append(out[2:4])
+            stamps.append(out[4])
+            q, copy, u = p.get_reals(pvr), p.get_ints(pint), out[:2]
+    finally:
+        c.close()
+        p.close()
+    true_err, recorded = np.array(true_err), np.array(recorded)
+    np.testing.assert_array_equal(stamps, np.arange(n) * h)
+    np.testing.assert_allclose(recorded, true_err, rtol=0, atol=1e-12)
 
 
 def copy_after(copy, wall):
@@ -190,7 +227,7 @@ def test_plant_cs_outputs_by_value(fmu_dir, version, e):
     horizon, h = 10.0, 0.01
     events = flights(L, q0, v0, a, e, horizon)
     names = sorted(outputs(f))
-    start = {"L1": L[0], "L2": L[1], "e": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
+    start = {"L1": L[0], "L2": L[1], "restitution": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
              "u1": a[0], "u2": a[1], "copy0_1": 1, "copy0_2": -2}
     p = _Slave(f, start, "plant outputs")
     ints = [n for n in names if p.types[n] in ("Integer", "Int32")]
@@ -242,7 +279,7 @@ def test_plant_me_outputs_by_value(fmu_dir, version, e):
     L, q0, v0, a, horizon = (2.5, 1.7), (0.4, 1.2), (-0.9, 1.3), (0.21, -0.37), 12.0
     events = flights(L, q0, v0, a, e, horizon)
     names = sorted(outputs(f))
-    start = {"L1": L[0], "L2": L[1], "e": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
+    start = {"L1": L[0], "L2": L[1], "restitution": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
              "u1": a[0], "u2": a[1], "copy0_1": 1, "copy0_2": -2}
     res = simulate_fmu(str(f), fmi_type="ModelExchange", stop_time=horizon, output_interval=0.05,
                        start_values=start, relative_tolerance=1e-10, output=names)
@@ -267,7 +304,7 @@ def test_plant_resting_contact_and_v_rest(fmu_dir, version):
     and above v_rest = 0.15, so the ball rebounds; the contact ends when the push turns away."""
     f = fmu_dir / f"fmi{version}" / "RectangularBilliard.fmu"
     for v_rest, rests in ((0.25, True), (0.15, False)):
-        p = _Slave(f, {"e": 0.5, "q0_1": 1.0, "q0_2": 0.08, "dq0_1": 0.2, "dq0_2": 0.0, "u2": -1.0,
+        p = _Slave(f, {"restitution": 0.5, "q0_1": 1.0, "q0_2": 0.08, "dq0_1": 0.2, "dq0_2": 0.0, "u2": -1.0,
                        "v_rest": v_rest}, "rest")
         try:
             for n in range(50):  # to t = 0.5

@@ -164,7 +164,7 @@ def test_plant_fmu_impacts_are_analytic_reflections(fmu_dir, version, L, q0, v0,
     from billiard_unfolding.cosim.loop import _Slave
 
     expected = flights(L, q0, v0, a, e, HORIZON)
-    start = {"L1": L[0], "L2": L[1], "e": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
+    start = {"L1": L[0], "L2": L[1], "restitution": e, "q0_1": q0[0], "q0_2": q0[1], "dq0_1": v0[0], "dq0_2": v0[1],
              "u1": a[0], "u2": a[1]}
     p = _Slave(fmu_dir / f"fmi{version}" / "RectangularBilliard.fmu", start, "reflections")
     walls = ("R", "T", "L", "B")

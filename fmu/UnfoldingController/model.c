@@ -54,7 +54,11 @@ static void external(ModelInstance *comp, double ref[6]) {
     ref[4] = R(ddyext1), ref[5] = R(ddyext2);
 }
 
-static Status publish(ModelInstance *comp, const double u[2], const double d[SAMPLED_ND]) {
+/* The outputs of one evaluation: the force, and the diagnostics (q_inf, the reference, the error, the
+ * copy index) when `sample` says the inputs are the sample taken at the current time.  In Co-Simulation,
+ * between a step and the next sample the inputs still hold the sample of the previous communication
+ * point: the diagnostics stay those computed for it at its time t_sample. */
+static Status publish(ModelInstance *comp, const double u[2], const double d[SAMPLED_ND], bool sample) {
     static const char *const names[2] = {"u1", "u2"};
     for (int j = 0; j < 2; ++j)
         if (!isfinite(u[j]))
@@ -66,6 +70,8 @@ static Status publish(ModelInstance *comp, const double u[2], const double d[SAM
                                   "(the unfolded position is no longer resolved).",
                             j + 1, d[D_copy1 + j], comp->s.time, COPY_MAX, COPY_MAX);
     R(u1) = u[0], R(u2) = u[1];
+    if (!sample) return OK;
+    R(t_sample) = comp->s.time;
     R(qinf1) = d[D_qinf1], R(qinf2) = d[D_qinf2];
     R(yinf1) = d[D_yinf1], R(yinf2) = d[D_yinf2];
     R(err1) = d[D_err1], R(err2) = d[D_err2];
@@ -73,10 +79,36 @@ static Status publish(ModelInstance *comp, const double u[2], const double d[SAM
     return OK;
 }
 
+/* How far outside [0, L_j] a sample q_j may lie: SAMPLE_SIGMAS times the noise level the estimator
+ * uses (noise_std, or more where its filter found the samples noisier), at least 1e-9 L_j.  A
+ * Gaussian sample lies beyond 8 standard deviations with probability 1.2e-15. */
+#define SAMPLE_SIGMAS 8.0
+
+static double sampleTolerance(ModelInstance *comp, int j) {
+    double sn = R(noise_std), kr = comp->s.M.x[X_kr1 + j];
+    double level = sqrt(fmax(sn * sn, isfinite(kr) && sn > 0.0 ? kr : 0.0));
+    return fmax(1e-9 * (j ? R(L2) : R(L1)), SAMPLE_SIGMAS * level);
+}
+
+/* Error unless the sample q lies in the table (widened by sampleTolerance) */
+static Status checkSample(ModelInstance *comp) {
+    const double q[2] = {R(q1), R(q2)}, L[2] = {R(L1), R(L2)};
+    for (int j = 0; j < 2; ++j) {
+        double tol = sampleTolerance(comp, j);
+        if (!(q[j] >= -tol && q[j] <= L[j] + tol))
+            return logError(comp, "q%d = %g at t = %.15g lies outside the table: valid range is [-%g, L%d + %g] = "
+                                  "[-%g, %g] (P widened by %g times the noise level the estimator uses).",
+                            j + 1, q[j], comp->s.time, tol, j + 1, tol, tol, L[j] + tol, SAMPLE_SIGMAS);
+    }
+    return OK;
+}
+
 /* Co-Simulation: controller_step at the current time with period h; x_next if wanted */
 static Status step(ModelInstance *comp, double h, double *x_next) {
     ModelData *M = &comp->s.M;
     double p[SAMPLED_NP], ref[6], q[2] = {R(q1), R(q2)}, t = comp->s.time, u[2], xn[SAMPLED_NX], d[SAMPLED_ND];
+    Status chk = checkSample(comp);
+    if (chk > Warning) return chk;
     parameters(comp, p);
     external(comp, ref);
     double obs[16]; /* the observer discretised for this step size */
@@ -89,7 +121,7 @@ static Status step(ModelInstance *comp, double h, double *x_next) {
     casadi_int iw[controller_step_SZ_IW + 1];
     casadi_real w[controller_step_SZ_W + 1];
     if (controller_step(arg, res, iw, w, 0) != 0) return logError(comp, "controller_step (CasADi) failed.");
-    Status st = publish(comp, u, d);
+    Status st = publish(comp, u, d, comp->s.inputTime == comp->s.time);
     if (st > Warning) return st;
     R(qhat1) = M->x[X_qhat1], R(qhat2) = M->x[X_qhat2], R(vhat1) = M->x[X_vhat1], R(vhat2) = M->x[X_vhat2];
     if (x_next) memcpy(x_next, xn, sizeof xn);
@@ -102,12 +134,14 @@ static Status continuous(ModelInstance *comp, double *x_commit) {
     double p[SAMPLED_NP], ref[6], q[2] = {R(q1), R(q2)}, t = comp->s.time;
     double qh[2] = {R(qhat1), R(qhat2)}, vh[2] = {R(vhat1), R(vhat2)};
     double u[2], dqh[2], dvh[2], xc[SAMPLED_NX], d[SAMPLED_ND];
+    Status chk = checkSample(comp);
+    if (chk > Warning) return chk;
     parameters(comp, p);
     external(comp, ref);
     const casadi_real *arg[controller_me_SZ_ARG] = {q, M->x, &t, p, ref, qh, vh};
     casadi_real *res[controller_me_SZ_RES] = {u, dqh, dvh, xc, d};
     if (controller_me(arg, res, NULL, NULL, 0) != 0) return logError(comp, "controller_me (CasADi) failed.");
-    Status st = publish(comp, u, d);
+    Status st = publish(comp, u, d, true); /* Model Exchange: q is sampled continuously */
     if (st > Warning) return st;
     R(der_qhat1) = dqh[0], R(der_qhat2) = dqh[1], R(der_vhat1) = dvh[0], R(der_vhat2) = dvh[1];
     if (x_commit) memcpy(x_commit, xc, sizeof xc);
@@ -138,14 +172,11 @@ static Status commit(ModelInstance *comp) {
 Status initializeModel(ModelInstance *comp) {
     ModelData *M = &comp->s.M;
     const double L[2] = {R(L1), R(L2)};
-    const double q[2] = {R(q1), R(q2)};
     const int32_t c0[2] = {I(copy0_1), I(copy0_2)};
+    memset(M->x, 0, sizeof M->x); /* the estimator's noise level starts at noise_std */
+    Status chk = checkSample(comp); /* a noisy first sample may lie slightly outside P */
+    if (chk > Warning) return chk;
     for (int j = 0; j < 2; ++j) {
-        /* a noisy first sample may lie slightly outside P: up to 5 noise_std is accepted */
-        double tol = fmax(1e-9 * L[j], 5.0 * R(noise_std));
-        if (q[j] < -tol || q[j] > L[j] + tol)
-            return logError(comp, "q%d = %g lies outside the table: valid range is [-%g, L%d + %g] = [-%g, %g] "
-                                  "(P widened by 5 noise_std).", j + 1, q[j], tol, j + 1, tol, tol, L[j] + tol);
         if (fabs((double)c0[j]) > COPY_MAX)
             return logError(comp, "copy0_%d = %d: valid range is [-%.0f, %.0f] (beyond it the unfolded position "
                                   "q_inf = copy L + q no longer resolves q to 9 digits).",

@@ -66,10 +66,46 @@ void freeModelInstance(ModelInstance *comp) {
     free(comp);
 }
 
+/* Messages begin with the generic name of the call that failed ("GetReal: ..."); the log names the
+ * function of the instance's FMI version (fmi2GetReal, fmi3GetFloat64). */
+static const char *const CALL_NAMES[][3] = {
+    {"GetReal", "fmi2GetReal", "fmi3GetFloat64"},
+    {"SetReal", "fmi2SetReal", "fmi3SetFloat64"},
+    {"GetInteger", "fmi2GetInteger", "fmi3GetInt32"},
+    {"SetInteger", "fmi2SetInteger", "fmi3SetInt32"},
+    {"DoStep", "fmi2DoStep", "fmi3DoStep"},
+    {"ExitInitializationMode", "fmi2ExitInitializationMode", "fmi3ExitInitializationMode"},
+    {"GetDirectionalDerivative", "fmi2GetDirectionalDerivative", "fmi3GetDirectionalDerivative"},
+    {"GetDerivatives", "fmi2GetDerivatives", "fmi3GetContinuousStateDerivatives"},
+    {"GetEventIndicators", "fmi2GetEventIndicators", "fmi3GetEventIndicators"},
+    {"GetContinuousStates", "fmi2GetContinuousStates", "fmi3GetContinuousStates"},
+    {"SetContinuousStates", "fmi2SetContinuousStates", "fmi3SetContinuousStates"},
+    {"SetTime", "fmi2SetTime", "fmi3SetTime"},
+    {"SetDebugLogging", "fmi2SetDebugLogging", "fmi3SetDebugLogging"},
+    {"GetFMUState", "fmi2GetFMUstate", "fmi3GetFMUState"},
+    {"SetFMUState", "fmi2SetFMUstate", "fmi3SetFMUState"},
+    {"DeSerializeFMUState", "fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
+};
+
+const char *fmiCallName(const ModelInstance *comp, const char *call) {
+    for (size_t i = 0; i < sizeof(CALL_NAMES) / sizeof(CALL_NAMES[0]); ++i)
+        if (strcmp(call, CALL_NAMES[i][0]) == 0) return CALL_NAMES[i][comp->fmiVersion == FMIVersion3 ? 2 : 1];
+    return call;
+}
+
 static void vlog(ModelInstance *comp, Status status, const char *category, const char *fmt, va_list ap) {
     if (!comp || !comp->logger || !comp->logMessage) return;
-    char buf[1024];
-    vsnprintf(buf, sizeof(buf), fmt, ap);
+    char raw[1024], buf[1100];
+    vsnprintf(raw, sizeof(raw), fmt, ap);
+    size_t n = strcspn(raw, ": (");
+    char call[64];
+    if (n > 0 && n < sizeof(call) && raw[n] != '\0') {
+        memcpy(call, raw, n);
+        call[n] = '\0';
+        snprintf(buf, sizeof(buf), "%s%s", fmiCallName(comp, call), raw + n);
+    } else {
+        snprintf(buf, sizeof(buf), "%s", raw);
+    }
     /* the message goes to a printf-style logger in FMI 2: keep it free of '%' */
     for (char *p = buf; *p; ++p)
         if (*p == '%') *p = '#';
@@ -247,6 +283,7 @@ Status setReal(ModelInstance *comp, uint32_t vr, double value) {
     if ((st = checkSettable(comp, vr)) != OK) return st;
     if ((st = checkRange(comp, vr, value)) != OK) return st;
     comp->s.M.r[vr] = value;
+    if (VARS[vr].causality == CAUS_INPUT) comp->s.inputTime = comp->s.time;
     comp->s.isDirtyValues = true;
     return OK;
 }
@@ -269,6 +306,7 @@ Status setInt(ModelInstance *comp, uint32_t vr, int32_t value) {
     if ((st = checkSettable(comp, vr)) != OK) return st;
     if ((st = checkRange(comp, vr, (double)value)) != OK) return st;
     comp->s.M.iv[vr - NR] = value;
+    if (VARS[vr].causality == CAUS_INPUT) comp->s.inputTime = comp->s.time;
     comp->s.isDirtyValues = true;
     return OK;
 }
@@ -282,6 +320,7 @@ Status enterInitialization(ModelInstance *comp) {
 }
 
 Status exitInitialization(ModelInstance *comp) {
+    comp->s.inputTime = comp->s.time;
     Status st = initializeModel(comp);
     if (st > Warning) return st;
     comp->s.isDirtyValues = true;
@@ -305,6 +344,7 @@ Status commonDoStep(ModelInstance *comp, double currentCommunicationPoint, doubl
         return logError(comp, "DoStep: step to %.17g goes past the stop time %.17g.",
                         currentCommunicationPoint + h, comp->stopTime);
     comp->s.time = currentCommunicationPoint;
+    comp->s.inputTime = currentCommunicationPoint; /* the inputs held now are the samples at this point */
     if (comp->s.isDirtyValues) {
         Status st = calculateValues(comp);
         if (st > Warning) return st;

@@ -70,6 +70,7 @@ typedef struct {
     bool valuesOfContinuousStatesChanged;
     bool nextEventTimeDefined;
     double nextEventTime;
+    double inputTime;       /* the time the inputs hold values of: when last set, or the start of a step */
     ModelData M;
 } InstanceState;
 
@@ -99,6 +100,8 @@ FMU_INTERNAL Status logError(ModelInstance *comp, const char *fmt, ...) __attrib
 FMU_INTERNAL void logWarning(ModelInstance *comp, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 FMU_INTERNAL void logCall(ModelInstance *comp, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 FMU_INTERNAL const char *stateName(ModelState s);
+/* the name of a generic call ("GetReal") in the instance's FMI version ("fmi3GetFloat64") */
+FMU_INTERNAL const char *fmiCallName(const ModelInstance *comp, const char *call);
 FMU_INTERNAL bool allowedIn(ModelInstance *comp, const char *function, unsigned mask);
 FMU_INTERNAL Status setDebugLogging(ModelInstance *comp, bool loggingOn, size_t n, const char *const categories[]);
 

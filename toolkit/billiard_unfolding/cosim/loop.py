@@ -35,6 +35,18 @@ __all__ = ["cosimulate", "ensure_fmus", "fmu_parameters"]
 WALLS = ("R", "T", "L", "B")
 #: the controller's Integer parameters (all others are Real)
 INT_PARAMETERS = ("copy0_1", "copy0_2", "external_reference", "observer")
+#: former names of FMU variables -> their names now (one name per quantity across both FMUs)
+RENAMED = {"e": "restitution"}
+
+
+def _variable(names, name: str, model: str) -> str:
+    """``name`` if ``model`` has it; a renamed variable is refused with its new name."""
+    if name in names:
+        return name
+    if name in RENAMED and RENAMED[name] in names:
+        raise ValueError(f"{model} has no variable {name!r}: it is called {RENAMED[name]!r} (the same name as "
+                         f"in the other FMU)")
+    raise ValueError(f"{model} has no variable {name!r}")
 
 
 def default_fmu_dir() -> Path:
@@ -52,7 +64,7 @@ def ensure_fmus(fmu_dir: str | Path | None = None) -> Path:
     for v in VERSIONS:
         for m in MODELS:
             f = d / f"fmi{v}" / f"{m}.fmu"
-            if not f.is_file() or read_model_description(str(f), validate=False).guid != _token(m):
+            if not f.is_file() or read_model_description(str(f), validate=False).guid != _token(m, v):
                 build_all(d)
                 return d
     return d
@@ -107,7 +119,7 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation:
     plant = {
         "L1": scenario.table.L1,
         "L2": scenario.table.L2,
-        "e": scenario.restitution,
+        "restitution": float(scenario.restitution),
         "q0_1": scenario.q0[0],
         "q0_2": scenario.q0[1],
         "dq0_1": scenario.dq0[0],
@@ -156,6 +168,7 @@ class _Slave:
         return self.types[name] in ("Integer", "Int32")
 
     def set(self, name, value):
+        name = _variable(self.vr, name, self.md.modelName)
         vr = [self.vr[name]]
         if self._is_int(name):
             (self.fmu.setInt32 if self.v3 else self.fmu.setInteger)(vr, [int(value)])

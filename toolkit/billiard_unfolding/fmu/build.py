@@ -20,14 +20,16 @@ Generated C stays in the build directory; nothing generated is committed.
 
 from __future__ import annotations
 
+import datetime
 import hashlib
 import json
+import math
 import os
 import shutil
 import subprocess
 import uuid
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -40,11 +42,22 @@ VERSIONS = (2, 3)
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
 #: CasADi marks its generated functions visibility("default"): keep them hidden
 DEFINES = ["-DCASADI_SYMBOL_EXPORT="]
+#: the log categories besides ``logEvents``, whose description each model.json gives
 LOG_CATEGORIES = {
-    "logEvents": "impacts, copy changes, resting contact",
     "logStatusWarning": "warnings",
     "logStatusError": "errors (always reported)",
     "logCalls": "every FMI call",
+}
+AUTHOR = "The billiard-unfolding authors"
+#: every unit a variable uses, as exponents of the SI base units (m, s)
+UNITS = {
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "1": {},
 }
 
 
@@ -108,6 +121,7 @@ class Var:
     hi_open: bool
     description: str
     dependencies: tuple[str, ...] | None
+    unit: str | None = None
 
     @property
     def cname(self) -> str:
@@ -141,6 +155,9 @@ def load_model(name: str) -> dict:
         caus = v["causality"]
         default_var = {"parameter": "fixed"}.get(caus, "continuous" if typ == "Real" else "discrete")
         deps = v.get("dependencies")
+        unit = v.get("unit")
+        if unit is not None and unit not in UNITS:
+            raise BuildError(f"{name}/model.json: {v['name']} has unit {unit!r}; known units are {', '.join(UNITS)}")
         out.append(
             Var(
                 name=v["name"],
@@ -155,8 +172,13 @@ def load_model(name: str) -> dict:
                 hi_open=bool(v.get("maxOpen", False)),
                 description=v.get("description", ""),
                 dependencies=None if deps is None else tuple(deps),
+                unit=unit,
             )
         )
+    from .equations import dependencies
+
+    computed = dependencies(name)  # derivatives and event indicators: from the CasADi Functions' sparsity
+    out = [v if v.name not in computed else replace(v, dependencies=tuple(computed[v.name])) for v in out]
     spec["vars"] = out
     spec["by_name"] = {v.name: v for v in out}
     spec["n_real"] = 1 + len(reals)
@@ -228,19 +250,55 @@ def _variable_attrs(v) -> dict:
     }
 
 
+def _bounds(v) -> tuple[float, float]:
+    """The closed range ``[min, max]`` of the admissible values (an open bound moves to the next double)."""
+    lo = math.nextafter(v.lo, math.inf) if v.lo_open else v.lo
+    hi = math.nextafter(v.hi, -math.inf) if v.hi_open else v.hi
+    return lo, hi
+
+
 def _value_attrs(v, state_of: dict) -> dict:
-    """``start`` (parameters, inputs), closed ``min``/``max`` and ``derivative`` (states)."""
+    """``unit``, ``start`` (parameters, inputs), ``min``/``max`` and ``derivative`` (states)."""
     out = {}
+    if v.type == "Real" and v.unit is not None:
+        out["unit"] = v.unit
     if v.start is not None and v.causality in ("parameter", "input"):
         out["start"] = _fmt(int(v.start) if v.type == "Integer" else float(v.start))
-    if v.type == "Real":
-        if v.lo != -float("inf") and not v.lo_open:
-            out["min"] = _fmt(v.lo)
-        if v.hi != float("inf") and not v.hi_open:
-            out["max"] = _fmt(v.hi)
-        if v.vr in state_of:
-            out["derivative"] = state_of[v.vr].vr
+    lo, hi = _bounds(v)
+    if lo != -math.inf:
+        out["min"] = _fmt(int(lo) if v.type == "Integer" else lo)
+    if hi != math.inf:
+        out["max"] = _fmt(int(hi) if v.type == "Integer" else hi)
+    if v.type == "Real" and v.vr in state_of:
+        out["derivative"] = state_of[v.vr].vr
     return out
+
+
+def _unit_definitions(spec: dict) -> list[str]:
+    """``<UnitDefinitions>`` of the units the variables use (same element in FMI 2 and 3)."""
+    used = sorted({v.unit for v in spec["vars"] if v.unit is not None}, key=list(UNITS).index)
+    out = ["  <UnitDefinitions>"]
+    for u in used:
+        out.append(f"    <Unit{_attrs(name=u)}><BaseUnit{_attrs(**UNITS[u])}/></Unit>")
+    return [*out, "  </UnitDefinitions>"]
+
+
+def _metadata() -> dict:
+    """``version``, ``author``, ``generationTool`` and ``generationDateAndTime`` of a model description.
+
+    The date is ``$SOURCE_DATE_EPOCH`` when set (reproducible builds), else the build's time, in UTC.
+    """
+    from .. import __version__
+
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    when = (datetime.datetime.fromtimestamp(int(epoch), datetime.timezone.utc) if epoch
+            else datetime.datetime.now(datetime.timezone.utc))
+    return {
+        "author": AUTHOR,
+        "version": __version__,
+        "generationTool": f"billiard-unfolding {__version__}",
+        "generationDateAndTime": when.replace(microsecond=0).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
 
 
 def _attrs(**kw) -> str:
@@ -267,20 +325,20 @@ def _structure(spec: dict):
 
 def model_description(spec: dict, version: int, token: str, sources: list[str] | None = None) -> str:
     """``modelDescription.xml`` of FMI ``version`` (2 or 3) from ``model.json``."""
-    from .. import __version__
-
     name = spec["modelName"]
     states, outputs, derivs, initial, indicators = _structure(spec)
     state_of = {d.vr: s for s, d in states}
     by = spec["by_name"]
     caps = {"canHandleVariableCommunicationStepSize": "true"}
     exp = _attrs(startTime="0.0", stopTime=_fmt(spec["stopTime"]), stepSize=_fmt(spec["stepSize"]))
-    cats = "\n".join(f"    <Category{_attrs(name=n, description=d)}/>" for n, d in LOG_CATEGORIES.items())
+    categories = {"logEvents": spec["logEvents"], **LOG_CATEGORIES}
+    cats = "\n".join(f"    <Category{_attrs(name=n, description=d)}/>" for n, d in categories.items())
+    meta = _attrs(**_metadata())
     out = ['<?xml version="1.0" encoding="UTF-8"?>']
     if version == 2:
         out.append(
             f"<fmiModelDescription{_attrs(fmiVersion='2.0', modelName=name, guid=token)}"
-            f"{_attrs(description=spec['description'], generationTool=f'billiard-unfolding {__version__}')}"
+            f"{_attrs(description=spec['description'])}{meta}"
             f"{_attrs(variableNamingConvention='structured')}"
             f"{_attrs(numberOfEventIndicators=len(indicators))}>"
         )
@@ -295,6 +353,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
         out.append(f"  <ModelExchange{_attrs(modelIdentifier=name, **st)}" + body.format(tag="ModelExchange"))
         out.append(f"  <CoSimulation{_attrs(modelIdentifier=name, **caps, **st)}" + body.format(tag="CoSimulation"))
         out += [
+            *_unit_definitions(spec),
             "  <LogCategories>",
             cats,
             "  </LogCategories>",
@@ -323,7 +382,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
 
     out.append(
         f"<fmiModelDescription{_attrs(fmiVersion='3.0', modelName=name, instantiationToken=token)}"
-        f"{_attrs(description=spec['description'], generationTool=f'billiard-unfolding {__version__}')}"
+        f"{_attrs(description=spec['description'])}{meta}"
         f"{_attrs(variableNamingConvention='structured')}>"
     )
     st = {
@@ -335,6 +394,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
     out.append(f"  <ModelExchange{_attrs(modelIdentifier=name, needsCompletedIntegratorStep='true', **st)}/>")
     out.append(f"  <CoSimulation{_attrs(modelIdentifier=name, **caps, **st, hasEventMode='false')}/>")
     out += [
+        *_unit_definitions(spec),
         "  <LogCategories>",
         cats,
         "  </LogCategories>",
@@ -391,13 +451,15 @@ def generate_casadi(name: str, out_dir: Path) -> list[Path]:
     return [out_dir / f"{stem}.c", out_dir / f"{stem}.h"]
 
 
-def _token(name: str) -> str:
-    h = hashlib.sha256()
+def _token(name: str, version: int) -> str:
+    """The GUID / instantiation token of one model and FMI version: a hash of all that defines it."""
+    h = hashlib.sha256(f"{name} FMI {version}".encode())
     src = source_dir()
     here = Path(__file__).parent  # the generators are part of what defines the FMU
+    pkg = here.parent
     files = sorted([*(src / "common").glob("*"), *(src / name).glob("*")])
-    for p in [*files, here / "build.py", here / "equations.py", here.parent / "sampled.py",
-              here.parent / "controller.py"]:
+    sampled = sorted((pkg / "sampled").glob("*.py")) if (pkg / "sampled").is_dir() else [pkg / "sampled.py"]
+    for p in [*files, here / "build.py", here / "equations.py", *sampled, pkg / "controller.py"]:
         if p.is_file():
             h.update(p.name.encode())
             h.update(p.read_bytes())
@@ -412,7 +474,7 @@ def stage_sources(name: str, version: int, work: Path) -> tuple[Path, list[str],
         shutil.rmtree(sources)
     sources.mkdir(parents=True)
     spec = load_model(name)
-    token = _token(name)
+    token = _token(name, version)
     for f in ("model.h", "instance.c", f"fmi{version}Functions.c"):
         shutil.copy(src / "common" / f, sources / f)
     own = sorted(p.name for p in (src / name).iterdir() if p.suffix in (".c", ".h"))  # config.h, model.c, ...

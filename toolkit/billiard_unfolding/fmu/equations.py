@@ -16,7 +16,9 @@
   ``u``, lengths ``L`` and the resting-contact flags ``k`` (-1 / +1 on the edge
   ``q_j = 0`` / ``q_j = L_j``, 0 free); outputs the state derivative and the four event
   indicators ``(z_L, z_R, z_B, z_T)``.  ``billiard_plant_fwd`` is its forward derivative
-  with respect to ``x`` and ``u``.
+  with respect to ``x`` and ``u``.  ``billiard_impact`` is an impact in Model Exchange: the
+  rebound, and whether it becomes resting contact (the rule of the hybrid model, whose
+  integrator, like the FMU's importer, cannot resolve the bounces of a Zeno sequence).
 
 Examples
 --------
@@ -37,6 +39,8 @@ from ..controller import controller_function
 __all__ = [
     "controller_me_function",
     "controller_me_fwd_function",
+    "dependencies",
+    "impact_function",
     "layout_header",
     "plant_function",
     "plant_fwd_function",
@@ -155,6 +159,75 @@ def plant_fwd_function() -> ca.Function:
     )
 
 
+@lru_cache(maxsize=1)
+def impact_function() -> ca.Function:
+    """``billiard_impact(vn, an, e, v_rest, rest_time) -> (vb, rest)``: one impact, normal components.
+
+    ``vn > 0`` is the speed into the edge, ``an`` the force's component into
+    the edge (``> 0``: it pushes the ball onto the edge); the rebound speed is ``vb = e vn``.
+    The impact becomes resting contact (``rest = 1``) if the force pushes onto the edge and
+    either ``vb < v_rest`` or, for ``e < 1``, the rest of the Zeno sequence under that push,
+    ``2 vb / (an (1 - e))`` (the flights ``2 e^n vb / an`` summed), is shorter than ``rest_time``.
+
+    Examples
+    --------
+    >>> f = impact_function()
+    >>> [[float(v) for v in f(vn, 1.0, 0.5, 1e-6, 0.05)] for vn in (1.0, 0.01)]
+    [[0.5, 0.0], [0.005, 1.0]]
+    """
+    vn, an, e, v_rest, rest_time = (ca.SX.sym(n) for n in ("vn", "an", "e", "v_rest", "rest_time"))
+    vb = e * vn
+    zeno_left = 2 * vb / (ca.fmax(an, 1e-300) * ca.fmax(1 - e, 1e-300))
+    short = ca.logic_and(e < 1, zeno_left < rest_time)
+    rest = ca.logic_and(an > 0, ca.logic_or(vb < v_rest, short))
+    return ca.Function("billiard_impact", [vn, an, e, v_rest, rest_time], [vb, rest],
+                       ["vn", "an", "e", "v_rest", "rest_time"], ["vb", "rest"])
+
+
+#: model name -> (Function, its inputs as FMU variables, its outputs as FMU variables) behind the
+#: model's derivatives and event indicators in Model Exchange
+_STRUCTURE = {
+    "RectangularBilliard": (
+        plant_function,
+        {"x": ("q1", "q2", "dq1", "dq2"), "u": ("u1", "u2")},
+        {"dx": ("der(q1)", "der(q2)", "der(dq1)", "der(dq2)"), "z": ("z_L", "z_R", "z_B", "z_T")},
+    ),
+    "UnfoldingController": (
+        controller_me_function,
+        {"q": ("q1", "q2"), "ref": ("yext1", "yext2", "dyext1", "dyext2", "ddyext1", "ddyext2"),
+         "qhat": ("qhat1", "qhat2"), "vhat": ("vhat1", "vhat2")},
+        {"dqhat": ("der(qhat1)", "der(qhat2)"), "dvhat": ("der(vhat1)", "der(vhat2)")},
+    ),
+}
+
+
+def dependencies(model: str) -> dict[str, list[str]]:
+    """The inputs and states each derivative and event indicator of ``model`` depends on.
+
+    Read from the structural sparsity of the CasADi Function the FMU evaluates, so the
+    ``dependencies`` the model description declares are those of the generated C.
+
+    Examples
+    --------
+    >>> d = dependencies("RectangularBilliard")
+    >>> d["der(q1)"], d["der(dq2)"], d["z_R"]
+    (['dq1'], ['u2'], ['q1', 'u1'])
+    """
+    make, knowns, unknowns = _STRUCTURE[model]
+    f = make()
+    out: dict[str, list[str]] = {}
+    for name_out, rows in unknowns.items():
+        deps: list[set[str]] = [set() for _ in rows]
+        for name_in, cols in knowns.items():
+            sp = f.sparsity_jac(name_in, name_out)
+            for i, j in zip(*sp.get_triplet(), strict=True):
+                deps[i].add(cols[j])
+        order = [c for cols in knowns.values() for c in cols]
+        for row, d in zip(rows, deps, strict=True):
+            out[row] = sorted(d, key=order.index)
+    return out
+
+
 #: model name -> (the CasADi Functions generated into its C file, file stem)
 GENERATED = {
     "UnfoldingController": (
@@ -163,7 +236,7 @@ GENERATED = {
         "unfolding_controller_casadi",
     ),
     "RectangularBilliard": (
-        lambda: [plant_function(), plant_fwd_function(), S.zoh_segment_function()],
+        lambda: [plant_function(), plant_fwd_function(), impact_function(), S.zoh_segment_function()],
         "billiard_plant_casadi",
     ),
 }
