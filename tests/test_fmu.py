@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from billiard_unfolding import FreeBallReference, Table, paper_example, simulate, simulate_plant
 from billiard_unfolding.cosim import cosimulate
-from billiard_unfolding.cosim.loop import INT_PARAMETERS, _Slave, fmu_parameters
+from billiard_unfolding.cosim.loop import PARAMETER_TYPES, _Slave, fmu_parameters
 from billiard_unfolding.fmu.build import MODELS, VERSIONS, find_compiler, fmi_headers
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
@@ -366,7 +366,7 @@ def harness(fmu_dir, tmp_path, version, model):
     if model == "UnfoldingController":
         args = [vr["q1"], vr["q2"], vr["u1"], vr["L1"], vr["l11"], 0.0]
     else:
-        args = [vr["u1"], vr["u2"], vr["q1"], vr["L1"], vr["e"], 1.5]
+        args = [vr["u1"], vr["u2"], vr["q1"], vr["L1"], vr["restitution"], 1.5]
     return [str(exe), str(so / member), str(version), md.guid, *map(str, args)]
 
 
@@ -435,7 +435,12 @@ class _Model:
 
     def set(self, name, value):
         vr = [self.vr[name]]
-        if name in INT_PARAMETERS:
+        typ = PARAMETER_TYPES.get(name, "Real")
+        if typ == "Boolean":
+            self.fmu.setBoolean(vr, [bool(value)])
+        elif typ == "Enumeration":
+            (self.fmu.setInt64 if self.v3 else self.fmu.setInteger)(vr, [int(value)])
+        elif typ == "Integer":
             (self.fmu.setInt32 if self.v3 else self.fmu.setInteger)(vr, [int(value)])
         else:
             (self.fmu.setFloat64 if self.v3 else self.fmu.setReal)(vr, [float(value)])
@@ -686,3 +691,231 @@ def test_cosim_cli_user_ball_starts_in_p00(fmu_dir, tmp_path):
     assert "P_{0,1}" in res.output and "q_inf(0) = (0.3, 2.2)" in res.output
     res = CliRunner().invoke(main, ["cosim", "--fmu-dir", str(fmu_dir), "--horizon", "1", "--points", "3"])
     assert "start copy        P_{0,2}" in res.output  # no option: the paper scenario
+
+
+# ------------------------------------------------------------ what an integrator sees
+#: the unit of every Real variable, from the physics (unit mass: a force is an acceleration; the
+#: observer and controller gains multiply a position error in 1/s or 1/s2)
+UNIT_OF = {
+    **dict.fromkeys(("q1", "q2", "q0_1", "q0_2", "L1", "L2", "qinf1", "qinf2", "qhat1", "qhat2", "yinf1", "yinf2",
+                     "err1", "err2", "y0_1", "y0_2", "qhat0_1", "qhat0_2", "yext1", "yext2", "noise_std",
+                     "z_L", "z_R", "z_B", "z_T"), "m"),
+    **dict.fromkeys(("dq1", "dq2", "dq0_1", "dq0_2", "der(q1)", "der(q2)", "vhat1", "vhat2", "vhat0_1", "vhat0_2",
+                     "der(qhat1)", "der(qhat2)", "vy1", "vy2", "dyext1", "dyext2", "v_rest"), "m/s"),
+    **dict.fromkeys(("u1", "u2", "der(dq1)", "der(dq2)", "der(vhat1)", "der(vhat2)", "ddyext1", "ddyext2", "u_max"),
+                    "m/s2"),
+    **dict.fromkeys(("t_impact_R", "t_impact_T", "t_impact_L", "t_impact_B", "t_sample", "rest_time"), "s"),
+    **dict.fromkeys(("l11", "l21", "k11", "k21"), "1/s"),
+    **dict.fromkeys(("l12", "l22", "k12", "k22"), "1/s2"),
+    "restitution": "1",
+}
+#: SI base-unit exponents (m, s) of each unit
+BASE = {"m": (1, 0), "m/s": (1, -1), "m/s2": (1, -2), "s": (0, 1), "1/s": (0, -1), "1/s2": (0, -2), "1": (0, 0)}
+
+
+@pytest.mark.parametrize(("version", "model"), ALL)
+def test_model_description_has_units_metadata_and_words(fmu_dir, version, model):
+    import re
+    from datetime import datetime
+
+    from billiard_unfolding import __version__
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu_path(fmu_dir, version, model)))
+    reals = [v for v in md.modelVariables if v.type in ("Real", "Float64") and v.name != "time"]
+    assert {v.name: v.unit for v in reals} == {v.name: UNIT_OF[v.name] for v in reals}
+    units = {u.name: u for u in md.unitDefinitions}
+    assert set(units) == {v.unit for v in reals}
+    for name, u in units.items():
+        assert (u.baseUnit.m if u.baseUnit else 0, u.baseUnit.s if u.baseUnit else 0) == BASE[name], name
+    assert md.version == __version__ and md.author
+    datetime.strptime(md.generationDateAndTime, "%Y-%m-%dT%H:%M:%SZ")
+    texts = [md.description, *(v.description for v in md.modelVariables)]
+    assert all(t for t in texts)
+    assert not [t for t in texts if re.search(r"\(\d+[a-f]?\)|eq\.|Remark", t)]  # words, no equation numbers
+
+
+def test_tokens_differ_per_model_and_version(fmu_dir):
+    from fmpy import read_model_description
+
+    tokens = {read_model_description(str(fmu_path(fmu_dir, v, m))).guid for v, m in ALL}
+    assert len(tokens) == len(ALL)
+
+
+def _log_categories(path):
+    import xml.etree.ElementTree as ET
+
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    return {c.get("name"): c.get("description") for c in root.iter("Category")}
+
+
+def test_log_events_describes_each_model(fmu_dir):
+    plant = _log_categories(fmu_path(fmu_dir, 3, "RectangularBilliard"))["logEvents"]
+    ctrl = _log_categories(fmu_path(fmu_dir, 3, "UnfoldingController"))["logEvents"]
+    assert "impact" in plant and "impact" not in ctrl and "estimate" in ctrl
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_shared_quantities_have_one_name_and_one_default(fmu_dir, version):
+    from fmpy import read_model_description
+
+    p, c = ({v.name: v for v in read_model_description(str(fmu_path(fmu_dir, version, m))).modelVariables}
+            for m in ("RectangularBilliard", "UnfoldingController"))
+    assert "e" not in p and "e" not in c
+    for name in ("L1", "L2", "restitution", "copy0_1", "copy0_2"):
+        assert float(p[name].start) == float(c[name].start), name
+    # the plant's initial position is the controller's first sample
+    assert (float(p["q0_1"].start), float(p["q0_2"].start)) == (float(c["q1"].start), float(c["q2"].start))
+    with pytest.raises(ValueError, match="'restitution'"):
+        _Slave(fmu_path(fmu_dir, version, "RectangularBilliard"), {"e": 0.5}, "old name")
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_ranges_are_min_max_attributes(fmu_dir, version):
+    from fmpy import read_model_description
+
+    for model in MODELS:
+        v = {x.name: x for x in read_model_description(str(fmu_path(fmu_dir, version, model))).modelVariables}
+        for name in ("L1", "L2", "restitution"):
+            assert 0 < float(v[name].min) < 1e-300, name  # (0, ...): the smallest positive double
+        assert float(v["restitution"].max) == 1.0
+        assert (int(v["copy0_1"].min), int(v["copy0_1"].max)) == (-4000000, 4000000)
+    md = read_model_description(str(fmu_path(fmu_dir, version, "UnfoldingController")))
+    c = {x.name: x for x in md.modelVariables}
+    assert (int(c["observer"].min), int(c["observer"].max)) == (0, 1)
+    assert float(c["noise_std"].min) == 0.0 and float(c["u_max"].min) == 0.0
+
+
+#: what each derivative depends on, read off the equations: the plant's q' = dq, dq' = u; the
+#: observer's qhat' = vhat + l1 (q_inf - qhat), vhat' = u + l2 (q_inf - qhat) with the force u of
+#: the reference (y, dy, ddy: the external inputs) and of qhat, vhat; axes uncoupled
+DERIVATIVE_DEPENDENCIES = {
+    "der(q1)": {"dq1"}, "der(q2)": {"dq2"}, "der(dq1)": {"u1"}, "der(dq2)": {"u2"},
+    "der(qhat1)": {"q1", "qhat1", "vhat1"}, "der(qhat2)": {"q2", "qhat2", "vhat2"},
+    "der(vhat1)": {"q1", "qhat1", "vhat1", "yext1", "dyext1", "ddyext1"},
+    "der(vhat2)": {"q2", "qhat2", "vhat2", "yext2", "dyext2", "ddyext2"},
+}
+
+
+@pytest.mark.parametrize(("version", "model"), ALL)
+def test_derivative_dependencies_are_declared(fmu_dir, version, model):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu_path(fmu_dir, version, model)))
+    got = {d.variable.name: {x.name for x in d.dependencies} for d in md.derivatives}
+    assert got == {k: DERIVATIVE_DEPENDENCIES[k] for k in got} and len(got) == 4
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_error_messages_name_the_calls_of_the_fmi_version(fmu_dir, capfd, version):
+    from fmpy.fmi1 import FMICallException
+
+    s = _Slave(fmu_path(fmu_dir, version, "UnfoldingController"), {}, "names")
+    try:
+        with pytest.raises(FMICallException):
+            s.get_reals([10_000])
+        with pytest.raises(FMICallException):
+            s.step(0.0, -1.0)
+    finally:
+        s.close()
+    out = capfd.readouterr().out
+    get, step = ("fmi3GetFloat64", "fmi3DoStep") if version == 3 else ("fmi2GetReal", "fmi2DoStep")
+    assert f"{get}: invalid value reference 10000" in out and f"{step}: communicationStepSize" in out, out
+    assert ("fmi2" in out) == (version == 2) and ("GetReal" in out) == (version == 2), out
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("u1", [1e308, -1e300, 2e299])
+def test_plant_refuses_a_force_whose_step_overflows(fmu_dir, capfd, version, u1):
+    """v^2 + 2 |u| L beyond 1e300: the closed-form step would square an overflowing speed; the
+    plant returns an error naming u1 and its valid range instead of a state out of the table."""
+    from fmpy.fmi1 import FMICallException
+
+    p = _Slave(fmu_path(fmu_dir, version, "RectangularBilliard"), {"u1": u1}, "huge force")
+    try:
+        with pytest.raises(FMICallException):
+            p.step(0.0, 0.01)
+    finally:
+        p.close()
+    out = capfd.readouterr().out
+    assert "u1 = " in out and "valid range: |u1| <= 1.66667e+299" in out, out
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_plant_steps_stay_in_the_table_under_large_forces(fmu_dir, version):
+    """Forces up to 1e8 pushing onto the corner R/B with e = 1/2: each step that returns OK leaves the
+    ball in the table with a velocity that does not point out of it (or an error is returned)."""
+    from fmpy.fmi1 import FMICallException
+
+    L = (3.0, 1.0)
+    for u in (1e2, 1e5, 1e8):
+        p = _Slave(fmu_path(fmu_dir, version, "RectangularBilliard"), {"u1": u, "u2": -u, "restitution": 0.5},
+                   "large force")
+        try:
+            for k in range(5):
+                try:
+                    p.step(k * 0.01, 0.01)
+                except FMICallException:
+                    break
+                q1, q2, dq1, dq2 = p.get_reals([p.vr[n] for n in ("q1", "q2", "dq1", "dq2")])
+                assert 0 <= q1 <= L[0] and 0 <= q2 <= L[1]
+                assert not (q1 == L[0] and dq1 > 0) and not (q2 == 0 and dq2 < 0)
+        finally:
+            p.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("q1", [100.0, -0.5, float("inf")])
+def test_controller_refuses_a_sample_far_outside_the_table(fmu_dir, capfd, version, q1):
+    from fmpy.fmi1 import FMICallException
+
+    ctrl, _ = fmu_parameters(paper_example())
+    s = _Slave(fmu_path(fmu_dir, version, "UnfoldingController"), ctrl, "far sample")
+    try:
+        s.step(0.0, 0.01)
+        with pytest.raises(FMICallException):
+            s.set_reals([s.vr["q1"]], [q1])
+            s.step(0.01, 0.01)
+    finally:
+        s.close()
+    out = capfd.readouterr().out
+    assert "q1 = " in out and ("valid range is [-3e-09, L1 + 3e-09]" in out or "not a finite number" in out), out
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_plant_me_zeno_sequence_ends_in_resting_contact(fmu_dir, version):
+    """Model Exchange (fmpy's CVode), e = 1/2, dropped from rest at height 1/2 under u2 = -1:
+    impacts at t_n = 3 - 2^(2-n) with rebound 2^-n; the n-th impact rests once the remaining flights
+    2 (2^-n) / (1 - e) last less than rest_time = 0.05 s, i.e. n = 7 at t = 2.96875; then no more events."""
+    from fmpy import simulate_fmu
+
+    start = {"restitution": 0.5, "q0_1": 1.5, "q0_2": 0.5, "dq0_1": 0.0, "dq0_2": 0.0, "u2": -1.0}
+    res = simulate_fmu(str(fmu_path(fmu_dir, version, "RectangularBilliard")), fmi_type="ModelExchange",
+                       stop_time=5.0, output_interval=0.01, start_values=start, relative_tolerance=1e-8,
+                       output=["q2", "dq2", "impacts_B", "contact2", "t_impact_B"])
+    n = next(k for k in range(1, 60) if 2 * 0.5**k / (1 - 0.5) < 0.05)
+    assert n == 7
+    assert len(res) < 501 + 4 * n  # the output grid and a few rows per impact, no event storm
+    last = res[-1]
+    assert (last["impacts_B"], last["contact2"], last["q2"], last["dq2"]) == (n, -1, 0.0, 0.0)
+    assert last["t_impact_B"] == pytest.approx(3 - 2.0 ** (2 - n), abs=1e-5)
+    assert res["q2"].min() > -1e-12  # rows at an event: the crossing as located, to rounding
+
+
+def test_cosim_without_fmu_dir_says_where_its_fmus_come_from(fmu_dir, tmp_path, monkeypatch):
+    """A folder that `fmu build --out` wrote below the current one is reused, and the run says so;
+    with none, the message says where they will be built and how to build them once."""
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.cosim.loop import locate_fmus
+    from click.testing import CliRunner
+
+    monkeypatch.delenv("BILLIARD_FMU_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)
+    d, where = locate_fmus()
+    assert d == Path("build/fmu") and "building the FMUs into build/fmu" in where and "fmu build --out" in where
+    shutil.copytree(fmu_dir / "fmi2", tmp_path / "mine" / "fmi2")
+    shutil.copytree(fmu_dir / "fmi3", tmp_path / "mine" / "fmi3")
+    res = CliRunner().invoke(main, ["cosim", "--horizon", "1", "--points", "3", "--out", "run.csv"])
+    assert res.exit_code == 0, res.output
+    assert "FMUs from mine (found there" in res.output and not (tmp_path / "build").exists()

@@ -207,8 +207,12 @@ def test_controller_fmu_warns_when_the_samples_are_noisier_than_told(fmu_dir, ca
     fmu.instantiate(loggingOn=True)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
-    ints = {v.name for v in md.modelVariables if v.type == "Integer"}
+    ints = {v.name for v in md.modelVariables if v.type in ("Integer", "Enumeration")}
+    bools = {v.name for v in md.modelVariables if v.type == "Boolean"}
     for k, v in {**start, "noise_std": told}.items():
+        if k in bools:
+            fmu.setBoolean([vr[k]], [bool(v)])
+            continue
         (fmu.setInteger if k in ints else fmu.setReal)([vr[k]], [int(v) if k in ints else float(v)])
     fmu.exitInitializationMode()
     u, status = [], []

@@ -137,7 +137,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     CHECK_ARRAYS(fmi2GetInteger)
     for (size_t i = 0; i < nvr; ++i) {
         int32_t v = 0;
-        Status st = getInt(COMP, vr[i], &v);
+        Status st = getInt(COMP, "GetInteger", vr[i], TYPE_BIT(TYPE_INT) | TYPE_BIT(TYPE_ENUM), &v);
         if (st > Warning) return (fmi2Status)st;
         value[i] = v;
     }
@@ -146,10 +146,14 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
     BEGIN(fmi2GetBoolean, GET_STATES)
-    (void)value;
-    if (nvr == 0) return fmi2OK;
-    if (!vr) return (fmi2Status)logError(COMP, "fmi2GetBoolean: vr is NULL.");
-    return (fmi2Status)logError(COMP, "fmi2GetBoolean: invalid value reference %u (the model has no Boolean variables).", vr[0]);
+    CHECK_ARRAYS(fmi2GetBoolean)
+    for (size_t i = 0; i < nvr; ++i) {
+        int32_t v = 0;
+        Status st = getInt(COMP, "GetBoolean", vr[i], TYPE_BIT(TYPE_BOOL), &v);
+        if (st > Warning) return (fmi2Status)st;
+        value[i] = v ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
@@ -176,7 +180,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     BEGIN(fmi2SetInteger, SET_STATES)
     CHECK_ARRAYS(fmi2SetInteger)
     for (size_t i = 0; i < nvr; ++i) {
-        Status st = setInt(COMP, vr[i], value[i]);
+        Status st = setInt(COMP, "SetInteger", vr[i], TYPE_BIT(TYPE_INT) | TYPE_BIT(TYPE_ENUM), value[i]);
         if (st > Warning) return (fmi2Status)st;
     }
     return fmi2OK;
@@ -184,10 +188,12 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
     BEGIN(fmi2SetBoolean, SET_STATES)
-    (void)value;
-    if (nvr == 0) return fmi2OK;
-    if (!vr) return (fmi2Status)logError(COMP, "fmi2SetBoolean: vr is NULL.");
-    return (fmi2Status)logError(COMP, "fmi2SetBoolean: invalid value reference %u (the model has no Boolean variables).", vr[0]);
+    CHECK_ARRAYS(fmi2SetBoolean)
+    for (size_t i = 0; i < nvr; ++i) {
+        Status st = setInt(COMP, "SetBoolean", vr[i], TYPE_BIT(TYPE_BOOL), value[i] != fmi2False);
+        if (st > Warning) return (fmi2Status)st;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {

@@ -169,7 +169,7 @@ fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
     BEGIN(fmi3GetInt32, GET_STATES)
     CHECK_ARRAYS(fmi3GetInt32)
     for (size_t i = 0; i < nValueReferences; ++i) {
-        Status st = getInt(COMP, valueReferences[i], &values[i]);
+        Status st = getInt(COMP, "GetInteger", valueReferences[i], TYPE_BIT(TYPE_INT), &values[i]);
         if (st > Warning) return (fmi3Status)st;
     }
     return fmi3OK;
@@ -180,7 +180,59 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
     BEGIN(fmi3SetInt32, SET_STATES)
     CHECK_ARRAYS(fmi3SetInt32)
     for (size_t i = 0; i < nValueReferences; ++i) {
-        Status st = setInt(COMP, valueReferences[i], values[i]);
+        Status st = setInt(COMP, "SetInteger", valueReferences[i], TYPE_BIT(TYPE_INT), values[i]);
+        if (st > Warning) return (fmi3Status)st;
+    }
+    return fmi3OK;
+}
+
+/* Enumerations are accessed as Int64 in FMI 3 (stored as int32: values beyond it are refused) */
+fmi3Status fmi3GetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                        fmi3Int64 values[], size_t nValues) {
+    BEGIN(fmi3GetInt64, GET_STATES)
+    CHECK_ARRAYS(fmi3GetInt64)
+    for (size_t i = 0; i < nValueReferences; ++i) {
+        int32_t v = 0;
+        Status st = getInt(COMP, "GetInt64", valueReferences[i], TYPE_BIT(TYPE_ENUM), &v);
+        if (st > Warning) return (fmi3Status)st;
+        values[i] = v;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                        const fmi3Int64 values[], size_t nValues) {
+    BEGIN(fmi3SetInt64, SET_STATES)
+    CHECK_ARRAYS(fmi3SetInt64)
+    for (size_t i = 0; i < nValueReferences; ++i) {
+        if (values[i] < INT32_MIN || values[i] > INT32_MAX)
+            return (fmi3Status)logError(COMP, "fmi3SetInt64: value %lld for value reference %u is out of range.",
+                                        (long long)values[i], (unsigned)valueReferences[i]);
+        Status st = setInt(COMP, "SetInt64", valueReferences[i], TYPE_BIT(TYPE_ENUM), (int32_t)values[i]);
+        if (st > Warning) return (fmi3Status)st;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                          fmi3Boolean values[], size_t nValues) {
+    BEGIN(fmi3GetBoolean, GET_STATES)
+    CHECK_ARRAYS(fmi3GetBoolean)
+    for (size_t i = 0; i < nValueReferences; ++i) {
+        int32_t v = 0;
+        Status st = getInt(COMP, "GetBoolean", valueReferences[i], TYPE_BIT(TYPE_BOOL), &v);
+        if (st > Warning) return (fmi3Status)st;
+        values[i] = v != 0;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                          const fmi3Boolean values[], size_t nValues) {
+    BEGIN(fmi3SetBoolean, SET_STATES)
+    CHECK_ARRAYS(fmi3SetBoolean)
+    for (size_t i = 0; i < nValueReferences; ++i) {
+        Status st = setInt(COMP, "SetBoolean", valueReferences[i], TYPE_BIT(TYPE_BOOL), values[i] ? 1 : 0);
         if (st > Warning) return (fmi3Status)st;
     }
     return fmi3OK;
@@ -206,9 +258,7 @@ NO_VARIABLES_OF_TYPE(fmi3GetUInt8, fmi3UInt8, NOTHING, GET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3GetInt16, fmi3Int16, NOTHING, GET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3GetUInt16, fmi3UInt16, NOTHING, GET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3GetUInt32, fmi3UInt32, NOTHING, GET_STATES)
-NO_VARIABLES_OF_TYPE(fmi3GetInt64, fmi3Int64, NOTHING, GET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3GetUInt64, fmi3UInt64, NOTHING, GET_STATES)
-NO_VARIABLES_OF_TYPE(fmi3GetBoolean, fmi3Boolean, NOTHING, GET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3GetString, fmi3String, NOTHING, GET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetFloat32, fmi3Float32, const, SET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetInt8, fmi3Int8, const, SET_STATES)
@@ -216,9 +266,7 @@ NO_VARIABLES_OF_TYPE(fmi3SetUInt8, fmi3UInt8, const, SET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetInt16, fmi3Int16, const, SET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetUInt16, fmi3UInt16, const, SET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetUInt32, fmi3UInt32, const, SET_STATES)
-NO_VARIABLES_OF_TYPE(fmi3SetInt64, fmi3Int64, const, SET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetUInt64, fmi3UInt64, const, SET_STATES)
-NO_VARIABLES_OF_TYPE(fmi3SetBoolean, fmi3Boolean, const, SET_STATES)
 NO_VARIABLES_OF_TYPE(fmi3SetString, fmi3String, const, SET_STATES)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,

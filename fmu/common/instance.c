@@ -73,6 +73,10 @@ static const char *const CALL_NAMES[][3] = {
     {"SetReal", "fmi2SetReal", "fmi3SetFloat64"},
     {"GetInteger", "fmi2GetInteger", "fmi3GetInt32"},
     {"SetInteger", "fmi2SetInteger", "fmi3SetInt32"},
+    {"GetBoolean", "fmi2GetBoolean", "fmi3GetBoolean"},
+    {"SetBoolean", "fmi2SetBoolean", "fmi3SetBoolean"},
+    {"GetInt64", "fmi2GetInteger", "fmi3GetInt64"},
+    {"SetInt64", "fmi2SetInteger", "fmi3SetInt64"},
     {"DoStep", "fmi2DoStep", "fmi3DoStep"},
     {"ExitInitializationMode", "fmi2ExitInitializationMode", "fmi3ExitInitializationMode"},
     {"GetDirectionalDerivative", "fmi2GetDirectionalDerivative", "fmi3GetDirectionalDerivative"},
@@ -202,16 +206,28 @@ Status setDebugLogging(ModelInstance *comp, bool loggingOn, size_t n, const char
 
 /* ---- variable access ---------------------------------------------------------------- */
 
-static const char *typeName(VarType t) { return t == TYPE_REAL ? "Real/Float64" : "Integer/Int32"; }
+static const char *typeName(VarType t) {
+    switch (t) {
+    case TYPE_REAL: return "Real/Float64";
+    case TYPE_INT: return "Integer/Int32";
+    case TYPE_BOOL: return "Boolean";
+    case TYPE_ENUM: return "Enumeration (FMI 2: Integer, FMI 3: Int64)";
+    }
+    return "unknown";
+}
 
-Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type) {
+static Status checkVrTypes(ModelInstance *comp, const char *function, uint32_t vr, unsigned types) {
     if (vr >= NV)
         return logError(comp, "%s: invalid value reference %u (valid value references are 0 to %d).",
                         function, (unsigned)vr, NV - 1);
-    if (VARS[vr].type != type)
-        return logError(comp, "%s: value reference %u (%s) is of type %s, not %s.", function, (unsigned)vr,
-                        VARS[vr].name, typeName(VARS[vr].type), typeName(type));
+    if (!(TYPE_BIT(VARS[vr].type) & types))
+        return logError(comp, "%s: value reference %u (%s) is of type %s, which this function does not access.",
+                        function, (unsigned)vr, VARS[vr].name, typeName(VARS[vr].type));
     return OK;
+}
+
+Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type) {
+    return checkVrTypes(comp, function, vr, TYPE_BIT(type));
 }
 
 Status checkRange(ModelInstance *comp, uint32_t vr, double value) {
@@ -288,11 +304,11 @@ Status setReal(ModelInstance *comp, uint32_t vr, double value) {
     return OK;
 }
 
-Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value) {
-    Status st = checkVrType(comp, "GetInteger", vr, TYPE_INT);
+Status getInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t *value) {
+    Status st = checkVrTypes(comp, call, vr, types);
     if (st != OK) return st;
     if (comp->s.isDirtyValues) {
-        st = calculateChecked(comp, "GetInteger");
+        st = calculateChecked(comp, call);
         if (st > Warning) return st;
         comp->s.isDirtyValues = false;
     }
@@ -300,10 +316,11 @@ Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value) {
     return OK;
 }
 
-Status setInt(ModelInstance *comp, uint32_t vr, int32_t value) {
-    Status st = checkVrType(comp, "SetInteger", vr, TYPE_INT);
+Status setInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t value) {
+    Status st = checkVrTypes(comp, call, vr, types);
     if (st != OK) return st;
     if ((st = checkSettable(comp, vr)) != OK) return st;
+    if (VARS[vr].type == TYPE_BOOL) value = value != 0; /* any non-zero fmi2Boolean is true */
     if ((st = checkRange(comp, vr, (double)value)) != OK) return st;
     comp->s.M.iv[vr - NR] = value;
     if (VARS[vr].causality == CAUS_INPUT) comp->s.inputTime = comp->s.time;

@@ -33,7 +33,9 @@ typedef enum {
     ErrorState         = 1 << 7
 } ModelState;
 
-typedef enum { TYPE_REAL = 0, TYPE_INT = 1 } VarType;
+/* Integer, Boolean and Enumeration variables are all stored as int32 (ModelData.iv) */
+typedef enum { TYPE_REAL = 0, TYPE_INT = 1, TYPE_BOOL = 2, TYPE_ENUM = 3 } VarType;
+#define TYPE_BIT(t) (1u << (t))
 
 typedef enum {
     CAUS_INDEPENDENT = 0, CAUS_PARAMETER, CAUS_INPUT, CAUS_OUTPUT, CAUS_LOCAL
@@ -107,8 +109,9 @@ FMU_INTERNAL Status setDebugLogging(ModelInstance *comp, bool loggingOn, size_t 
 
 FMU_INTERNAL Status getReal(ModelInstance *comp, uint32_t vr, double *value);
 FMU_INTERNAL Status setReal(ModelInstance *comp, uint32_t vr, double value);
-FMU_INTERNAL Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value);
-FMU_INTERNAL Status setInt(ModelInstance *comp, uint32_t vr, int32_t value);
+/* a non-Real variable whose type is in `types` (TYPE_BIT mask); `call` names the FMI call in messages */
+FMU_INTERNAL Status getInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t *value);
+FMU_INTERNAL Status setInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t value);
 FMU_INTERNAL Status checkRange(ModelInstance *comp, uint32_t vr, double value);
 FMU_INTERNAL Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type);
 /* Error (naming the variable) if a Real variable is not finite */

@@ -45,7 +45,8 @@ __all__ = ["cosim"]
     "--fmu-dir",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
-    help="Where the FMUs are built/cached (default $BILLIARD_FMU_DIR or build/fmu).",
+    help="Where the FMUs are (built there if missing or stale). Default: $BILLIARD_FMU_DIR, else a folder below "
+    "the current one that `fmu build --out` wrote, else build/fmu; the run says which.",
 )
 @click.option(
     "--ssp",
@@ -67,6 +68,14 @@ def cosim(out, step, fmi, plant, observer_kind, saturation, fmu_dir, ssp, **kw) 
         # the output times are communication points too: say so instead of reporting --step
         click.echo(f"note: the {scenario.points} output points are also communication points, so the "
                    f"steps are at most T/(N-1) = {spacing:.6g} s, not --step {step:g}")
+    from .loop import ensure_fmus, locate_fmus
+
+    fmu_dir, where = locate_fmus(fmu_dir)
+    click.echo(where)
+    try:
+        ensure_fmus(fmu_dir)  # builds only what is missing or stale, before the run is timed
+    except RuntimeError as exc:
+        raise click.ClickException(f"building the FMUs failed: {exc}") from None
     t0 = time.perf_counter()
     try:
         sat = float("inf") if saturation is None else saturation

@@ -30,11 +30,14 @@ from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 
-__all__ = ["cosimulate", "ensure_fmus", "fmu_parameters"]
+__all__ = ["cosimulate", "ensure_fmus", "fmu_parameters", "locate_fmus"]
 
 WALLS = ("R", "T", "L", "B")
-#: the controller's Integer parameters (all others are Real)
-INT_PARAMETERS = ("copy0_1", "copy0_2", "external_reference", "observer")
+#: the FMI types of the parameters that are not Real
+PARAMETER_TYPES = {"copy0_1": "Integer", "copy0_2": "Integer", "observer": "Enumeration",
+                   "external_reference": "Boolean"}
+#: the parameters whose values are integers (an Enumeration's value, a Boolean's 0 / 1)
+INT_PARAMETERS = tuple(PARAMETER_TYPES)
 #: former names of FMU variables -> their names now (one name per quantity across both FMUs)
 RENAMED = {"e": "restitution"}
 
@@ -54,20 +57,58 @@ def default_fmu_dir() -> Path:
     return Path(os.environ.get("BILLIARD_FMU_DIR", "build/fmu"))
 
 
-def ensure_fmus(fmu_dir: str | Path | None = None) -> Path:
-    """Build the four FMUs into ``fmu_dir`` unless they are there and up to date."""
+def _current(d: Path) -> bool:
+    """``d`` holds the four FMUs, built from the sources installed now (their tokens match)."""
     from fmpy import read_model_description
 
-    from ..fmu.build import MODELS, VERSIONS, _token, build_all
+    from ..fmu.build import MODELS, VERSIONS, _token
 
-    d = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     for v in VERSIONS:
         for m in MODELS:
             f = d / f"fmi{v}" / f"{m}.fmu"
-            if not f.is_file() or read_model_description(str(f), validate=False).guid != _token(m, v):
-                build_all(d)
-                return d
+            try:
+                if not f.is_file() or read_model_description(str(f), validate=False).guid != _token(m, v):
+                    return False
+            except Exception:  # an unreadable file is not a current FMU
+                return False
+    return True
+
+
+def ensure_fmus(fmu_dir: str | Path | None = None) -> Path:
+    """Build the four FMUs into ``fmu_dir`` unless they are there and up to date."""
+    from ..fmu.build import build_all
+
+    d = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
+    if not _current(d):
+        build_all(d)
     return d
+
+
+def locate_fmus(fmu_dir: str | Path | None = None, search: str | Path = ".") -> tuple[Path, str]:
+    """Where the FMUs of a co-simulation come from, and a sentence that says so.
+
+    In order: ``fmu_dir``; ``$BILLIARD_FMU_DIR``; a folder up to two levels below ``search``
+    holding the four FMUs built from the installed sources (what ``billiard-unfolding fmu
+    build --out DIR`` writes); else :func:`default_fmu_dir`, where they are built (about 30 s).
+    """
+    if fmu_dir is not None:
+        d = Path(fmu_dir)
+        return d, f"FMUs from {d} (--fmu-dir)" + ("" if _current(d) else "; building them there first")
+    env = os.environ.get("BILLIARD_FMU_DIR")
+    if env:
+        d = Path(env)
+        return d, f"FMUs from {d} ($BILLIARD_FMU_DIR)" + ("" if _current(d) else "; building them there first")
+    root = Path(search)
+    marker = Path("fmi2") / "UnfoldingController.fmu"
+    found = sorted({p.parent.parent for p in [*root.glob(f"*/{marker}"), *root.glob(f"*/*/{marker}")]})
+    for d in found:
+        if _current(d):
+            return d, f"FMUs from {d} (found there; --fmu-dir DIR chooses another folder)"
+    d = default_fmu_dir()
+    if _current(d):
+        return d, f"FMUs from {d} (built before; --fmu-dir DIR chooses another folder)"
+    return d, (f"building the FMUs into {d} (about 30 s; `billiard-unfolding fmu build --out DIR` builds them "
+               "once, --fmu-dir DIR reuses them)")
 
 
 def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation: float = math.inf,
@@ -102,7 +143,7 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation:
         "y0_2": start[1],
         "vy1": vel[0],
         "vy2": vel[1],
-        "external_reference": int(external),
+        "external_reference": bool(external),
         "qhat0_1": scenario.qhat0[0],
         "qhat0_2": scenario.qhat0[1],
         "vhat0_1": scenario.vhat0[0],
@@ -164,13 +205,15 @@ class _Slave:
             self.set(k, v)
         self.fmu.exitInitializationMode()
 
-    def _is_int(self, name):
-        return self.types[name] in ("Integer", "Int32")
-
     def set(self, name, value):
         name = _variable(self.vr, name, self.md.modelName)
         vr = [self.vr[name]]
-        if self._is_int(name):
+        typ = self.types[name]
+        if typ == "Boolean":
+            self.fmu.setBoolean(vr, [bool(value)])
+        elif typ == "Enumeration":  # FMI 3: accessed as Int64; FMI 2: as Integer
+            (self.fmu.setInt64 if self.v3 else self.fmu.setInteger)(vr, [int(value)])
+        elif typ in ("Integer", "Int32"):
             (self.fmu.setInt32 if self.v3 else self.fmu.setInteger)(vr, [int(value)])
         else:
             (self.fmu.setFloat64 if self.v3 else self.fmu.setReal)(vr, [float(value)])

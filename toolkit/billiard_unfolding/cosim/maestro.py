@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..scenario import Scenario
-from .loop import INT_PARAMETERS, ensure_fmus, fmu_parameters
+from .loop import PARAMETER_TYPES, ensure_fmus, fmu_parameters
 
 __all__ = ["multimodel", "run_maestro"]
 
@@ -26,11 +26,15 @@ def multimodel(scenario: Scenario, fmu_dir: str | Path, step: float) -> tuple[di
     """Maestro's multi-model (FMUs, connections, parameters) and simulation configuration."""
     d = Path(ensure_fmus(fmu_dir)).resolve()
     ctrl, plant = fmu_parameters(scenario, external=False)
+    def value(k, v):  # JSON true/false for a Boolean, an integer for Integer and Enumeration
+        typ = PARAMETER_TYPES.get(k, "Real")
+        return bool(v) if typ == "Boolean" else int(v) if typ != "Real" else float(v)
+
     params = {}
     for k, v in ctrl.items():
         if k not in ("q1", "q2"):  # inputs: set through the connections
-            params["{ctrl}.c." + k] = int(v) if k in INT_PARAMETERS else float(v)
-    params.update({"{plant}.p." + k: int(v) if k in INT_PARAMETERS else float(v) for k, v in plant.items()})
+            params["{ctrl}.c." + k] = value(k, v)
+    params.update({"{plant}.p." + k: value(k, v) for k, v in plant.items()})
     mm = {
         "fmus": {
             "{ctrl}": (d / "fmi2" / "UnfoldingController.fmu").as_uri(),

@@ -111,7 +111,7 @@ def fmi_headers() -> Path:
 class Var:
     name: str
     vr: int
-    type: str  # "Real" | "Integer"
+    type: str  # "Real" | "Integer" | "Boolean" | "Enumeration"
     causality: str  # parameter | input | output | local | independent
     variability: str
     start: float | None
@@ -122,6 +122,8 @@ class Var:
     description: str
     dependencies: tuple[str, ...] | None
     unit: str | None = None
+    declared_type: str | None = None  # Enumeration: the name of its type in TypeDefinitions
+    items: tuple[tuple[str, str], ...] = ()  # Enumeration: (name, description), values 0, 1, ...
 
     @property
     def cname(self) -> str:
@@ -133,7 +135,7 @@ def load_model(name: str) -> dict:
     spec = json.loads((source_dir() / name / "model.json").read_text())
     raw = spec["variables"]
     reals = [v for v in raw if v.get("type", "Real") == "Real"]
-    ints = [v for v in raw if v.get("type") == "Integer"]
+    ints = [v for v in raw if v.get("type") in ("Integer", "Boolean", "Enumeration")]  # stored as int32
     out = [
         Var(
             "time",
@@ -173,6 +175,8 @@ def load_model(name: str) -> dict:
                 description=v.get("description", ""),
                 dependencies=None if deps is None else tuple(deps),
                 unit=unit,
+                declared_type=v.get("declaredType"),
+                items=tuple(tuple(i) for i in v.get("items", ())),
             )
         )
     from .equations import dependencies
@@ -209,6 +213,9 @@ def variables_h(spec: dict, token: str) -> str:
     return "\n".join(lines)
 
 
+C_TYPES = {"Real": "TYPE_REAL", "Integer": "TYPE_INT", "Boolean": "TYPE_BOOL", "Enumeration": "TYPE_ENUM"}
+
+
 def variables_c(spec: dict) -> str:
     caus = {
         "independent": "CAUS_INDEPENDENT",
@@ -220,7 +227,7 @@ def variables_c(spec: dict) -> str:
     rows = []
     for v in spec["vars"]:
         rows.append(
-            f'    {{"{v.name}", {"TYPE_REAL" if v.type == "Real" else "TYPE_INT"}, {caus[v.causality]}, '
+            f'    {{"{v.name}", {C_TYPES[v.type]}, {caus[v.causality]}, '
             f"{_c_double(v.lo)}, {_c_double(v.hi)}, {str(v.lo_open).lower()}, {str(v.hi_open).lower()}, "
             f"{_c_double(v.start or 0.0)}}},"
         )
@@ -262,13 +269,16 @@ def _value_attrs(v, state_of: dict) -> dict:
     out = {}
     if v.type == "Real" and v.unit is not None:
         out["unit"] = v.unit
+    integral = v.type in ("Integer", "Enumeration")
+    if v.declared_type is not None:
+        out["declaredType"] = v.declared_type
     if v.start is not None and v.causality in ("parameter", "input"):
-        out["start"] = _fmt(int(v.start) if v.type == "Integer" else float(v.start))
+        out["start"] = _fmt(bool(v.start) if v.type == "Boolean" else int(v.start) if integral else float(v.start))
     lo, hi = _bounds(v)
-    if lo != -math.inf:
-        out["min"] = _fmt(int(lo) if v.type == "Integer" else lo)
-    if hi != math.inf:
-        out["max"] = _fmt(int(hi) if v.type == "Integer" else hi)
+    if lo != -math.inf and v.type != "Boolean":
+        out["min"] = _fmt(int(lo) if integral else lo)
+    if hi != math.inf and v.type != "Boolean":
+        out["max"] = _fmt(int(hi) if integral else hi)
     if v.type == "Real" and v.vr in state_of:
         out["derivative"] = state_of[v.vr].vr
     return out
@@ -281,6 +291,22 @@ def _unit_definitions(spec: dict) -> list[str]:
     for u in used:
         out.append(f"    <Unit{_attrs(name=u)}><BaseUnit{_attrs(**UNITS[u])}/></Unit>")
     return [*out, "  </UnitDefinitions>"]
+
+
+def _type_definitions(spec: dict, version: int) -> list[str]:
+    """``<TypeDefinitions>`` of the enumerations (FMI 2: ``SimpleType``; FMI 3: ``EnumerationType``)."""
+    enums = [v for v in spec["vars"] if v.type == "Enumeration"]
+    if not enums:
+        return []
+    out = ["  <TypeDefinitions>"]
+    for v in enums:
+        items = [f"      <Item{_attrs(name=n, value=i, description=d)}/>" for i, (n, d) in enumerate(v.items)]
+        if version == 2:
+            out += [f"    <SimpleType{_attrs(name=v.declared_type)}>", "     <Enumeration>", *items,
+                    "     </Enumeration>", "    </SimpleType>"]
+        else:
+            out += [f"    <EnumerationType{_attrs(name=v.declared_type)}>", *items, "    </EnumerationType>"]
+    return [*out, "  </TypeDefinitions>"]
 
 
 def _metadata() -> dict:
@@ -354,6 +380,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
         out.append(f"  <CoSimulation{_attrs(modelIdentifier=name, **caps, **st)}" + body.format(tag="CoSimulation"))
         out += [
             *_unit_definitions(spec),
+            *_type_definitions(spec, 2),
             "  <LogCategories>",
             cats,
             "  </LogCategories>",
@@ -395,6 +422,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
     out.append(f"  <CoSimulation{_attrs(modelIdentifier=name, **caps, **st, hasEventMode='false')}/>")
     out += [
         *_unit_definitions(spec),
+        *_type_definitions(spec, 3),
         "  <LogCategories>",
         cats,
         "  </LogCategories>",
@@ -402,7 +430,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
         "  <ModelVariables>",
     ]
     for v in spec["vars"]:
-        tag = "Float64" if v.type == "Real" else "Int32"
+        tag = {"Real": "Float64", "Integer": "Int32"}.get(v.type, v.type)
         a = {**_variable_attrs(v), **_value_attrs(v, state_of)}
         out.append(f"    <{tag}{_attrs(**a)}/>")
     out += ["  </ModelVariables>", "  <ModelStructure>"]
