@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from billiard_unfolding import FreeBallReference, Table, paper_example, simulate, simulate_plant
 from billiard_unfolding.cosim import cosimulate
-from billiard_unfolding.cosim.loop import PARAMETER_TYPES, _Slave, fmu_parameters
+from billiard_unfolding.cosim.loop import _Slave, fmu_parameters, parameter_type
 from billiard_unfolding.fmu.build import MODELS, VERSIONS, find_compiler, fmi_headers
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
@@ -435,7 +435,7 @@ class _Model:
 
     def set(self, name, value):
         vr = [self.vr[name]]
-        typ = PARAMETER_TYPES.get(name, "Real")
+        typ = parameter_type(name, 3 if self.v3 else 2)
         if typ == "Boolean":
             self.fmu.setBoolean(vr, [bool(value)])
         elif typ == "Enumeration":
@@ -723,9 +723,10 @@ def test_model_description_has_units_metadata_and_words(fmu_dir, version, model)
 
     md = read_model_description(str(fmu_path(fmu_dir, version, model)))
     reals = [v for v in md.modelVariables if v.type in ("Real", "Float64") and v.name != "time"]
-    assert {v.name: v.unit for v in reals} == {v.name: UNIT_OF[v.name] for v in reals}
+    unit = {v.name: v.unit or (v.declaredType.unit if v.declaredType else None) for v in reals}  # FMI 3: its type's
+    assert unit == {v.name: UNIT_OF[v.name] for v in reals}
     units = {u.name: u for u in md.unitDefinitions}
-    assert set(units) == {v.unit for v in reals}
+    assert set(units) == set(unit.values())
     for name, u in units.items():
         assert (u.baseUnit.m if u.baseUnit else 0, u.baseUnit.s if u.baseUnit else 0) == BASE[name], name
     assert md.version == __version__ and md.author
@@ -919,3 +920,32 @@ def test_cosim_without_fmu_dir_says_where_its_fmus_come_from(fmu_dir, tmp_path, 
     res = CliRunner().invoke(main, ["cosim", "--horizon", "1", "--points", "3", "--out", "run.csv"])
     assert res.exit_code == 0, res.output
     assert "FMUs from mine (found there" in res.output and not (tmp_path / "build").exists()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_choices_are_boolean_and_enumeration(fmu_dir, capfd, version):
+    """observer: an Enumeration with its two items; external_reference: a Boolean, set and read
+    back through the FMI accessors of its type (and refused through Integer/Int32)."""
+    from fmpy import read_model_description
+    from fmpy.fmi1 import FMICallException
+
+    f = fmu_path(fmu_dir, version, "UnfoldingController")
+    md = read_model_description(str(f))
+    v = {x.name: x for x in md.modelVariables}
+    assert v["external_reference"].type == "Boolean"
+    if version == 3:
+        assert v["observer"].type == "Enumeration"
+        assert [(i.name, int(i.value)) for i in v["observer"].declaredType.items] == [("discretised", 0),
+                                                                                    ("continuous", 1)]
+    else:  # FMI 2: an Integer in [0, 1] (INTO-CPS Maestro refuses FMI 2 Enumeration parameters)
+        assert (v["observer"].type, v["observer"].min, v["observer"].max) == ("Integer", "0", "1")
+    s = _Slave(f, {"external_reference": True, "observer": 1}, "choices")
+    try:
+        assert s.fmu.getBoolean([s.vr["external_reference"]]) == [True]
+        get_enum = s.fmu.getInt64 if version == 3 else s.fmu.getInteger
+        assert list(get_enum([s.vr["observer"]])) == [1]
+        with pytest.raises(FMICallException):
+            s.get_ints([s.vr["external_reference"]])
+    finally:
+        s.close()
+    assert "external_reference" in capfd.readouterr().out

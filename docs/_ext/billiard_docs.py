@@ -138,7 +138,7 @@ def fmu_page() -> list[str]:
         "",
         "Generated at build time from each ``fmu/<model>/model.json`` (the file that the FMU build",
         "turns into both ``modelDescription.xml``), numbered as the build numbers them: value",
-        "reference 0 is ``time``, then the Real variables, then the Integer ones.",
+        "reference 0 is ``time``, then the Real variables, then the Integer, Boolean and Enumeration ones.",
         "",
     ]
     for name in MODELS:
@@ -150,9 +150,9 @@ def fmu_page() -> list[str]:
         n_ind = len(spec.get("eventIndicators", []))
         if n_ind:
             lines += [f"Event indicators: {n_ind}.", ""]
-        rows = [[str(v.vr), f"``{v.name}``", v.causality, v.variability, v.type, _num(v.start), _range(v),
-                 _esc(v.description)] for v in spec["vars"]]
-        lines += _table(["vr", "name", "causality", "variability", "type", "start", "range", "description"],
+        rows = [[str(v.vr), f"``{v.name}``", v.causality, v.variability, v.type, v.unit or "", _num(v.start),
+                 _range(v), _esc(v.description)] for v in spec["vars"]]
+        lines += _table(["vr", "name", "causality", "variability", "type", "unit", "start", "range", "description"],
                         rows, widths="auto")
     return lines
 

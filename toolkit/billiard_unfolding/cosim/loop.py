@@ -33,9 +33,15 @@ from ..scenario import Scenario
 __all__ = ["cosimulate", "ensure_fmus", "fmu_parameters", "locate_fmus"]
 
 WALLS = ("R", "T", "L", "B")
-#: the FMI types of the parameters that are not Real
+#: the FMI types of the parameters that are not Real (FMI 2 declares the Enumeration an Integer)
 PARAMETER_TYPES = {"copy0_1": "Integer", "copy0_2": "Integer", "observer": "Enumeration",
                    "external_reference": "Boolean"}
+
+
+def parameter_type(name: str, fmi: int) -> str:
+    """The FMI type of a parameter in FMI version ``fmi`` (2 or 3)."""
+    typ = PARAMETER_TYPES.get(name, "Real")
+    return "Integer" if typ == "Enumeration" and fmi == 2 else typ
 #: the parameters whose values are integers (an Enumeration's value, a Boolean's 0 / 1)
 INT_PARAMETERS = tuple(PARAMETER_TYPES)
 #: former names of FMU variables -> their names now (one name per quantity across both FMUs)

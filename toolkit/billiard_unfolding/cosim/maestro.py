@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..scenario import Scenario
-from .loop import PARAMETER_TYPES, ensure_fmus, fmu_parameters
+from .loop import ensure_fmus, fmu_parameters, parameter_type
 
 __all__ = ["multimodel", "run_maestro"]
 
@@ -27,7 +27,7 @@ def multimodel(scenario: Scenario, fmu_dir: str | Path, step: float) -> tuple[di
     d = Path(ensure_fmus(fmu_dir)).resolve()
     ctrl, plant = fmu_parameters(scenario, external=False)
     def value(k, v):  # JSON true/false for a Boolean, an integer for Integer and Enumeration
-        typ = PARAMETER_TYPES.get(k, "Real")
+        typ = parameter_type(k, 2)  # Maestro runs the FMI 2.0 FMUs
         return bool(v) if typ == "Boolean" else int(v) if typ != "Real" else float(v)
 
     params = {}

@@ -15,7 +15,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from ..scenario import Scenario
-from .loop import PARAMETER_TYPES, ensure_fmus, fmu_parameters
+from .loop import ensure_fmus, fmu_parameters, parameter_type
 
 __all__ = ["run_ssp", "write_ssp"]
 
@@ -36,10 +36,6 @@ CONNECTIONS = (
 )
 
 
-#: the items of the controller's enumerations, in the order of their values
-ENUMERATIONS = {"observer": ("discretised", "continuous")}
-
-
 def _ssd(scenario: Scenario, step: float) -> str:
     ctrl, plant = fmu_parameters(scenario, external=False)
     params = []
@@ -47,11 +43,9 @@ def _ssd(scenario: Scenario, step: float) -> str:
         for name, value in values.items():
             if comp == "controller" and name in ("q1", "q2"):
                 continue  # inputs, set through the connections
-            typ = PARAMETER_TYPES.get(name, "Real")
+            typ = parameter_type(name, 2)  # the SSP holds the FMI 2.0 FMUs
             if typ == "Boolean":
                 val = "true" if value else "false"
-            elif typ == "Enumeration":
-                val = ENUMERATIONS[name][int(value)]  # SSV names an enumeration's item
             else:
                 val = repr(int(value) if typ == "Integer" else float(value))
             params.append(
@@ -129,9 +123,7 @@ def run_ssp(path: str | Path, stop_time: float, step: float):
 
     ssd = read_ssd(str(path))
     pset = ssd.system.parameterBindings[0].parameterValues[0]
-    for p in pset.parameters:  # fmpy passes SSV literals on as strings: give it the values
+    for p in pset.parameters:  # fmpy passes SSV literals on as strings: give it the Boolean values
         if p.type == "Boolean":
             p.value = p.value == "true"
-        elif p.type == "Enumeration":
-            p.value = ENUMERATIONS[p.name.split(".")[-1]].index(p.value)
     return simulate_ssp(str(path), stop_time=stop_time, step_size=step, parameter_set=pset)

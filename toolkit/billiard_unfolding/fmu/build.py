@@ -59,6 +59,10 @@ UNITS = {
     "1/s2": {"s": -2},
     "1": {},
 }
+#: FMI 3: the Float64Type that carries each unit (a variable names it as its declaredType, the way
+#: the Modelica Reference FMUs do; fmi-sim's FMI 3 reader does not accept `unit` on a variable)
+UNIT_TYPES = {"m": "Length", "m/s": "Velocity", "m/s2": "Acceleration", "s": "Time", "1/s": "Rate",
+              "1/s2": "RateSquared", "1": "Ratio"}
 
 
 class BuildError(RuntimeError):
@@ -150,6 +154,7 @@ def load_model(name: str) -> dict:
             False,
             "simulation time",
             None,
+            unit="s",
         )
     ]
     for v in reals + ints:
@@ -284,28 +289,35 @@ def _value_attrs(v, state_of: dict) -> dict:
     return out
 
 
+def _used_units(spec: dict) -> list[str]:
+    return sorted({v.unit for v in spec["vars"] if v.unit is not None}, key=list(UNITS).index)
+
+
 def _unit_definitions(spec: dict) -> list[str]:
     """``<UnitDefinitions>`` of the units the variables use (same element in FMI 2 and 3)."""
-    used = sorted({v.unit for v in spec["vars"] if v.unit is not None}, key=list(UNITS).index)
     out = ["  <UnitDefinitions>"]
-    for u in used:
+    for u in _used_units(spec):
         out.append(f"    <Unit{_attrs(name=u)}><BaseUnit{_attrs(**UNITS[u])}/></Unit>")
     return [*out, "  </UnitDefinitions>"]
 
 
+def _fmi2_variable(v: Var) -> Var:
+    """FMI 2 declares an Enumeration as an Integer with the same range: INTO-CPS Maestro 3.1.1
+    refuses every FMI 2 FMU that has an Enumeration parameter ("Enumeration not supported")."""
+    return replace(v, type="Integer", declared_type=None) if v.type == "Enumeration" else v
+
+
 def _type_definitions(spec: dict, version: int) -> list[str]:
-    """``<TypeDefinitions>`` of the enumerations (FMI 2: ``SimpleType``; FMI 3: ``EnumerationType``)."""
-    enums = [v for v in spec["vars"] if v.type == "Enumeration"]
-    if not enums:
+    """``<TypeDefinitions>``: FMI 3's enumerations (``EnumerationType``) and unit types (``Float64Type``)."""
+    enums = [v for v in spec["vars"] if v.type == "Enumeration"] if version == 3 else []
+    units = _used_units(spec) if version == 3 else []
+    if not enums and not units:
         return []
     out = ["  <TypeDefinitions>"]
+    out += [f"    <Float64Type{_attrs(name=UNIT_TYPES[u], unit=u)}/>" for u in units]
     for v in enums:
         items = [f"      <Item{_attrs(name=n, value=i, description=d)}/>" for i, (n, d) in enumerate(v.items)]
-        if version == 2:
-            out += [f"    <SimpleType{_attrs(name=v.declared_type)}>", "     <Enumeration>", *items,
-                    "     </Enumeration>", "    </SimpleType>"]
-        else:
-            out += [f"    <EnumerationType{_attrs(name=v.declared_type)}>", *items, "    </EnumerationType>"]
+        out += [f"    <EnumerationType{_attrs(name=v.declared_type)}>", *items, "    </EnumerationType>"]
     return [*out, "  </TypeDefinitions>"]
 
 
@@ -387,7 +399,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
             f"  <DefaultExperiment{exp}/>",
             "  <ModelVariables>",
         ]
-        for v in spec["vars"][1:]:
+        for v in map(_fmi2_variable, spec["vars"][1:]):
             a = _variable_attrs(v)
             inner = _value_attrs(v, state_of)  # FMI 2: derivative index = value reference here
             out.append(f"    <ScalarVariable{_attrs(**a)}>")
@@ -432,6 +444,8 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
     for v in spec["vars"]:
         tag = {"Real": "Float64", "Integer": "Int32"}.get(v.type, v.type)
         a = {**_variable_attrs(v), **_value_attrs(v, state_of)}
+        if "unit" in a:  # through its declared type
+            a["declaredType"] = UNIT_TYPES[a.pop("unit")]
         out.append(f"    <{tag}{_attrs(**a)}/>")
     out += ["  </ModelVariables>", "  <ModelStructure>"]
 

@@ -24,14 +24,16 @@ def fmu() -> None:
 )
 def build(out: Path) -> None:
     """Build UnfoldingController and RectangularBilliard for FMI 2.0 and 3.0 (ME + CS)."""
-    from .build import BuildError, build_all
+    from .build import MODELS, VERSIONS, BuildError, build_fmu
 
-    try:
-        paths = build_all(out)
-    except BuildError as exc:
-        raise click.ClickException(str(exc)) from None
-    for p in paths.values():
-        click.echo(f"wrote {p}")
+    n = len(VERSIONS) * len(MODELS)
+    click.echo(f"building {n} FMUs into {out} (generating C with CasADi and compiling: about 10 s each)")
+    for i, (v, m) in enumerate(((v, m) for v in VERSIONS for m in MODELS), 1):
+        try:
+            p = build_fmu(m, v, out)
+        except BuildError as exc:
+            raise click.ClickException(str(exc)) from None
+        click.echo(f"[{i}/{n}] wrote {p}")
 
 
 @fmu.command()
