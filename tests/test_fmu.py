@@ -867,7 +867,7 @@ def test_plant_steps_stay_in_the_table_under_large_forces(fmu_dir, version):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-@pytest.mark.parametrize("q1", [100.0, -0.5, float("inf")])
+@pytest.mark.parametrize("q1", [100.0, -2.0, float("inf")])
 def test_controller_refuses_a_sample_far_outside_the_table(fmu_dir, capfd, version, q1):
     from fmpy.fmi1 import FMICallException
 
@@ -881,7 +881,7 @@ def test_controller_refuses_a_sample_far_outside_the_table(fmu_dir, capfd, versi
     finally:
         s.close()
     out = capfd.readouterr().out
-    assert "q1 = " in out and ("valid range is [-3e-09, L1 + 3e-09]" in out or "not a finite number" in out), out
+    assert "q1 = " in out and ("valid range is [-1.5, L1 + 1.5]" in out or "not a finite number" in out), out
 
 
 @pytest.mark.parametrize("version", VERSIONS)

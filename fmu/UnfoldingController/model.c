@@ -79,26 +79,37 @@ static Status publish(ModelInstance *comp, const double u[2], const double d[SAM
     return OK;
 }
 
-/* How far outside [0, L_j] a sample q_j may lie: SAMPLE_SIGMAS times the noise level the estimator
- * uses (noise_std, or more where its filter found the samples noisier), at least 1e-9 L_j.  A
- * Gaussian sample lies beyond 8 standard deviations with probability 1.2e-15. */
+/* How far outside [0, L_j] a sample q_j may lie.  The first sample starts the unfolding in the copy
+ * copy0, so it must be a position in P: up to 5 noise_std (at least 1e-9 L_j) outside.  Later
+ * samples are measurements that the estimator's filter weighs, even when noise_std understates
+ * their noise: up to the larger of half the table length and SAMPLE_SIGMAS times the noise level
+ * the estimator uses (noise_std, or more where its filter found the samples noisier); beyond
+ * it a sample is no position in or near P. */
+#define FIRST_SAMPLE_SIGMAS 5.0
 #define SAMPLE_SIGMAS 8.0
 
-static double sampleTolerance(ModelInstance *comp, int j) {
-    double sn = R(noise_std), kr = comp->s.M.x[X_kr1 + j];
+static double sampleTolerance(ModelInstance *comp, int j, bool first) {
+    double sn = R(noise_std), kr = comp->s.M.x[X_kr1 + j], L = j ? R(L2) : R(L1);
+    if (first) return fmax(1e-9 * L, FIRST_SAMPLE_SIGMAS * sn);
     double level = sqrt(fmax(sn * sn, isfinite(kr) && sn > 0.0 ? kr : 0.0));
-    return fmax(1e-9 * (j ? R(L2) : R(L1)), SAMPLE_SIGMAS * level);
+    return fmax(0.5 * L, SAMPLE_SIGMAS * level);
 }
 
-/* Error unless the sample q lies in the table (widened by sampleTolerance) */
-static Status checkSample(ModelInstance *comp) {
+/* Error unless the sample q lies in the table widened by sampleTolerance */
+static Status checkSample(ModelInstance *comp, bool first) {
     const double q[2] = {R(q1), R(q2)}, L[2] = {R(L1), R(L2)};
     for (int j = 0; j < 2; ++j) {
-        double tol = sampleTolerance(comp, j);
-        if (!(q[j] >= -tol && q[j] <= L[j] + tol))
+        double tol = sampleTolerance(comp, j, first);
+        if (!(q[j] >= -tol && q[j] <= L[j] + tol)) {
+            if (first)
+                return logError(comp, "q%d = %g lies outside the table: valid range is [-%g, L%d + %g] = [-%g, %g] "
+                                      "(the first sample starts the unfolding: P widened by %g noise_std).",
+                                j + 1, q[j], tol, j + 1, tol, tol, L[j] + tol, FIRST_SAMPLE_SIGMAS);
             return logError(comp, "q%d = %g at t = %.15g lies outside the table: valid range is [-%g, L%d + %g] = "
-                                  "[-%g, %g] (P widened by %g times the noise level the estimator uses).",
-                            j + 1, q[j], comp->s.time, tol, j + 1, tol, tol, L[j] + tol, SAMPLE_SIGMAS);
+                                  "[-%g, %g] (P widened by the larger of L%d / 2 and %g times the noise level the "
+                                  "estimator uses).",
+                            j + 1, q[j], comp->s.time, tol, j + 1, tol, tol, L[j] + tol, j + 1, SAMPLE_SIGMAS);
+        }
     }
     return OK;
 }
@@ -107,7 +118,7 @@ static Status checkSample(ModelInstance *comp) {
 static Status step(ModelInstance *comp, double h, double *x_next) {
     ModelData *M = &comp->s.M;
     double p[SAMPLED_NP], ref[6], q[2] = {R(q1), R(q2)}, t = comp->s.time, u[2], xn[SAMPLED_NX], d[SAMPLED_ND];
-    Status chk = checkSample(comp);
+    Status chk = checkSample(comp, false);
     if (chk > Warning) return chk;
     parameters(comp, p);
     external(comp, ref);
@@ -134,7 +145,7 @@ static Status continuous(ModelInstance *comp, double *x_commit) {
     double p[SAMPLED_NP], ref[6], q[2] = {R(q1), R(q2)}, t = comp->s.time;
     double qh[2] = {R(qhat1), R(qhat2)}, vh[2] = {R(vhat1), R(vhat2)};
     double u[2], dqh[2], dvh[2], xc[SAMPLED_NX], d[SAMPLED_ND];
-    Status chk = checkSample(comp);
+    Status chk = checkSample(comp, false);
     if (chk > Warning) return chk;
     parameters(comp, p);
     external(comp, ref);
@@ -174,7 +185,7 @@ Status initializeModel(ModelInstance *comp) {
     const double L[2] = {R(L1), R(L2)};
     const int32_t c0[2] = {I(copy0_1), I(copy0_2)};
     memset(M->x, 0, sizeof M->x); /* the estimator's noise level starts at noise_std */
-    Status chk = checkSample(comp); /* a noisy first sample may lie slightly outside P */
+    Status chk = checkSample(comp, true);
     if (chk > Warning) return chk;
     for (int j = 0; j < 2; ++j) {
         if (fabs((double)c0[j]) > COPY_MAX)

@@ -185,8 +185,7 @@ static Inst started(const char *name, int k) {
     return c;
 }
 
-/* in [0.2, 0.8] (and half of it for the second input): a sample inside the controller's table */
-static double input_of(int k, int n) { return 0.5 + 0.1 * (k + 1) * sin(0.3 * n + k); }
+static double input_of(int k, int n) { return 0.1 * (k + 1) * sin(0.3 * n + k); }
 
 /* n steps of h with input depending on (k, step); returns the output at the end */
 static int run_steps(Inst c, int k, int n0, int n, double h, double *out) {
