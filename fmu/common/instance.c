@@ -66,10 +66,50 @@ void freeModelInstance(ModelInstance *comp) {
     free(comp);
 }
 
+/* Messages begin with the generic name of the call that failed ("GetReal: ..."); the log names the
+ * function of the instance's FMI version (fmi2GetReal, fmi3GetFloat64). */
+static const char *const CALL_NAMES[][3] = {
+    {"GetReal", "fmi2GetReal", "fmi3GetFloat64"},
+    {"SetReal", "fmi2SetReal", "fmi3SetFloat64"},
+    {"GetInteger", "fmi2GetInteger", "fmi3GetInt32"},
+    {"SetInteger", "fmi2SetInteger", "fmi3SetInt32"},
+    {"GetBoolean", "fmi2GetBoolean", "fmi3GetBoolean"},
+    {"SetBoolean", "fmi2SetBoolean", "fmi3SetBoolean"},
+    {"GetInt64", "fmi2GetInteger", "fmi3GetInt64"},
+    {"SetInt64", "fmi2SetInteger", "fmi3SetInt64"},
+    {"DoStep", "fmi2DoStep", "fmi3DoStep"},
+    {"ExitInitializationMode", "fmi2ExitInitializationMode", "fmi3ExitInitializationMode"},
+    {"GetDirectionalDerivative", "fmi2GetDirectionalDerivative", "fmi3GetDirectionalDerivative"},
+    {"GetDerivatives", "fmi2GetDerivatives", "fmi3GetContinuousStateDerivatives"},
+    {"GetEventIndicators", "fmi2GetEventIndicators", "fmi3GetEventIndicators"},
+    {"GetContinuousStates", "fmi2GetContinuousStates", "fmi3GetContinuousStates"},
+    {"SetContinuousStates", "fmi2SetContinuousStates", "fmi3SetContinuousStates"},
+    {"SetTime", "fmi2SetTime", "fmi3SetTime"},
+    {"SetDebugLogging", "fmi2SetDebugLogging", "fmi3SetDebugLogging"},
+    {"GetFMUState", "fmi2GetFMUstate", "fmi3GetFMUState"},
+    {"SetFMUState", "fmi2SetFMUstate", "fmi3SetFMUState"},
+    {"DeSerializeFMUState", "fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
+};
+
+const char *fmiCallName(const ModelInstance *comp, const char *call) {
+    for (size_t i = 0; i < sizeof(CALL_NAMES) / sizeof(CALL_NAMES[0]); ++i)
+        if (strcmp(call, CALL_NAMES[i][0]) == 0) return CALL_NAMES[i][comp->fmiVersion == FMIVersion3 ? 2 : 1];
+    return call;
+}
+
 static void vlog(ModelInstance *comp, Status status, const char *category, const char *fmt, va_list ap) {
     if (!comp || !comp->logger || !comp->logMessage) return;
-    char buf[1024];
-    vsnprintf(buf, sizeof(buf), fmt, ap);
+    char raw[1024], buf[1100];
+    vsnprintf(raw, sizeof(raw), fmt, ap);
+    size_t n = strcspn(raw, ": (");
+    char call[64];
+    if (n > 0 && n < sizeof(call) && raw[n] != '\0') {
+        memcpy(call, raw, n);
+        call[n] = '\0';
+        snprintf(buf, sizeof(buf), "%s%s", fmiCallName(comp, call), raw + n);
+    } else {
+        snprintf(buf, sizeof(buf), "%s", raw);
+    }
     /* the message goes to a printf-style logger in FMI 2: keep it free of '%' */
     for (char *p = buf; *p; ++p)
         if (*p == '%') *p = '#';
@@ -166,16 +206,28 @@ Status setDebugLogging(ModelInstance *comp, bool loggingOn, size_t n, const char
 
 /* ---- variable access ---------------------------------------------------------------- */
 
-static const char *typeName(VarType t) { return t == TYPE_REAL ? "Real/Float64" : "Integer/Int32"; }
+static const char *typeName(VarType t) {
+    switch (t) {
+    case TYPE_REAL: return "Real/Float64";
+    case TYPE_INT: return "Integer/Int32";
+    case TYPE_BOOL: return "Boolean";
+    case TYPE_ENUM: return "Enumeration (FMI 2: Integer, FMI 3: Int64)";
+    }
+    return "unknown";
+}
 
-Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type) {
+static Status checkVrTypes(ModelInstance *comp, const char *function, uint32_t vr, unsigned types) {
     if (vr >= NV)
         return logError(comp, "%s: invalid value reference %u (valid value references are 0 to %d).",
                         function, (unsigned)vr, NV - 1);
-    if (VARS[vr].type != type)
-        return logError(comp, "%s: value reference %u (%s) is of type %s, not %s.", function, (unsigned)vr,
-                        VARS[vr].name, typeName(VARS[vr].type), typeName(type));
+    if (!(TYPE_BIT(VARS[vr].type) & types))
+        return logError(comp, "%s: value reference %u (%s) is of type %s, which this function does not access.",
+                        function, (unsigned)vr, VARS[vr].name, typeName(VARS[vr].type));
     return OK;
+}
+
+Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type) {
+    return checkVrTypes(comp, function, vr, TYPE_BIT(type));
 }
 
 Status checkRange(ModelInstance *comp, uint32_t vr, double value) {
@@ -247,15 +299,16 @@ Status setReal(ModelInstance *comp, uint32_t vr, double value) {
     if ((st = checkSettable(comp, vr)) != OK) return st;
     if ((st = checkRange(comp, vr, value)) != OK) return st;
     comp->s.M.r[vr] = value;
+    if (VARS[vr].causality == CAUS_INPUT) comp->s.inputTime = comp->s.time;
     comp->s.isDirtyValues = true;
     return OK;
 }
 
-Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value) {
-    Status st = checkVrType(comp, "GetInteger", vr, TYPE_INT);
+Status getInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t *value) {
+    Status st = checkVrTypes(comp, call, vr, types);
     if (st != OK) return st;
     if (comp->s.isDirtyValues) {
-        st = calculateChecked(comp, "GetInteger");
+        st = calculateChecked(comp, call);
         if (st > Warning) return st;
         comp->s.isDirtyValues = false;
     }
@@ -263,12 +316,14 @@ Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value) {
     return OK;
 }
 
-Status setInt(ModelInstance *comp, uint32_t vr, int32_t value) {
-    Status st = checkVrType(comp, "SetInteger", vr, TYPE_INT);
+Status setInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t value) {
+    Status st = checkVrTypes(comp, call, vr, types);
     if (st != OK) return st;
     if ((st = checkSettable(comp, vr)) != OK) return st;
+    if (VARS[vr].type == TYPE_BOOL) value = value != 0; /* any non-zero fmi2Boolean is true */
     if ((st = checkRange(comp, vr, (double)value)) != OK) return st;
     comp->s.M.iv[vr - NR] = value;
+    if (VARS[vr].causality == CAUS_INPUT) comp->s.inputTime = comp->s.time;
     comp->s.isDirtyValues = true;
     return OK;
 }
@@ -282,6 +337,7 @@ Status enterInitialization(ModelInstance *comp) {
 }
 
 Status exitInitialization(ModelInstance *comp) {
+    comp->s.inputTime = comp->s.time;
     Status st = initializeModel(comp);
     if (st > Warning) return st;
     comp->s.isDirtyValues = true;
@@ -305,6 +361,7 @@ Status commonDoStep(ModelInstance *comp, double currentCommunicationPoint, doubl
         return logError(comp, "DoStep: step to %.17g goes past the stop time %.17g.",
                         currentCommunicationPoint + h, comp->stopTime);
     comp->s.time = currentCommunicationPoint;
+    comp->s.inputTime = currentCommunicationPoint; /* the inputs held now are the samples at this point */
     if (comp->s.isDirtyValues) {
         Status st = calculateValues(comp);
         if (st > Warning) return st;

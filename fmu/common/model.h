@@ -33,7 +33,9 @@ typedef enum {
     ErrorState         = 1 << 7
 } ModelState;
 
-typedef enum { TYPE_REAL = 0, TYPE_INT = 1 } VarType;
+/* Integer, Boolean and Enumeration variables are all stored as int32 (ModelData.iv) */
+typedef enum { TYPE_REAL = 0, TYPE_INT = 1, TYPE_BOOL = 2, TYPE_ENUM = 3 } VarType;
+#define TYPE_BIT(t) (1u << (t))
 
 typedef enum {
     CAUS_INDEPENDENT = 0, CAUS_PARAMETER, CAUS_INPUT, CAUS_OUTPUT, CAUS_LOCAL
@@ -70,6 +72,7 @@ typedef struct {
     bool valuesOfContinuousStatesChanged;
     bool nextEventTimeDefined;
     double nextEventTime;
+    double inputTime;       /* the time the inputs hold values of: when last set, or the start of a step */
     ModelData M;
 } InstanceState;
 
@@ -99,13 +102,16 @@ FMU_INTERNAL Status logError(ModelInstance *comp, const char *fmt, ...) __attrib
 FMU_INTERNAL void logWarning(ModelInstance *comp, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 FMU_INTERNAL void logCall(ModelInstance *comp, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 FMU_INTERNAL const char *stateName(ModelState s);
+/* the name of a generic call ("GetReal") in the instance's FMI version ("fmi3GetFloat64") */
+FMU_INTERNAL const char *fmiCallName(const ModelInstance *comp, const char *call);
 FMU_INTERNAL bool allowedIn(ModelInstance *comp, const char *function, unsigned mask);
 FMU_INTERNAL Status setDebugLogging(ModelInstance *comp, bool loggingOn, size_t n, const char *const categories[]);
 
 FMU_INTERNAL Status getReal(ModelInstance *comp, uint32_t vr, double *value);
 FMU_INTERNAL Status setReal(ModelInstance *comp, uint32_t vr, double value);
-FMU_INTERNAL Status getInt(ModelInstance *comp, uint32_t vr, int32_t *value);
-FMU_INTERNAL Status setInt(ModelInstance *comp, uint32_t vr, int32_t value);
+/* a non-Real variable whose type is in `types` (TYPE_BIT mask); `call` names the FMI call in messages */
+FMU_INTERNAL Status getInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t *value);
+FMU_INTERNAL Status setInt(ModelInstance *comp, const char *call, uint32_t vr, unsigned types, int32_t value);
 FMU_INTERNAL Status checkRange(ModelInstance *comp, uint32_t vr, double value);
 FMU_INTERNAL Status checkVrType(ModelInstance *comp, const char *function, uint32_t vr, VarType type);
 /* Error (naming the variable) if a Real variable is not finite */

@@ -15,7 +15,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from ..scenario import Scenario
-from .loop import INT_PARAMETERS, ensure_fmus, fmu_parameters
+from .loop import ensure_fmus, fmu_parameters, parameter_type
 
 __all__ = ["run_ssp", "write_ssp"]
 
@@ -43,10 +43,13 @@ def _ssd(scenario: Scenario, step: float) -> str:
         for name, value in values.items():
             if comp == "controller" and name in ("q1", "q2"):
                 continue  # inputs, set through the connections
-            typ = "Integer" if name in INT_PARAMETERS else "Real"
-            val = int(value) if typ == "Integer" else float(value)
+            typ = parameter_type(name, 2)  # the SSP holds the FMI 2.0 FMUs
+            if typ == "Boolean":
+                val = "true" if value else "false"
+            else:
+                val = repr(int(value) if typ == "Integer" else float(value))
             params.append(
-                f'            <ssv:Parameter name="{comp}.{name}"><ssv:{typ} value="{val!r}"/></ssv:Parameter>'
+                f'            <ssv:Parameter name="{comp}.{name}"><ssv:{typ} value="{val}"/></ssv:Parameter>'
             )
     elems = []
     for comp, model in (("controller", "UnfoldingController"), ("plant", "RectangularBilliard")):
@@ -120,4 +123,7 @@ def run_ssp(path: str | Path, stop_time: float, step: float):
 
     ssd = read_ssd(str(path))
     pset = ssd.system.parameterBindings[0].parameterValues[0]
+    for p in pset.parameters:  # fmpy passes SSV literals on as strings: give it the Boolean values
+        if p.type == "Boolean":
+            p.value = p.value == "true"
     return simulate_ssp(str(path), stop_time=stop_time, step_size=step, parameter_set=pset)

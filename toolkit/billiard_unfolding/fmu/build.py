@@ -20,14 +20,16 @@ Generated C stays in the build directory; nothing generated is committed.
 
 from __future__ import annotations
 
+import datetime
 import hashlib
 import json
+import math
 import os
 import shutil
 import subprocess
 import uuid
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -40,12 +42,27 @@ VERSIONS = (2, 3)
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-fvisibility=hidden"]
 #: CasADi marks its generated functions visibility("default"): keep them hidden
 DEFINES = ["-DCASADI_SYMBOL_EXPORT="]
+#: the log categories besides ``logEvents``, whose description each model.json gives
 LOG_CATEGORIES = {
-    "logEvents": "impacts, copy changes, resting contact",
     "logStatusWarning": "warnings",
     "logStatusError": "errors (always reported)",
     "logCalls": "every FMI call",
 }
+AUTHOR = "The billiard-unfolding authors"
+#: every unit a variable uses, as exponents of the SI base units (m, s)
+UNITS = {
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "1": {},
+}
+#: FMI 3: the Float64Type that carries each unit (a variable names it as its declaredType, the way
+#: the Modelica Reference FMUs do; fmi-sim's FMI 3 reader does not accept `unit` on a variable)
+UNIT_TYPES = {"m": "Length", "m/s": "Velocity", "m/s2": "Acceleration", "s": "Time", "1/s": "Rate",
+              "1/s2": "RateSquared", "1": "Ratio"}
 
 
 class BuildError(RuntimeError):
@@ -98,7 +115,7 @@ def fmi_headers() -> Path:
 class Var:
     name: str
     vr: int
-    type: str  # "Real" | "Integer"
+    type: str  # "Real" | "Integer" | "Boolean" | "Enumeration"
     causality: str  # parameter | input | output | local | independent
     variability: str
     start: float | None
@@ -108,6 +125,9 @@ class Var:
     hi_open: bool
     description: str
     dependencies: tuple[str, ...] | None
+    unit: str | None = None
+    declared_type: str | None = None  # Enumeration: the name of its type in TypeDefinitions
+    items: tuple[tuple[str, str], ...] = ()  # Enumeration: (name, description), values 0, 1, ...
 
     @property
     def cname(self) -> str:
@@ -119,7 +139,7 @@ def load_model(name: str) -> dict:
     spec = json.loads((source_dir() / name / "model.json").read_text())
     raw = spec["variables"]
     reals = [v for v in raw if v.get("type", "Real") == "Real"]
-    ints = [v for v in raw if v.get("type") == "Integer"]
+    ints = [v for v in raw if v.get("type") in ("Integer", "Boolean", "Enumeration")]  # stored as int32
     out = [
         Var(
             "time",
@@ -134,6 +154,7 @@ def load_model(name: str) -> dict:
             False,
             "simulation time",
             None,
+            unit="s",
         )
     ]
     for v in reals + ints:
@@ -141,6 +162,9 @@ def load_model(name: str) -> dict:
         caus = v["causality"]
         default_var = {"parameter": "fixed"}.get(caus, "continuous" if typ == "Real" else "discrete")
         deps = v.get("dependencies")
+        unit = v.get("unit")
+        if unit is not None and unit not in UNITS:
+            raise BuildError(f"{name}/model.json: {v['name']} has unit {unit!r}; known units are {', '.join(UNITS)}")
         out.append(
             Var(
                 name=v["name"],
@@ -155,8 +179,15 @@ def load_model(name: str) -> dict:
                 hi_open=bool(v.get("maxOpen", False)),
                 description=v.get("description", ""),
                 dependencies=None if deps is None else tuple(deps),
+                unit=unit,
+                declared_type=v.get("declaredType"),
+                items=tuple(tuple(i) for i in v.get("items", ())),
             )
         )
+    from .equations import dependencies
+
+    computed = dependencies(name)  # derivatives and event indicators: from the CasADi Functions' sparsity
+    out = [v if v.name not in computed else replace(v, dependencies=tuple(computed[v.name])) for v in out]
     spec["vars"] = out
     spec["by_name"] = {v.name: v for v in out}
     spec["n_real"] = 1 + len(reals)
@@ -187,6 +218,9 @@ def variables_h(spec: dict, token: str) -> str:
     return "\n".join(lines)
 
 
+C_TYPES = {"Real": "TYPE_REAL", "Integer": "TYPE_INT", "Boolean": "TYPE_BOOL", "Enumeration": "TYPE_ENUM"}
+
+
 def variables_c(spec: dict) -> str:
     caus = {
         "independent": "CAUS_INDEPENDENT",
@@ -198,7 +232,7 @@ def variables_c(spec: dict) -> str:
     rows = []
     for v in spec["vars"]:
         rows.append(
-            f'    {{"{v.name}", {"TYPE_REAL" if v.type == "Real" else "TYPE_INT"}, {caus[v.causality]}, '
+            f'    {{"{v.name}", {C_TYPES[v.type]}, {caus[v.causality]}, '
             f"{_c_double(v.lo)}, {_c_double(v.hi)}, {str(v.lo_open).lower()}, {str(v.hi_open).lower()}, "
             f"{_c_double(v.start or 0.0)}}},"
         )
@@ -228,19 +262,81 @@ def _variable_attrs(v) -> dict:
     }
 
 
+def _bounds(v) -> tuple[float, float]:
+    """The closed range ``[min, max]`` of the admissible values (an open bound moves to the next double)."""
+    lo = math.nextafter(v.lo, math.inf) if v.lo_open else v.lo
+    hi = math.nextafter(v.hi, -math.inf) if v.hi_open else v.hi
+    return lo, hi
+
+
 def _value_attrs(v, state_of: dict) -> dict:
-    """``start`` (parameters, inputs), closed ``min``/``max`` and ``derivative`` (states)."""
+    """``unit``, ``start`` (parameters, inputs), ``min``/``max`` and ``derivative`` (states)."""
     out = {}
+    if v.type == "Real" and v.unit is not None:
+        out["unit"] = v.unit
+    integral = v.type in ("Integer", "Enumeration")
+    if v.declared_type is not None:
+        out["declaredType"] = v.declared_type
     if v.start is not None and v.causality in ("parameter", "input"):
-        out["start"] = _fmt(int(v.start) if v.type == "Integer" else float(v.start))
-    if v.type == "Real":
-        if v.lo != -float("inf") and not v.lo_open:
-            out["min"] = _fmt(v.lo)
-        if v.hi != float("inf") and not v.hi_open:
-            out["max"] = _fmt(v.hi)
-        if v.vr in state_of:
-            out["derivative"] = state_of[v.vr].vr
+        out["start"] = _fmt(bool(v.start) if v.type == "Boolean" else int(v.start) if integral else float(v.start))
+    lo, hi = _bounds(v)
+    if lo != -math.inf and v.type != "Boolean":
+        out["min"] = _fmt(int(lo) if integral else lo)
+    if hi != math.inf and v.type != "Boolean":
+        out["max"] = _fmt(int(hi) if integral else hi)
+    if v.type == "Real" and v.vr in state_of:
+        out["derivative"] = state_of[v.vr].vr
     return out
+
+
+def _used_units(spec: dict) -> list[str]:
+    return sorted({v.unit for v in spec["vars"] if v.unit is not None}, key=list(UNITS).index)
+
+
+def _unit_definitions(spec: dict) -> list[str]:
+    """``<UnitDefinitions>`` of the units the variables use (same element in FMI 2 and 3)."""
+    out = ["  <UnitDefinitions>"]
+    for u in _used_units(spec):
+        out.append(f"    <Unit{_attrs(name=u)}><BaseUnit{_attrs(**UNITS[u])}/></Unit>")
+    return [*out, "  </UnitDefinitions>"]
+
+
+def _fmi2_variable(v: Var) -> Var:
+    """FMI 2 declares an Enumeration as an Integer with the same range: INTO-CPS Maestro 3.1.1
+    refuses every FMI 2 FMU that has an Enumeration parameter ("Enumeration not supported")."""
+    return replace(v, type="Integer", declared_type=None) if v.type == "Enumeration" else v
+
+
+def _type_definitions(spec: dict, version: int) -> list[str]:
+    """``<TypeDefinitions>``: FMI 3's enumerations (``EnumerationType``) and unit types (``Float64Type``)."""
+    enums = [v for v in spec["vars"] if v.type == "Enumeration"] if version == 3 else []
+    units = _used_units(spec) if version == 3 else []
+    if not enums and not units:
+        return []
+    out = ["  <TypeDefinitions>"]
+    out += [f"    <Float64Type{_attrs(name=UNIT_TYPES[u], unit=u)}/>" for u in units]
+    for v in enums:
+        items = [f"      <Item{_attrs(name=n, value=i, description=d)}/>" for i, (n, d) in enumerate(v.items)]
+        out += [f"    <EnumerationType{_attrs(name=v.declared_type)}>", *items, "    </EnumerationType>"]
+    return [*out, "  </TypeDefinitions>"]
+
+
+def _metadata() -> dict:
+    """``version``, ``author``, ``generationTool`` and ``generationDateAndTime`` of a model description.
+
+    The date is ``$SOURCE_DATE_EPOCH`` when set (reproducible builds), else the build's time, in UTC.
+    """
+    from .. import __version__
+
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    when = (datetime.datetime.fromtimestamp(int(epoch), datetime.timezone.utc) if epoch
+            else datetime.datetime.now(datetime.timezone.utc))
+    return {
+        "author": AUTHOR,
+        "version": __version__,
+        "generationTool": f"billiard-unfolding {__version__}",
+        "generationDateAndTime": when.replace(microsecond=0).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
 
 
 def _attrs(**kw) -> str:
@@ -267,20 +363,20 @@ def _structure(spec: dict):
 
 def model_description(spec: dict, version: int, token: str, sources: list[str] | None = None) -> str:
     """``modelDescription.xml`` of FMI ``version`` (2 or 3) from ``model.json``."""
-    from .. import __version__
-
     name = spec["modelName"]
     states, outputs, derivs, initial, indicators = _structure(spec)
     state_of = {d.vr: s for s, d in states}
     by = spec["by_name"]
     caps = {"canHandleVariableCommunicationStepSize": "true"}
     exp = _attrs(startTime="0.0", stopTime=_fmt(spec["stopTime"]), stepSize=_fmt(spec["stepSize"]))
-    cats = "\n".join(f"    <Category{_attrs(name=n, description=d)}/>" for n, d in LOG_CATEGORIES.items())
+    categories = {"logEvents": spec["logEvents"], **LOG_CATEGORIES}
+    cats = "\n".join(f"    <Category{_attrs(name=n, description=d)}/>" for n, d in categories.items())
+    meta = _attrs(**_metadata())
     out = ['<?xml version="1.0" encoding="UTF-8"?>']
     if version == 2:
         out.append(
             f"<fmiModelDescription{_attrs(fmiVersion='2.0', modelName=name, guid=token)}"
-            f"{_attrs(description=spec['description'], generationTool=f'billiard-unfolding {__version__}')}"
+            f"{_attrs(description=spec['description'])}{meta}"
             f"{_attrs(variableNamingConvention='structured')}"
             f"{_attrs(numberOfEventIndicators=len(indicators))}>"
         )
@@ -295,13 +391,15 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
         out.append(f"  <ModelExchange{_attrs(modelIdentifier=name, **st)}" + body.format(tag="ModelExchange"))
         out.append(f"  <CoSimulation{_attrs(modelIdentifier=name, **caps, **st)}" + body.format(tag="CoSimulation"))
         out += [
+            *_unit_definitions(spec),
+            *_type_definitions(spec, 2),
             "  <LogCategories>",
             cats,
             "  </LogCategories>",
             f"  <DefaultExperiment{exp}/>",
             "  <ModelVariables>",
         ]
-        for v in spec["vars"][1:]:
+        for v in map(_fmi2_variable, spec["vars"][1:]):
             a = _variable_attrs(v)
             inner = _value_attrs(v, state_of)  # FMI 2: derivative index = value reference here
             out.append(f"    <ScalarVariable{_attrs(**a)}>")
@@ -323,7 +421,7 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
 
     out.append(
         f"<fmiModelDescription{_attrs(fmiVersion='3.0', modelName=name, instantiationToken=token)}"
-        f"{_attrs(description=spec['description'], generationTool=f'billiard-unfolding {__version__}')}"
+        f"{_attrs(description=spec['description'])}{meta}"
         f"{_attrs(variableNamingConvention='structured')}>"
     )
     st = {
@@ -335,6 +433,8 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
     out.append(f"  <ModelExchange{_attrs(modelIdentifier=name, needsCompletedIntegratorStep='true', **st)}/>")
     out.append(f"  <CoSimulation{_attrs(modelIdentifier=name, **caps, **st, hasEventMode='false')}/>")
     out += [
+        *_unit_definitions(spec),
+        *_type_definitions(spec, 3),
         "  <LogCategories>",
         cats,
         "  </LogCategories>",
@@ -342,8 +442,10 @@ def model_description(spec: dict, version: int, token: str, sources: list[str] |
         "  <ModelVariables>",
     ]
     for v in spec["vars"]:
-        tag = "Float64" if v.type == "Real" else "Int32"
+        tag = {"Real": "Float64", "Integer": "Int32"}.get(v.type, v.type)
         a = {**_variable_attrs(v), **_value_attrs(v, state_of)}
+        if "unit" in a:  # through its declared type
+            a["declaredType"] = UNIT_TYPES[a.pop("unit")]
         out.append(f"    <{tag}{_attrs(**a)}/>")
     out += ["  </ModelVariables>", "  <ModelStructure>"]
 
@@ -391,13 +493,15 @@ def generate_casadi(name: str, out_dir: Path) -> list[Path]:
     return [out_dir / f"{stem}.c", out_dir / f"{stem}.h"]
 
 
-def _token(name: str) -> str:
-    h = hashlib.sha256()
+def _token(name: str, version: int) -> str:
+    """The GUID / instantiation token of one model and FMI version: a hash of all that defines it."""
+    h = hashlib.sha256(f"{name} FMI {version}".encode())
     src = source_dir()
     here = Path(__file__).parent  # the generators are part of what defines the FMU
+    pkg = here.parent
     files = sorted([*(src / "common").glob("*"), *(src / name).glob("*")])
-    for p in [*files, here / "build.py", here / "equations.py", here.parent / "sampled.py",
-              here.parent / "controller.py"]:
+    sampled = sorted((pkg / "sampled").glob("*.py")) if (pkg / "sampled").is_dir() else [pkg / "sampled.py"]
+    for p in [*files, here / "build.py", here / "equations.py", *sampled, pkg / "controller.py"]:
         if p.is_file():
             h.update(p.name.encode())
             h.update(p.read_bytes())
@@ -412,7 +516,7 @@ def stage_sources(name: str, version: int, work: Path) -> tuple[Path, list[str],
         shutil.rmtree(sources)
     sources.mkdir(parents=True)
     spec = load_model(name)
-    token = _token(name)
+    token = _token(name, version)
     for f in ("model.h", "instance.c", f"fmi{version}Functions.c"):
         shutil.copy(src / "common" / f, sources / f)
     own = sorted(p.name for p in (src / name).iterdir() if p.suffix in (".c", ".h"))  # config.h, model.c, ...
