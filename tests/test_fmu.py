@@ -18,6 +18,7 @@ from billiard_unfolding import FreeBallReference, Table, paper_example, simulate
 from billiard_unfolding.cosim import cosimulate
 from billiard_unfolding.cosim.loop import _Slave, fmu_parameters, parameter_type
 from billiard_unfolding.fmu.build import MODELS, VERSIONS, find_compiler, fmi_headers
+from billiard_unfolding.tables import MAX_COPY
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
 
@@ -781,7 +782,7 @@ def test_ranges_are_min_max_attributes(fmu_dir, version):
         for name in ("L1", "L2", "restitution"):
             assert 0 < float(v[name].min) < 1e-300, name  # (0, ...): the smallest positive double
         assert float(v["restitution"].max) == 1.0
-        assert (int(v["copy0_1"].min), int(v["copy0_1"].max)) == (-4000000, 4000000)
+        assert (int(v["copy0_1"].min), int(v["copy0_1"].max)) == (-MAX_COPY, MAX_COPY)
     md = read_model_description(str(fmu_path(fmu_dir, version, "UnfoldingController")))
     c = {x.name: x for x in md.modelVariables}
     assert (int(c["observer"].min), int(c["observer"].max)) == (0, 1)

@@ -132,9 +132,9 @@ Status initializeModel(ModelInstance *comp) {
     }
     const int32_t c0[2] = {I(copy0_1), I(copy0_2)};
     for (int j = 0; j < 2; ++j)
-        if (fabs((double)c0[j]) > 4000000.0)
-            return logError(comp, "copy0_%d = %d: valid range is [-4000000, 4000000] (beyond it the unfolded position "
-                                  "copy L + q no longer resolves q to 9 digits).", j + 1, (int)c0[j]);
+        if (fabs((double)c0[j]) > COPY_MAX)
+            return logError(comp, "copy0_%d = %d: valid range is [-%.0f, %.0f] (beyond it the unfolded position "
+                                  "copy L + q no longer resolves q to 9 digits).", j + 1, (int)c0[j], COPY_MAX, COPY_MAX);
     R(q1) = R(q0_1);
     R(q2) = R(q0_2);
     R(dq1) = R(dq0_1);

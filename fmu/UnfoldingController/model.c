@@ -23,7 +23,6 @@
 #include "unfolding_controller_casadi.h"
 
 /* |copy index| beyond which q_inf = c L + q keeps fewer than 9 significant digits of q */
-#define COPY_MAX 4000000.0
 
 void setStartValues(ModelInstance *comp) {
     for (int vr = 1; vr < NV; ++vr) {

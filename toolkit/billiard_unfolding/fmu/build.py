@@ -35,6 +35,8 @@ from xml.sax.saxutils import quoteattr
 
 import casadi as ca
 
+from ..tables import MAX_COPY
+
 __all__ = ["MODELS", "BuildError", "build_all", "build_fmu", "find_compiler", "source_dir"]
 
 MODELS = ("UnfoldingController", "RectangularBilliard")
@@ -138,6 +140,11 @@ def load_model(name: str) -> dict:
     """``fmu/<name>/model.json`` with the variables numbered (value reference 0 is time)."""
     spec = json.loads((source_dir() / name / "model.json").read_text())
     raw = spec["variables"]
+    # a range written "MAX_COPY" is the copy-index limit of billiard_unfolding.tables (one number everywhere)
+    for v in raw:
+        for key in ("min", "max"):
+            if v.get(key) in ("MAX_COPY", "-MAX_COPY"):
+                v[key] = (-1 if v[key].startswith("-") else 1) * MAX_COPY
     reals = [v for v in raw if v.get("type", "Real") == "Real"]
     ints = [v for v in raw if v.get("type") in ("Integer", "Boolean", "Enumeration")]  # stored as int32
     out = [

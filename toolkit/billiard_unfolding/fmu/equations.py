@@ -35,6 +35,7 @@ import casadi as ca
 
 from .. import sampled as S
 from ..controller import controller_function
+from ..tables import MAX_COPY
 
 __all__ = [
     "controller_me_function",
@@ -113,7 +114,8 @@ def layout_header() -> str:
              f"#define SAMPLED_NX {S.NX}", f"#define SAMPLED_NP {S.NP}", f"#define SAMPLED_ND {S.ND}",
              f"#define ZOH_MAX_SEGMENTS {S.MAX_SEGMENTS}L", *S.zoh_work_defines("#define ", " "),
              *S.controller_work_defines("#define ", " "),
-             f"#define ESTIMATOR_COAST_TRUST {float(S.ESTIMATOR['coast_trust'])!r}"]
+             f"#define ESTIMATOR_COAST_TRUST {float(S.ESTIMATOR['coast_trust'])!r}",
+             f"#define COPY_MAX {float(MAX_COPY)!r} /* billiard_unfolding.tables.MAX_COPY */"]
     for prefix, table in (("X_", S.STATE), ("P_", S.PARAMS), ("D_", S.DIAG)):
         lines += [f"#define {prefix}{name} {i}" for name, i in table.items()]
     return "\n".join([*lines, "#endif", ""])
