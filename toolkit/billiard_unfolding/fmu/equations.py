@@ -17,8 +17,8 @@
   ``q_j = 0`` / ``q_j = L_j``, 0 free); outputs the state derivative and the four event
   indicators ``(z_L, z_R, z_B, z_T)``.  ``billiard_plant_fwd`` is its forward derivative
   with respect to ``x`` and ``u``.  ``billiard_impact`` is an impact in Model Exchange: the
-  rebound, and whether it becomes resting contact (the rule of the hybrid model, whose
-  integrator, like the FMU's importer, cannot resolve the bounces of a Zeno sequence).
+  rebound, and whether it becomes resting contact (:func:`billiard_unfolding.impact.impact_function`,
+  the law the hybrid model's transition calls too).
 
 Examples
 --------
@@ -35,6 +35,7 @@ import casadi as ca
 
 from .. import sampled as S
 from ..controller import controller_function
+from ..impact import impact_function
 from ..tables import MAX_COPY
 
 __all__ = [
@@ -159,31 +160,6 @@ def plant_fwd_function() -> ca.Function:
         [*f.name_in(), "d_x", "d_u"],
         ["d_dx", "d_z"],
     )
-
-
-@lru_cache(maxsize=1)
-def impact_function() -> ca.Function:
-    """``billiard_impact(vn, an, e, v_rest, rest_time) -> (vb, rest)``: one impact, normal components.
-
-    ``vn > 0`` is the speed into the edge, ``an`` the force's component into
-    the edge (``> 0``: it pushes the ball onto the edge); the rebound speed is ``vb = e vn``.
-    The impact becomes resting contact (``rest = 1``) if the force pushes onto the edge and
-    either ``vb < v_rest`` or, for ``e < 1``, the rest of the Zeno sequence under that push,
-    ``2 vb / (an (1 - e))`` (the flights ``2 e^n vb / an`` summed), is shorter than ``rest_time``.
-
-    Examples
-    --------
-    >>> f = impact_function()
-    >>> [[float(v) for v in f(vn, 1.0, 0.5, 1e-6, 0.05)] for vn in (1.0, 0.01)]
-    [[0.5, 0.0], [0.005, 1.0]]
-    """
-    vn, an, e, v_rest, rest_time = (ca.SX.sym(n) for n in ("vn", "an", "e", "v_rest", "rest_time"))
-    vb = e * vn
-    zeno_left = 2 * vb / (ca.fmax(an, 1e-300) * ca.fmax(1 - e, 1e-300))
-    short = ca.logic_and(e < 1, zeno_left < rest_time)
-    rest = ca.logic_and(an > 0, ca.logic_or(vb < v_rest, short))
-    return ca.Function("billiard_impact", [vn, an, e, v_rest, rest_time], [vb, rest],
-                       ["vn", "an", "e", "v_rest", "rest_time"], ["vb", "rest"])
 
 
 #: model name -> (Function, its inputs as FMU variables, its outputs as FMU variables) behind the

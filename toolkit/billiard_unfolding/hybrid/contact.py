@@ -58,6 +58,7 @@ import numpy as np
 from .._validate import finite_number, positive, time_grid
 from .._validate import finite_vector as finite_vector_of
 from ..controller import controller_function
+from ..impact import impact_function
 from ..reference import FreeBallReference, Reference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
@@ -193,21 +194,20 @@ class HybridModel:
         vn_safe = ca.if_else(vn == 0, -1e-300, vn)
         lag0 = d / vn_safe
         lag = lag0 - (vn * lag0 - an * lag0**2 / 2 - d) / ca.if_else(vn - an * lag0 == 0, vn_safe, vn - an * lag0)
-        vb = -e * (vn - an * lag)
+        # the impact law (one Function with the plant FMU's, billiard_unfolding.impact) on the
+        # speed into the edge at the crossing, -(vn - an lag), and the post-impact force into it
+        law = impact_function()
+        vb = law(-(vn - an * lag), -an_post, e, self.rest_velocity, self.rest_time)[0]
         d_post = vb * lag + an_post * lag**2 / 2
         vn_post = vb + an_post * lag
         q_new = ca.if_else(into, ca.if_else(atL, L - d_post, d_post), ca.if_else(at0, 0, ca.if_else(atL, L, q)))
         dq_imp = ca.if_else(into, sgn * vn_post, dq)
         pushes = ca.logic_or(ca.logic_and(at0, u_post < 0), ca.logic_and(atL, u_post > 0))
-        # remaining duration of the Zeno sequence if the push stayed constant: the flights
-        # 2 e^n |v| / a sum to 2 e |v| / (a (1 - e))
-        # (from the rebound speed at the crossing, vb, not from the state at the event)
-        zeno_left = 2 * ca.fabs(vb) / (ca.fmax(ca.fabs(u_post), 1e-300) * ca.fmax(1 - e, 1e-300))
-        short = ca.logic_and(e < 1, zeno_left < self.rest_time)
-        slow = ca.logic_or(
-            ca.logic_and(into, ca.logic_or(ca.fabs(vb) < self.rest_velocity, short)), dq == 0
-        )
-        rest = ca.logic_and(ca.logic_and(ca.logic_or(at0, atL), slow), pushes)
+        # resting contact: the law's rule on the rebound speed (from the crossing, not from the
+        # state at the event), or a graze (dq = 0) pushed onto the edge
+        settles = law(ca.fabs(vn - an * lag), -an_post, e, self.rest_velocity, self.rest_time)[1]
+        slow = ca.logic_or(ca.logic_and(into, settles), ca.logic_and(dq == 0, pushes))
+        rest = ca.logic_and(ca.logic_or(at0, atL), slow)
         k_rest = ca.if_else(rest, ca.if_else(at0, -1, 1), k)
         dq_new = ca.if_else(rest, 0, dq_imp)
         q_new = ca.if_else(rest, ca.if_else(at0, 0, L), q_new)
