@@ -117,6 +117,13 @@ def run_tests(cmd: list[str], timeout: float | None = None) -> tuple[int, float,
     return p.returncode, time.monotonic() - t0, p.stdout[-3000:] + p.stderr[-3000:]
 
 
+def module_files(spec: dict) -> list[Path]:
+    """The files of a module, relative to the checkout: ``path`` is one file or a package's folder."""
+    path = TREE / spec["path"]
+    files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
+    return [f.relative_to(TREE) for f in files]
+
+
 def sanity(name: str, spec: dict) -> float:
     """The tests pass on the copy and fail when the copied module is broken; returns the baseline time."""
     cmd = test_command(spec)
@@ -124,6 +131,8 @@ def sanity(name: str, spec: dict) -> float:
     if rc != 0:
         sys.exit(f"{name}: the tests fail on the unmutated code:\n{out}")
     target = TREE / spec["path"]
+    if target.is_dir():  # a package: breaking its __init__ breaks every import of it
+        target = target / "__init__.py"
     original = target.read_text()
     target.write_text('raise RuntimeError("mutation sanity check: the copied module is imported")\n' + original)
     try:
@@ -140,7 +149,7 @@ def stable_hash(*parts) -> int:
 
 
 def source_line(spec: dict, mutation) -> str:
-    lines = (TREE / spec["path"]).read_text().splitlines()
+    lines = (TREE / mutation.module_path).read_text().splitlines()
     return lines[mutation.start_pos[0] - 1].strip()
 
 
@@ -189,12 +198,20 @@ def mutated_line(diff: str | None) -> str:
     return added[0] if added else ""
 
 
+def module_file(spec: dict, mutation) -> str:
+    """The file of a mutant, relative to the module's folder (``""`` for a one-file module)."""
+    path, file = Path(spec["path"]), Path(mutation.module_path)
+    return file.relative_to(path).as_posix() if file != path else ""
+
+
 def equivalent_reason(spec: dict, mutation, diff: str | None) -> str | None:
-    """The reason given in modules.toml if this mutant (operator and mutated line) is listed as equivalent."""
+    """The reason given in modules.toml if this mutant (operator and mutated line, and where given
+    the line number and the file in the module's folder) is listed as equivalent."""
     line = mutated_line(diff)
     for e in spec.get("equivalent", []):
         if e["operator"] == mutation.operator_name and e["mutant"] == line and \
-                e.get("line", mutation.start_pos[0]) == mutation.start_pos[0]:
+                e.get("line", mutation.start_pos[0]) == mutation.start_pos[0] and \
+                e.get("file", module_file(spec, mutation)) == module_file(spec, mutation):
             return e["reason"]
     return None
 
@@ -221,13 +238,14 @@ def report(name: str, spec: dict, verbose: bool = False) -> dict:
                 counts["equivalent"] += 1
             else:
                 counts["survived"] += 1
-                survivors.append((m.start_pos[0], m.operator_name, m.occurrence, result.diff))
+                where = module_file(spec, m)
+                survivors.append((where, m.start_pos[0], m.operator_name, m.occurrence, result.diff))
     survivors.sort()
     (WORK / name / "survivors.txt").write_text(
-        "".join(f"line {ln} {op} #{occ}\n{diff}\n" for ln, op, occ, diff in survivors))
+        "".join(f"{f} line {ln} {op} #{occ}\n{diff}\n".lstrip() for f, ln, op, occ, diff in survivors))
     if verbose:
-        for ln, op, occ, diff in survivors:
-            print(f"--- {name}: line {ln} {op} #{occ}\n{diff}")
+        for f, ln, op, occ, diff in survivors:
+            print(f"--- {name}: {f + ' ' if f else ''}line {ln} {op} #{occ}\n{diff}")
     return counts
 
 
@@ -272,8 +290,9 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         use_tree(n)
         copy_tree()
-        for pyc in (TREE / spec["path"]).parent.glob(f"__pycache__/{Path(spec['path']).stem}.*.pyc"):
-            pyc.unlink()
+        for rel in module_files(spec):
+            for pyc in (TREE / rel).parent.glob(f"__pycache__/{rel.stem}.*.pyc"):
+                pyc.unlink()
         baseline = sanity(n, spec)
         db = WORK / n / "session.sqlite"
         if args.survivors and db.exists():

@@ -396,7 +396,7 @@ def _token(name: str) -> str:
     src = source_dir()
     here = Path(__file__).parent  # the generators are part of what defines the FMU
     files = sorted([*(src / "common").glob("*"), *(src / name).glob("*")])
-    for p in [*files, here / "build.py", here / "equations.py", here.parent / "sampled.py",
+    for p in [*files, here / "build.py", here / "equations.py", *sorted((here.parent / "sampled").glob("*.py")),
               here.parent / "controller.py"]:
         if p.is_file():
             h.update(p.name.encode())
