@@ -201,7 +201,9 @@ def mutated_line(diff: str | None) -> str:
 def module_file(spec: dict, mutation) -> str:
     """The file of a mutant, relative to the module's folder (``""`` for a one-file module)."""
     path, file = Path(spec["path"]), Path(mutation.module_path)
-    return file.relative_to(path).as_posix() if file != path else ""
+    if file == path:
+        return ""
+    return file.relative_to(path).as_posix() if file.is_relative_to(path) else file.as_posix()
 
 
 def equivalent_reason(spec: dict, mutation, diff: str | None) -> str | None:

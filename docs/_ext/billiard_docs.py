@@ -172,6 +172,12 @@ API_PACKAGES = (
     ("billiard_unfolding.studies.report", "The report.html of a sweep"),
     ("billiard_unfolding.studies.robustness", "Robustness to measurement noise: copy-index errors, their bound"),
 )
+#: Packages whose modules state their concept's contract in the module docstring: each
+#: module's docstring follows the package's section (its names are documented above).
+API_MODULES = {
+    "billiard_unfolding.sampled": ("layout", "observer", "estimator", "controllers", "plant", "packing", "analysis",
+                                   "axis"),
+}
 
 
 def api_page() -> list[str]:
@@ -194,6 +200,9 @@ def api_page() -> list[str]:
         head = f"``{mod_name}``: {title}"
         lines += [head, "-" * len(head), "", f".. automodule:: {mod_name}", "   :no-members:", "",
                   ".. autosummary::", "   :toctree: api", "", *[f"   {n}" for n in mod.__all__], ""]
+        for sub in API_MODULES.get(mod_name, ()):
+            sub_head = f"``{mod_name}.{sub}``"
+            lines += [sub_head, "~" * len(sub_head), "", f".. automodule:: {mod_name}.{sub}", "   :no-members:", ""]
     return lines
 
 

@@ -252,13 +252,13 @@ _BUILDERS = {"unfolding": _unfolding_step, "naive": _naive_step, "mirror": _mirr
 def controller_step_function(controller: str = "unfolding", mode: str | None = None) -> ca.Function:
     """The sampled controller ``controller`` (one of :data:`CONTROLLERS`) as a CasADi Function.
 
-    Signature ``(q, x, t, p, ref, obs) -> (u, x_next, diag)`` for all three; see the module
-    docstring.  ``controller_step`` is the unfolding controller.  The unfolding and mirror
-    controllers are conditionals over the variants of the copy-index estimator
-    (:data:`ESTIMATOR_MODES`), so a sample evaluates only the one it needs; their C callers
-    size the work arrays with :func:`controller_work_defines`.  ``mode`` (one of
-    :data:`ESTIMATOR_MODES`) returns that variant alone instead (for checks: ``"full"`` is
-    the reference the conditional must equal).
+    Signature ``(q, x, t, p, ref, obs) -> (u, x_next, diag)`` for all three; see
+    :mod:`billiard_unfolding.sampled.controllers`.  ``controller_step`` is the unfolding
+    controller.  The unfolding and mirror controllers are conditionals over the variants of
+    the copy-index estimator (:data:`ESTIMATOR_MODES`), so a sample evaluates only the one it
+    needs; their C callers size the work arrays with :func:`controller_work_defines`.
+    ``mode`` (one of :data:`ESTIMATOR_MODES`) returns that variant alone instead (for checks:
+    ``"full"`` is the reference the conditional must equal).
     """
     if controller not in _BUILDERS:
         raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")

@@ -125,8 +125,8 @@ _EST_IN = ("q", "copy", "qinf_prev", "qinf_pp", "acc_prev", "acc_pp", "dt", "dtp
            "noise_std", "L", "e", "kq", "kv", "kp11", "kp12", "kp22", "kr", "rule")
 _EST_OUT = ("copy_next", "qinf", "pred", "kq_next", "kv_next", "kp11_next", "kp12_next", "kp22_next", "kr_next",
             "pred_std", "coast")
-#: Tuning of the noisy branch of the copy-index estimator (module docstring).  Read when the
-#: Functions are built: change it before the first call of :func:`copy_estimate_function`.
+#: Tuning of the noisy branch of the copy-index estimator (:mod:`billiard_unfolding.sampled.estimator`).
+#: Read when the Functions are built: change it before the first call of :func:`copy_estimate_function`.
 ESTIMATOR = {
     "accel_std": 1e-6,  # white acceleration the filter allows for (model error), per unit force
     "accel_floor": 1e-6,  # and without force
@@ -440,7 +440,7 @@ def _estimate_function(name, ins, outs):
 
 @cache
 def copy_estimate_function(mode: str = "full") -> ca.Function:
-    """The copy-index estimator of one axis as a CasADi Function (module docstring).
+    """The copy-index estimator of one axis as a CasADi Function (:mod:`billiard_unfolding.sampled.estimator`).
 
     ``copy_estimate(q, copy, qinf_prev, qinf_pp, acc_prev, acc_pp, dt, dtp, samples, vhat,
     noise_std, L, e, kq, kv, kp11, kp12, kp22, kr, rule) -> (copy_next, qinf, pred, kq_next,

@@ -3,7 +3,7 @@
 Every index into the controller's state ``x``, its parameters ``p`` and its diagnostics
 ``diag`` goes through :data:`STATE`, :data:`PARAMS` and :data:`DIAG`, never a bare number,
 so that the Python side, the FMUs and the compiled loop of the studies agree on one layout:
-the C code includes the same indices as ``#define``\\ s in ``sampled_layout.h``, generated
+the C code includes the same indices, as C defines in ``sampled_layout.h`` generated
 from these dictionaries (:func:`billiard_unfolding.fmu.equations.layout_header`).
 
 The three controllers share one state layout, so that an FMU or a C loop can hold any of

@@ -36,13 +36,14 @@ _ZOH_OUT = ["x_next", "k_next", "c_next", "tau", "hit", "v_before"]
 
 @lru_cache(maxsize=1)
 def zoh_segment_function() -> ca.Function:
-    """``billiard_zoh_segment(x, k, c, u, par, rem) -> (x, k, c, tau, hit, v_before)`` (module docstring).
+    """``billiard_zoh_segment(x, k, c, u, par, rem) -> (x, k, c, tau, hit, v_before)``, the plant step.
 
-    Two branches, chosen in the generated code (CasADi's conditional Function, so only one
-    is evaluated): a free flight when neither axis can reach an edge within ``rem``
-    (``|v| rem + |a| rem^2 / 2`` less than the distance to both edges, not resting) and the
-    full segment (:func:`zoh_impact_function`) otherwise.  The free branch computes the
-    full segment's no-impact expressions, so the two agree to the bit there (tested).
+    Its contract is :mod:`billiard_unfolding.sampled.plant`'s.  Two branches, chosen in the
+    generated code (CasADi's conditional Function, so only one is evaluated): a free flight
+    when neither axis can reach an edge within ``rem`` (``|v| rem + |a| rem^2 / 2`` less than
+    the distance to both edges, not resting) and the full segment
+    (:func:`zoh_impact_function`) otherwise.  The free branch computes the full segment's
+    no-impact expressions, so the two agree to the bit there (tested).
     """
     full = zoh_impact_function()
     x, k, c, u, par, rem = (ca.SX.sym(n, full.size1_in(i)) for i, n in enumerate(_ZOH_IN))
