@@ -2,7 +2,7 @@
 
 Along axis ``j`` the table is ``[0, L]`` and its copy ``c`` (an integer) is ``[c L, (c + 1) L]``
 in P_inf; an even copy is a translate of the table, an odd one its mirror image.  These
-helpers are the one place of those maps in the sampled-data Functions; the plant's impact
+functions are the one place of those maps in the sampled-data Functions; the plant's impact
 time and the estimator's crossing time are both :func:`_first_root` of the motion under a
 held force, which is quadratic in time.
 """

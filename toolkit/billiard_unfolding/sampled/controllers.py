@@ -83,6 +83,7 @@ def _advance_estimator(x, xn, t, j, qinf, acc):
 
 
 def _advance_time(x, xn, t):
+    """Store this sample's time and count it (a repeated instant keeps the history)."""
     X = STATE
     rep = _repeat(x, t)
     xn[X["t_pp"]] = ca.if_else(rep, x[X["t_pp"]], x[X["t_prev"]])
@@ -92,6 +93,7 @@ def _advance_time(x, xn, t):
 
 
 def _symbols():
+    """The inputs ``(q, x, t, p, ref, obs)`` shared by the three controllers."""
     q = ca.SX.sym("q", 2)
     x = ca.SX.sym("x", NX)
     t = ca.SX.sym("t")
@@ -109,15 +111,18 @@ def _reference(p, ref, t, j):
 
 
 def _saturate(u, umax):
+    """``u`` clipped to ``[-umax, umax]``."""
     return ca.fmin(ca.fmax(u, -umax), umax)
 
 
 def _function(name, ins, u, xn, diag):
+    """A controller step as a named Function ``(q, x, t, p, ref, obs) -> (u, x_next, diag)``."""
     outs = ca.cse([ca.vertcat(*u), xn, ca.vertcat(*diag)])  # common subexpressions once
     return ca.Function(name, list(ins), outs, ["q", "x", "t", "p", "ref", "obs"], ["u", "x_next", "diag"])
 
 
 def _unfolding_step(mode="full"):
+    """Controller (4) sampled: the observer and the law in P_inf on ``q_inf`` from the estimator ``mode``."""
     q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     u, diag_q, diag_c, diag_y, diag_e, diag_s, raw = ([None, None] for _ in range(7))
@@ -142,6 +147,7 @@ def _unfolding_step(mode="full"):
 
 
 def _naive_step():
+    """The observer and the law in P on the sample itself, the reference folded into P."""
     q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     u, dq_, dy_, de_, ds_, raw = ([None, None] for _ in range(6))
@@ -164,6 +170,7 @@ def _naive_step():
 
 
 def _mirror_step(est_mode="full"):
+    """The mirror controller: the reference or its image about an edge, toggled at impacts."""
     q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     switches = x[STATE["switches"]]
@@ -212,6 +219,7 @@ def _mirror_step(est_mode="full"):
 
 
 def _variant(name, mode):
+    """The Function name of an estimator variant (the plain ``name`` for ``"full"``)."""
     return name if mode == "full" else f"{name}_{mode}"
 
 
