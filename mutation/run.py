@@ -105,8 +105,12 @@ HYPOTHESIS_SEED = 20261215
 
 
 def paths(spec: dict) -> list[str]:
-    """The files of a module entry: ``path`` is one file or a list of files mutated together."""
-    return [spec["path"]] if isinstance(spec["path"], str) else list(spec["path"])
+    """The files of a module entry: ``path`` is a file, a package's folder or a list of them, mutated together."""
+    out = []
+    for p in [spec["path"]] if isinstance(spec["path"], str) else list(spec["path"]):
+        full = TREE / p
+        out += [str(f.relative_to(TREE)) for f in sorted(full.rglob("*.py"))] if full.is_dir() else [p]
+    return out
 
 
 def test_command(spec: dict) -> list[str]:
@@ -195,12 +199,26 @@ def mutated_line(diff: str | None) -> str:
     return added[0] if added else ""
 
 
+def module_file(spec: dict, mutation) -> str:
+    """The file of a mutant, relative to the module's folder (``""`` for a one-file module)."""
+    file = Path(mutation.module_path)
+    roots = [Path(p) for p in ([spec["path"]] if isinstance(spec["path"], str) else spec["path"])]
+    for root in roots:
+        if file == root:
+            return "" if len(roots) == 1 else root.name
+        if file.is_relative_to(root):
+            return file.relative_to(root).as_posix()
+    return file.as_posix()
+
+
 def equivalent_reason(spec: dict, mutation, diff: str | None) -> str | None:
-    """The reason given in modules.toml if this mutant (operator and mutated line) is listed as equivalent."""
+    """The reason given in modules.toml if this mutant (operator and mutated line, and where given
+    the line number and the file in the module's folder) is listed as equivalent."""
     line = mutated_line(diff)
     for e in spec.get("equivalent", []):
         if e["operator"] == mutation.operator_name and e["mutant"] == line and \
-                e.get("line", mutation.start_pos[0]) == mutation.start_pos[0]:
+                e.get("line", mutation.start_pos[0]) == mutation.start_pos[0] and \
+                e.get("file", module_file(spec, mutation)) == module_file(spec, mutation):
             return e["reason"]
     return None
 
@@ -227,13 +245,14 @@ def report(name: str, spec: dict, verbose: bool = False) -> dict:
                 counts["equivalent"] += 1
             else:
                 counts["survived"] += 1
-                survivors.append((m.start_pos[0], m.operator_name, m.occurrence, result.diff))
+                where = module_file(spec, m)
+                survivors.append((where, m.start_pos[0], m.operator_name, m.occurrence, result.diff))
     survivors.sort()
     (WORK / name / "survivors.txt").write_text(
-        "".join(f"line {ln} {op} #{occ}\n{diff}\n" for ln, op, occ, diff in survivors))
+        "".join(f"{f} line {ln} {op} #{occ}\n{diff}\n".lstrip() for f, ln, op, occ, diff in survivors))
     if verbose:
-        for ln, op, occ, diff in survivors:
-            print(f"--- {name}: line {ln} {op} #{occ}\n{diff}")
+        for f, ln, op, occ, diff in survivors:
+            print(f"--- {name}: {f + ' ' if f else ''}line {ln} {op} #{occ}\n{diff}")
     return counts
 
 

@@ -507,8 +507,8 @@ def _token(name: str, version: int) -> str:
     here = Path(__file__).parent  # the generators are part of what defines the FMU
     pkg = here.parent
     files = sorted([*(src / "common").glob("*"), *(src / name).glob("*")])
-    sampled = sorted((pkg / "sampled").glob("*.py")) if (pkg / "sampled").is_dir() else [pkg / "sampled.py"]
-    for p in [*files, here / "build.py", here / "equations.py", *sampled, pkg / "controller.py"]:
+    for p in [*files, here / "build.py", here / "equations.py", *sorted((pkg / "sampled").glob("*.py")),
+              pkg / "controller.py", pkg / "impact.py", pkg / "tables" / "box.py"]:
         if p.is_file():
             h.update(p.name.encode())
             h.update(p.read_bytes())
