@@ -319,9 +319,15 @@ def test_cli_sweep_and_compare_on_a_running_scheduler(client, tmp_path):
     assert res.exit_code == 0, res.output
     table = pd.read_csv(tmp_path / "s" / "results.csv")
     assert len(table) == 4 and (tmp_path / "s" / "convergence_vs_e.png").exists()
-    res = runner.invoke(main, ["compare", str(spec), "--out", str(tmp_path / "c"), "--scheduler", addr,
-                               "--no-progress"])
+    # the printed convergence table: one row per swept e, its counts those of the written table
+    printed = {float(ln.split()[0]): ln.split() for ln in res.output.splitlines() if " of " in ln}
+    assert sorted(printed) == [0.9, 1.0]
+    for e, row in printed.items():  # e, runs, converged "k of n", ...
+        runs = table[table["e"] == e]
+        assert row[1:5] == [str(len(runs)), str(int(runs["converged"].sum())), "of", str(len(runs))]
+    res = runner.invoke(main, ["compare", str(spec), "--out", str(tmp_path / "c"), "--scheduler", addr])
     assert res.exit_code == 0, res.output
+    assert "compare: 100%" in res.output and "sweep:" not in res.output  # the progress bar's label
     lines = {ln.split()[0]: ln.split() for ln in res.output.splitlines() if ln.split()}
     assert {"unfolding", "naive", "mirror"} <= set(lines)
     assert lines["unfolding"][1] == "4" and (tmp_path / "c" / "compare.png").exists()
@@ -417,6 +423,7 @@ def test_cli_sweep_fresh_and_no_plots(client, tmp_path):
     spec.write_text(TINY.format(seed=4))
     res = runner.invoke(main, args)
     assert res.exit_code != 0 and "different sweep" in res.output and "--fresh" in res.output
+    assert "fresh=True" not in res.output and "--out" in res.output  # in the command line's words
     res = runner.invoke(main, [*args, "--fresh"])
     assert res.exit_code == 0, res.output
     assert "(2 computed, 0 reused" in res.output

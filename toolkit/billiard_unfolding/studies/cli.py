@@ -8,7 +8,8 @@ from pathlib import Path
 
 import click
 
-__all__ = ["compare", "compare_spec", "example_specs", "examples", "robustness_report", "sweep"]
+__all__ = ["TABLE_COLUMNS", "compare", "compare_spec", "convergence_lines", "example_specs", "examples",
+           "robustness_report", "sweep"]
 
 #: What the sweep engine imports from the ``studies`` extra.
 EXTRA_MODULES = ("pandas", "dask.distributed", "pyarrow", "tqdm")
@@ -54,7 +55,7 @@ _OUT_HELP = "Output directory (part files, table, figures)."
 
 def _run(spec, out, scheduler, workers, fmt, fresh, progress, connect_timeout=5.0):
     from .._validate import writable_dir
-    from .engine import SchedulerError, run_sweep
+    from .engine import OutputInUseError, SchedulerError, run_sweep
 
     try:
         writable_dir("output directory", out)
@@ -65,6 +66,9 @@ def _run(spec, out, scheduler, workers, fmt, fresh, progress, connect_timeout=5.
                          progress=progress, connect_timeout=connect_timeout)
     except SchedulerError as exc:
         raise click.ClickException(str(exc)) from None
+    except OutputInUseError as exc:
+        raise click.UsageError(f"--out {exc.out} holds the parts of a different sweep (the spec or the options "
+                               "changed); give another --out DIR, or add --fresh to discard them") from None
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
 
@@ -89,6 +93,37 @@ def _report_run(run) -> None:
     if len(bad):
         click.echo(f"{len(bad)} scenario(s) raised; first: sid {bad['sid'].iloc[0]}: {bad['error'].iloc[0]}")
     click.echo(f"wrote {run.path}")
+
+
+#: The table's columns for the spec keys ``restitution`` and ``sampling_period`` (the spec's
+#: short names, which the table and its figures use).
+TABLE_COLUMNS = {"restitution": "e", "sampling_period": "h"}
+
+
+def convergence_lines(table) -> list[str]:
+    """Per value of the swept ``e`` and ``h`` (and the other swept parameters): runs, success, medians.
+
+    The terminal form of the convergence table of ``report.html``
+    (:func:`~billiard_unfolding.studies.metrics.convergence_by_group`); empty if neither varies.
+    """
+    from .metrics import convergence_by_group
+
+    cols = [c for c in ("h", "e") if c in table and table[c].nunique() > 1]
+    if not cols or not (table["error"] == "").any():
+        return []
+    g = convergence_by_group(table[table["error"] == ""], cols[0])
+    keys = [c for c in g.columns if c not in ("runs", "success_rate", "t_conv_median", "final_error_median")]
+    head = "".join(f"{k:>10s}" for k in keys)
+    lines = ["", f"{head} {'runs':>5s} {'converged':>10s} {'t_conv median':>14s} {'final|q-y| median':>18s}"]
+    for _, r in g.iterrows():
+        n_ok, n = round(r["success_rate"] * r["runs"]), int(r["runs"])
+        t = "never" if math.isnan(r["t_conv_median"]) else f"{r['t_conv_median']:.2f}"
+        lines.append("".join(f"{r[k]:>10g}" if isinstance(r[k], float) else f"{r[k]!s:>10s}" for k in keys)
+                     + f" {n:5d} {f'{n_ok} of {n}':>10s} {t:>14s}"
+                     f" {r['final_error_median']:18.3g}")
+    lines.append("(e = restitution, h = sampling_period: the table's names for the spec's keys; "
+                 "t_conv median over the runs that converged)")
+    return lines
 
 
 def _sweep_figures(table, out: Path) -> list[Path]:
@@ -154,6 +189,8 @@ def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, 
     out = out if out is not None else Path("out") / "sweeps" / spec.name
     run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress, connect_timeout)
     _report_run(run)
+    for line in convergence_lines(run.table):
+        click.echo(line)
     ok = (run.table["error"] == "").any()
     figures = _sweep_figures(run.table, out) if not no_plots and ok else []
     for p in figures:
@@ -196,7 +233,7 @@ def _fmt_t(x: float) -> str:
 @click.argument("spec_path", metavar="[SPEC.toml]", required=False,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @_example_option("e.g. --example robustness")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("out/compare"),
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default="out/compare",
               show_default=True, help=_OUT_HELP)
 @click.option("--samples", type=click.IntRange(1, 100_000), default=12, show_default=True,
               help="Random initial states of the default set (ignored with SPEC.toml).")
@@ -230,7 +267,7 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
         check_scenarios(spec)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
-    run = _run(spec, out, scheduler, workers, fmt, fresh, not no_progress, connect_timeout)
+    run = _run(spec, out, scheduler, workers, fmt, fresh, False if no_progress else "compare", connect_timeout)
     _report_run(run)
     if not (run.table["error"] == "").any():
         _failed(run)

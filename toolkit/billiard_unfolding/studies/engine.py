@@ -32,8 +32,8 @@ from .metrics import metrics
 from .sampled import check_sampled, sampled_metrics_batch, simulate_sampled
 from .spec import SweepSpec, build_scenario, method_for
 
-__all__ = ["Batch", "SchedulerError", "SweepRun", "batch_table", "connect", "local_cluster", "run_batch",
-           "run_sampled_rows", "run_scenario", "run_sweep", "simulate_row"]
+__all__ = ["Batch", "OutputInUseError", "SchedulerError", "SweepRun", "batch_table", "connect", "local_cluster",
+           "run_batch", "run_sampled_rows", "run_scenario", "run_sweep", "simulate_row"]
 
 
 def simulate_row(row: dict):
@@ -219,6 +219,19 @@ def _write_part(table, path: Path) -> None:
     os.replace(tmp, path)
 
 
+class OutputInUseError(ValueError):
+    """The output directory holds the part files of a sweep of another spec.
+
+    ``out`` is the directory; the command line turns this into a message in its own words
+    (``--out``, ``--fresh``).
+    """
+
+    def __init__(self, out: Path):
+        self.out = out
+        super().__init__(f"{out} holds the parts of a different sweep (the spec changed); use another "
+                         "output directory or fresh=True to discard them")
+
+
 def _check_out(spec: SweepSpec, out: Path, n_batches: int, fresh: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "parts").mkdir(exist_ok=True)
@@ -229,8 +242,7 @@ def _check_out(spec: SweepSpec, out: Path, n_batches: int, fresh: bool) -> None:
     elif meta.exists():
         old = json.loads(meta.read_text())
         if old.get("digest") != spec.digest():
-            raise ValueError(f"{out} holds the parts of a different sweep (the spec changed); "
-                             "use another output directory or start afresh (fresh=True, --fresh)")
+            raise OutputInUseError(out)
     meta.write_text(json.dumps({"name": spec.name, "digest": spec.digest(), "batches": n_batches,
                                 "spec": spec.to_dict()}, indent=1, default=str))
 
@@ -333,7 +345,7 @@ async def _identity(address: str, timeout: float):
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None, client=None,
-              workers: int = 2, in_process: bool = False, progress: bool = True,
+              workers: int = 2, in_process: bool = False, progress: bool | str = True,
               fresh: bool = False, fmt: str = "parquet", connect_timeout: float = 5.0) -> SweepRun:
     """Run ``spec`` into the directory ``out`` and return the assembled table.
 
@@ -345,7 +357,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
         ``LocalCluster`` with ``workers`` processes of 1 thread, started and closed here.
     client : an existing :class:`dask.distributed.Client` to use instead (tests, notebooks).
     in_process : run the same batches in this process, without Dask (benchmarks, debugging).
-    progress : show a progress bar (tqdm over ``as_completed``).
+    progress : show a progress bar (tqdm over ``as_completed``); a string is the bar's label
+        (default ``"sweep"``).
     fresh : delete the part files of an earlier run first.
     fmt : ``"parquet"`` or ``"csv"`` for the assembled table.
     connect_timeout : seconds to wait for ``scheduler``; past it :class:`SchedulerError`
@@ -395,10 +408,11 @@ def _sweep(spec, out, batches, client, workers, in_process, progress, fresh, fmt
     return SweepRun(table=table, path=path, computed=tuple(todo), skipped=skipped)
 
 
-def _bar(total: int, enabled: bool):
+def _bar(total: int, progress: bool | str):
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="batch", desc="sweep", disable=not enabled, leave=True)
+    label = progress if isinstance(progress, str) else "sweep"
+    return tqdm(total=total, unit="batch", desc=label, disable=not progress, leave=True)
 
 
 def _run_dask(batches, todo, tolerance, out, client, workers, progress, frames) -> None:
