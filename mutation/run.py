@@ -260,8 +260,17 @@ def main(argv=None) -> int:
     unknown = [n for n in names if n not in modules]
     if unknown:
         ap.error(f"unknown module(s) {unknown}; valid: {', '.join(modules)}")
+    try:
+        import cosmic_ray  # noqa: F401
+    except ModuleNotFoundError:
+        ap.exit(2, f"{ap.prog}: cosmic-ray is not installed in this environment ({sys.executable}); "
+                   "`make mutation` installs it (pip install -e '.[mutation]')\n")
     rows, seconds = {}, {}
     if args.list:
+        missing = [n for n in names if not (WORK / n / "session.sqlite").is_file()]
+        if missing:
+            ap.exit(2, f"{ap.prog}: no run to list for {', '.join(missing)} (no {WORK.relative_to(ROOT)}/<module>/"
+                       "session.sqlite); run `make mutation MODULE=<module>` first\n")
         for n in names:
             use_tree(n)
             rows[n] = report(n, modules[n], verbose=True) | {"step": int(modules[n].get("sample", 1))}
