@@ -164,3 +164,48 @@ def test_simulate_restitution_option_reaches_the_hybrid_run(tmp_path):
         j = int(edge) % 2  # R, L: axis 1; T, B: axis 2 (edge 0..3 = R, T, L, B)
         assert v[2 + j] == pytest.approx(-0.7 * v[j], abs=1e-6)
         assert v[3 - j] == pytest.approx(v[1 - j], abs=1e-6)
+
+
+def _commands(cmd, path=()):
+    yield path, cmd
+    for name, sub in getattr(cmd, "commands", {}).items():
+        yield from _commands(sub, (*path, name))
+
+
+def test_every_subcommand_help_ends_with_examples_that_use_its_own_options():
+    import shlex
+
+    seen = 0
+    for path, _cmd in _commands(main):
+        if not path:
+            continue
+        res = CliRunner().invoke(main, [*path, "--help"])
+        assert res.exit_code == 0, res.output
+        help_text = res.output
+        assert "Examples:" in help_text, path
+        examples = help_text.split("Examples:", 1)[1].strip().splitlines()
+        for line in examples:
+            argv = shlex.split(line)
+            assert argv[:1 + len(path)] == ["billiard-unfolding", *path], line
+            target, rest = main, argv[1:]
+            while rest and rest[0] in getattr(target, "commands", {}):  # the command the line runs
+                target, rest = target.commands[rest[0]], rest[1:]
+            assert not hasattr(target, "commands"), line
+            opts = {o for p in target.params for o in (*p.opts, *p.secondary_opts)}
+            unknown = [a for a in argv if a.startswith("--") and a not in opts]
+            assert not unknown, (line, unknown)
+            seen += 1
+    assert seen >= 10
+
+
+
+def test_verify_shapes_reports_each_claim_as_it_is_checked_and_names_no_tracker():
+    from billiard_unfolding.derivations import run_shape_claims
+
+    res = CliRunner().invoke(main, ["verify", "--shapes", "--only", "box3_group", "--only", "right_isosceles_group"])
+    assert res.exit_code == 0, res.output
+    want = {r.id: r for r in run_shape_claims(only=["box3_group", "right_isosceles_group"])}
+    assert "checking 2 claims of the tables beyond the rectangle" in res.stderr
+    for k, cid in enumerate(["box3_group", "right_isosceles_group"], 1):
+        assert f"[{k}/2] {cid}: {want[cid].verdict} (" in res.stderr
+        assert want[cid].equation in res.stdout and "issue" not in want[cid].equation

@@ -18,7 +18,7 @@ from .scenario import SCENARIOS, Scenario, named_scenario, paper_example
 from .shape_cli import run_shape_simulation, shape_options, split_shape_options
 from .table import Table
 
-__all__ = ["main", "scenario_from_options", "scenario_options"]
+__all__ = ["HELP_EXAMPLES", "main", "scenario_from_options", "scenario_options"]
 
 _PAPER = paper_example()
 
@@ -237,6 +237,40 @@ def run_and_report(run, out, figure, draw, scenario: Scenario | None = None) -> 
         click.echo(f"wrote {draw(result, figure)}")
 
 
+#: Examples shown at the end of each subcommand's ``--help`` (command path -> command lines).
+HELP_EXAMPLES = {
+    "simulate": ["billiard-unfolding simulate --out run.csv --figure run.png",
+                 "billiard-unfolding simulate --method exact --horizon 60",
+                 "billiard-unfolding simulate --table 2.5 1.7 --ball 0.3 1.2 0.9 -0.7",
+                 "billiard-unfolding simulate --scenario paper-p00 --restitution 0.9",
+                 "billiard-unfolding simulate --shape equilateral"],
+    "verify": ["billiard-unfolding verify",
+               "billiard-unfolding verify --only lemma1_implicit --json claims.json",
+               "billiard-unfolding verify --shapes"],
+    "fmu": ["billiard-unfolding fmu build --out out/fmu", "billiard-unfolding fmu validate out/fmu/*.fmu"],
+    "fmu build": ["billiard-unfolding fmu build --out out/fmu"],
+    "fmu validate": ["billiard-unfolding fmu validate out/fmu/*.fmu"],
+    "cosim": ["billiard-unfolding cosim --fmu-dir out/fmu --out cosim.csv"],
+    "reproduce": ["billiard-unfolding reproduce --out out/paper"],
+    "sweep": ["billiard-unfolding sweep --example sweep --out out/sweep",
+              "billiard-unfolding sweep SPEC.toml --workers 2 --format csv",
+              "billiard-unfolding sweep SPEC.toml --scheduler tcp://host:8786"],
+    "compare": ["billiard-unfolding compare",
+                "billiard-unfolding compare --samples 100 --sampling-period 0.05 --out out/compare-100",
+                "billiard-unfolding compare --example robustness --out out/robustness"],
+    "examples": ["billiard-unfolding examples"],
+}
+
+
+def _add_examples(cmd: click.Command, path: str) -> None:
+    """Append the examples of :data:`HELP_EXAMPLES` for ``path`` to ``cmd``'s help (and its subcommands')."""
+    lines = HELP_EXAMPLES.get(path)
+    if lines and not (cmd.epilog or "").startswith("Examples:"):
+        cmd.epilog = "Examples:\n\n\b\n" + "\n".join("  " + ln for ln in lines)
+    for name, sub in getattr(cmd, "commands", {}).items():
+        _add_examples(sub, f"{path} {name}")
+
+
 def _register() -> None:
     """Attach the subcommands that live in other modules (imported lazily by click)."""
     import importlib
@@ -259,6 +293,8 @@ def _register() -> None:
         cmd = getattr(mod, name, None)
         if cmd is not None:
             main.add_command(cmd, name)
+    for name, cmd in main.commands.items():
+        _add_examples(cmd, name)
 
 
 _register()

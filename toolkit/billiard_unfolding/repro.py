@@ -206,7 +206,7 @@ def write_report(out_dir: str | Path, results: list[dict], claims=None, claims_n
 
 
 @click.command("reproduce")
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=Path("out/paper"),
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default="out/paper",
               show_default=True, help="Folder for the PNG/PDF figures, report.html and report.json.")
 def reproduce(out: Path) -> None:
     """Regenerate every figure of the paper (PNG + PDF), report.html and report.json in --out."""
