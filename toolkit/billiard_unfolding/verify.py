@@ -57,9 +57,12 @@ def verify(json_path, only, width, shapes) -> None:
     if shapes:
         from .derivations import run_shape_claims
 
-        shape_only = [i for i in only if i not in CLAIM_IDS]
-        if shape_only or not only:
-            results += run_shape_claims(only=shape_only or None, timings=timings)
+        shape_ids = [i for i in only if i not in CLAIM_IDS] or ([] if only else list(shape_claim_ids()))
+        if shape_ids:  # the slow part (tens of seconds): one progress line per claim, on stderr
+            click.echo(f"checking {len(shape_ids)} claims of the tables beyond the rectangle:", err=True)
+        for k, cid in enumerate(shape_ids, 1):
+            results += run_shape_claims(only=[cid], timings=timings)
+            click.echo(f"  [{k}/{len(shape_ids)}] {cid}: {results[-1].verdict} ({timings[cid]:.1f} s)", err=True)
     dt = time.perf_counter() - t0
     click.echo(format_table(results, width=width))
     doc = results_json(results, timings)

@@ -102,7 +102,7 @@ def run_claims(only: Iterable[str] | None = None, timings: dict | None = None) -
 
 
 def shape_claim_ids() -> tuple[str, ...]:
-    """Ids of the claims of issue 13 (tables beyond the rectangle; not claims of the paper)."""
+    """Ids of the claims of the tables beyond the rectangle (not claims of the paper)."""
     from .shapes import SHAPE_CLAIM_IDS
 
     return SHAPE_CLAIM_IDS

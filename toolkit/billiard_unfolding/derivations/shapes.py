@@ -1,4 +1,4 @@
-"""Claims of issue 13 for the tables beyond the rectangle, in the form of the paper's claims.
+"""Claims for the tables beyond the rectangle, in the form of the paper's claims.
 
 For each new table (the equilateral, the right isosceles and the 30-60-90 triangle, with a
 symbolic side ``a > 0``, and the box with symbolic sides ``L1, L2, L3 > 0``):
@@ -167,7 +167,7 @@ def _group(prefix: str) -> ClaimResult:
     ok = {"orthogonal": orth, "group order": order_ok, "Coxeter relations": cox_ok,
           "lattice translations": trans_ok, "covolume": covol == 0}
     return _result(
-        f"{prefix}_group", "issue 13 (tables)",
+        f"{prefix}_group", "tables beyond the rectangle",
         f"the edge reflections of the {label} generate a point group of order {table.point_group_order} "
         f"and the lattice with basis {sp.sstr(B.T.tolist())} (rows)",
         ok,
@@ -218,7 +218,7 @@ def _cell_tiling(prefix: str) -> ClaimResult:
     ok = {"centroids in the cell": in_cell, "copies distinct": distinct, "area": area_ok,
           "each point once": once}
     return _result(
-        f"{prefix}_cell_tiling", "issue 13 (tables)",
+        f"{prefix}_cell_tiling", "tables beyond the rectangle",
         f"the {len(copies)} copies of the {label} in one lattice cell cover it without overlap",
         ok,
         f"{len(copies)} copies (one per point-group element, words {[w for _, w in copies]}), centroids in the "
@@ -300,7 +300,7 @@ def _fold_unfold(prefix: str) -> ClaimResult:
     cell_steps = int(table.fold_steps(pts).max())
     ok = {"exact fold": not bad, "numeric fold_with_copy": dev < 1e-9, "fold bound": cell_steps == table.fold_bound}
     return _result(
-        f"{prefix}_fold_unfold", "issue 13 (tables)",
+        f"{prefix}_fold_unfold", "tables beyond the rectangle",
         f"for the {label}: fold(unfold(q, g)) = q for every q in P and copy g, and the fold returns g; "
         f"from the lattice cell it needs at most {table.fold_bound} reflections",
         ok,
@@ -351,7 +351,7 @@ def _error_dynamics(prefix: str) -> ClaimResult:
             generic_ok &= all(reduce_cos_sin(e, [(c, s)]) == 0 for r in check(R) for e in r)
     ok = {"point group": group_ok, "any orthogonal R": generic_ok}
     return _result(
-        f"{prefix}_error_dynamics", "Theorem 2 (issue 13)",
+        f"{prefix}_error_dynamics", "Theorem 2, extended to the table",
         f"on the {label}, with ddq_inf = R u and u = R^T a (a the law (4) per unfolded axis), the errors of "
         "each unfolded axis obey the error system of Theorem 2 for every copy",
         ok,
@@ -405,7 +405,7 @@ def _torus(prefix: str) -> ClaimResult:
     where = "R^3 by (5) after s = B^-1 q, R = |b1|/pi > r = |b2|/(2 pi)" if dim == 2 else \
         f"R^{2 * dim} as a product of circles of radii |b_j|/(2 pi), angles 2 pi B^-1 q"
     return _result(
-        f"{prefix}_torus", "(5), Prop. 1 (issue 13)",
+        f"{prefix}_torus", "(5), Prop. 1, extended to the table",
         f"the torus map of the {label} (into {where}) is periodic with the lattice and one-to-one on the cell "
         "B [0, 1)^n",
         ok,
