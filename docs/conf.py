@@ -24,16 +24,19 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.viewcode",
+    "sphinx.ext.mathjax",
     "numpydoc",
     "sphinx_click",
     "myst_parser",
     "sphinx_gallery.gen_gallery",
-    "billiard_docs",  # docs/_ext: errata and FMU variable pages generated at build time
+    "billiard_docs",  # docs/_ext: errata, FMU variables and command outputs generated at build time
 ]
 
-exclude_patterns = ["_build", "examples", "**/out"]
+exclude_patterns = ["_build", "examples", "**/out", "generated/commands"]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 myst_heading_anchors = 3
+# $...$ and $$...$$ (dollarmath) and LaTeX environments (amsmath) in the Markdown pages, rendered by MathJax
+myst_enable_extensions = ["dollarmath", "amsmath"]
 templates_path = ["_templates"]
 nitpicky = False
 smartquotes = False  # "--scenario" in help texts stays two hyphens

@@ -6,18 +6,33 @@
   through :func:`billiard_unfolding.fmu.build.load_model` (value references as built);
 * :func:`png_scraper` / :func:`reset_outputs` - sphinx-gallery hooks that put on the page the
   PNG files an example wrote into ``out/`` beside it (the toolkit saves and closes its
-  figures, so matplotlib's own scraper sees none of them).
+  figures, so matplotlib's own scraper sees none of them);
+* the ``command-output`` directive (:class:`CommandOutput`) - runs a command of the toolkit
+  when the site is built and puts its output and the figures it wrote on the page, so that
+  every number, table and figure the guide quotes is the one the code gives now.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 import re
+import shlex
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
+from typing import ClassVar
 
-GENERATED = Path(__file__).resolve().parent.parent / "generated"
+from docutils import nodes
+from docutils.parsers.rst import directives
+from sphinx.errors import ExtensionError
+from sphinx.util.docutils import SphinxDirective
+
+DOCS = Path(__file__).resolve().parent.parent
+GENERATED = DOCS / "generated"
 
 
 # ----------------------------------------------------------------------------- rst helpers
@@ -215,7 +230,8 @@ def reset_outputs(gallery_conf, fname, when="before") -> None:
 
 
 def png_scraper(block, block_vars, gallery_conf):
-    """sphinx-gallery image scraper: the PNGs written into ``out/`` beside the example since it started."""
+    """sphinx-gallery image scraper: the PNGs written into ``out/`` beside the example since it started,
+    each shown at the full width of the page."""
     from sphinx_gallery.scrapers import figure_rst
 
     out = Path(block_vars["src_file"]).parent / "out"
@@ -227,7 +243,9 @@ def png_scraper(block, block_vars, gallery_conf):
         target = next(block_vars["image_path_iterator"])
         shutil.copyfile(p, target)
         names.append(target)
-    return figure_rst(names, gallery_conf["src_dir"])
+    # one figure each, full width: sphinx-gallery draws several images of one cell as a row of
+    # thumbnails, too small to read for a four-panel figure such as Fig. 6
+    return "".join(figure_rst([name], gallery_conf["src_dir"]) for name in names)
 
 
 def _click_plain(app, ctx, lines) -> None:
@@ -235,8 +253,249 @@ def _click_plain(app, ctx, lines) -> None:
     lines[:] = [ln.replace("|", "\\|") for ln in lines]
 
 
+def _click_epilog(app, ctx, lines) -> None:
+    """sphinx-click: the ``Examples:`` block that ends each subcommand's help, as a shell code block."""
+    if "Examples:" not in lines:
+        _click_plain(app, ctx, lines)
+        return
+    i = lines.index("Examples:")
+    head, rest = lines[:i], lines[i + 1:]
+    _click_plain(app, ctx, head)
+    examples = [ln[2:].strip() for ln in rest if ln.startswith("| ") and ln[2:].strip()]
+    lines[:] = [*head, "**Examples**", "", ".. code-block:: shell", "", *[f"   {ln}" for ln in examples], ""]
+
+
+# ----------------------------------------------------------------------------- commands
+#: Where the commands run: the repository root (``python -m shape_figures.run_all`` needs it).
+ROOT = DOCS.parent
+#: What a command's output depends on; a change in any of these files runs it again.
+_SOURCES = ("toolkit/billiard_unfolding", "paper_repro", "shape_figures", "fmu", "derivations")
+_source_digest: list[str] = []
+
+
+def source_digest() -> str:
+    """A digest of the package, figure scripts and FMU sources (the key of the command cache)."""
+    if not _source_digest:
+        h = hashlib.sha256()
+        for top in _SOURCES:
+            for p in sorted((ROOT / top).rglob("*")):
+                if p.is_file() and p.suffix in {".py", ".toml", ".c", ".h", ".json"}:
+                    h.update(str(p.relative_to(ROOT)).encode())
+                    h.update(p.read_bytes())
+        _source_digest.append(h.hexdigest()[:16])
+    return _source_digest[0]
+
+
+def _argv(command: str, out: Path) -> list[str]:
+    """The command line to run: ``billiard-unfolding`` and ``python`` from this interpreter's environment."""
+    argv = [a.replace("{out}", str(out)) for a in shlex.split(command)]
+    if argv[0] == "billiard-unfolding":
+        argv = [sys.executable, "-c", "from billiard_unfolding.cli import main; main(prog_name='billiard-unfolding')",
+                *argv[1:]]
+    elif argv[0] == "python":
+        argv[0] = sys.executable
+    else:
+        raise ExtensionError(f"command-output: the command must start with billiard-unfolding or python, "
+                             f"got {command!r}")
+    return argv
+
+
+def run_command(command: str) -> tuple[str, Path]:
+    """Run ``command`` once per state of the sources: its output and the folder ``{out}`` stands for.
+
+    The folder is ``docs/generated/commands/<key>/``, so that pages can show the figures a
+    command wrote; its ``output.txt`` is the cache (a build reruns only commands whose sources
+    changed).  A command that exits non-zero fails the build with its output.
+    """
+    key = hashlib.sha256(f"{source_digest()} {command}".encode()).hexdigest()[:16]
+    out = GENERATED / "commands" / key
+    done = out / "output.txt"
+    if done.is_file():
+        return done.read_text(encoding="utf-8"), out
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    env = {**os.environ, "MPLBACKEND": "Agg", "COLUMNS": "100"}
+    t0 = time.perf_counter()
+    res = subprocess.run(_argv(command, out), cwd=ROOT, capture_output=True, text=True, env=env)
+    text = res.stdout.replace(str(out), "OUT")
+    if res.returncode != 0:
+        raise ExtensionError(f"command-output: `{command}` exited with {res.returncode}:\n"
+                             f"{text[-3000:]}\n{res.stderr[-3000:]}")
+    done.write_text(text, encoding="utf-8")
+    print(f"command-output: ran `{command}` in {time.perf_counter() - t0:.1f} s")
+    return text, out
+
+
+def _regexes(text: str) -> list[str]:
+    return [ln.strip() for ln in (text or "").splitlines() if ln.strip()]
+
+
+class CommandOutput(SphinxDirective):
+    """Run a command at build time and show its output and figures.
+
+    The argument is the command (``billiard-unfolding ...`` or ``python ...``); ``{out}`` in it
+    stands for a folder of its own.  Options:
+
+    ``:select:`` regexes, one a line: show only the output lines that match one of them
+        (default: all lines);
+    ``:expect:`` regexes, one a line, that the output must match (``re.MULTILINE``): a
+        statement of the prose that depends on the numbers, checked at every build;
+    ``:reject:`` regexes, one a line, that no line of the output may match;
+    ``:figure:`` files written under ``{out}``, one a line, shown after the output;
+    ``:hide-output:`` show the figures only;
+    ``:prompt:`` the command as the page shows it (default: the command, ``{out}`` as ``OUT``).
+
+    The content, if any, is the caption of the figures.
+    """
+
+    required_arguments = 1
+    final_argument_whitespace = True
+    has_content = True
+    option_spec: ClassVar[dict] = {
+        "select": directives.unchanged,
+        "expect": directives.unchanged,
+        "reject": directives.unchanged,
+        "figure": directives.unchanged,
+        "hide-output": directives.flag,
+        "prompt": directives.unchanged,
+        "width": directives.unchanged,
+    }
+
+    def run(self):
+        command = self.arguments[0]
+        text, out = run_command(command)
+        _command_pages(self.env)[self.env.docname] = source_digest()
+        for rx in _regexes(self.options.get("expect")):
+            if not re.search(rx, text, re.MULTILINE):
+                raise self.error(f"command-output: the output of `{command}` no longer matches {rx!r}; "
+                                 f"the page states something the code does not give now. Output:\n{text}")
+        for rx in _regexes(self.options.get("reject")):
+            hit = re.search(rx, text, re.MULTILINE)
+            if hit:
+                raise self.error(f"command-output: the output of `{command}` has a line that the page says "
+                                 f"cannot occur ({rx!r}): {hit.group(0)!r}. Output:\n{text}")
+        result: list[nodes.Node] = []
+        if "hide-output" not in self.options:
+            lines = text.rstrip("\n").splitlines()
+            select = [re.compile(rx) for rx in _regexes(self.options.get("select"))]
+            if select:
+                lines = [ln for ln in lines if any(rx.search(ln) for rx in select)]
+                if not lines:
+                    raise self.error(f"command-output: no line of the output of `{command}` matches "
+                                     f"{self.options['select']!r}. Output:\n{text}")
+            prompt = self.options.get("prompt", command.replace("{out}", "OUT"))
+            body = f"$ {prompt}\n" + "\n".join(ln.rstrip() for ln in lines)
+            block = nodes.literal_block(body, body)
+            block["language"] = "text"
+            result.append(block)
+        for name in _regexes(self.options.get("figure")):
+            path = out / name
+            if not path.is_file():
+                raise self.error(f"command-output: `{command}` wrote no {name}; it wrote: "
+                                 f"{sorted(p.name for p in out.rglob('*') if p.is_file())}")
+            uri = "/" + path.relative_to(DOCS).as_posix()
+            image = nodes.image(uri=uri, alt=name, width=self.options.get("width", "100%"))
+            figure = nodes.figure("", image)
+            figure["align"] = "center"
+            result.append(figure)
+        if self.content and result and isinstance(result[-1], nodes.figure):
+            caption = nodes.paragraph()
+            self.state.nested_parse(self.content, self.content_offset, caption)
+            cap = nodes.caption("", "", *caption.children[0].children) if caption.children else None
+            if cap is not None:
+                result[-1] += cap
+        return result
+
+
+def _command_pages(env) -> dict:
+    """docname -> the source digest its command outputs were made with (kept in the environment)."""
+    if not hasattr(env, "billiard_command_pages"):
+        env.billiard_command_pages = {}
+    return env.billiard_command_pages
+
+
+def _outdated_command_pages(app, env, added, changed, removed) -> list[str]:
+    """Pages whose command outputs were made from other sources are read again (their numbers change)."""
+    return [d for d, digest in _command_pages(env).items() if digest != source_digest() and d not in removed]
+
+
+def _purge_command_page(app, env, docname) -> None:
+    _command_pages(env).pop(docname, None)
+
+
+def _merge_command_pages(app, env, docnames, other) -> None:
+    _command_pages(env).update({d: v for d, v in _command_pages(other).items() if d in docnames})
+
+
+# ----------------------------------------------------------------------------- links
+#: Markdown links in the pages point to files of the repository, so that they work when the
+#: pages are read as Markdown; on the built site a link to one of these files leads to the
+#: page built from it (paths from the repository root; ``#anchor`` part of the key if given).
+BUILT_FROM = {
+    "docs/examples/README.rst": "auto_examples/index",
+    "toolkit/billiard_unfolding/__init__.py": "generated/api",
+    "README.md#errata": "generated/errata",
+    "fmu/UnfoldingController/model.json": "generated/fmu_variables",
+    "fmu/RectangularBilliard/model.json": "generated/fmu_variables",
+}
+
+
+def built_page(target: str, docname: str, anchor: str | None = None, docpath: bool = False) -> str | None:
+    """The docname built from the file a Markdown link in ``docname`` points to, if any.
+
+    ``target`` is the link as written (``path#anchor``), or with ``docpath`` the form MyST
+    gives a link to a Markdown or rst file: its path without the suffix, from the docs folder
+    (or absolute), and the anchor apart.
+    """
+    path, _, hash_anchor = target.partition("#")
+    anchor = anchor or hash_anchor
+    if not path or "://" in path:
+        return None
+    base = DOCS if docpath else (DOCS / docname).parent
+    file = base.joinpath(path).resolve()
+    for suffix in ("", ".md", ".rst") if docpath else ("",):
+        try:
+            key = file.with_name(file.name + suffix).relative_to(ROOT).as_posix()
+        except ValueError:
+            return None
+        if anchor and f"{key}#{anchor}" in BUILT_FROM:
+            return BUILT_FROM[f"{key}#{anchor}"]
+        if key in BUILT_FROM:
+            return BUILT_FROM[key]
+        m = re.fullmatch(r"docs/examples/(plot_\w+)\.py", key)
+        if m:
+            return f"auto_examples/{m.group(1)}"
+    return None
+
+
+def _links_to_built_pages(app, doctree) -> None:
+    """Turn the links to files listed in :data:`BUILT_FROM` (and the gallery scripts) into page links."""
+    from sphinx import addnodes
+
+    docname = app.env.docname
+    for node in list(doctree.findall(lambda n: isinstance(n, (addnodes.pending_xref, addnodes.download_reference)))):
+        if isinstance(node, addnodes.pending_xref) and node.get("reftype") != "myst":
+            continue
+        if isinstance(node, addnodes.pending_xref):  # a link to a .md/.rst file: path from docs/, no suffix
+            page = built_page(node.get("reftarget", ""), docname, node.get("reftargetid"), docpath=True)
+        else:
+            page = built_page(node.get("reftarget", ""), docname)
+        if page is None:
+            continue
+        xref = addnodes.pending_xref("", *node.children, refdomain="std", reftype="doc", reftarget="/" + page,
+                                     refexplicit=True, refwarn=True, refdoc=docname)
+        node.replace_self(xref)
+
+
 def setup(app):
+    app.connect("doctree-read", _links_to_built_pages, priority=400)  # before the download collector
     app.connect("config-inited", _generate)  # before autosummary and sphinx-gallery read sources
-    for what in ("description", "options", "epilog", "arguments"):
+    app.add_directive("command-output", CommandOutput)
+    app.connect("env-get-outdated", _outdated_command_pages)
+    app.connect("env-purge-doc", _purge_command_page)
+    app.connect("env-merge-info", _merge_command_pages)
+    for what in ("description", "options", "arguments"):
         app.connect(f"sphinx-click-process-{what}", _click_plain)
+    app.connect("sphinx-click-process-epilog", _click_epilog)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
