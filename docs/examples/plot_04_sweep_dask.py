@@ -8,6 +8,10 @@ A sweep spec is a grid and/or a seeded random sample of scenarios
 ``dask.distributed``: on a LocalCluster it starts by default, or on any running scheduler
 given by its address (``--scheduler tcp://host:8786`` on the command line). Both give the
 same table.
+
+Dask starts its worker processes by importing this script again, so the work runs under
+``if __name__ == "__main__":`` (as in any script that starts a LocalCluster); the functions
+above the guards are what the workers import.
 """
 
 from pathlib import Path
@@ -24,8 +28,9 @@ spec = SweepSpec.from_dict({
     "random": {"ball": [[0.0, 3.0], [0.0, 1.0], [-1.0, 1.0], [-1.0, 1.0]]},
 }, name="example")
 
-local = run_sweep(spec, out / "local", workers=2, fresh=True, progress=False)
-print(local.table[["e", "h", "q1", "q2", "method", "converged", "t_conv", "final_error"]].round(4).to_string())
+if __name__ == "__main__":
+    local = run_sweep(spec, out / "local", workers=2, fresh=True, progress=False)
+    print(local.table[["e", "h", "q1", "q2", "method", "converged", "t_conv", "final_error"]].round(4).to_string())
 
 # %%
 # A running scheduler
@@ -33,12 +38,19 @@ print(local.table[["e", "h", "q1", "q2", "method", "converged", "t_conv", "final
 # Here a scheduler is started in this process to stand for a cluster that runs elsewhere;
 # ``run_sweep`` only needs its address. Only the client writes the output directory.
 
-with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-    remote = run_sweep(spec, out / "remote", scheduler=cluster.scheduler_address, fresh=True, progress=False)
-print("same table on both:", local.table.drop(columns=["error"]).equals(remote.table.drop(columns=["error"])))
+
+def on_a_scheduler():
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        return run_sweep(spec, out / "remote", scheduler=cluster.scheduler_address, fresh=True, progress=False)
+
+
+if __name__ == "__main__":
+    remote = on_a_scheduler()
+    print("same table on both:", local.table.drop(columns=["error"]).equals(remote.table.drop(columns=["error"])))
 
 # %%
 # The figure draws one line per value of the other swept parameters: runs with e < 1
 # never reach the tolerance (Remark 3), so pooling them with e = 1 would hide both.
 
-print("wrote", plot_convergence_vs(local.table, "h", out / "convergence_vs_h.png", "sampling period h"))
+if __name__ == "__main__":
+    print("wrote", plot_convergence_vs(local.table, "h", out / "convergence_vs_h.png", "sampling period h"))
