@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/billiard-unfolding verify --json $(OUT)/claims.json
 	$(BIN)/billiard-unfolding fmu build --out $(OUT)/fmu
 	$(BIN)/billiard-unfolding sweep toolkit/billiard_unfolding/studies/example_sweep.toml --out $(OUT)/sweep
-	$(BIN)/billiard-unfolding compare --samples 6 --out $(OUT)/compare
+	$(BIN)/billiard-unfolding compare --out $(OUT)/compare    # the default set of docs/guide/studies.md
 	$(BIN)/billiard-unfolding reproduce --out $(OUT)/paper
 
 test: $(STAMP)
