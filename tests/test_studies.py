@@ -498,3 +498,13 @@ def test_cli_compare_statistics_are_recomputed_from_its_table(client, tmp_path):
         assert float(row[6]) == pytest.approx(want["peak_u_max"], abs=5e-4)
         assert float(row[7]) == pytest.approx(want["final_error_median"], rel=1e-2)
     assert summary.loc["unfolding", "success_rate"] > 0  # something converged, so the quantiles were exercised
+
+
+def test_the_table_columns_of_the_spec_keys_restitution_and_sampling_period():
+    from billiard_unfolding.studies.cli import TABLE_COLUMNS
+
+    rows = SweepSpec.from_dict({"grid": {"restitution": [0.9], "sampling_period": [0.05]}}).scenarios()
+    assert TABLE_COLUMNS == {"restitution": "e", "sampling_period": "h"}
+    assert {TABLE_COLUMNS["restitution"]: 0.9, TABLE_COLUMNS["sampling_period"]: 0.05}.items() <= rows[0].items()
+    short = SweepSpec.from_dict({"grid": {"e": [0.9], "h": [0.05]}}).scenarios()
+    assert short == rows  # the spec takes the table's names too
