@@ -266,8 +266,16 @@ def _click_epilog(app, ctx, lines) -> None:
 
 
 # ----------------------------------------------------------------------------- commands
+def _repository() -> Path:
+    """The checkout the package is installed from (editable install), else the folder above docs/."""
+    import billiard_unfolding
+
+    root = Path(billiard_unfolding.__file__).resolve().parents[2]
+    return root if (root / "shape_figures").is_dir() else DOCS.parent
+
+
 #: Where the commands run: the repository root (``python -m shape_figures.run_all`` needs it).
-ROOT = DOCS.parent
+ROOT = _repository()
 #: What a command's output depends on; a change in any of these files runs it again.
 _SOURCES = ("toolkit/billiard_unfolding", "paper_repro", "shape_figures", "fmu", "derivations")
 _source_digest: list[str] = []
@@ -300,15 +308,17 @@ def _argv(command: str, out: Path) -> list[str]:
     return argv
 
 
-def run_command(command: str) -> tuple[str, Path]:
+def run_command(command: str, exit_code: int = 0) -> tuple[str, Path]:
     """Run ``command`` once per state of the sources: its output and the folder ``{out}`` stands for.
 
     The folder is ``docs/generated/commands/<key>/``, so that pages can show the figures a
     command wrote; its ``output.txt`` is the cache (a build reruns only commands whose sources
-    changed).  A command that exits non-zero fails the build with its output.
+    changed).  The output is what the command prints on stdout; for a command expected to
+    fail (``exit_code`` not 0), stdout and stderr, where its error message goes.  A command
+    that exits with another status fails the build with its output.
     """
-    key = hashlib.sha256(f"{source_digest()} {command}".encode()).hexdigest()[:16]
-    out = GENERATED / "commands" / key
+    key = hashlib.sha256(f"{source_digest()} {command}{f' exit={exit_code}' if exit_code else ''}".encode())
+    out = GENERATED / "commands" / key.hexdigest()[:16]
     done = out / "output.txt"
     if done.is_file():
         return done.read_text(encoding="utf-8"), out
@@ -318,9 +328,9 @@ def run_command(command: str) -> tuple[str, Path]:
     env = {**os.environ, "MPLBACKEND": "Agg", "COLUMNS": "100"}
     t0 = time.perf_counter()
     res = subprocess.run(_argv(command, out), cwd=ROOT, capture_output=True, text=True, env=env)
-    text = res.stdout.replace(str(out), "OUT")
-    if res.returncode != 0:
-        raise ExtensionError(f"command-output: `{command}` exited with {res.returncode}:\n"
+    text = (res.stdout + (res.stderr if exit_code else "")).replace(str(out), "OUT")
+    if res.returncode != exit_code:
+        raise ExtensionError(f"command-output: `{command}` exited with {res.returncode}, not {exit_code}:\n"
                              f"{text[-3000:]}\n{res.stderr[-3000:]}")
     done.write_text(text, encoding="utf-8")
     print(f"command-output: ran `{command}` in {time.perf_counter() - t0:.1f} s")
@@ -344,7 +354,10 @@ class CommandOutput(SphinxDirective):
     ``:reject:`` regexes, one a line, that no line of the output may match;
     ``:figure:`` files written under ``{out}``, one a line, shown after the output;
     ``:hide-output:`` show the figures only;
-    ``:prompt:`` the command as the page shows it (default: the command, ``{out}`` as ``OUT``).
+    ``:prompt:`` the command as the page shows it (default: the command, ``{out}`` as ``OUT``);
+    ``:width:`` of the figures (default 100%);
+    ``:exit-code:`` the status the command must exit with (default 0; a command shown for its
+        error message exits with 2), its stderr then shown too.
 
     The content, if any, is the caption of the figures.
     """
@@ -360,11 +373,12 @@ class CommandOutput(SphinxDirective):
         "hide-output": directives.flag,
         "prompt": directives.unchanged,
         "width": directives.unchanged,
+        "exit-code": directives.nonnegative_int,
     }
 
     def run(self):
         command = self.arguments[0]
-        text, out = run_command(command)
+        text, out = run_command(command, int(self.options.get("exit-code", 0)))
         _command_pages(self.env)[self.env.docname] = source_digest()
         for rx in _regexes(self.options.get("expect")):
             if not re.search(rx, text, re.MULTILINE):
@@ -431,7 +445,7 @@ def _merge_command_pages(app, env, docnames, other) -> None:
 # ----------------------------------------------------------------------------- links
 #: Markdown links in the pages point to files of the repository, so that they work when the
 #: pages are read as Markdown; on the built site a link to one of these files leads to the
-#: page built from it (paths from the repository root; ``#anchor`` part of the key if given).
+#: page built from it (paths from the folder above docs/; ``#anchor`` part of the key if given).
 BUILT_FROM = {
     "docs/examples/README.rst": "auto_examples/index",
     "toolkit/billiard_unfolding/__init__.py": "generated/api",
@@ -452,20 +466,22 @@ def built_page(target: str, docname: str, anchor: str | None = None, docpath: bo
     anchor = anchor or hash_anchor
     if not path or "://" in path:
         return None
-    base = DOCS if docpath else (DOCS / docname).parent
-    file = base.joinpath(path).resolve()
-    for suffix in ("", ".md", ".rst") if docpath else ("",):
-        try:
-            key = file.with_name(file.name + suffix).relative_to(ROOT).as_posix()
-        except ValueError:
-            return None
-        if anchor and f"{key}#{anchor}" in BUILT_FROM:
-            return BUILT_FROM[f"{key}#{anchor}"]
-        if key in BUILT_FROM:
-            return BUILT_FROM[key]
-        m = re.fullmatch(r"docs/examples/(plot_\w+)\.py", key)
-        if m:
-            return f"auto_examples/{m.group(1)}"
+    # MyST gives a link to a file it does not find as written (from the page's folder)
+    bases = [DOCS, (DOCS / docname).parent] if docpath else [(DOCS / docname).parent]
+    for base in bases:
+        file = base.joinpath(path).resolve()
+        for suffix in ("", ".md", ".rst") if docpath else ("",):
+            try:  # from the folder above docs/, the checkout or the copy of it being built
+                key = file.with_name(file.name + suffix).relative_to(DOCS.parent).as_posix()
+            except ValueError:
+                continue
+            if anchor and f"{key}#{anchor}" in BUILT_FROM:
+                return BUILT_FROM[f"{key}#{anchor}"]
+            if key in BUILT_FROM:
+                return BUILT_FROM[key]
+            m = re.fullmatch(r"docs/examples/(plot_\w+)\.py", key)
+            if m:
+                return f"auto_examples/{m.group(1)}"
     return None
 
 
