@@ -33,7 +33,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "example": ("example_data",),
 }
 
-#: every claim id, in the order of issue 3 (the order of the paper)
+#: every claim id, in the order of the paper
 CLAIM_IDS: tuple[str, ...] = (
     "edges", "impact_law", "sigma_dynamics", "theorem1_bijection", "reflection_matrices",
     "theorem2_error_dynamics", "four_table_map", "four_to_table_map", "torus_map", "lemma1_implicit",

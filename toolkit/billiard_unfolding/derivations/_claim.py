@@ -19,7 +19,7 @@ class ClaimResult:
 
     Parameters
     ----------
-    id : claim id (as in issue 3), e.g. ``"lemma1_implicit"``.
+    id : claim id, e.g. ``"lemma1_implicit"``.
     equation : where the claim is printed, e.g. ``"Lemma 1"`` or ``"(6c)"``.
     statement : the claim as printed.
     verdict : ``"holds"`` or ``"fails"`` (as printed).
