@@ -320,7 +320,10 @@ def run_command(command: str, exit_code: int = 0) -> tuple[str, Path]:
     key = hashlib.sha256(f"{source_digest()} {command}{f' exit={exit_code}' if exit_code else ''}".encode())
     out = GENERATED / "commands" / key.hexdigest()[:16]
     done = out / "output.txt"
+    stamp = out / "sources.txt"  # what _prune_command_outputs compares
     if done.is_file():
+        if not stamp.is_file():
+            stamp.write_text(source_digest(), encoding="utf-8")
         return done.read_text(encoding="utf-8"), out
     if out.exists():
         shutil.rmtree(out)
@@ -333,6 +336,7 @@ def run_command(command: str, exit_code: int = 0) -> tuple[str, Path]:
         raise ExtensionError(f"command-output: `{command}` exited with {res.returncode}, not {exit_code}:\n"
                              f"{text[-3000:]}\n{res.stderr[-3000:]}")
     done.write_text(text, encoding="utf-8")
+    stamp.write_text(source_digest(), encoding="utf-8")
     print(f"command-output: ran `{command}` in {time.perf_counter() - t0:.1f} s")
     return text, out
 
@@ -434,6 +438,21 @@ def _outdated_command_pages(app, env, added, changed, removed) -> list[str]:
     return [d for d, digest in _command_pages(env).items() if digest != source_digest() and d not in removed]
 
 
+def _prune_command_outputs(app, exc) -> None:
+    """After a build, drop the outputs made from other sources (every page that used them was read again)."""
+    if exc is not None or not source_digest_known():
+        return
+    for folder in (GENERATED / "commands").glob("*"):
+        stamp = folder / "sources.txt"  # a page that used a folder of other sources was read again
+        if stamp.is_file() and stamp.read_text(encoding="utf-8") != source_digest():
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def source_digest_known() -> bool:
+    """Whether this build computed the source digest (it ran or looked up a command)."""
+    return bool(_source_digest)
+
+
 def _purge_command_page(app, env, docname) -> None:
     _command_pages(env).pop(docname, None)
 
@@ -511,6 +530,7 @@ def setup(app):
     app.connect("env-get-outdated", _outdated_command_pages)
     app.connect("env-purge-doc", _purge_command_page)
     app.connect("env-merge-info", _merge_command_pages)
+    app.connect("build-finished", _prune_command_outputs)
     for what in ("description", "options", "arguments"):
         app.connect(f"sphinx-click-process-{what}", _click_plain)
     app.connect("sphinx-click-process-epilog", _click_epilog)
