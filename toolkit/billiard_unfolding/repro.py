@@ -228,7 +228,7 @@ def write_report(out_dir: str | Path, results: list[dict], claims=None, claims_n
 
 
 @click.command("reproduce")
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=Path("out/paper"),
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default="out/paper",
               show_default=True, help="Folder for the PNG/PDF figures, report.html and report.json.")
 @click.option("--set", "figure_set", type=click.Choice(list(SETS)), default="paper", show_default=True,
               help="paper: the paper's six figures; shapes: the triangles that tile the plane and a 3-D box; "
