@@ -229,7 +229,17 @@ def _free_balls(draw):
             return None
         vn = abs(n_i @ v) + 0.1
         v = v - (n_i @ v) * n_i + {"out": vn, "in": -vn, "along": 0.0}[on_edge] * n_i
-    return table, q0, v
+    return table, q0, v, on_edge
+
+
+def _rays(table, q0, v, T, along: bool):
+    """The ray-cast impacts, or None for a ball sliding along an edge into a vertex: there the
+    ray caster's count of the mirrors through the vertex is ambiguous (the ball lies on one)."""
+    rays = [Impact(t, e, (), ()) for t, e in free_ball_impacts(table, q0, v, T) if t < T * (1 - 1e-9)]
+    times = np.array([i.time for i in rays])
+    if along and np.any(np.diff(times) < 1e-9):
+        return None
+    return rays
 
 
 @settings(max_examples=60, deadline=None)
@@ -238,11 +248,13 @@ def test_free_ball_impacts_are_the_ray_counts_on_every_table(case):
     """Starts on an edge (moving out: an impact at t = 0; in or along: none), fast balls, any table."""
     if case is None:
         return
-    table, q0, v = case
+    table, q0, v, on_edge = case
     T = 2.0
     sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=21)
-    rays = [Impact(t, e, (), ()) for t, e in free_ball_impacts(table, q0, v, T) if t < T * (1 - 1e-9)]
     ex = simulate(sc, method="exact")
+    rays = _rays(table, q0, v, T, on_edge == "along")
+    if rays is None:  # sliding into a vertex: the two solvers against each other
+        rays = simulate(sc, method="hybrid").impacts
     assert impacts_agree(ex.impacts, rays, atol=1e-6), ([(i.time, i.edge) for i in ex.impacts][:6],
                                                         [(i.time, i.edge) for i in rays][:6])
 
@@ -252,10 +264,12 @@ def test_free_ball_impacts_are_the_ray_counts_on_every_table(case):
 def test_the_hybrid_models_count_the_same_free_ball_impacts(case):
     if case is None:
         return
-    table, q0, v = case
+    table, q0, v, on_edge = case
     T = 1.0
     sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=11)
-    rays = [Impact(t, e, (), ()) for t, e in free_ball_impacts(table, q0, v, T) if t < T * (1 - 1e-9)]
+    rays = _rays(table, q0, v, T, on_edge == "along")
+    if rays is None:
+        rays = simulate(sc, method="exact").impacts
     hy = simulate(sc, method="hybrid")
     assert all(i.time >= 0.0 for i in hy.impacts)
     assert impacts_agree(hy.impacts, rays, atol=1e-5), ([(i.time, i.edge) for i in hy.impacts][:6],

@@ -51,6 +51,8 @@ __all__ = [
 
 #: an event located early: the fired edge is still reflected within this distance (x size)
 LOC_TOL = 1e-4
+#: a normal velocity below this fraction of the speed is a slide along the edge (no impact)
+GRAZE_TOL = 1e-12
 
 
 class ReflectionModel:
@@ -107,13 +109,16 @@ class ReflectionModel:
 
         index = ca.SX.sym("index")
         qq, vv, RR, cc = q, dq, R, c
+        # a normal velocity at rounding level is a ball sliding along the edge, not an impact
+        # (grazing, as on the rectangle): the reflections of a vertex passage leave it that small
+        slide = GRAZE_TOL * ca.norm_2(dq)
         for pass_ in range(table.fold_bound + 1):
             for i in range(m):
                 ni = ca.DM(N[i])
                 d = ca.dot(ni, qq) - h[i]
                 vn = ca.dot(ni, vv)
                 thr = ca.if_else(index == i, -LOC_TOL * scale, 0) if pass_ == 0 else 0
-                cond = ca.logic_and(d > thr, vn > 0)
+                cond = ca.logic_and(d > thr, vn > slide)
                 Rn = ca.mtimes(RR, ni)
                 qq = ca.if_else(cond, qq - 2 * d * ni, qq)
                 vv = ca.if_else(cond, vv - 2 * vn * ni, vv)
@@ -207,7 +212,7 @@ def _impacts(model: ReflectionModel, log) -> tuple[Impact, ...]:
         for i in word:
             n_i, h_i = table.normals[i], table.offsets[i]
             d, vn = n_i @ q - h_i, n_i @ dq
-            t_hit = tt - d / vn if vn > 0 else tt
+            t_hit = max(0.0, tt - d / vn) if vn > 0 else tt  # a start on an edge: its impact at t = 0
             dq_new = dq - 2 * vn * n_i
             out.append(Impact(float(t_hit), table.edge_names[i], tuple(dq), tuple(dq_new)))
             q, dq = q - 2 * d * n_i, dq_new
