@@ -24,10 +24,15 @@ from billiard_unfolding import (
 from billiard_unfolding import sampled as S
 from billiard_unfolding.cli import main
 from billiard_unfolding.hybrid import HybridModel
+from billiard_unfolding.native import zoh_step
+from billiard_unfolding.shapes import EquilateralTriangle, unfold_sampled_shape
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 NAN, INF = math.nan, math.inf
 T31 = Table(3, 1)
+EQ = EquilateralTriangle(1.0)
 
 
 def _plant():
@@ -44,6 +49,18 @@ def _simulate_sampled(scenario, **kw):
     from billiard_unfolding.studies import simulate_sampled
 
     return simulate_sampled(scenario, **kw)
+
+
+def _shape_example(**kw):
+    from billiard_unfolding.shapes import shape_example
+
+    return shape_example("equilateral", **kw)
+
+
+def _sampled_batch(**kw):
+    from billiard_unfolding.studies import simulate_sampled_batch
+
+    return simulate_sampled_batch([paper_example(horizon=1.0, points=3)], **kw)
 
 
 def _nan_reference():
@@ -202,6 +219,68 @@ API = [
     ("held plant restitution 0", lambda: HeldForcePlant(T31, [1, .5], [0, 0], restitution=0), ValueError,
      ["restitution e", "(0, 1]"]),
     ("held plant tol -1", lambda: HeldForcePlant(T31, [1, .5], [0, 0], tol=-1), ValueError, ["tol", "> 0"]),
+    # the compiled plant step checks what it is given
+    ("zoh q nan", lambda: zoh_step([NAN, .5], [0, 0], [0, 0], (3, 1)), ValueError, ["q must be finite"]),
+    ("zoh q size 3", lambda: zoh_step([1, .5, .2], [0, 0], [0, 0], (3, 1)), ValueError, ["q must have 2 components"]),
+    ("zoh q outside", lambda: zoh_step([4, .5], [0, 0], [0, 0], (3, 1)), ValueError, ["q = [4.0, 0.5]", "outside"]),
+    ("zoh dq inf", lambda: zoh_step([1, .5], [INF, 0], [0, 0], (3, 1)), ValueError, ["dq must be finite"]),
+    ("zoh u size", lambda: zoh_step([1, .5], [0, 0], [0], (3, 1)), ValueError, ["force u", "2 components"]),
+    ("zoh h nan", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), h=NAN), ValueError, ["step h", "> 0"]),
+    ("zoh h 0", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), h=0.0), ValueError, ["step h", "> 0"]),
+    ("zoh e 2", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), e=2.0), ValueError, ["restitution e", "(0, 1]"]),
+    ("zoh L 0", lambda: zoh_step([1, .5], [0, 0], [0, 0], (0, 1)), ValueError, ["L1", "> 0"]),
+    ("zoh contact 2", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), contact=(2, 0)), ValueError,
+     ["contact", "-1, 0, 1"]),
+    ("zoh copy 0.5", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), copy=(0.5, 0)), ValueError,
+     ["copy", "integers"]),
+    ("zoh t0 nan", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), t0=NAN), ValueError, ["t0", "finite"]),
+    # unfolding samples on any table
+    ("unfold shape nan sample", lambda: unfold_sampled_shape(EQ, [0, 1, 2], [[.5, .2], [NAN, .2], [.5, .2]]),
+     ValueError, ["y (sampled positions)", "finite", "sample 1"]),
+    ("unfold shape sample outside", lambda: unfold_sampled_shape(EQ, [0, 1], [[.5, .2], [.5, 5.0]]), ValueError,
+     ["y (sampled positions)", "sample 1", "outside"]),
+    ("unfold shape t backwards", lambda: unfold_sampled_shape(EQ, [0, 2, 1], [[.5, .2]] * 3), ValueError,
+     ["t (sample times)", "strictly increasing"]),
+    ("unfold shape t nan", lambda: unfold_sampled_shape(EQ, [0, NAN], [[.5, .2]] * 2), ValueError,
+     ["t (sample times)", "finite"]),
+    # booleans are not numbers (numpy scalars are)
+    ("sampled noise True", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), noise_std=True), ValueError,
+     ["noise_std", "True"]),
+    ("sampled saturation True", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), saturation=True),
+     ValueError, ["saturation", "True"]),
+    ("sampled assumed noise True", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3),
+                                                             assumed_noise_std=True), ValueError,
+     ["assumed_noise_std", "True"]),
+    ("parameters noise True", lambda: S.parameters(paper_example(), noise_std=True), ValueError, ["noise_std"]),
+    ("parameters restitution True", lambda: S.parameters(paper_example(), restitution=True), ValueError,
+     ["restitution e"]),
+    ("copy0 (True, 0)", lambda: paper_example(copy0=(True, 0)), ValueError, ["copy0", "boolean"]),
+    ("q0 (True, 0.5)", lambda: paper_example(q0=(True, 0.5)), ValueError, ["q0", "boolean"]),
+    ("shape gains True", lambda: _shape_example(gains=(True, 1, 1, 1)), ValueError, ["gains", "boolean"]),
+    ("shape gains scalar True", lambda: _shape_example(gains=True), ValueError, ["gains", "boolean"]),
+    # options that are words
+    ("sampled batch errors", lambda: _sampled_batch(errors="ignore"), ValueError, ["errors", "'raise' or 'keep'"]),
+    # causes named
+    ("sampled noise 1e154", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), noise_std=1e154),
+     ValueError, ["noise_std = 1e+154", "longer side 3", "0 <= noise_std <= 3"]),
+    ("sampled h 1e-300", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), h=1e-300),
+     ValueError, ["sampling period h = 1e-300", "samples", "the limit of"]),
+    ("sampled h 1e-7", lambda: _simulate_sampled(paper_example(), h=1e-7),
+     ValueError, ["sampling period h = 1e-07 over the horizon T = 100", "1000000000 samples", "GiB of memory"]),
+    ("exact points 1e8", lambda: simulate_exact(paper_example(points=100_000_000)), ValueError,
+     ["points = 100000000", "GiB of memory"]),
+    ("hybrid points 1e8", lambda: simulate_hybrid(paper_example(points=100_000_000)), ValueError,
+     ["points = 100000000", "per hybrid point"]),
+    ("exact grid 1e8", lambda: simulate_exact(paper_example(), t=range(100_000_000)),
+     ValueError, ["points = 100000000"]),
+    # the fold's range
+    ("exact table 1e17 x 1", lambda: simulate_exact(paper_example().replace(table=Table(1e17, 1),
+                                                                            reference=FreeBallReference(
+                                                                                Table(1e17, 1), [1, .5], [1, .2]))),
+     ValueError, ["table side L1 = 1e+17", "valid: L1 <= 4.5036e+06"]),
+    ("exact observer far out", lambda: simulate_exact(paper_example(qhat0=np.array([1e8, 0.0]), horizon=2.0, points=3),
+                                                      impacts=False),
+     ValueError, ["the run reaches |q_inf1| =", "qhat0", "4.5036e+06"]),
 ]
 
 
@@ -330,6 +409,26 @@ CLI = [
     ("cosim --step > horizon", lambda d: ["cosim", "--step", "5", "--horizon", "2"], 2, ["--step", "(0, T]"]),
     ("cosim --step 0", lambda d: ["cosim", "--step", "0"], 2, ["--step", "(0, T]"]),
     ("cosim --step nan", lambda d: ["cosim", "--step", "nan"], 2, ["--step"]),
+    # the range double precision folds: table sizes, copies, horizon x speed
+    ("simulate exact --table 1e17 1", lambda d: ["simulate", "--table", "1e17", "1", "--method", "exact"], 2,
+     ["table side L1 = 1e+17", "max(L) <= 4.5e+06 x min(L)", "valid: L1 <="]),
+    ("simulate hybrid --table 1e12 1", lambda d: ["simulate", "--table", "1e12", "1"], 2,
+     ["table side L1 = 1e+12", "max(L) <= 4.5e+06 x min(L)"]),
+    ("simulate --table 1 1e12", lambda d: ["simulate", "--table", "1", "1e12", "--method", "exact"], 2,
+     ["table side L2 = 1e+12"]),
+    ("simulate exact horizon x speed", lambda d: ["simulate", "--method", "exact", "--horizon", "1e6", "--points", "11",
+                                                  "--reference", "1", "0.5", "10", "0.2"], 2,
+     ["horizon T = 1e+06 x reference speed |dy1| = 10", "T <= 450360"]),
+    ("simulate hybrid horizon x speed", lambda d: ["simulate", "--horizon", "1e6", "--points", "11",
+                                                   "--reference", "1", "0.5", "0.1", "100"], 2,
+     ["reference speed |dy2| = 100", "T <= 45036"]),
+    ("simulate --copy beyond the fold on a 3 x 1 table", lambda d: ["simulate", "--copy", "4503598", "0"], 2,
+     ["copy0 (4503598, 0)", "axis 1", "4.5036e+06"]),
+    # costs estimated before the work
+    ("simulate --points 1e8", lambda d: ["simulate", "--points", "100000000"], 2,
+     ["points = 100000000", "GiB of memory (estimate", "the limit of"]),
+    ("simulate exact --points 1e8", lambda d: ["simulate", "--method", "exact", "--points", "100000000"], 2,
+     ["points = 100000000", "per exact point"]),
 ]
 
 
@@ -356,3 +455,75 @@ def test_sweep_with_a_failing_scenario_exits_non_zero_saying_how_many_and_why(tm
     assert "Traceback" not in res.output
     assert "1 of 2 scenario(s) failed" in res.output and "observer" in res.output
     assert (tmp_path / "s" / "results.parquet").exists()  # the table of the run is still written
+
+
+# ------------------------------------------------ the closed form's long-horizon precision
+def _theorem2_error(scenario, T):
+    """``q_inf - y_inf`` at ``T`` from Theorem 2 alone: ``expm(A T) e(0)`` per axis (SciPy).
+
+    ``A`` in the paper's error coordinates ``(q - y, dq - dy, q - qh, dq - vh)``.
+    """
+    from billiard_unfolding.controller import error_dynamics_matrix
+    from scipy.linalg import expm
+
+    g, ref = scenario.gains, scenario.reference
+    out = []
+    for j in (0, 1):
+        A = error_dynamics_matrix(*g.axis(j))
+        q, dq = scenario.q0_inf[j], scenario.dq0_inf[j]
+        e0 = np.array([q - ref.start[j], dq - ref.velocity[j], q - scenario.qhat0[j], dq - scenario.vhat0[j]])
+        out.append((expm(A * T) @ e0)[0])
+    return np.array(out)
+
+
+@pytest.mark.parametrize(("horizon", "points"), [(1e4, 1001), (1e5, 1001), (1e6, 11)])
+def test_closed_form_on_long_horizons_agrees_with_theorem2(horizon, points):
+    # powers of expm(M h) on these grids lost 2e-5, 1e-2 and 18 (in P_inf) in double precision
+    sc = paper_example(horizon=horizon, points=points)
+    r = simulate_exact(sc, impacts=False)
+    want = _theorem2_error(sc, horizon)
+    got = r.q_inf[-1] - r.y_inf[-1]
+    assert np.all(np.abs(got - want) <= 1e-8), (got, want)
+
+
+def test_closed_form_refuses_where_its_error_estimate_exceeds_the_tolerance(monkeypatch):
+    import billiard_unfolding.exact as E
+
+    monkeypatch.setattr(E, "PRECISION", 1e-30)  # no run can meet it: the refusal, not a silent answer
+    with pytest.raises(ValueError, match=r"horizon T = 60 is too long for the closed form in double precision here: "
+                                         r"its positions differ from Theorem 2's error dynamics by"):
+        simulate_exact(paper_example(horizon=60.0, points=61), impacts=False)
+
+
+# ------------------------------------------------------------------ boxes in n dimensions
+@given(st.lists(st.floats(0.1, 10.0), min_size=1, max_size=6))
+def test_box_diameter_is_the_largest_distance_between_its_corners(lengths):
+    import itertools
+
+    from billiard_unfolding.shapes import Box
+
+    corners = np.array(list(itertools.product(*[(0.0, v) for v in lengths])))
+    want = max(np.linalg.norm(a - b) for a in corners for b in corners)
+    assert Box(*lengths).scale == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [12, 13, 40])
+def test_box_with_many_sides_needs_no_vertices_for_its_diameter(n):
+    from billiard_unfolding.shapes import Box
+
+    b = Box(*range(1, n + 1))
+    assert b.scale == pytest.approx(math.sqrt(sum(k * k for k in range(1, n + 1))), rel=1e-15)
+    assert "vertices" not in b.__dict__  # the 2^n corners were never built
+    assert bool(b.contains(np.arange(1, n + 1) / 2.0))
+
+
+# ------------------------------------------------------------- what the FMUs refuse
+@pytest.mark.parametrize("fmi", ["2", "3"])
+def test_cosim_refuses_with_the_fmu_s_message_what_the_fmu_refuses(fmu_dir, fmi):
+    res = CliRunner().invoke(main, ["cosim", "--copy", "0", "4100000", "--horizon", "1", "--points", "3",
+                                    "--fmi", fmi, "--fmu-dir", str(fmu_dir)])
+    assert res.exit_code == 1, res.output
+    assert isinstance(res.exception, SystemExit) and "Traceback" not in res.output
+    for w in ("the co-simulation failed", "controller FMU refused", "copy0_2 = 4100000",
+              "[-4000000, 4000000]"):
+        assert w in res.output, (w, res.output)

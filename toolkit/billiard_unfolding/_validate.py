@@ -8,7 +8,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["finite_number", "finite_vector", "positive", "restitution", "time_grid", "writable_dir", "writable_file"]
+__all__ = ["finite_number", "finite_vector", "has_bool", "nonnegative", "positive", "positive_or_inf", "restitution",
+           "time_grid", "writable_dir", "writable_file"]
+
+
+def has_bool(value) -> bool:
+    """True if ``value`` is a boolean or holds one (``True`` is not a number here, though Python counts it as 1)."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype == bool or (value.dtype == object and any(has_bool(v) for v in value.flat))
+    if isinstance(value, (list, tuple)):
+        return any(has_bool(v) for v in value)
+    return False
 
 
 def _real(name: str, value, what: str) -> float:
@@ -37,6 +49,22 @@ def positive(name: str, value: float) -> float:
     return v
 
 
+def nonnegative(name: str, value: float) -> float:
+    """Return ``value`` as a float if it is finite and >= 0 (numpy scalars too; not a bool)."""
+    v = _real(name, value, "a finite number >= 0")
+    if not math.isfinite(v) or v < 0.0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def positive_or_inf(name: str, value: float) -> float:
+    """Return ``value`` as a float if it is > 0 (``inf`` allowed: none), else raise ``ValueError``."""
+    v = _real(name, value, "a number > 0 (inf for none)")
+    if math.isnan(v) or v <= 0.0:
+        raise ValueError(f"{name} must be > 0 (inf for none), got {value!r}")
+    return v
+
+
 def restitution(value: float) -> float:
     """Return the restitution coefficient if it lies in (0, 1]."""
     e = _real("restitution e", value, "a number in (0, 1]")
@@ -46,7 +74,9 @@ def restitution(value: float) -> float:
 
 
 def finite_vector(name: str, value: Sequence[float], size: int) -> np.ndarray:
-    """Return ``value`` as a float array of length ``size`` with finite entries."""
+    """Return ``value`` as a float array of length ``size`` with finite entries (no booleans)."""
+    if has_bool(value):
+        raise ValueError(f"{name} must be {size} finite numbers, got {value!r} (a boolean is not a number)")
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):

@@ -38,6 +38,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
+from ._limits import RESOLUTION, check_fold_range, check_memory
 from ._validate import time_grid
 from .reference import FreeBallReference, wall_name
 from .result import Impact, SimulationResult
@@ -236,6 +237,67 @@ def _states(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, uniform: bool) -> np
     return _Series(Ms, z0s, float(t[0]), float(t[-1])).states(t)
 
 
+#: the closed form's positions must agree with Theorem 2 to this fraction of the shorter side
+PRECISION = 1e-8
+
+
+@lru_cache(maxsize=512)
+def _error_propagator(A_bytes: bytes, t: float) -> np.ndarray:
+    """``expm(A t)`` of the 4x4 error dynamics of Theorem 2, cached (sweeps share gains and grids)."""
+    return expm(np.frombuffer(A_bytes).reshape(4, 4) * t)
+
+
+def _theorem2_gap(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, Z: np.ndarray, ref) -> float:
+    """An estimate of the closed form's error: its positions against Theorem 2's error dynamics.
+
+    ``e = (q - y, dq - v, qh - y, vh - v)`` obeys ``e' = A e`` (``A = M[:4, :4]``), so
+    ``e(t) = expm(A t) e(0)``: computed in ``e`` it stays as small as ``e`` (no reference
+    growth), an independent value of what the closed form holds in ``z``.  Checked at the
+    middle and the last output time; the largest gap of ``q`` and ``qh`` over both axes.
+    """
+    gap = 0.0
+    for k in sorted({t.size // 2, t.size - 1}):
+        for a in (0, 1):
+            y0, v = float(ref.start[a]), float(ref.velocity[a])
+            A = np.ascontiguousarray(Ms[a, :4, :4])
+            e = _error_propagator(A.tobytes(), float(t[k])) @ (z0s[a, :4] - (y0, v, y0, v))
+            y = y0 + v * t[k]
+            gap = max(gap, abs(Z[a, k, 0] - y - e[0]), abs(Z[a, k, 2] - y - e[2]))
+    return float(gap)
+
+
+def _checked_precision(scenario: Scenario, Ms, z0s, t, Z, uniform: bool) -> np.ndarray:
+    """``Z`` if double precision folds it and it agrees with Theorem 2, else ``ValueError``.
+
+    Every unfolded position of the run (ball and observer) must lie where the fold keeps
+    ``RESOLUTION min(L)`` (see :func:`~billiard_unfolding._limits.check_fold_range`), and
+    the positions must agree with :func:`_theorem2_gap` to ``PRECISION min(L)``.  Powers of
+    ``expm(M h)`` on a long uniform step lose precision first: then the anchors' series is
+    evaluated instead and checked again.
+    """
+    L = scenario.table.lengths
+    most = RESOLUTION * float(L.min()) / np.finfo(float).eps
+    reach = np.abs(Z[:, :, [0, 2]]).max(axis=(1, 2)) + L
+    for j in (0, 1):
+        if reach[j] > most:
+            raise ValueError(
+                f"the run reaches |q_inf{j + 1}| = {reach[j]:.3g} (ball or observer; from dq0, qhat0, vhat0 or the "
+                f"gains), beyond |q_inf{j + 1}| <= {most:.6g}, where double precision folds positions to "
+                f"{RESOLUTION:g} x min(L)")
+    ref = scenario.reference
+    tol = PRECISION * float(L.min())
+    gap = _theorem2_gap(Ms, z0s, t, Z, ref)
+    if gap > tol and uniform:  # powers of expm(M h) lost precision on a long step: the anchors' series
+        Z = _Series(Ms, z0s, float(t[0]), float(t[-1])).states(t)
+        gap = _theorem2_gap(Ms, z0s, t, Z, ref)
+    if not gap <= tol:
+        raise ValueError(
+            f"horizon T = {t[-1]:.6g} is too long for the closed form in double precision here: its positions "
+            f"differ from Theorem 2's error dynamics by {gap:.3g}, more than {PRECISION:g} x min(L) = {tol:.3g}; "
+            "shorten the horizon or use method 'hybrid'")
+    return Z
+
+
 def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> SimulationResult:
     """Closed-form closed loop for a free-ball reference with e = 1.
 
@@ -266,6 +328,8 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         raise ValueError("method 'exact' needs restitution e = 1; use method 'hybrid' for e < 1")
     table = scenario.table
     uniform = False
+    n = scenario.points if t is None else (len(t) if hasattr(t, "__len__") else np.size(t))
+    check_memory(f"points = {n}", n, "exact point", "use fewer output points")
     if t is None:
         t, uniform = scenario.t, True
     else:
@@ -274,24 +338,26 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     Ms = _axis_matrices(scenario.gains.vector().tobytes(), ref.start.tobytes(), ref.velocity.tobytes())
     z0s = np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in (0, 1)])
     _check_span(Ms, float(t[0]), float(t[-1]))
+    check_fold_range(scenario, float(t[-1]))
     Z = _states(Ms, z0s, t, uniform)  # (2, N, 6)
+    imp: tuple[Impact, ...] = ()
+    info = {}
     if not np.all(np.isfinite(Z)):
         raise ValueError(
             "the closed-form state is not finite (float overflow): the velocities, gains or "
             f"horizon T = {t[-1]:.6g} are too large for double precision"
         )
+    if impacts == "count":
+        info["impact_count"] = _count(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1]))) if t.size > 1 else 0
+    elif impacts and t.size > 1:
+        imp = _impacts(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1])))
+    Z = _checked_precision(scenario, Ms, z0s, t, Z, uniform)
     q_inf, dq_inf, qhat, vhat = (Z[:, :, i].T for i in range(4))
     w = np.column_stack([Z[a] @ Ms[a, 1] for a in (0, 1)])  # unfolded acceleration of each axis
     L = table.lengths
     m4 = np.mod(q_inf, 2.0 * L)  # fold and sigma from one mod (Table.fold / Table.sigma)
     sigma = np.where(m4 <= L, 1.0, -1.0)
     y_inf = ref.y_inf(t)
-    imp: tuple[Impact, ...] = ()
-    info = {}
-    if impacts == "count":
-        info["impact_count"] = _count(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1]))) if t.size > 1 else 0
-    elif impacts and t.size > 1:
-        imp = _impacts(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1])))
     return SimulationResult(
         t=t,
         q=L - np.abs(m4 - L),

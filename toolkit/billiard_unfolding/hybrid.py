@@ -57,6 +57,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ._limits import check_fold_range, check_memory
 from ._validate import finite_number, positive, time_grid
 from ._validate import finite_vector as finite_vector_of
 from .controller import controller_function
@@ -658,6 +659,9 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     """
     positive("tol", tol)
     positive("h_max", h_max)
+    check_memory(f"points = {scenario.points}", scenario.points, "hybrid point", "use fewer output points")
+    if scenario.horizon / h_max <= MAX_INTERVALS:  # else the integrator's step count refuses the horizon first
+        check_fold_range(scenario)
     ref = scenario.reference
     key = None if isinstance(ref, FreeBallReference) else ref
     if key is not None:

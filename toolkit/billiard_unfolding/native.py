@@ -37,7 +37,7 @@ REC = {n: i for i, n in enumerate(("q1", "q2", "dq1", "dq2", "copy1", "copy2", "
                                    "qhat1", "qhat2", "vhat1", "vhat2", "qinf1", "qinf2", "ccopy1", "ccopy2"))}
 #: Why a scenario stopped (``status`` codes of ``sampled_run``).
 STATUS = {
-    1: f"more than {S.MAX_SEGMENTS} impacts in one sampling period (chattering: increase rest_velocity)",
+    1: f"more than {S.MAX_SEGMENTS} impacts in one sampling period",
     2: "a CasADi-generated function failed",
     3: "the plant state became non-finite",
     4: "the controller returned a non-finite force (non-finite parameters or state?)",
@@ -163,7 +163,19 @@ class SampledRecord:
     def error(self, s: int) -> str:
         """Empty, or why scenario ``s`` stopped."""
         code = int(self.status[s])
-        return "" if code == 0 else f"{STATUS.get(code, f'error {code}')} (t = {self.t_fail[s]:.6g})"
+        if code == 0:
+            return ""
+        msg = f"{STATUS.get(code, f'error {code}')} (t = {self.t_fail[s]:.6g})"
+        if code == 1:  # say which of its two causes: the state at the last sample before it stopped
+            k = int(np.clip(np.searchsorted(self.t, self.t_fail[s], side="right") - 1, 0, self.t.size - 1))
+            ok = np.nonzero(np.all(np.isfinite(self.rec[s, : k + 1, [2, 3, 8, 9]]), axis=0))[0]
+            if ok.size:
+                r = self.rec[s, int(ok[-1])]
+                msg += (f"; at the last sample t = {self.t[int(ok[-1])]:.6g}: |dq| = {np.max(np.abs(r[2:4])):.3g}, "
+                        f"|u| = {np.max(np.abs(r[8:10])):.3g} (a fast ball: the force grew without bound, from "
+                        "noise_std, gains or no saturation; a ball near rest chatters on an edge: increase "
+                        "rest_velocity)")
+        return msg
 
 
 def run_sampled(controller: str, h: float, n_steps: int, cpar: np.ndarray, cx0: np.ndarray, plant0: np.ndarray,
@@ -205,7 +217,8 @@ def run_sampled(controller: str, h: float, n_steps: int, cpar: np.ndarray, cx0: 
     return SampledRecord(np.arange(n_steps + 1) * h, rec, events, status, t_fail)
 
 
-_ZOH_ERRORS = {1: STATUS[1], 2: STATUS[2], 3: STATUS[3]}
+_ZOH_ERRORS = {1: STATUS[1] + " (a very fast ball, or chattering on an edge: increase rest_velocity)",
+               2: STATUS[2], 3: STATUS[3]}
 
 
 def zoh_step(q, dq, u, table_lengths, e: float = 1.0, h: float = 0.01, contact=(0, 0), copy=(0, 0),
@@ -222,12 +235,31 @@ def zoh_step(q, dq, u, table_lengths, e: float = 1.0, h: float = 0.01, contact=(
     >>> q.tolist(), dq.tolist(), c.tolist(), ev[:, :2].tolist()
     ([0.5, 0.5], [-1.0, 0.0], [1, 0], [[0.5, 0.0]])
     """
+    from ._validate import finite_number, finite_vector, positive, restitution
+    from .table import Table
+
+    L = finite_vector("table_lengths", table_lengths, 2)
+    tab = Table(*L)
+    q = tab.check_in_table("q", finite_vector("q", q, 2))
+    dq = finite_vector("dq", dq, 2)
+    u = finite_vector("force u", u, 2)
+    e = restitution(e)
+    h = positive("step h", h)
+    t0 = finite_number("step start t0", t0)
+    rest_velocity = positive("rest_velocity", rest_velocity)
+    contact = finite_vector("contact", contact, 2)
+    if not np.all(np.isin(contact, (-1.0, 0.0, 1.0))):
+        raise ValueError(f"contact must be two of -1, 0, 1 (per axis: edge 0, none, edge L), got {contact.tolist()}")
+    copy = tab.check_copy("copy", copy)
+    if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
+        raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
+    max_events = int(max_events)
     lib = library()
-    x = np.ascontiguousarray(np.r_[np.asarray(q, float), np.asarray(dq, float)])
+    x = np.ascontiguousarray(np.r_[q, dq])
     k = np.ascontiguousarray(np.asarray(contact, float))
     c = np.ascontiguousarray(np.asarray(copy, float))
-    uu = np.ascontiguousarray(np.asarray(u, float))
-    par = np.ascontiguousarray(np.array([*table_lengths, e, rest_velocity], float))
+    uu = np.ascontiguousarray(u)
+    par = np.ascontiguousarray(np.array([*L, e, rest_velocity], float))
     while True:
         ev = np.empty((max_events, 6))
         n = ctypes.c_long(0)
@@ -237,7 +269,7 @@ def zoh_step(q, dq, u, table_lengths, e: float = 1.0, h: float = 0.01, contact=(
         if n.value <= max_events:
             break
         max_events = n.value
-        x[:] = np.r_[np.asarray(q, float), np.asarray(dq, float)]
+        x[:] = np.r_[q, dq]
         k[:], c[:] = np.asarray(contact, float), np.asarray(copy, float)
     if z != 0:
         raise RuntimeError(f"plant step stopped at t = {tr.value:.6g}: {_ZOH_ERRORS.get(z, z)}")

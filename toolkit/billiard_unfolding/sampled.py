@@ -99,7 +99,8 @@ from functools import cache, lru_cache
 import casadi as ca
 import numpy as np
 
-from ._validate import positive
+from ._validate import nonnegative, positive, positive_or_inf
+from ._validate import restitution as _restitution
 from .scenario import Scenario
 
 __all__ = [
@@ -1023,10 +1024,8 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
         raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
-    if not (isinstance(noise_std, (int, float, np.floating)) and math.isfinite(noise_std) and noise_std >= 0.0):
-        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
-    if not float(saturation) > 0.0:
-        raise ValueError(f"saturation must be > 0 (inf for none), got {saturation!r}")
+    noise_std = nonnegative("noise_std", noise_std)
+    saturation = positive_or_inf("saturation", saturation)
     ref = scenario.reference
     free = isinstance(ref, FreeBallReference)
     if not free and not external:
@@ -1041,10 +1040,7 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["external"]] = float(external)
     p[PARAMS["noise_std"]] = noise_std
     p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
-    e = scenario.restitution if restitution is None else restitution
-    if not (isinstance(e, (int, float, np.floating)) and 0.0 < e <= 1.0):
-        raise ValueError(f"restitution must be in (0, 1], got {e!r}")
-    p[PARAMS["restitution"]] = e
+    p[PARAMS["restitution"]] = _restitution(scenario.restitution if restitution is None else restitution)
     return p
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import positive
+from ._validate import has_bool, positive
 
 __all__ = ["EDGES", "MAX_COPY", "Table"]
 
@@ -156,7 +156,9 @@ class Table:
             j = np.asarray(copy, dtype=float)
         except (TypeError, ValueError):
             raise ValueError(f"{name} (copy index) must be integers, got {copy!r}") from None
-        if np.asarray(copy).dtype == bool or not np.all(np.isfinite(j)) or not np.all(j == np.round(j)):
+        if has_bool(copy):
+            raise ValueError(f"{name} (copy index) must be integers, got {copy!r} (a boolean is not a number)")
+        if not np.all(np.isfinite(j)) or not np.all(j == np.round(j)):
             raise ValueError(f"{name} (copy index) must be integers, got {np.asarray(copy).tolist()}")
         if np.any(np.abs(j) > MAX_COPY):
             raise ValueError(f"{name} (copy index) must lie in [-{MAX_COPY}, {MAX_COPY}] (beyond, the "

@@ -21,6 +21,7 @@ import math
 import os
 import shutil
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -135,22 +136,72 @@ class _Slave:
             "modelIdentifier": self.md.coSimulation.modelIdentifier,
             "instanceName": name,
         }
+        self.name = name
+        #: the FMU's log messages of status warning or worse (an error names its cause here)
+        self.messages: list[str] = []
+        try:
+            self._start(kw, start)
+        except Exception as exc:
+            shutil.rmtree(self.dir, ignore_errors=True)
+            if type(exc).__name__ == "FMICallException":
+                raise self.refusal(exc) from None
+            raise
+
+    def _start(self, kw: dict, start: dict) -> None:
         if self.v3:
             from fmpy.fmi3 import FMU3Slave
 
             self.fmu = FMU3Slave(**kw)
-            self.fmu.instantiate()
+            self.fmu.instantiate(logMessage=self._log3)
             self.fmu.enterInitializationMode(startTime=0.0)
         else:
             from fmpy.fmi2 import FMU2Slave
 
             self.fmu = FMU2Slave(**kw)
-            self.fmu.instantiate()
+            self.fmu.instantiate(callbacks=self._callbacks2())
             self.fmu.setupExperiment(startTime=0.0)
             self.fmu.enterInitializationMode()
         for k, v in start.items():
             self.set(k, v)
         self.fmu.exitInitializationMode()
+
+    def _keep(self, status: int, message: bytes) -> None:
+        if status >= 1:  # warning, discard, error, fatal
+            self.messages.append(message.decode("utf-8", "replace"))
+
+    def _log3(self, env, status, category, message) -> None:
+        self._keep(status, message)
+
+    def _callbacks2(self):
+        from ctypes import byref
+
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(lambda comp, inst, status, cat, msg: self._keep(status, msg))
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:  # formats the FMU's printf-style messages before they reach Python
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(cb))
+        except Exception:  # pragma: no cover - fmpy without its logging library
+            pass
+        self._cb = cb  # kept alive as long as the instance
+        return cb
+
+    def refusal(self, exc) -> RuntimeError:
+        """``exc`` (a failed FMI call) with the FMU's own message: both fmpy's exception and a ``RuntimeError``."""
+        said = "; ".join(self.messages[-3:]) or "no message logged"
+        err = _refusal_type()(exc.function, exc.status)
+        err.args = (f"the {self.name} FMU refused ({exc}): {said}",)
+        return err
 
     def _is_int(self, name):
         return self.types[name] in ("Integer", "Int32")
@@ -172,7 +223,12 @@ class _Slave:
         return (self.fmu.getInt32 if self.v3 else self.fmu.getInteger)(vrs)
 
     def step(self, t, h):
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        try:
+            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        except Exception as exc:
+            if type(exc).__name__ == "FMICallException":
+                raise self.refusal(exc) from None
+            raise
 
     def close(self):
         try:
@@ -180,6 +236,14 @@ class _Slave:
             self.fmu.freeInstance()
         finally:
             shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@lru_cache(maxsize=1)
+def _refusal_type() -> type:
+    """``FMURefusal``: fmpy's ``FMICallException`` that is also a ``RuntimeError`` (the commands report those)."""
+    from fmpy.fmi1 import FMICallException
+
+    return type("FMURefusal", (FMICallException, RuntimeError), {"__doc__": "An FMI call the FMU refused."})
 
 
 def _grid(horizon: float, h: float, t_out: np.ndarray) -> np.ndarray:

@@ -550,6 +550,11 @@ class Box(ReflectionTable):
     def centroid(self) -> np.ndarray:
         return self.lengths / 2
 
+    @cached_property
+    def scale(self) -> float:
+        """The diameter of the box, ``|(L1, ..., Ln)|`` (its 2^n vertices are not needed)."""
+        return float(np.linalg.norm(self.lengths))
+
     def fold_with_copy(self, q_inf):
         """Axis by axis: the triangle wave ``L - |mod(q, 2L) - L|`` (as :class:`Table`)."""
         x = np.asarray(q_inf, dtype=float)

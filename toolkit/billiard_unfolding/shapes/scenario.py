@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validate import finite_vector, positive
+from .._validate import finite_vector, has_bool, positive
 from ..controller import Gains, error_dynamics_matrix
 from ..result import RunErrors
 from .geometry import ReflectionTable, as_shape
@@ -62,6 +62,8 @@ def axis_gains(gains, n: int) -> np.ndarray:
         if n != 2:
             raise ValueError(f"a Gains object holds 2 axes; this table has {n}: give {n} rows (l1, l2, k1, k2)")
         return np.array([gains.axis(j) for j in range(2)])
+    if has_bool(gains):
+        raise ValueError(f"gains must be numbers > 0, got {gains!r} (a boolean is not a number)")
     g = np.asarray(gains, dtype=float)
     if g.shape == (4,):
         g = np.tile(g, (n, 1))
@@ -130,7 +132,7 @@ class ShapeScenario:
             y0 = finite_vector("reference_fn(0)", y0, n)
             set_(self, "reference_start", self.table.fold(y0))
         g = self.gains
-        if isinstance(g, (int, float)):
+        if isinstance(g, (int, float)) and not isinstance(g, bool):
             g = [float(g)] * 4
         set_(self, "gains", axis_gains(g, n))
         q0 = self.reference_start if self.q0 is None else self.q0  # (fold of y_inf(0) for reference_fn)
@@ -326,11 +328,23 @@ def unfold_sampled_shape(table: ReflectionTable, t, y) -> SampledShapeUnfolding:
     previous unfolded samples; the unfolded samples are then those of a C^1 curve when the
     sampling resolves the motion between impacts.
     """
+    from .._validate import time_grid
+
     table = as_shape(table)
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
+    t = time_grid("t (sample times)", t)
+    try:
+        y = np.asarray(y, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"y (sampled positions) must be (N, {table.dim}) numbers, got {y!r}") from None
     if y.ndim != 2 or y.shape[1] != table.dim or len(t) != len(y) or len(t) < 2:
         raise ValueError(f"y must be (N, {table.dim}) samples on the grid t (N >= 2), got {y.shape}")
+    bad = np.nonzero(~np.all(np.isfinite(y), axis=1))[0]
+    if bad.size:
+        raise ValueError(f"y (sampled positions) must be finite; sample {int(bad[0])} is {y[bad[0]].tolist()}")
+    out = np.nonzero(~table.contains(y, 1e-9 * table.scale))[0]
+    if out.size:
+        raise ValueError(f"y (sampled positions): sample {int(out[0])} = {y[out[0]].tolist()} lies outside the "
+                         f"table {table!r} (samples must lie in P, up to 1e-9 of its diameter)")
     m = len(table.edge_names)
     g = table.identity()
     Y, Rs, cs = [table.unfold(y[0], g)], [g[0]], [g[1]]

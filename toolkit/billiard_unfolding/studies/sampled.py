@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from .. import sampled as S
-from .._validate import positive
+from .._limits import check_fold_range, check_memory
+from .._validate import nonnegative, positive, positive_or_inf
 from ..native import run_sampled
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
@@ -39,11 +40,12 @@ def check_sampled(scenario: Scenario, controller: str, h: float, noise_std: floa
     if observer not in S.OBSERVERS:
         raise ValueError(f"observer must be one of {S.OBSERVERS}, got {observer!r}")
     h = positive("sampling period h", h)
-    if not (isinstance(noise_std, (int, float)) and math.isfinite(noise_std) and noise_std >= 0.0):
-        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
-    sat = float(saturation)
-    if math.isnan(sat) or sat <= 0.0:
-        raise ValueError(f"saturation must be > 0 (inf for none), got {saturation!r}")
+    nonnegative("noise_std", noise_std)
+    if noise_std > max(scenario.table.lengths):
+        raise ValueError(f"noise_std = {noise_std!r} exceeds the table's longer side {max(scenario.table.lengths):g}: "
+                         "samples that noisy say nothing about the position "
+                         f"(valid: 0 <= noise_std <= {max(scenario.table.lengths):g})")
+    sat = positive_or_inf("saturation", saturation)
     rest_v = positive("rest_velocity", rest_velocity)
     ref = scenario.reference
     if not isinstance(ref, FreeBallReference):
@@ -51,6 +53,10 @@ def check_sampled(scenario: Scenario, controller: str, h: float, noise_std: floa
                          f"{type(ref).__name__} (co-simulation takes other references: cosimulate)")
     if h > scenario.horizon:
         raise ValueError(f"sampling period h = {h} must not exceed the horizon T = {scenario.horizon}")
+    n = max(1, round(scenario.horizon / h))
+    check_memory(f"sampling period h = {h:g} over the horizon T = {scenario.horizon:g} ({n} samples)", n, "sample",
+                 "a longer sampling period h or a shorter horizon T")
+    check_fold_range(scenario)
     L = scenario.table.lengths
     for j in (0, 1):
         if abs(ref.velocity[j]) * h >= L[j]:
@@ -115,12 +121,12 @@ def _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity
         assumed = list(assumed_noise_std) if np.ndim(assumed_noise_std) else [assumed_noise_std] * ns
         if len(assumed) != ns:
             raise ValueError("assumed_noise_std must be None, one value or one per scenario")
-        for a in assumed:
-            if not (isinstance(a, (int, float)) and math.isfinite(a) and a >= 0.0):
-                raise ValueError(f"assumed_noise_std must be a finite number >= 0, got {a!r}")
+        assumed = [nonnegative("assumed_noise_std", a) for a in assumed]
     for sc, sd in zip(scenarios, noise_std, strict=True):
         h, saturation, rest_velocity = check_sampled(sc, controller, h, sd, saturation, rest_velocity, observer)
     n = max(1, round(scenarios[0].horizon / h))
+    if not light:  # the full record of every scenario (a sweep's light record keeps far less)
+        check_memory(f"{ns} scenarios x {n} samples (h = {h:g})", ns * n, "sample", "fewer scenarios per batch")
     if any(max(1, round(sc.horizon / h)) != n for sc in scenarios):
         raise ValueError("the scenarios of a batch must have horizons of the same number of sampling periods")
     n, cpar, cx0, plant0, ppar, noise = _inputs(scenarios, controller, h, noise_std, saturation, seeds,
@@ -150,6 +156,8 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
     """
     if estimator not in S.ESTIMATORS:
         raise ValueError(f"estimator must be one of {S.ESTIMATORS}, got {estimator!r}")
+    if errors not in ("raise", "keep"):
+        raise ValueError(f"errors must be 'raise' or 'keep', got {errors!r}")
     if not list(scenarios):
         return []
     scenarios, h, out, noise = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity,
