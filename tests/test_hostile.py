@@ -429,6 +429,9 @@ CLI = [
      ["points = 100000000", "GiB of memory (estimate", "the limit of"]),
     ("simulate exact --points 1e8", lambda d: ["simulate", "--method", "exact", "--points", "100000000"], 2,
      ["points = 100000000", "per exact point"]),
+    ("sweep samples = 100000000", lambda d: ["sweep", _spec(d, "[sweep]\nsamples = 100000000\n"), "--out",
+                                             str(d / "s")], 2,
+     ["samples = 100000000 x 1 grid point(s) = 100000000 scenarios needs about", "the limit of", "split"]),
 ]
 
 
@@ -455,6 +458,177 @@ def test_sweep_with_a_failing_scenario_exits_non_zero_saying_how_many_and_why(tm
     assert "Traceback" not in res.output
     assert "1 of 2 scenario(s) failed" in res.output and "observer" in res.output
     assert (tmp_path / "s" / "results.parquet").exists()  # the table of the run is still written
+
+
+# --------------------------------------------------------------- paths stay in --out
+BAD_NAMES = ["/any/dir", "../../x", "..", ".", "...", "", "a/b", "a\\b", "x\0y", " x", 3]
+
+
+@pytest.mark.parametrize("name", BAD_NAMES, ids=[repr(n) for n in BAD_NAMES])
+def test_sweep_name_must_be_one_folder_name(name):
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    with pytest.raises(ValueError, match=r"\[sweep\] name must be (one folder name|a string)"):
+        SweepSpec.from_dict({"sweep": {"name": name}})
+
+
+@pytest.mark.parametrize("stem", ["..", "."])
+def test_spec_file_whose_stem_is_dots_only_is_refused(tmp_path, stem):
+    from billiard_unfolding.studies.spec import load_spec
+
+    p = tmp_path / f"{stem}.toml"
+    p.write_text("[base]\nhorizon = 1.0\n")
+    with pytest.raises(ValueError, match=r"the spec's name \(its file name without \.toml\) must be one folder"):
+        load_spec(p)
+
+
+@given(st.text(min_size=0, max_size=12))
+def test_every_accepted_sweep_name_is_a_child_of_the_sweeps_folder(name):
+    # property: a name either is refused or names exactly one folder directly under out/sweeps
+    import posixpath
+
+    from billiard_unfolding.studies.spec import check_name
+
+    try:
+        check_name("name", name)
+    except ValueError:
+        return
+    root = "/r/out/sweeps"
+    assert posixpath.dirname(posixpath.normpath(posixpath.join(root, name))) == root
+
+
+def test_cli_sweep_with_an_escaping_name_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nname = "../../escaped"\n[base]\nhorizon = 1.0\n')
+    res = CliRunner().invoke(main, ["sweep", str(spec), "--no-progress", "--no-plots"])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert "[sweep] name must be one folder name" in res.output and "'../../escaped'" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+    assert not (tmp_path.parent / "escaped").exists()
+
+
+def test_fresh_never_deletes_through_a_symlinked_parts_folder(tmp_path):
+    from billiard_unfolding.studies.engine import run_sweep
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    victim = elsewhere / "batch-00000.parquet"
+    victim.write_text("not the sweep's")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "parts").symlink_to(elsewhere, target_is_directory=True)
+    spec = SweepSpec.from_dict({"base": {"horizon": 1.0, "points": 3}})
+    with pytest.raises(ValueError, match="symbolic link"):
+        run_sweep(spec, out, in_process=True, progress=False, fresh=True)
+    assert victim.read_text() == "not the sweep's"
+
+
+def test_fresh_unlinks_a_symlinked_part_file_not_its_target(tmp_path):
+    from billiard_unfolding.studies.engine import run_sweep
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    victim = tmp_path / "victim.parquet"
+    victim.write_text("not the sweep's")
+    out = tmp_path / "out"
+    (out / "parts").mkdir(parents=True)
+    (out / "parts" / "batch-00007.parquet").symlink_to(victim)
+    spec = SweepSpec.from_dict({"base": {"horizon": 1.0, "points": 3}})
+    run_sweep(spec, out, in_process=True, progress=False, fresh=True)
+    assert victim.read_text() == "not the sweep's"
+    assert not (out / "parts" / "batch-00007.parquet").is_symlink()
+
+
+# ------------------------------------------------------- network waits are bounded
+def _server(reply: bytes | None):
+    """A TCP server in a thread that accepts every connection and sends ``reply`` (None: never answers)."""
+    import socket
+    import threading
+
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(8)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                c, _ = sock.accept()
+            except OSError:
+                return
+            held.append(c)
+            if reply is not None:
+                c.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return sock, held
+
+
+@pytest.mark.parametrize(("reply", "cause"), [
+    (None, "no answer"),
+    (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" + b"x" * 64, "not Dask's protocol"),
+], ids=["accepts and never answers", "an HTTP server"])
+def test_scheduler_that_does_not_speak_dask_fails_within_the_timeout(tmp_path, reply, cause):
+    import threading
+
+    from billiard_unfolding.studies.cli import compare_spec
+    from billiard_unfolding.studies.engine import run_sweep
+
+    sock, held = _server(reply)
+    address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    box = {}
+
+    def run():
+        try:
+            run_sweep(compare_spec(samples=1, horizon=1.0), tmp_path / "out", scheduler=address, connect_timeout=1)
+        except Exception as exc:
+            box["exc"] = exc
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    th.join(60)  # a hang guard (60 x the timeout), not a speed measurement
+    try:
+        assert not th.is_alive(), "run_sweep was still waiting on the server 60 s after a 1 s connect timeout"
+        msg = str(box.get("exc"))
+        assert type(box.get("exc")).__name__ == "SchedulerError", msg
+        assert address in msg and "within 1 s" in msg and cause in msg, msg
+        assert not (tmp_path / "out").exists()
+    finally:
+        sock.close()
+        for c in held:
+            c.close()
+
+
+def test_sweep_records_a_scenario_above_the_memory_limit_as_failed_and_goes_on(tmp_path):
+    # h = 1e-7 over 60 s is 6e8 samples (~500 GiB): refused by its estimate, recorded, the others run
+    spec = _spec(tmp_path, "[sweep]\nbatch_size = 1\n[base]\nhorizon = 60.0\n"
+                           "[grid]\nsampling_period = [0.05, 1e-7]\npoints = [61, 100000000]\n")
+    res = CliRunner().invoke(main, ["sweep", spec, "--out", str(tmp_path / "s"), "--workers", "1",
+                                    "--no-progress", "--no-plots"])
+    assert res.exit_code == 1, res.output
+    assert "Traceback" not in res.output
+    import pandas as pd
+
+    t = pd.read_parquet(tmp_path / "s" / "results.parquet")
+    assert len(t) == 4
+    ok = t[t["error"] == ""]
+    assert list(ok["h"]) == [0.05, 0.05] and ok["converged"].all()  # the sampled runs ignore points
+    bad = t[t["error"] != ""]
+    assert len(bad) == 2 and set(bad["h"]) == {1e-7}
+    assert all(e.startswith("ResourceLimitError: sampling period h = 1e-07 over the horizon T = 60 (600000000 "
+                            "samples) needs about") for e in bad["error"]), list(bad["error"])
+    assert "2 of 4 scenario(s) failed" in res.output and "ResourceLimitError" in res.output
+
+
+def test_continuous_time_scenario_above_the_memory_limit_is_recorded_as_failed():
+    from billiard_unfolding.studies import run_scenario
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    rows = SweepSpec.from_dict({"grid": {"points": [61, 100_000_000]}, "base": {"horizon": 6.0}}).scenarios()
+    good, bad = (run_scenario(r) for r in rows)
+    assert good["error"] == "" and good["method"] == "exact"
+    assert bad["error"].startswith("ResourceLimitError: points = 100000000 needs about 29.8 GiB"), bad["error"]
 
 
 # ------------------------------------------------ the closed form's long-horizon precision

@@ -140,11 +140,17 @@ def run_sampled_rows(rows: list[dict], tolerance: float = 1e-3) -> list[dict]:
         scenarios.append(sc)
     if good:
         row0 = rows[good[0]]
-        results = sampled_metrics_batch(scenarios, row0["controller"], row0["h"],
-                                        [rows[i]["noise_std"] for i in good], row0["saturation"],
-                                        [rows[i]["noise_seed"] for i in good], observer=row0["observer"],
-                                        tol=tolerance)
+        try:
+            results = sampled_metrics_batch(scenarios, row0["controller"], row0["h"],
+                                            [rows[i]["noise_std"] for i in good], row0["saturation"],
+                                            [rows[i]["noise_seed"] for i in good], observer=row0["observer"],
+                                            tol=tolerance)
+        except Exception as exc:  # recorded for each row of the call, not raised: the sweep goes on
+            results = [exc] * len(good)
         for i, r in zip(good, results, strict=True):
+            if isinstance(r, Exception):
+                out[i] = _failed(rows[i], r)
+                continue
             if isinstance(r, str):
                 out[i] = _failed(rows[i], RuntimeError(r))
                 continue
@@ -215,17 +221,32 @@ def _write_part(table, path: Path) -> None:
     import pyarrow.parquet as pq
 
     tmp = path.with_suffix(".tmp")
+    if tmp.is_symlink():
+        tmp.unlink()
     pq.write_table(table, tmp)
     os.replace(tmp, path)
 
 
+def _inside(out: Path, path: Path) -> Path:
+    """``path`` if it resolves to a place inside ``out`` (a symlinked ``parts`` or part file may not lead out)."""
+    root = out.resolve()
+    where = path.parent.resolve() / path.name if path.is_symlink() else path.resolve()
+    if root != where and root not in where.parents:
+        raise ValueError(f"{path} leads outside the output directory {out} (to {where}); "
+                         "the sweep writes and deletes only inside it")
+    return path
+
+
 def _check_out(spec: SweepSpec, out: Path, n_batches: int, fresh: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "parts").mkdir(exist_ok=True)
-    meta = out / "sweep.json"
+    parts = _inside(out, out / "parts")
+    if parts.is_symlink():
+        raise ValueError(f"{parts} is a symbolic link; the sweep keeps its part files in a folder of its own")
+    parts.mkdir(exist_ok=True)
+    meta = _inside(out, out / "sweep.json")
     if fresh:
-        for p in (out / "parts").glob("batch-*.parquet"):
-            p.unlink()
+        for p in parts.glob("batch-*.parquet"):
+            _inside(out, p).unlink()  # a symlinked part file: the link goes, not what it points to
     elif meta.exists():
         old = json.loads(meta.read_text())
         if old.get("digest") != spec.digest():
@@ -255,13 +276,17 @@ CLUSTER_CONFIG = {
 
 
 def local_cluster(workers: int = 2):
-    """The sweep's default ``LocalCluster``: ``workers`` processes of 1 thread, no dashboard."""
+    """The sweep's default ``LocalCluster``: ``workers`` processes of 1 thread.
+
+    Its scheduler's HTTP server (dashboard) listens on a free port: with Dask's default,
+    8787, a second cluster on the same machine (another sweep) fails or warns.
+    """
     import dask
     from dask.distributed import LocalCluster
 
     with dask.config.set(CLUSTER_CONFIG):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=None, silence_logs=logging.ERROR)
+                            dashboard_address=":0", silence_logs=logging.ERROR)
 
 
 class SchedulerError(RuntimeError):
@@ -307,15 +332,48 @@ def connect(address: str, timeout: float = 5.0):
             raise SchedulerError(f"could not connect to the Dask scheduler at {address!r}: {cause}") from None
     if not in_loop:
         try:  # Dask's own handshake, without a Client (a failed Client lingers and blocks at exit)
-            ident = asyncio.run(_identity(str(address), timeout))
+            ident = _bounded(_identity, str(address), timeout)
         except Exception as exc:  # refused, unreachable, timed out, not speaking Dask's protocol
             text = str(exc).splitlines()[0] if str(exc) else ""
+            if isinstance(exc, MemoryError):  # its first bytes, read as a frame length, were absurd
+                text = "the reply is not Dask's protocol (another kind of server listens there, e.g. HTTP)"
+            elif isinstance(exc, TimeoutError) and not text:
+                text = "no answer (the port accepts connections but does not speak Dask's protocol)"
             cause = getattr(exc, "strerror", None) or text or type(exc).__name__
             raise SchedulerError(f"could not connect to the Dask scheduler at {address!r} within "
                                  f"{timeout:g} s: {cause}") from None
         if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
             raise SchedulerError(f"{address!r} answered, but not as a Dask scheduler")
     return Client(address, timeout=timeout)
+
+
+def _bounded(probe, address: str, timeout: float):
+    """``probe(address, timeout)`` run in its own event loop and thread, given up on after ``timeout`` s.
+
+    A server that accepts the connection and never answers can keep Dask's handshake (and
+    the shutdown of its event loop) waiting past any timeout of its own; the caller here
+    waits for the thread at most ``timeout`` seconds (plus 0.5 s), then leaves it behind
+    as a daemon.
+    """
+    import asyncio
+    import threading
+
+    box: dict = {}
+
+    def target():
+        try:
+            box["value"] = asyncio.run(asyncio.wait_for(probe(address, timeout), timeout))
+        except BaseException as exc:  # handed to the caller
+            box["error"] = exc
+
+    th = threading.Thread(target=target, name="scheduler-probe", daemon=True)
+    th.start()
+    th.join(timeout + 0.5)
+    if "error" in box:
+        raise box["error"]
+    if "value" not in box:
+        raise TimeoutError(f"no answer within {timeout:g} s (the port accepts connections but says nothing)")
+    return box["value"]
 
 
 async def _identity(address: str, timeout: float):

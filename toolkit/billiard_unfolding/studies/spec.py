@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._limits import check_memory
 from ..controller import Gains
 from ..reference import FreeBallReference
 from ..scenario import Scenario, paper_example
@@ -144,6 +145,12 @@ class SweepSpec:
     random: dict = field(default_factory=dict)
     name: str = "sweep"
 
+    def __post_init__(self):
+        check_name("the sweep's name", self.name)
+        n = _count(self.grid, self.samples)
+        check_memory(f"[sweep] samples = {self.samples} x {n // self.samples} grid point(s) = {n} scenarios", n,
+                     "scenario", "every scenario is built in memory before the first runs: split the sweep")
+
     # ------------------------------------------------------------------ parsing
     @classmethod
     def from_dict(cls, data: dict, name: str = "sweep") -> SweepSpec:
@@ -181,9 +188,12 @@ class SweepSpec:
                 if col in _STRINGS or col in _INTS:
                     raise ValueError(f"[random] {col} cannot be drawn at random; put it in [grid]")
                 random[col] = _check_range("random", col, r)
+        if "name" in sw:
+            name = check_name("[sweep] name", sw["name"])
+        else:
+            name = check_name("the spec's name (its file name without .toml)", name)
         return cls(seed=seed, samples=sw.get("samples", 1), batch_size=sw.get("batch_size", 20),
-                   tolerance=float(tol), base=base, grid=grid, random=random,
-                   name=str(sw.get("name", name)))
+                   tolerance=float(tol), base=base, grid=grid, random=random, name=name)
 
     # --------------------------------------------------------------- scenarios
     def to_dict(self) -> dict:
@@ -231,6 +241,24 @@ class SweepSpec:
         """:meth:`scenarios` cut into consecutive batches of ``batch_size``."""
         rows = self.scenarios()
         return [rows[i:i + self.batch_size] for i in range(0, len(rows), self.batch_size)]
+
+
+def _count(grid: dict, samples: int) -> int:
+    return math.prod(len(v) for v in grid.values()) * samples
+
+
+def check_name(what: str, name) -> str:
+    """``name`` if it is one path component: not empty, no separator, not dots only, no NUL.
+
+    A sweep's name becomes a folder (``out/sweeps/<name>``), so it must not point anywhere else.
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"{what} must be a string (one folder name), got {name!r}")
+    bad = [c for c in ("/", "\\", "\0") if c in name]
+    if not name or bad or set(name) == {"."} or name != name.strip() or Path(name).is_absolute():
+        raise ValueError(f"{what} must be one folder name: not empty, no '/' or '\\', not '.' or '..' "
+                         f"(dots only), no surrounding spaces; got {name!r}")
+    return name
 
 
 def _normalise(row: dict) -> dict:
