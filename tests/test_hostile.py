@@ -409,6 +409,18 @@ CLI = [
     ("cosim --step > horizon", lambda d: ["cosim", "--step", "5", "--horizon", "2"], 2, ["--step", "(0, T]"]),
     ("cosim --step 0", lambda d: ["cosim", "--step", "0"], 2, ["--step", "(0, T]"]),
     ("cosim --step nan", lambda d: ["cosim", "--step", "nan"], 2, ["--step"]),
+    # every output path is checked before the work
+    ("cosim --ssp unwritable", lambda d: ["cosim", "--ssp", "/proc/x"], 2, ["--ssp", "not writable"]),
+    ("cosim --ssp under a file", lambda d: ["cosim", "--ssp", str(d / "f" / "ssp")], 2, ["--ssp", "Not a directory"]),
+    ("verify --json unwritable", lambda d: ["verify", "--json", "/proc/x.json"], 2, ["--json", "not writable"]),
+    ("fmu build --out unwritable", lambda d: ["fmu", "build", "--out", "/proc/x"], 2, ["--out", "not writable"]),
+    ("fmu build --out under a file", lambda d: ["fmu", "build", "--out", str(d / "f" / "x")], 2,
+     ["--out", "Not a directory"]),
+    ("reproduce --out unwritable", lambda d: ["reproduce", "--out", "/proc/x"], 2, ["--out", "not writable"]),
+    ("sweep --out unwritable", lambda d: ["sweep", "--example", "sweep", "--out", "/proc/x"], 2,
+     ["--out", "not writable"]),
+    ("simulate --figure unwritable", lambda d: ["simulate", "--figure", "/proc/x.png"], 2,
+     ["--figure", "not writable"]),
     # the range double precision folds: table sizes, copies, horizon x speed
     ("simulate exact --table 1e17 1", lambda d: ["simulate", "--table", "1e17", "1", "--method", "exact"], 2,
      ["table side L1 = 1e+17", "max(L) <= 4.5e+06 x min(L)", "valid: L1 <="]),

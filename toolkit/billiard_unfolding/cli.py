@@ -181,6 +181,18 @@ def check_out(path, param_hint: str = "--out", suffixes=(".csv", ".npz")):
         raise click.BadParameter(str(exc), param_hint=param_hint) from None
 
 
+def check_out_dir(path, param_hint: str = "--out"):
+    """Check before any work that the folder ``path`` exists or can be created, and accepts files."""
+    from ._validate import writable_dir
+
+    if path is None:
+        return None
+    try:
+        return writable_dir("output directory", path)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint=param_hint) from None
+
+
 def report_run(result, seconds: float, out, scenario: Scenario | None = None) -> None:
     """Print the summary of a run (with the start copy of ``scenario``) and save it to ``out`` if given."""
     print_summary(result, seconds, scenario)

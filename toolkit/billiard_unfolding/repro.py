@@ -210,6 +210,9 @@ def write_report(out_dir: str | Path, results: list[dict], claims=None, claims_n
               show_default=True, help="Folder for the PNG/PDF figures, report.html and report.json.")
 def reproduce(out: Path) -> None:
     """Regenerate every figure of the paper (PNG + PDF), report.html and report.json in --out."""
+    from .cli import check_out_dir
+
+    check_out_dir(out)
     t0 = time.perf_counter()
     try:
         results = run_figures(out, echo=click.echo)

@@ -39,8 +39,10 @@ def results_json(results, timings=None) -> list[dict]:
               help="Also check the claims of the tables beyond the rectangle (triangles, boxes).")
 def verify(json_path, only, width, shapes) -> None:
     """Check every claim of the paper symbolically and print the verdicts."""
+    from .cli import check_out
     from .derivations import CLAIM_IDS, format_table, run_claims
 
+    check_out(json_path, "--json", None)
     valid = list(CLAIM_IDS)
     if shapes:
         from .derivations import shape_claim_ids

@@ -62,6 +62,8 @@ def cosim(out, step, fmi, plant, observer_kind, saturation, fmu_dir, ssp, **kw) 
         raise click.BadParameter(f"must be in (0, T] with T = --horizon {scenario.horizon:g}, got {step}",
                                  param_hint="--step")
     check_out(out)
+    if ssp is not None:
+        check_out(Path(ssp) / "closed_loop.ssp", "--ssp", (".ssp",))
     spacing = scenario.horizon / (scenario.points - 1)
     if step > spacing * (1 + 1e-9):
         # the output times are communication points too: say so instead of reporting --step

@@ -24,8 +24,10 @@ def fmu() -> None:
 )
 def build(out: Path) -> None:
     """Build UnfoldingController and RectangularBilliard for FMI 2.0 and 3.0 (ME + CS)."""
+    from ..cli import check_out_dir
     from .build import BuildError, build_all
 
+    check_out_dir(out)
     try:
         paths = build_all(out)
     except BuildError as exc:
