@@ -713,3 +713,22 @@ def test_cosim_refuses_with_the_fmu_s_message_what_the_fmu_refuses(fmu_dir, fmi)
     for w in ("the co-simulation failed", "controller FMU refused", "copy0_2 = 4100000",
               "[-4000000, 4000000]"):
         assert w in res.output, (w, res.output)
+
+
+@given(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
+       st.floats(0.0, 3.0), st.floats(0.0, 3.0))
+def test_every_start_the_fold_check_accepts_folds_back_to_1e9_of_the_shorter_side(e1, e2, f1, f2, c1, c2):
+    # property: tables up to 1e3 x 1e-3 and copies up to 3 x the limit; accepted -> the fold returns q
+    from billiard_unfolding._limits import check_fold_range
+
+    L = np.array([10.0 ** e1, 10.0 ** e2])
+    tab = Table(*L)
+    q = np.array([f1, f2]) * L
+    most = 1e-9 * L.min() / np.finfo(float).eps  # |q_inf| the rule allows
+    copy = tuple(int(c * most / Lj) for c, Lj in zip((c1, c2), L, strict=True))
+    try:  # refused by the scenario (copy index) or by the fold's range
+        check_fold_range(paper_example(horizon=1.0, points=3).replace(
+            table=tab, reference=FreeBallReference(tab, q, [0.0, 0.0]), q0=q, dq0=np.zeros(2), copy0=copy))
+    except ValueError:
+        return
+    assert np.all(np.abs(tab.fold(tab.unfold(q, copy)) - q) <= 1e-9 * L.min())
