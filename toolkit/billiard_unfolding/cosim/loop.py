@@ -173,8 +173,6 @@ class _Slave:
         self._keep(status, message)
 
     def _callbacks2(self):
-        from ctypes import byref
-
         from fmpy import calloc, free
         from fmpy.fmi2 import (
             fmi2CallbackAllocateMemoryTYPE,
@@ -187,12 +185,9 @@ class _Slave:
         cb.logger = fmi2CallbackLoggerTYPE(lambda comp, inst, status, cat, msg: self._keep(status, msg))
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # formats the FMU's printf-style messages before they reach Python
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:  # pragma: no cover - fmpy without its logging library
-            pass
+        # no fmpy logger proxy: it keeps one logger for the whole process (the next FMU
+        # instantiated with fmpy's defaults would call this one after it is gone); the
+        # toolkit's FMUs pass their messages already formatted
         self._cb = cb  # kept alive as long as the instance
         return cb
 
