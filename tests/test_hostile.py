@@ -253,7 +253,7 @@ API = [
      ["assumed_noise_std", "True"]),
     ("parameters noise True", lambda: S.parameters(paper_example(), noise_std=True), ValueError, ["noise_std"]),
     ("parameters restitution True", lambda: S.parameters(paper_example(), restitution=True), ValueError,
-     ["restitution e"]),
+     ["restitution must be in (0, 1], got True"]),
     ("copy0 (True, 0)", lambda: paper_example(copy0=(True, 0)), ValueError, ["copy0", "boolean"]),
     ("q0 (True, 0.5)", lambda: paper_example(q0=(True, 0.5)), ValueError, ["q0", "boolean"]),
     ("shape gains True", lambda: _shape_example(gains=(True, 1, 1, 1)), ValueError, ["gains", "boolean"]),

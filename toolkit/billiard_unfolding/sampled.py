@@ -1040,7 +1040,11 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["external"]] = float(external)
     p[PARAMS["noise_std"]] = noise_std
     p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
-    p[PARAMS["restitution"]] = _restitution(scenario.restitution if restitution is None else restitution)
+    e = scenario.restitution if restitution is None else restitution
+    try:
+        p[PARAMS["restitution"]] = _restitution(e)  # a number in (0, 1], not a bool
+    except ValueError:
+        raise ValueError(f"restitution must be in (0, 1], got {e!r}") from None
     return p
 
 
