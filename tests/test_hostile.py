@@ -24,10 +24,16 @@ from billiard_unfolding import (
 from billiard_unfolding import sampled as S
 from billiard_unfolding.cli import main
 from billiard_unfolding.hybrid import HybridModel
+from billiard_unfolding.native import zoh_step
+from billiard_unfolding import EquilateralTriangle
+from billiard_unfolding import unfold_sampled as unfold_sampled_shape
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 NAN, INF = math.nan, math.inf
 T31 = Table(3, 1)
+EQ = EquilateralTriangle(1.0)
 
 
 def _plant():
@@ -44,6 +50,18 @@ def _simulate_sampled(scenario, **kw):
     from billiard_unfolding.studies import simulate_sampled
 
     return simulate_sampled(scenario, **kw)
+
+
+def _shape_example(**kw):
+    from billiard_unfolding import shape_example
+
+    return shape_example("equilateral", **kw)
+
+
+def _sampled_batch(**kw):
+    from billiard_unfolding.studies import simulate_sampled_batch
+
+    return simulate_sampled_batch([paper_example(horizon=1.0, points=3)], **kw)
 
 
 def _nan_reference():
@@ -202,6 +220,68 @@ API = [
     ("held plant restitution 0", lambda: HeldForcePlant(T31, [1, .5], [0, 0], restitution=0), ValueError,
      ["restitution e", "(0, 1]"]),
     ("held plant tol -1", lambda: HeldForcePlant(T31, [1, .5], [0, 0], tol=-1), ValueError, ["tol", "> 0"]),
+    # the compiled plant step checks what it is given
+    ("zoh q nan", lambda: zoh_step([NAN, .5], [0, 0], [0, 0], (3, 1)), ValueError, ["q must be finite"]),
+    ("zoh q size 3", lambda: zoh_step([1, .5, .2], [0, 0], [0, 0], (3, 1)), ValueError, ["q must have 2 components"]),
+    ("zoh q outside", lambda: zoh_step([4, .5], [0, 0], [0, 0], (3, 1)), ValueError, ["q = [4.0, 0.5]", "outside"]),
+    ("zoh dq inf", lambda: zoh_step([1, .5], [INF, 0], [0, 0], (3, 1)), ValueError, ["dq must be finite"]),
+    ("zoh u size", lambda: zoh_step([1, .5], [0, 0], [0], (3, 1)), ValueError, ["force u", "2 components"]),
+    ("zoh h nan", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), h=NAN), ValueError, ["step h", "> 0"]),
+    ("zoh h 0", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), h=0.0), ValueError, ["step h", "> 0"]),
+    ("zoh e 2", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), e=2.0), ValueError, ["restitution e", "(0, 1]"]),
+    ("zoh L 0", lambda: zoh_step([1, .5], [0, 0], [0, 0], (0, 1)), ValueError, ["L1", "> 0"]),
+    ("zoh contact 2", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), contact=(2, 0)), ValueError,
+     ["contact", "-1, 0, 1"]),
+    ("zoh copy 0.5", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), copy=(0.5, 0)), ValueError,
+     ["copy", "integers"]),
+    ("zoh t0 nan", lambda: zoh_step([1, .5], [0, 0], [0, 0], (3, 1), t0=NAN), ValueError, ["t0", "finite"]),
+    # unfolding samples on any table
+    ("unfold shape nan sample", lambda: unfold_sampled_shape(EQ, [0, 1, 2], [[.5, .2], [NAN, .2], [.5, .2]]),
+     ValueError, ["y (sampled", "finite", "sample 1"]),
+    ("unfold shape sample outside", lambda: unfold_sampled_shape(EQ, [0, 1], [[.5, .2], [.5, 5.0]]), ValueError,
+     ["y (sampled", "sample 1", "outside"]),
+    ("unfold shape t backwards", lambda: unfold_sampled_shape(EQ, [0, 2, 1], [[.5, .2]] * 3), ValueError,
+     ["t (sample times)", "strictly increasing"]),
+    ("unfold shape t nan", lambda: unfold_sampled_shape(EQ, [0, NAN], [[.5, .2]] * 2), ValueError,
+     ["t (sample times)", "finite"]),
+    # booleans are not numbers (numpy scalars are)
+    ("sampled noise True", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), noise_std=True), ValueError,
+     ["noise_std", "True"]),
+    ("sampled saturation True", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), saturation=True),
+     ValueError, ["saturation", "True"]),
+    ("sampled assumed noise True", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3),
+                                                             assumed_noise_std=True), ValueError,
+     ["assumed_noise_std", "True"]),
+    ("parameters noise True", lambda: S.parameters(paper_example(), noise_std=True), ValueError, ["noise_std"]),
+    ("parameters restitution True", lambda: S.parameters(paper_example(), restitution=True), ValueError,
+     ["restitution must be in (0, 1], got True"]),
+    ("copy0 (True, 0)", lambda: paper_example(copy0=(True, 0)), ValueError, ["copy0", "boolean"]),
+    ("q0 (True, 0.5)", lambda: paper_example(q0=(True, 0.5)), ValueError, ["q0", "boolean"]),
+    ("shape gains True", lambda: _shape_example(gains=(True, 1, 1, 1)), ValueError, ["gains", "boolean"]),
+    ("shape gains scalar True", lambda: _shape_example(gains=True), ValueError, ["gains", "boolean"]),
+    # options that are words
+    ("sampled batch errors", lambda: _sampled_batch(errors="ignore"), ValueError, ["errors", "'raise' or 'keep'"]),
+    # causes named
+    ("sampled noise 1e154", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), noise_std=1e154),
+     ValueError, ["noise_std = 1e+154", "longer side 3", "0 <= noise_std <= 3"]),
+    ("sampled h 1e-300", lambda: _simulate_sampled(paper_example(horizon=1.0, points=3), h=1e-300),
+     ValueError, ["sampling period h = 1e-300", "samples", "the limit of"]),
+    ("sampled h 1e-7", lambda: _simulate_sampled(paper_example(), h=1e-7),
+     ValueError, ["sampling period h = 1e-07 over the horizon T = 100", "1000000000 samples", "GiB of memory"]),
+    ("exact points 1e8", lambda: simulate_exact(paper_example(points=100_000_000)), ValueError,
+     ["points = 100000000", "GiB of memory"]),
+    ("hybrid points 1e8", lambda: simulate_hybrid(paper_example(points=100_000_000)), ValueError,
+     ["points = 100000000", "per hybrid point"]),
+    ("exact grid 1e8", lambda: simulate_exact(paper_example(), t=range(100_000_000)),
+     ValueError, ["points = 100000000"]),
+    # the fold's range
+    ("exact table 1e17 x 1", lambda: simulate_exact(paper_example().replace(table=Table(1e17, 1),
+                                                                            reference=FreeBallReference(
+                                                                                Table(1e17, 1), [1, .5], [1, .2]))),
+     ValueError, ["table side L1 = 1e+17", "valid: L1 <= 4.5036e+06"]),
+    ("exact observer far out", lambda: simulate_exact(paper_example(qhat0=np.array([1e8, 0.0]), horizon=2.0, points=3),
+                                                      impacts=False),
+     ValueError, ["the run reaches |q_inf1| =", "qhat0", "4.5036e+06"]),
 ]
 
 
@@ -330,6 +410,41 @@ CLI = [
     ("cosim --step > horizon", lambda d: ["cosim", "--step", "5", "--horizon", "2"], 2, ["--step", "(0, T]"]),
     ("cosim --step 0", lambda d: ["cosim", "--step", "0"], 2, ["--step", "(0, T]"]),
     ("cosim --step nan", lambda d: ["cosim", "--step", "nan"], 2, ["--step"]),
+    # every output path is checked before the work
+    ("cosim --ssp unwritable", lambda d: ["cosim", "--ssp", "/proc/x"], 2, ["--ssp", "not writable"]),
+    ("cosim --ssp under a file", lambda d: ["cosim", "--ssp", str(d / "f" / "ssp")], 2, ["--ssp", "Not a directory"]),
+    ("verify --json unwritable", lambda d: ["verify", "--json", "/proc/x.json"], 2, ["--json", "not writable"]),
+    ("fmu build --out unwritable", lambda d: ["fmu", "build", "--out", "/proc/x"], 2, ["--out", "not writable"]),
+    ("fmu build --out under a file", lambda d: ["fmu", "build", "--out", str(d / "f" / "x")], 2,
+     ["--out", "Not a directory"]),
+    ("reproduce --out unwritable", lambda d: ["reproduce", "--out", "/proc/x"], 2, ["--out", "not writable"]),
+    ("sweep --out unwritable", lambda d: ["sweep", "--example", "sweep", "--out", "/proc/x"], 2,
+     ["--out", "not writable"]),
+    ("simulate --figure unwritable", lambda d: ["simulate", "--figure", "/proc/x.png"], 2,
+     ["--figure", "not writable"]),
+    # the range double precision folds: table sizes, copies, horizon x speed
+    ("simulate exact --table 1e17 1", lambda d: ["simulate", "--table", "1e17", "1", "--method", "exact"], 2,
+     ["table side L1 = 1e+17", "max(L) <= 4.5e+06 x min(L)", "valid: L1 <="]),
+    ("simulate hybrid --table 1e12 1", lambda d: ["simulate", "--table", "1e12", "1"], 2,
+     ["table side L1 = 1e+12", "max(L) <= 4.5e+06 x min(L)"]),
+    ("simulate --table 1 1e12", lambda d: ["simulate", "--table", "1", "1e12", "--method", "exact"], 2,
+     ["table side L2 = 1e+12"]),
+    ("simulate exact horizon x speed", lambda d: ["simulate", "--method", "exact", "--horizon", "1e6", "--points", "11",
+                                                  "--reference", "1", "0.5", "10", "0.2"], 2,
+     ["horizon T = 1e+06 x reference speed |dy1| = 10", "T <= 450360"]),
+    ("simulate hybrid horizon x speed", lambda d: ["simulate", "--horizon", "1e6", "--points", "11",
+                                                   "--reference", "1", "0.5", "0.1", "100"], 2,
+     ["reference speed |dy2| = 100", "T <= 45036"]),
+    ("simulate --copy beyond the fold on a 3 x 1 table", lambda d: ["simulate", "--copy", "4503598", "0"], 2,
+     ["copy0 (4503598, 0)", "axis 1", "4.5036e+06"]),
+    # costs estimated before the work
+    ("simulate --points 1e8", lambda d: ["simulate", "--points", "100000000"], 2,
+     ["points = 100000000", "GiB of memory (estimate", "the limit of"]),
+    ("simulate exact --points 1e8", lambda d: ["simulate", "--method", "exact", "--points", "100000000"], 2,
+     ["points = 100000000", "per exact point"]),
+    ("sweep samples = 100000000", lambda d: ["sweep", _spec(d, "[sweep]\nsamples = 100000000\n"), "--out",
+                                             str(d / "s")], 2,
+     ["samples = 100000000 x 1 grid point(s) = 100000000 scenarios needs about", "the limit of", "split"]),
 ]
 
 
@@ -356,3 +471,265 @@ def test_sweep_with_a_failing_scenario_exits_non_zero_saying_how_many_and_why(tm
     assert "Traceback" not in res.output
     assert "1 of 2 scenario(s) failed" in res.output and "observer" in res.output
     assert (tmp_path / "s" / "results.parquet").exists()  # the table of the run is still written
+
+
+# --------------------------------------------------------------- paths stay in --out
+BAD_NAMES = ["/any/dir", "../../x", "..", ".", "...", "", "a/b", "a\\b", "x\0y", " x", 3]
+
+
+@pytest.mark.parametrize("name", BAD_NAMES, ids=[repr(n) for n in BAD_NAMES])
+def test_sweep_name_must_be_one_folder_name(name):
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    with pytest.raises(ValueError, match=r"\[sweep\] name must be (one folder name|a string)"):
+        SweepSpec.from_dict({"sweep": {"name": name}})
+
+
+@pytest.mark.parametrize("stem", ["..", "."])
+def test_spec_file_whose_stem_is_dots_only_is_refused(tmp_path, stem):
+    from billiard_unfolding.studies.spec import load_spec
+
+    p = tmp_path / f"{stem}.toml"
+    p.write_text("[base]\nhorizon = 1.0\n")
+    with pytest.raises(ValueError, match=r"the spec's name \(its file name without \.toml\) must be one folder"):
+        load_spec(p)
+
+
+@given(st.text(min_size=0, max_size=12))
+def test_every_accepted_sweep_name_is_a_child_of_the_sweeps_folder(name):
+    # property: a name either is refused or names exactly one folder directly under out/sweeps
+    import posixpath
+
+    from billiard_unfolding.studies.spec import check_name
+
+    try:
+        check_name("name", name)
+    except ValueError:
+        return
+    root = "/r/out/sweeps"
+    assert posixpath.dirname(posixpath.normpath(posixpath.join(root, name))) == root
+
+
+def test_cli_sweep_with_an_escaping_name_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nname = "../../escaped"\n[base]\nhorizon = 1.0\n')
+    res = CliRunner().invoke(main, ["sweep", str(spec), "--no-progress", "--no-plots"])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert "[sweep] name must be one folder name" in res.output and "'../../escaped'" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+    assert not (tmp_path.parent / "escaped").exists()
+
+
+def test_fresh_never_deletes_through_a_symlinked_parts_folder(tmp_path):
+    from billiard_unfolding.studies.engine import run_sweep
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    victim = elsewhere / "batch-00000.parquet"
+    victim.write_text("not the sweep's")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "parts").symlink_to(elsewhere, target_is_directory=True)
+    spec = SweepSpec.from_dict({"base": {"horizon": 1.0, "points": 3}})
+    with pytest.raises(ValueError, match="symbolic link"):
+        run_sweep(spec, out, in_process=True, progress=False, fresh=True)
+    assert victim.read_text() == "not the sweep's"
+
+
+def test_fresh_unlinks_a_symlinked_part_file_not_its_target(tmp_path):
+    from billiard_unfolding.studies.engine import run_sweep
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    victim = tmp_path / "victim.parquet"
+    victim.write_text("not the sweep's")
+    out = tmp_path / "out"
+    (out / "parts").mkdir(parents=True)
+    (out / "parts" / "batch-00007.parquet").symlink_to(victim)
+    spec = SweepSpec.from_dict({"base": {"horizon": 1.0, "points": 3}})
+    run_sweep(spec, out, in_process=True, progress=False, fresh=True)
+    assert victim.read_text() == "not the sweep's"
+    assert not (out / "parts" / "batch-00007.parquet").is_symlink()
+
+
+# ------------------------------------------------------- network waits are bounded
+def _server(reply: bytes | None):
+    """A TCP server in a thread that accepts every connection and sends ``reply`` (None: never answers)."""
+    import socket
+    import threading
+
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(8)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                c, _ = sock.accept()
+            except OSError:
+                return
+            held.append(c)
+            if reply is not None:
+                c.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return sock, held
+
+
+@pytest.mark.parametrize(("reply", "cause"), [
+    (None, "no answer"),
+    (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" + b"x" * 64, "not Dask's protocol"),
+], ids=["accepts and never answers", "an HTTP server"])
+def test_scheduler_that_does_not_speak_dask_fails_within_the_timeout(tmp_path, reply, cause):
+    import threading
+
+    from billiard_unfolding.studies.cli import compare_spec
+    from billiard_unfolding.studies.engine import run_sweep
+
+    sock, held = _server(reply)
+    address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    box = {}
+
+    def run():
+        try:
+            run_sweep(compare_spec(samples=1, horizon=1.0), tmp_path / "out", scheduler=address, connect_timeout=1)
+        except Exception as exc:
+            box["exc"] = exc
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    th.join(60)  # a hang guard (60 x the timeout), not a speed measurement
+    try:
+        assert not th.is_alive(), "run_sweep was still waiting on the server 60 s after a 1 s connect timeout"
+        msg = str(box.get("exc"))
+        assert type(box.get("exc")).__name__ == "SchedulerError", msg
+        assert address in msg and "within 1 s" in msg and cause in msg, msg
+        assert not (tmp_path / "out").exists()
+    finally:
+        sock.close()
+        for c in held:
+            c.close()
+
+
+def test_sweep_records_a_scenario_above_the_memory_limit_as_failed_and_goes_on(tmp_path):
+    # h = 1e-7 over 60 s is 6e8 samples (~500 GiB): refused by its estimate, recorded, the others run
+    spec = _spec(tmp_path, "[sweep]\nbatch_size = 1\n[base]\nhorizon = 60.0\n"
+                           "[grid]\nsampling_period = [0.05, 1e-7]\npoints = [61, 100000000]\n")
+    res = CliRunner().invoke(main, ["sweep", spec, "--out", str(tmp_path / "s"), "--workers", "1",
+                                    "--no-progress", "--no-plots"])
+    assert res.exit_code == 1, res.output
+    assert "Traceback" not in res.output
+    import pandas as pd
+
+    t = pd.read_parquet(tmp_path / "s" / "results.parquet")
+    assert len(t) == 4
+    ok = t[t["error"] == ""]
+    assert list(ok["h"]) == [0.05, 0.05] and ok["converged"].all()  # the sampled runs ignore points
+    bad = t[t["error"] != ""]
+    assert len(bad) == 2 and set(bad["h"]) == {1e-7}
+    assert all(e.startswith("ResourceLimitError: sampling period h = 1e-07 over the horizon T = 60 (600000000 "
+                            "samples) needs about") for e in bad["error"]), list(bad["error"])
+    assert "2 of 4 scenario(s) failed" in res.output and "ResourceLimitError" in res.output
+
+
+def test_continuous_time_scenario_above_the_memory_limit_is_recorded_as_failed():
+    from billiard_unfolding.studies import run_scenario
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    rows = SweepSpec.from_dict({"grid": {"points": [61, 100_000_000]}, "base": {"horizon": 6.0}}).scenarios()
+    good, bad = (run_scenario(r) for r in rows)
+    assert good["error"] == "" and good["method"] == "exact"
+    assert bad["error"].startswith("ResourceLimitError: points = 100000000 needs about 29.8 GiB"), bad["error"]
+
+
+# ------------------------------------------------ the closed form's long-horizon precision
+def _theorem2_error(scenario, T):
+    """``q_inf - y_inf`` at ``T`` from Theorem 2 alone: ``expm(A T) e(0)`` per axis (SciPy).
+
+    ``A`` in the paper's error coordinates ``(q - y, dq - dy, q - qh, dq - vh)``.
+    """
+    from billiard_unfolding.controller import error_dynamics_matrix
+    from scipy.linalg import expm
+
+    g, ref = scenario.gains, scenario.reference
+    out = []
+    for j in (0, 1):
+        A = error_dynamics_matrix(*g.axis(j))
+        q, dq = scenario.q0_inf[j], scenario.dq0_inf[j]
+        e0 = np.array([q - ref.start[j], dq - ref.velocity[j], q - scenario.qhat0[j], dq - scenario.vhat0[j]])
+        out.append((expm(A * T) @ e0)[0])
+    return np.array(out)
+
+
+@pytest.mark.parametrize(("horizon", "points"), [(1e4, 1001), (1e5, 1001), (1e6, 11)])
+def test_closed_form_on_long_horizons_agrees_with_theorem2(horizon, points):
+    # powers of expm(M h) on these grids lost 2e-5, 1e-2 and 18 (in P_inf) in double precision
+    sc = paper_example(horizon=horizon, points=points)
+    r = simulate_exact(sc, impacts=False)
+    want = _theorem2_error(sc, horizon)
+    got = r.q_inf[-1] - r.y_inf[-1]
+    assert np.all(np.abs(got - want) <= 1e-8), (got, want)
+
+
+def test_closed_form_refuses_where_its_error_estimate_exceeds_the_tolerance(monkeypatch):
+    import billiard_unfolding.exact as E
+
+    monkeypatch.setattr(E, "PRECISION", 1e-30)  # no run can meet it: the refusal, not a silent answer
+    with pytest.raises(ValueError, match=r"horizon T = 60 is too long for the closed form in double precision here: "
+                                         r"its positions differ from Theorem 2's error dynamics by"):
+        simulate_exact(paper_example(horizon=60.0, points=61), impacts=False)
+
+
+# ------------------------------------------------------------------ boxes in n dimensions
+@given(st.lists(st.floats(0.1, 10.0), min_size=1, max_size=6))
+def test_box_diameter_is_the_largest_distance_between_its_corners(lengths):
+    import itertools
+
+    from billiard_unfolding import Box
+
+    corners = np.array(list(itertools.product(*[(0.0, v) for v in lengths])))
+    want = max(np.linalg.norm(a - b) for a in corners for b in corners)
+    assert Box(*lengths).scale == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [12, 13, 40])
+def test_box_with_many_sides_needs_no_vertices_for_its_diameter(n):
+    from billiard_unfolding import Box
+
+    b = Box(*range(1, n + 1))
+    assert b.scale == pytest.approx(math.sqrt(sum(k * k for k in range(1, n + 1))), rel=1e-15)
+    assert "vertices" not in b.__dict__  # the 2^n corners were never built
+    assert bool(b.contains(np.arange(1, n + 1) / 2.0))
+
+
+# ------------------------------------------------------------- what the FMUs refuse
+@pytest.mark.parametrize("fmi", ["2", "3"])
+def test_cosim_refuses_with_the_fmu_s_message_what_the_fmu_refuses(fmu_dir, fmi):
+    res = CliRunner().invoke(main, ["cosim", "--copy", "0", "4100000", "--horizon", "1", "--points", "3",
+                                    "--fmi", fmi, "--fmu-dir", str(fmu_dir)])
+    assert res.exit_code == 1, res.output
+    assert isinstance(res.exception, SystemExit) and "Traceback" not in res.output
+    for w in ("the co-simulation failed", "controller FMU refused", "copy0_2 = 4100000",
+              "[-4000000, 4000000]"):
+        assert w in res.output, (w, res.output)
+
+
+@given(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
+       st.floats(0.0, 3.0), st.floats(0.0, 3.0))
+def test_every_start_the_fold_check_accepts_folds_back_to_1e9_of_the_shorter_side(e1, e2, f1, f2, c1, c2):
+    # property: tables up to 1e3 x 1e-3 and copies up to 3 x the limit; accepted -> the fold returns q
+    from billiard_unfolding._limits import check_fold_range
+
+    L = np.array([10.0 ** e1, 10.0 ** e2])
+    tab = Table(*L)
+    q = np.array([f1, f2]) * L
+    most = 1e-9 * L.min() / np.finfo(float).eps  # |q_inf| the rule allows
+    copy = tuple(int(c * most / Lj) for c, Lj in zip((c1, c2), L, strict=True))
+    try:  # refused by the scenario (copy index) or by the fold's range
+        check_fold_range(paper_example(horizon=1.0, points=3).replace(
+            table=tab, reference=FreeBallReference(tab, q, [0.0, 0.0]), q0=q, dq0=np.zeros(2), copy0=copy))
+    except ValueError:
+        return
+    assert np.all(np.abs(tab.fold(tab.unfold(q, copy)) - q) <= 1e-9 * L.min())

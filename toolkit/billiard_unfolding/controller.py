@@ -21,7 +21,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ._validate import positive
+from ._validate import has_bool, positive
 
 __all__ = ["Gains", "controller_function", "error_dynamics_matrix", "sigma_function"]
 
@@ -80,8 +80,8 @@ class Gains:
             if gains.dim != n:
                 raise ValueError(f"the gains hold {gains.dim} axes; this table has {n}: give {n} rows (l1, l2, k1, k2)")
             return gains
-        if isinstance(gains, (bool, np.bool_)):
-            raise ValueError(f"gains must be numbers (l1, l2, k1, k2), got {gains!r}")
+        if has_bool(gains):
+            raise ValueError(f"gains must be numbers > 0, got {gains!r} (a boolean is not a number)")
         try:
             g = np.asarray(gains, dtype=float)
         except (TypeError, ValueError):

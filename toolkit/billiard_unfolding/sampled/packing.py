@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from .._validate import nonnegative, positive_or_inf
+from .._validate import restitution as _restitution
 from ..scenario import Scenario
 from .layout import CONTROLLERS, ESTIMATORS, NP, NX, OBSERVERS, PARAMS, STATE
 
@@ -34,10 +36,8 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
         raise ValueError(f"observer must be one of {OBSERVERS}, got {observer!r}")
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
-    if not (isinstance(noise_std, (int, float, np.floating)) and math.isfinite(noise_std) and noise_std >= 0.0):
-        raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
-    if not float(saturation) > 0.0:
-        raise ValueError(f"saturation must be > 0 (inf for none), got {saturation!r}")
+    noise_std = nonnegative("noise_std", noise_std)
+    saturation = positive_or_inf("saturation", saturation)
     ref = scenario.reference
     free = isinstance(ref, FreeBallReference)
     if not free and not external:
@@ -53,9 +53,10 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["noise_std"]] = noise_std
     p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
     e = scenario.restitution if restitution is None else restitution
-    if not (isinstance(e, (int, float, np.floating)) and 0.0 < e <= 1.0):
-        raise ValueError(f"restitution must be in (0, 1], got {e!r}")
-    p[PARAMS["restitution"]] = e
+    try:
+        p[PARAMS["restitution"]] = _restitution(e)  # a number in (0, 1], not a bool
+    except ValueError:
+        raise ValueError(f"restitution must be in (0, 1], got {e!r}") from None
     return p
 
 

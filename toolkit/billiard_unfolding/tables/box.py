@@ -27,7 +27,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .._validate import positive
+from .._validate import has_bool, positive
 from .base import ReflectionTable, finite_array
 
 __all__ = ["EDGES", "MAX_COPY", "Box", "Table"]
@@ -217,7 +217,9 @@ class Box(ReflectionTable):
             j = np.asarray(copy, dtype=float)
         except (TypeError, ValueError):
             raise ValueError(f"{name} (copy index) must be integers, got {copy!r}") from None
-        if np.asarray(copy).dtype == bool or not np.all(np.isfinite(j)) or not np.all(j == np.round(j)):
+        if has_bool(copy):
+            raise ValueError(f"{name} (copy index) must be integers, got {copy!r} (a boolean is not a number)")
+        if not np.all(np.isfinite(j)) or not np.all(j == np.round(j)):
             raise ValueError(f"{name} (copy index) must be integers, got {np.asarray(copy).tolist()}")
         if np.any(np.abs(j) > MAX_COPY):
             raise ValueError(f"{name} (copy index) must lie in [-{MAX_COPY}, {MAX_COPY}] (beyond, the "
