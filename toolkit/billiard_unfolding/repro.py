@@ -238,6 +238,9 @@ def reproduce(out: Path, figure_set: str) -> None:
 
     Example: billiard-unfolding reproduce --set shapes --out out/shapes
     """
+    from .cli import check_out_dir
+
+    check_out_dir(out)
     t0 = time.perf_counter()
     names, title = SETS[figure_set]
     try:

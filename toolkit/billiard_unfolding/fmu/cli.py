@@ -24,8 +24,10 @@ def fmu() -> None:
 )
 def build(out: Path) -> None:
     """Build UnfoldingController and RectangularBilliard for FMI 2.0 and 3.0 (ME + CS)."""
+    from ..cli import check_out_dir
     from .build import MODELS, VERSIONS, BuildError, build_fmu
 
+    check_out_dir(out)
     n = len(VERSIONS) * len(MODELS)
     click.echo(f"building {n} FMUs into {out} (generating C with CasADi and compiling: about 10 s each)")
     for i, (v, m) in enumerate(((v, m) for v in VERSIONS for m in MODELS), 1):
