@@ -1,4 +1,4 @@
-"""The targets of issue 11 measured side by side: the copy-index estimator's filter against the rule before it.
+"""The copy-index estimator's targets measured side by side: its filter against the two-sample rule.
 
 For noise 1, 2, 5 and 10 % of the shorter side, on the paper's example and ``--scenarios``
 random tables, gains and initial states (T = 60, h = 0.01), prints the median settled

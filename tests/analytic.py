@@ -1,4 +1,4 @@
-"""Expected values computed independently of the package (issue 15), shared by the tests.
+"""Expected values computed independently of the package, shared by the tests.
 
 * :func:`law4_matrix`, :func:`theorem2_deviation`: Theorem 2's error dynamics written from law (4)
   and (2), ``e(t) = expm(A t) e(0)`` with scipy;

@@ -1,4 +1,4 @@
-"""The SymPy derivations (issue 3): verdicts, counterexamples, corrections, JSON, README errata.
+"""The SymPy derivations: verdicts, counterexamples, corrections, JSON, README errata.
 
 Every failing claim's counterexample is re-evaluated here with an independent numpy
 transcription of the formula as printed, and the package's numeric maps are compared

@@ -1,4 +1,4 @@
-"""Every output of both FMUs checked by value against a computation written here (issue 15).
+"""Every output of both FMUs checked by value against a computation written here.
 
 The outputs are listed from each FMU's modelDescription (fmpy's ``read_model_description``);
 each test builds its expected values as a dict keyed by output name and fails if that dict

@@ -1,6 +1,6 @@
 """Hostile input, table-driven: each bad input raises the named error class quickly, with a
 message naming the parameter (Python API), or exits non-zero with that message and no
-traceback (command line).  The cases include every example of issue 10."""
+traceback (command line)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from billiard_unfolding import (
+    EquilateralTriangle,
     FreeBallReference,
     Gains,
     HeldForcePlant,
@@ -22,11 +23,10 @@ from billiard_unfolding import (
     unfold_sampled,
 )
 from billiard_unfolding import sampled as S
+from billiard_unfolding import unfold_sampled as unfold_sampled_shape
 from billiard_unfolding.cli import main
 from billiard_unfolding.hybrid import HybridModel
 from billiard_unfolding.native import zoh_step
-from billiard_unfolding import EquilateralTriangle
-from billiard_unfolding import unfold_sampled as unfold_sampled_shape
 from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
@@ -141,7 +141,7 @@ API = [
      ["reference velocity", "finite"]),
     ("method", lambda: simulate(paper_example(), method="euler"), ValueError, ["method", "'hybrid' or 'exact'"]),
     ("exact with e < 1", lambda: simulate_exact(paper_example(restitution=0.9)), ValueError, ["restitution"]),
-    # exact.py (issue 15): the reference, the impacts option, a state beyond double precision
+    # exact.py: the reference, the impacts option, a state beyond double precision
     ("exact unfolded reference", lambda: simulate_exact(_unfolded_reference()), ValueError,
      ["FreeBallReference", "scenario.reference", "UnfoldedReference", "'hybrid'"]),
     ("exact impacts 'all'", lambda: simulate_exact(paper_example(horizon=1.0, points=3), impacts="all"), ValueError,

@@ -1,4 +1,4 @@
-"""Independent expected values (issue 15): each solver checked against something it does not share.
+"""Independent expected values: each solver checked against something it does not share.
 
 * Theorem 2: with ``sigma^2 = 1`` the errors ``(q - y, dq - dy, q - qhat, dq - vhat)`` of each
   axis obey ``e' = A e`` with ``A`` written from law (4) (``tests/analytic.py``), whatever the (admissible)

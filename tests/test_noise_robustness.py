@@ -1,4 +1,4 @@
-"""The copy-index estimator with noisy samples (issue 11): no change without noise, the
+"""The copy-index estimator with noisy samples: no change without noise, the
 compiled estimator = its CasADi Function, wrong picks within the stated bound, no drift,
 and the unfolding controller at least as good as the mirror one up to 5 % noise."""
 
@@ -105,7 +105,7 @@ def test_wrong_picks_within_the_bound():
 
 def test_no_drift_over_1000_s():
     """Paper's example, 1000 s at h = 0.01 (1e5 samples), noise 5 % of the shorter side: the
-    copy index is wrong in < 0.1 % of the samples (issue 11's target) and right at the end, for
+    copy index is wrong in < 0.1 % of the samples and right at the end, for
     every seed (seed 2 is one whose near-tangent crossing at ~9 s left the one-sided filter in
     the mirrored frame for good); the rule before the filter is off by hundreds of copies."""
     sc = paper_example(horizon=1000.0)

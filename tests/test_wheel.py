@@ -1,4 +1,4 @@
-"""The wheel, installed without the checkout, runs every command (issue 14).
+"""The wheel, installed without the checkout, runs every command.
 
 ``python -m build`` makes the sdist and then the wheel *from the sdist* (so a file missing
 from the sdist fails here too); ``twine check`` checks their metadata.  The wheel goes into
