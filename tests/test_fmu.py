@@ -810,7 +810,7 @@ def test_derivative_dependencies_are_declared(fmu_dir, version, model):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_error_messages_name_the_calls_of_the_fmi_version(fmu_dir, capfd, version):
+def test_error_messages_name_the_calls_of_the_fmi_version(fmu_dir, version):
     from fmpy.fmi1 import FMICallException
 
     s = _Slave(fmu_path(fmu_dir, version, "UnfoldingController"), {}, "names")
@@ -819,9 +819,9 @@ def test_error_messages_name_the_calls_of_the_fmi_version(fmu_dir, capfd, versio
             s.get_reals([10_000])
         with pytest.raises(FMICallException):
             s.step(0.0, -1.0)
+        out = "\n".join(s.messages)  # what the FMU logged through the master's callback
     finally:
         s.close()
-    out = capfd.readouterr().out
     get, step = ("fmi3GetFloat64", "fmi3DoStep") if version == 3 else ("fmi2GetReal", "fmi2DoStep")
     assert f"{get}: invalid value reference 10000" in out and f"{step}: communicationStepSize" in out, out
     assert ("fmi2" in out) == (version == 2) and ("GetReal" in out) == (version == 2), out
