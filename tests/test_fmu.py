@@ -829,7 +829,7 @@ def test_error_messages_name_the_calls_of_the_fmi_version(fmu_dir, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("u1", [1e308, -1e300, 2e299])
-def test_plant_refuses_a_force_whose_step_overflows(fmu_dir, capfd, version, u1):
+def test_plant_refuses_a_force_whose_step_overflows(fmu_dir, version, u1):
     """v^2 + 2 |u| L beyond 1e300: the closed-form step would square an overflowing speed; the
     plant returns an error naming u1 and its valid range instead of a state out of the table."""
     from fmpy.fmi1 import FMICallException
@@ -838,9 +838,9 @@ def test_plant_refuses_a_force_whose_step_overflows(fmu_dir, capfd, version, u1)
     try:
         with pytest.raises(FMICallException):
             p.step(0.0, 0.01)
+        out = "\n".join(p.messages)  # what the FMU logged through the master's callback
     finally:
         p.close()
-    out = capfd.readouterr().out
     assert "u1 = " in out and "valid range: |u1| <= 1.66667e+299" in out, out
 
 
@@ -869,7 +869,7 @@ def test_plant_steps_stay_in_the_table_under_large_forces(fmu_dir, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("q1", [100.0, -2.0, float("inf")])
-def test_controller_refuses_a_sample_far_outside_the_table(fmu_dir, capfd, version, q1):
+def test_controller_refuses_a_sample_far_outside_the_table(fmu_dir, version, q1):
     from fmpy.fmi1 import FMICallException
 
     ctrl, _ = fmu_parameters(paper_example())
@@ -879,9 +879,9 @@ def test_controller_refuses_a_sample_far_outside_the_table(fmu_dir, capfd, versi
         with pytest.raises(FMICallException):
             s.set_reals([s.vr["q1"]], [q1])
             s.step(0.01, 0.01)
+        out = "\n".join(s.messages)
     finally:
         s.close()
-    out = capfd.readouterr().out
     assert "q1 = " in out and ("valid range is [-1.5, L1 + 1.5]" in out or "not a finite number" in out), out
 
 
@@ -924,7 +924,7 @@ def test_cosim_without_fmu_dir_says_where_its_fmus_come_from(fmu_dir, tmp_path, 
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_choices_are_boolean_and_enumeration(fmu_dir, capfd, version):
+def test_choices_are_boolean_and_enumeration(fmu_dir, version):
     """observer: an Enumeration with its two items; external_reference: a Boolean, set and read
     back through the FMI accessors of its type (and refused through Integer/Int32)."""
     from fmpy import read_model_description
@@ -947,6 +947,7 @@ def test_choices_are_boolean_and_enumeration(fmu_dir, capfd, version):
         assert list(get_enum([s.vr["observer"]])) == [1]
         with pytest.raises(FMICallException):
             s.get_ints([s.vr["external_reference"]])
+        out = "\n".join(s.messages)
     finally:
         s.close()
-    assert "external_reference" in capfd.readouterr().out
+    assert "external_reference" in out

@@ -706,14 +706,21 @@ def test_box_with_many_sides_needs_no_vertices_for_its_diameter(n):
 
 # ------------------------------------------------------------- what the FMUs refuse
 @pytest.mark.parametrize("fmi", ["2", "3"])
-def test_cosim_refuses_with_the_fmu_s_message_what_the_fmu_refuses(fmu_dir, fmi):
-    res = CliRunner().invoke(main, ["cosim", "--copy", "0", "4100000", "--horizon", "1", "--points", "3",
+def test_cosim_refuses_what_the_fmu_refuses_with_the_same_limit(fmu_dir, fmi):
+    """One copy-index limit (MAX_COPY, generated into the FMUs): the command line refuses past it, naming it."""
+    from billiard_unfolding.tables import MAX_COPY
+
+    res = CliRunner().invoke(main, ["cosim", "--copy", "0", str(MAX_COPY + 1), "--horizon", "1", "--points", "3",
                                     "--fmi", fmi, "--fmu-dir", str(fmu_dir)])
-    assert res.exit_code == 1, res.output
-    assert isinstance(res.exception, SystemExit) and "Traceback" not in res.output
-    for w in ("the co-simulation failed", "controller FMU refused", "copy0_2 = 4100000",
-              "[-4000000, 4000000]"):
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    for w in ("copy0", f"[-{MAX_COPY}, {MAX_COPY}]"):
         assert w in res.output, (w, res.output)
+    # the FMU itself refuses the same value (its range comes from the same MAX_COPY), with its message
+    from billiard_unfolding.cosim.loop import _Slave
+
+    with pytest.raises(RuntimeError, match=r"copy0_2 = .* is out of range: valid range is \[-4\.5036e\+06"):
+        _Slave(fmu_dir / f"fmi{fmi}" / "UnfoldingController.fmu", {"copy0_2": MAX_COPY + 1}, "limit")
+    _Slave(fmu_dir / f"fmi{fmi}" / "UnfoldingController.fmu", {"copy0_2": MAX_COPY}, "limit").close()
 
 
 @given(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),

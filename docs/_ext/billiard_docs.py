@@ -287,13 +287,13 @@ def _repository() -> Path:
     import billiard_unfolding
 
     root = Path(billiard_unfolding.__file__).resolve().parents[2]
-    return root if (root / "shape_figures").is_dir() else DOCS.parent
+    return root if (root / "paper_repro").is_dir() else DOCS.parent
 
 
-#: Where the commands run: the repository root (``python -m shape_figures.run_all`` needs it).
+#: Where the commands run: the repository root (the commands' relative paths are the checkout's).
 ROOT = _repository()
 #: What a command's output depends on; a change in any of these files runs it again.
-_SOURCES = ("toolkit/billiard_unfolding", "paper_repro", "shape_figures", "fmu", "derivations")
+_SOURCES = ("toolkit/billiard_unfolding", "paper_repro", "fmu", "derivations")
 _source_digest: list[str] = []
 
 
