@@ -87,7 +87,7 @@ PARAMS = params_layout(2)
 #: the contact-release indicators are ``k_j u_j + RELEASE_EPS``: strictly positive where the
 #: force is exactly 0, so that a force turning away exactly on an output time is reported
 #: (CasADi 3.8 sees a crossing only from > 0 to < 0 across an output interval; an indicator
-#: that is exactly 0 at an output time is missed, see ``tests/test_mutants_hybrid.py``)
+#: that is exactly 0 at an output time is missed, see ``tests/test_hybrid.py``)
 RELEASE_EPS = 1e-300
 
 

@@ -1,0 +1,242 @@
+"""The tables and their maps: P <-> P_inf <-> P4, the copy index, the torus (5) and its inverse."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from billiard_unfolding import Table
+from billiard_unfolding.reference import wall_name
+from billiard_unfolding.tables import EDGES, MAX_COPY
+from billiard_unfolding.torus import radii, torus_implicit, torus_inverse, torus_map
+
+
+@pytest.fixture
+def table():
+    return Table(3.0, 1.3)
+
+
+def test_fold_unfold_round_trip(table, rng):
+    q_inf = rng.uniform(-20, 20, size=(2000, 2))
+    q = table.fold(q_inf)
+    assert np.all(table.contains(q))
+    back = table.unfold(q, table.copy_index(q_inf))
+    np.testing.assert_allclose(back, q_inf, atol=1e-12)
+
+
+def test_sigma_is_the_slope_of_the_fold(table, rng):
+    # sigma_j is d fold_j / d q_inf_j away from the copy edges (eq. (2) relies on it)
+    q_inf = rng.uniform(-20, 20, size=(2000, 2))
+    h = 1e-6
+    frac = np.mod(q_inf, table.lengths) / table.lengths
+    inner = np.all((frac > 1e-4) & (frac < 1 - 1e-4), axis=1)
+    slope = (table.fold(q_inf + h) - table.fold(q_inf - h)) / (2 * h)
+    np.testing.assert_allclose(slope[inner], table.sigma(q_inf)[inner], atol=1e-6)
+
+
+def test_sigma_convention_on_edges(table):
+    # the paper: +1 on the closed intervals [2kL, (2k+1)L]
+    L1 = table.L1
+    assert table.sigma([[0.0, 0.0], [L1, 0.0], [2 * L1, 0.0], [-L1, 0.0]])[:, 0].tolist() == [1, 1, 1, 1]
+    assert table.sigma([[1.5 * L1, 0.0], [-0.5 * L1, 0.0]])[:, 0].tolist() == [-1, -1]
+
+
+def test_four_table_maps_commute_with_fold(table, rng):
+    q_inf = rng.uniform(-50, 50, size=(1000, 2))
+    q4 = table.to_four(q_inf)
+    assert np.all((q4 >= 0) & (q4 < 2 * table.lengths))
+    np.testing.assert_allclose(table.four_to_table(q4), table.fold(q_inf), atol=1e-12)
+
+
+def test_unfold_velocity_matches_finite_difference(table, rng):
+    q = rng.uniform(0.1, 1.0, size=(100, 2)) * table.lengths * 0.9
+    dq = rng.normal(size=(100, 2))
+    copy = rng.integers(-5, 6, size=(100, 2))
+    h = 1e-7
+    fd = (table.unfold(q + h * dq, copy) - table.unfold(q, copy)) / h
+    np.testing.assert_allclose(table.unfold_velocity(dq, copy), fd, atol=1e-6)
+    c, s = table.copy_transform(copy)
+    np.testing.assert_allclose(c + s * q, table.unfold(q, copy))
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [((0.0, 1.0), "L1"), ((1.0, -2.0), "L2"), ((float("nan"), 1.0), "L1"), ((1.0, float("inf")), "L2"),
+     (("x", 1.0), "L1")],
+)
+def test_bad_lengths(args, name):
+    with pytest.raises(ValueError, match=rf"{name} must be a finite number > 0"):
+        Table(*args)
+
+
+def test_point_outside_table_is_named(table):
+    with pytest.raises(ValueError, match=r"ball.*outside the table"):
+        table.check_in_table("ball", [1.0, 2.0])
+
+
+TAB = Table(3.0, 1.0)
+EPS = np.finfo(float).eps
+
+
+def test_max_copy_is_the_largest_index_that_resolves_1e_9():
+    # the contract: (|j| + 1) eps <= 1e-9, and one more copy breaks it
+    assert (MAX_COPY + 1) * EPS <= 1e-9 < (MAX_COPY + 2) * EPS
+    assert TAB.check_copy("copy", [MAX_COPY, -MAX_COPY]).tolist() == [MAX_COPY, -MAX_COPY]
+    with pytest.raises(ValueError, match="must lie in"):
+        TAB.check_copy("copy", [MAX_COPY + 1, 0])
+    L = TAB.lengths
+    assert TAB.copy_index(np.array([MAX_COPY, -MAX_COPY]) * L + 0.5 * L).tolist() == [MAX_COPY, -MAX_COPY]
+    with pytest.raises(ValueError, match="lies beyond the copies"):
+        TAB.copy_index(np.array([MAX_COPY + 1, 0]) * L + 0.5 * L)
+
+
+def test_edges_are_the_paper_edges():
+    # Sec. 2: R is q1 = L1, T is q2 = L2, L is q1 = 0, B is q2 = 0; the same names as wall_name
+    assert EDGES == {"R": (0, 1), "T": (1, 1), "L": (0, 0), "B": (1, 0)}
+    assert all(wall_name(axis, side) == name for name, (axis, side) in EDGES.items())
+
+
+def test_table_is_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TAB.L1 = 2.0
+
+
+@pytest.mark.parametrize("bad", [{}, [[1.0], [2.0, 3.0]], "abc"])
+def test_non_numbers_are_value_errors(bad):
+    # {} raises TypeError in numpy, a ragged list or "abc" ValueError: both become ValueError
+    with pytest.raises(ValueError, match="q_inf must be finite numbers"):
+        TAB.fold(bad)
+    with pytest.raises(ValueError, match=r"copy \(copy index\) must be integers"):
+        TAB.check_copy("copy", bad)
+
+
+def test_contains_is_closed_and_vectorised():
+    L1, L2 = TAB.lengths
+    q = np.array([[0.0, 0.0], [L1, L2], [L1 + 1e-9, 0.5], [-1e-9, 0.5], [1.0, L2 + 1e-9]])
+    assert TAB.contains(q).tolist() == [True, True, False, False, False]   # tol 0: the closed P
+    assert TAB.contains(q, tol=1e-6).tolist() == [True] * 5
+    assert TAB.contains([[L1 + 2e-6, 0.0], [0.0, -2e-6]], tol=1e-6).tolist() == [False, False]
+
+
+def test_check_in_table_clips_within_its_tolerance():
+    L1 = TAB.L1
+    assert TAB.check_in_table("q", [-1e-13, 0.3]).tolist() == [0.0, 0.3]
+    assert TAB.check_in_table("q", [L1 + 1e-13, 0.0]).tolist() == [L1, 0.0]
+    assert TAB.check_in_table("q", [0.0, 1.0]).tolist() == [0.0, 1.0]
+    batch = TAB.check_in_table("q", [[0.5, 0.5], [1.0, 0.2], [2.0, 0.9]])
+    assert batch.tolist() == [[0.5, 0.5], [1.0, 0.2], [2.0, 0.9]]
+    with pytest.raises(ValueError, match="lies outside"):
+        TAB.check_in_table("q", [L1 + 1e-9, 0.0])
+    with pytest.raises(ValueError, match="must be 2 finite numbers"):
+        TAB.check_in_table("q", [1.0, 0.5, 0.2])
+    with pytest.raises(ValueError, match="must be 2 finite numbers"):
+        TAB.check_in_table("q", [np.nan, 0.5])
+
+
+def test_fold_velocity_flips_the_odd_axes():
+    # q_inf in copy (1, 0): axis 0 mirrored, axis 1 not
+    assert TAB.fold_velocity([TAB.L1 + 0.5, 0.2], [2.0, 3.0]).tolist() == [-2.0, 3.0]
+
+
+@pytest.mark.parametrize("copy", [[True, False], [np.inf, 0], [0.5, 0]])
+def test_copy_index_must_be_an_integer(copy):
+    with pytest.raises(ValueError, match=r"must be integers"):
+        TAB.check_copy("copy", copy)
+
+
+
+
+def test_round_trip_on_p4_including_edges():
+    q1 = np.array([0.0, 1.5, 3.0, 4.5, 5.999])
+    q2 = np.array([0.0, 0.5, 1.0, 1.5, 1.999])
+    q = np.stack(np.meshgrid(q1, q2), axis=-1)          # shape (5, 5, 2): vectorised
+    back = torus_inverse(TAB, torus_map(TAB, q))
+    assert back.shape == q.shape
+    assert np.allclose(back, q, atol=1e-9)
+    assert np.all((back >= 0) & (back < 2 * TAB.lengths))
+
+
+def test_periodic_points_go_to_p4():
+    # a point of P_inf and its P4 representative have the same image (the inverse returns the latter)
+    q_inf = np.array([[13.7, -4.2], [-0.3, 7.9]])
+    xyz = torus_map(TAB, q_inf)
+    assert np.allclose(torus_inverse(TAB, xyz), TAB.to_four(q_inf), atol=1e-9)
+    assert np.allclose(torus_implicit(TAB, xyz), 0.0, atol=1e-12)
+
+
+def test_radii():
+    R, r = radii(TAB)
+    assert np.isclose(R, 3 / (2 * np.pi)) and np.isclose(r, 1 / (2 * np.pi))
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda: torus_map(TAB, [1.0, 2.0, 3.0]), "q must have last axis of length 2"),
+        (lambda: torus_map(TAB, [np.nan, 0.0]), "q must be finite"),
+        (lambda: torus_implicit(TAB, [1.0, 2.0]), "xyz must have last axis of length 3"),
+        (lambda: torus_inverse(Table(1.0, 2.0), [0.5, 0.0, 0.0]), "needs L1 > L2"),
+        (lambda: torus_inverse(TAB, [5.0, 0.0, 0.0]), "xyz must lie on the torus"),
+    ],
+)
+def test_bad_input(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_table_type_checked():
+    with pytest.raises(TypeError, match="table must be"):
+        torus_map((3.0, 1.0), [0.0, 0.0])
+
+
+ODD = Table(2.5, 1.7)   # neither length is 1: a length multiplied instead of divided shows
+
+
+@pytest.mark.parametrize("t", [TAB, ODD])
+def test_torus_map_at_quarter_turns(t):
+    # q = (L1/2, L2/2): both angles pi/2, so (5) gives (0, R, r); q = (L1, L2): both angles pi, (-(R - r), 0, 0)
+    R, r = radii(t)
+    L1, L2 = t.lengths
+    assert np.allclose(torus_map(t, [L1 / 2, L2 / 2]), [0.0, R, r], atol=1e-12)
+    assert np.allclose(torus_map(t, [L1, L2]), [-(R - r), 0.0, 0.0], atol=1e-12)
+    assert np.allclose(torus_inverse(t, [0.0, R, r]), [L1 / 2, L2 / 2], atol=1e-12)
+
+
+def test_scalar_input_is_a_value_error():
+    with pytest.raises(ValueError, match="q must have last axis of length 2"):
+        torus_map(TAB, 3.0)
+
+
+def test_square_table_has_no_torus_inverse():
+    with pytest.raises(ValueError, match="needs L1 > L2"):
+        torus_inverse(Table(1.0, 1.0), [0.5, 0.0, 0.0])
+
+
+def _off_torus(t, dist):
+    """A point at distance ``dist`` outside the torus, radially from the tube's outer equator."""
+    R, r = radii(t)
+    return [R + r + dist, 0.0, 0.0]
+
+
+def test_torus_tolerance_is_relative_to_r_plus_r():
+    R, r = radii(TAB)
+    scale = R + r
+    torus_inverse(TAB, _off_torus(TAB, 0.8e-3 * scale), tol=1e-3)            # inside the tolerance
+    with pytest.raises(ValueError, match="must lie on the torus"):
+        torus_inverse(TAB, _off_torus(TAB, 1.2e-3 * scale), tol=1e-3)
+    with pytest.raises(ValueError, match="must lie on the torus"):          # the default tolerance is tight
+        torus_inverse(TAB, _off_torus(TAB, 1e-6 * scale))
+
+
+def test_point_exactly_on_the_torus_passes_zero_tolerance():
+    R, r = radii(TAB)
+    # (R, 0, r): the top of the tube at angle 0, at distance exactly 0.0 in floating point
+    assert np.array_equal(torus_inverse(TAB, [R, 0.0, r], tol=0.0), [0.0, TAB.L2 / 2])
+
+
+def test_inverse_of_a_tiny_negative_angle_is_zero_not_2l():
+    # np.mod(-1e-16, 2 L1) rounds to 2 L1 itself; the inverse must return 0, inside [0, 2 L1)
+    q = torus_inverse(TAB, torus_map(TAB, [-1e-16, 0.0]))
+    assert q[0] == 0.0
+    assert np.all((q >= 0) & (q < 2 * TAB.lengths))
