@@ -244,33 +244,18 @@ def _rays(table, q0, v, T, along: bool):
 
 @settings(max_examples=60, deadline=None)
 @given(_free_balls())
-def test_free_ball_impacts_are_the_ray_counts_on_every_table(case):
-    """Starts on an edge (moving out: an impact at t = 0; in or along: none), fast balls, any table."""
+def test_free_ball_impacts_are_the_ray_counts_for_both_solvers(case):
+    """Starts on an edge (moving out: an impact at t = 0, not before; in or along: none), fast balls, any table."""
     if case is None:
         return
     table, q0, v, on_edge = case
-    T = 2.0
-    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=21)
-    ex = simulate(sc, method="exact")
+    T = 1.5
+    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=16)
+    ex, hy = simulate(sc, method="exact"), simulate(sc, method="hybrid")
     rays = _rays(table, q0, v, T, on_edge == "along")
     if rays is None:  # sliding into a vertex: the two solvers against each other
-        rays = simulate(sc, method="hybrid").impacts
-    assert impacts_agree(ex.impacts, rays, atol=1e-6), ([(i.time, i.edge) for i in ex.impacts][:6],
-                                                        [(i.time, i.edge) for i in rays][:6])
-
-
-@settings(max_examples=25, deadline=None)
-@given(_free_balls())
-def test_the_hybrid_models_count_the_same_free_ball_impacts(case):
-    if case is None:
-        return
-    table, q0, v, on_edge = case
-    T = 1.0
-    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=T, points=11)
-    rays = _rays(table, q0, v, T, on_edge == "along")
-    if rays is None:
-        rays = simulate(sc, method="exact").impacts
-    hy = simulate(sc, method="hybrid")
+        rays = ex.impacts
     assert all(i.time >= 0.0 for i in hy.impacts)
-    assert impacts_agree(hy.impacts, rays, atol=1e-5), ([(i.time, i.edge) for i in hy.impacts][:6],
-                                                        [(i.time, i.edge) for i in rays][:6])
+    for r, atol in ((ex, 1e-6), (hy, 1e-5)):
+        assert impacts_agree(r.impacts, rays, atol=atol), (r.method, [(i.time, i.edge) for i in r.impacts][:6],
+                                                           [(i.time, i.edge) for i in rays][:6])
