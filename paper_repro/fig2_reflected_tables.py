@@ -24,8 +24,7 @@ def main(out_dir, show=False):
                    f"copy; it is mirrored (opposite handedness to A's) in {mirrored}, so A's frame and B's "
                    "cannot both be left-handed as the text says. Colours follow the orientation (A and F "
                    "yellow, B and G blue, D and E pink, C green).",
-        "parameters": {"table": (u.table.L1, u.table.L2), "start": u.start.tolist(),
-                       "velocity": u.velocity.tolist(), "t_end": u.t_end},
+        "parameters": u.parameters,
         "numbers": {"impact count": len(u.impacts), "impact times": [round(t, 12) for t, _ in u.impacts],
                     "walls (in P)": u.walls, "copies visited": " -> ".join(u.labels[c] for c in u.copies),
                     "frame orientation": hand},

@@ -20,8 +20,7 @@ def main(out_dir, show=False):
                    "E, and so on: G, F, E, C, B, A hold 1, 2, 3, 4, 5, 6 segments. (b) The 6 segments in A "
                    "are the ball's piecewise-linear path in P (Table.fold of the straight line), with the "
                    "impact edges and times (analytic, t = (k L_j - y0_j) / v_j).",
-        "parameters": {"table": (u.table.L1, u.table.L2), "start": u.start.tolist(),
-                       "velocity": u.velocity.tolist(), "t_end": u.t_end},
+        "parameters": u.parameters,
         "numbers": {"segments per copy": counts, "segments in P": len(segs), "impact walls": u.walls,
                     "path stays in P": inside},
         "files": [f.name for f in files],

@@ -22,8 +22,7 @@ def main(out_dir, show=False):
                    "same orientation; each segment is numbered as in Fig. 3 with its source -> target "
                    "copy. Where the line leaves P4 (open circle) it re-enters at the opposite point (dot): "
                    "horizontal dashed segments join right/left exits, vertical ones top/bottom exits.",
-        "parameters": {"table": (u.table.L1, u.table.L2), "start": u.start.tolist(),
-                       "velocity": u.velocity.tolist(), "t_end": u.t_end},
+        "parameters": u.parameters,
         "numbers": {"translations": moves, "dashed identifications": len(jumps),
                     "horizontal / vertical": (sum(a == 0 for *_, a in jumps), sum(a == 1 for *_, a in jumps)),
                     "pieces in P4": len(pieces), "ends agree with mod(q_inf, 2L)": mod_ok},

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from billiard_unfolding import shape_example
-from billiard_unfolding.figures_data import TRACKING_GAINS, tracking_study
+from billiard_unfolding.figures_data import TRACKING_GAINS, tracking_report, tracking_study
 from billiard_unfolding.plotting import figure_box_run, save_figure
 
 
@@ -17,9 +17,7 @@ def main(out_dir, show=False, horizon=40.0, points=801):
     caption = ("Controller (4) in the box [0, 1] x [0, 0.7] x [0, 0.5]: (a) the ball and the reference in "
                "the box (CasADi hybrid model, one event per face), (b) the errors (closed form, hybrid) and the "
                "hybrid - closed form deviation, against the predicted rate 1.")
-    return {"figure": "box3d", "caption": caption, "parameters": {"gains per axis": TRACKING_GAINS,
-                                                                 "horizon": horizon, "points": points},
-            "numbers": numbers, "files": [f.name for f in files]}
+    return tracking_report("box3d", caption, horizon, points, numbers, files)
 
 
 if __name__ == "__main__":

@@ -2,16 +2,14 @@
 
 from pathlib import Path
 
-from billiard_unfolding.figures_data import LINES, line_unfolding, shape_table
+from billiard_unfolding.figures_data import LINES, line_unfolding, shape_lines
 from billiard_unfolding.plotting import figure_tiling, save_figure
 
 
 def main(out_dir, show=False, shapes=None):
     stem = Path(__file__).stem
     numbers, files = {}, []
-    for name in shapes or LINES:
-        q0, v, T = LINES[name]
-        tab = shape_table(name)
+    for name, tab, q0, v, T in shape_lines(shapes):
         unf = line_unfolding(tab, q0, v, T)
         fig = figure_tiling(tab, unf, title=f"{tab!r}: the line from {q0} with velocity {v}, 0 <= t <= {T}")
         files += save_figure(fig, out_dir, f"{stem}_{name}", show)

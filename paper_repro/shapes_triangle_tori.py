@@ -2,16 +2,14 @@
 
 from pathlib import Path
 
-from billiard_unfolding.figures_data import LINES, line_unfolding, shape_table, torus_curve
+from billiard_unfolding.figures_data import line_unfolding, shape_lines, torus_curve
 from billiard_unfolding.plotting import figure_shape_torus, save_figure
 
 
 def main(out_dir, show=False, shapes=None):
     stem = Path(__file__).stem
     numbers, files = {}, []
-    for name in shapes or LINES:
-        q0, v, T = LINES[name]
-        tab = shape_table(name)
+    for name, tab, q0, v, T in shape_lines(shapes):
         unf = line_unfolding(tab, q0, v, 6 * T)
         tor = torus_curve(tab, unf["q_inf"])
         files += save_figure(figure_shape_torus(tor, start=tor["curve"][0]), out_dir, f"{stem}_{name}", show)

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from billiard_unfolding import shape_example
-from billiard_unfolding.figures_data import TRACKING_GAINS, TRIANGLES, tracking_study
+from billiard_unfolding.figures_data import TRACKING_GAINS, TRIANGLES, tracking_report, tracking_study
 from billiard_unfolding.plotting import figure_tracking, save_figure
 
 
@@ -22,9 +22,7 @@ def main(out_dir, show=False, horizon=40.0, points=801, shapes=None):
                "axis: (a) ball and reference in P_inf, (b) the ball in P (CasADi hybrid model, one event per "
                "edge), (c) the force in P, (d) the errors (closed form solid, hybrid dotted) against the "
                "predicted rate -max Re(eigenvalues) = 1 (gains 3 2 5 6: a simple dominant eigenvalue).")
-    return {"figure": "tracking", "caption": caption, "parameters": {"gains per axis": TRACKING_GAINS,
-                                                                    "horizon": horizon, "points": points},
-            "numbers": numbers, "files": [f.name for f in files]}
+    return tracking_report("tracking", caption, horizon, points, numbers, files)
 
 
 if __name__ == "__main__":

@@ -9,18 +9,23 @@ from analytic import first_hit
 from billiard_unfolding import (
     FreeBallReference,
     Gains,
-    HeldForcePlant,
     Scenario,
     Table,
     UnfoldedReference,
     controller_function,
     paper_example,
     simulate,
+)
+from billiard_unfolding.controller import error_dynamics_matrix
+from billiard_unfolding.hybrid import (
+    EDGE_EPS,
+    EventModel,
+    HeldForcePlant,
+    HybridModel,
+    Layout,
     simulate_hybrid,
     simulate_plant,
 )
-from billiard_unfolding.controller import error_dynamics_matrix
-from billiard_unfolding.hybrid import EDGE_EPS, EventModel, HybridModel, Layout
 from billiard_unfolding.hybrid.contact import PARAMS, STATE
 from billiard_unfolding.hybrid.driver import integrate
 from scipy.linalg import expm

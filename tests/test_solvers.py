@@ -10,22 +10,10 @@ from datetime import timedelta
 import numpy as np
 import pytest
 from analytic import error_states, flights, law4_matrix, theorem2_deviation
-from billiard_unfolding import (
-    FreeBallReference,
-    Gains,
-    HeldForcePlant,
-    Scenario,
-    Table,
-    UnfoldedReference,
-    paper_example,
-    simulate,
-    simulate_exact,
-    simulate_hybrid,
-    simulate_plant,
-)
+from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, UnfoldedReference, paper_example, simulate
 from billiard_unfolding.controller import controller_function, error_dynamics_matrix, sigma_function
-from billiard_unfolding.exact import axis_matrix
-from billiard_unfolding.hybrid import EDGE_EPS
+from billiard_unfolding.exact import axis_matrix, simulate_exact
+from billiard_unfolding.hybrid import EDGE_EPS, HeldForcePlant, simulate_hybrid, simulate_plant
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.linalg import expm

@@ -44,11 +44,13 @@ __all__ = [
     "error_polynomial_power",
     "line_unfolding",
     "reflection_example",
+    "shape_lines",
     "shape_table",
     "torus_curve",
     "torus_implicit",
     "torus_map",
     "torus_radii",
+    "tracking_report",
     "tracking_study",
     "unfold_line",
 ]
@@ -159,6 +161,12 @@ class LineUnfolding:
     breaks: np.ndarray
     copies: tuple[Copy, ...]
     labels: dict = field(default_factory=dict)
+
+    @property
+    def parameters(self) -> dict:
+        """The line's data as the figures' reports list them: table, start, velocity, t_end."""
+        return {"table": (self.table.L1, self.table.L2), "start": self.start.tolist(),
+                "velocity": self.velocity.tolist(), "t_end": self.t_end}
 
     @property
     def reference(self) -> FreeBallReference:
@@ -459,6 +467,20 @@ TRIANGLES = tuple(LINES)
 #: so the decay is a pure exponential with the predicted rate 1
 TRACKING_GAINS = (3.0, 2.0, 5.0, 6.0)
 
+
+
+def tracking_report(figure: str, caption: str, horizon: float, points: int, numbers: dict, files) -> dict:
+    """The report of a closed-loop figure of the tables beyond the rectangle (gains :data:`TRACKING_GAINS`)."""
+    return {"figure": figure, "caption": caption,
+            "parameters": {"gains per axis": TRACKING_GAINS, "horizon": horizon, "points": points},
+            "numbers": numbers, "files": [f.name for f in files]}
+
+
+def shape_lines(shapes=None):
+    """``(name, table, q0, v, T)`` for each triangle of :data:`LINES` (or those named), as the figures draw them."""
+    for name in shapes or LINES:
+        q0, v, T = LINES[name]
+        yield name, shape_table(name), q0, v, T
 
 
 def shape_table(name: str) -> ReflectionTable:
