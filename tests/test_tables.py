@@ -240,3 +240,68 @@ def test_inverse_of_a_tiny_negative_angle_is_zero_not_2l():
     q = torus_inverse(TAB, torus_map(TAB, [-1e-16, 0.0]))
     assert q[0] == 0.0
     assert np.all((q >= 0) & (q < 2 * TAB.lengths))
+
+
+# ------------------------------------------------------------------ boxes in n dimensions
+def test_box_faces_are_named_and_ordered_axis_by_axis():
+    from billiard_unfolding import Box
+
+    b = Box(1.0, 2.0, 3.0)
+    assert b.edge_names == ("x1=0", "x1=L1", "x2=0", "x2=L2", "x3=0", "x3=L3")
+    assert Box(3.0, 1.0).edge_names == ("L", "R", "B", "T") == tuple(EDGES)
+    assert type(Box(3.0, 1.0)) is Table and type(b) is Box and b.dim == 3 and b.point_group_order == 8
+    assert b.fold_bound == 3 and b.identity_label == (0, 0, 0)
+    assert repr(b) == "Box(1.0, 2.0, 3.0)" and b == Box(1, 2, 3) and hash(b) == hash(Box(1, 2, 3)) and b != Box(1, 2, 4)
+
+
+def test_box_halfspaces_are_the_faces_written_here():
+    """normals @ q <= offsets is 0 <= q_j <= L_j, face by face (face 2 j: q_j = 0, 2 j + 1: q_j = L_j)."""
+    from billiard_unfolding import Box
+
+    L = np.array([1.5, 0.5, 2.0, 0.25])
+    b = Box(*L)
+    N, h = b.normals, b.offsets
+    for j in range(4):
+        assert N[2 * j].tolist() == [-1.0 if k == j else 0.0 for k in range(4)] and h[2 * j] == 0.0
+        assert N[2 * j + 1].tolist() == [1.0 if k == j else 0.0 for k in range(4)] and h[2 * j + 1] == L[j]
+    assert np.array_equal(b.lattice_basis, np.diag(2 * L))
+    assert b.vertices.shape == (16, 4) and {tuple(v) for v in b.vertices} == {
+        tuple(c * L) for c in np.array(np.meshgrid(*[[0, 1]] * 4, indexing="ij")).reshape(4, -1).T}
+    assert b.scale == pytest.approx(np.linalg.norm(L)) and np.array_equal(b.centroid, L / 2)
+    assert b.area() == pytest.approx(np.prod(L))
+    # the exact data the claims use give the same half-spaces
+    Ne, he = b.exact_halfspaces()
+    assert np.allclose(np.array(Ne, dtype=float), N) and np.allclose(np.array(he, dtype=float).ravel(), h)
+    assert np.allclose(np.array(b.exact_lattice_basis(), dtype=float), b.lattice_basis)
+    assert float(b.exact_area()) == pytest.approx(b.area())
+    assert sorted(map(tuple, np.array([np.array(v, dtype=float).ravel() for v in b.exact_vertices()]))) == sorted(
+        map(tuple, b.vertices))
+
+
+def test_box_copies_place_and_fold_back_in_every_dimension(rng):
+    from billiard_unfolding import Box
+
+    b = Box(1.0, 0.7, 0.5)
+    for _ in range(50):
+        j = rng.integers(-5, 6, 3)
+        q = b.sample(rng, 1)[0]
+        R, c = b.copy(j)
+        x = b.unfold(q, j)
+        assert np.allclose(R @ q + c, x) and np.allclose(b.place(q, (R, c)), x)
+        assert np.array_equal(np.diag(R), np.where(j % 2 == 1, -1.0, 1.0)) and np.allclose(b.fold(x), q)
+        assert b.copy_index(x).tolist() == j.tolist()
+        cc, s = b.copy_transform(j)
+        assert np.allclose(cc + s * q, x)
+    with pytest.raises(ValueError, match="must be 3 integers"):
+        b.copy((0, 0))
+    with pytest.raises(ValueError, match="a boolean is not a number"):
+        b.check_copy("copy0", (True, 0, 0))
+    with pytest.raises(ValueError, match="must be integers"):
+        b.check_copy("copy0", (0.5, 0, 0))
+    with pytest.raises(ValueError, match=r"must lie in \[-4503598, 4503598\]"):
+        b.check_copy("copy0", (MAX_COPY + 1, 0, 0))
+    assert b.check_copy("copy0", (MAX_COPY, 0, -MAX_COPY)).tolist() == [MAX_COPY, 0, -MAX_COPY]
+    with pytest.raises(ValueError, match="box side L2"):
+        Box(1.0, -1.0, 1.0)
+    with pytest.raises(ValueError, match="at least one side"):
+        Box()
