@@ -305,3 +305,37 @@ def test_box_copies_place_and_fold_back_in_every_dimension(rng):
         Box(1.0, -1.0, 1.0)
     with pytest.raises(ValueError, match="at least one side"):
         Box()
+
+
+def test_box_fold_is_the_reflection_groups_fold(rng):
+    """The box's triangle wave equals the generic fold of a reflection table (lattice cell, then reflections)."""
+    from billiard_unfolding import Box
+    from billiard_unfolding.tables import ReflectionTable
+
+    b = Box(1.0, 0.7, 0.5)
+    x = rng.uniform(-6, 6, (400, 3))
+    x[:20] = np.round(x[:20] / b.lengths) * b.lengths  # points on the lattice lines k L_j
+    q, R, c = b.fold_with_copy(x)
+    qg, Rg, cg = ReflectionTable.fold_with_copy(b, x)
+    assert np.allclose(q, qg, atol=1e-12) and np.all(b.contains(q, 1e-12))
+    assert np.allclose(np.einsum("kij,kj->ki", R, q) + c, x, atol=1e-12)
+    inside = np.all(np.abs(x / b.lengths - np.round(x / b.lengths)) > 1e-9, axis=1)
+    assert np.allclose(R[inside], Rg[inside]) and np.allclose(c[inside], cg[inside], atol=1e-12)
+    with pytest.raises(ValueError, match="last axis 3"):
+        b.fold_with_copy([[1.0, 2.0]])
+    with pytest.raises(ValueError, match="finite"):
+        b.fold_with_copy([[1.0, np.nan, 0.0]])
+
+
+def test_box_data_are_read_only_and_exact_where_given():
+    import sympy as sp
+    from billiard_unfolding import Box
+
+    b = Box(1.5, 2.0, 1.0)
+    for arr in (b.lengths, b.normals, b.offsets, b.lattice_basis):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 0.0
+    params = b.exact_params()
+    assert params[1] == 2 and isinstance(params[1], sp.Integer) and isinstance(params[0], sp.Float)
+    one = Box(2.0)
+    assert one.dim == 1 and one.edge_names == ("x1=0", "x1=L1") and one.fold([5.0]).tolist() == [1.0]
