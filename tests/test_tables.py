@@ -321,6 +321,10 @@ def test_box_fold_is_the_reflection_groups_fold(rng):
     assert np.allclose(np.einsum("kij,kj->ki", R, q) + c, x, atol=1e-12)
     inside = np.all(np.abs(x / b.lengths - np.round(x / b.lengths)) > 1e-9, axis=1)
     assert np.allclose(R[inside], Rg[inside]) and np.allclose(c[inside], cg[inside], atol=1e-12)
+    # its copy is the one of sigma (+1 on closed even copies, so a point on a face q_j = L_j is in the even one)
+    assert np.array_equal(np.diagonal(R, axis1=1, axis2=2), b.sigma(x))
+    q1, R1, c1 = b.fold_with_copy(x[0])  # one point
+    assert np.allclose(q1, q[0]) and np.allclose(R1, R[0]) and np.allclose(c1, c[0])
     with pytest.raises(ValueError, match="last axis 3"):
         b.fold_with_copy([[1.0, 2.0]])
     with pytest.raises(ValueError, match="finite"):
