@@ -9,7 +9,7 @@ import pytest
 from billiard_unfolding import Table
 from billiard_unfolding.reference import wall_name
 from billiard_unfolding.tables import EDGES, MAX_COPY
-from billiard_unfolding.torus import radii, torus_implicit, torus_inverse, torus_map
+from billiard_unfolding.torus import radii, rectangular_table, torus_implicit, torus_inverse, torus_map
 
 
 @pytest.fixture
@@ -343,3 +343,40 @@ def test_box_data_are_read_only_and_exact_where_given():
     assert params[1] == 2 and isinstance(params[1], sp.Integer) and isinstance(params[0], sp.Float)
     one = Box(2.0)
     assert one.dim == 1 and one.edge_names == ("x1=0", "x1=L1") and one.fold([5.0]).tolist() == [1.0]
+
+
+# ------------------------------------------------------------ the torus of any table
+@pytest.mark.parametrize("name", ["equilateral", "right-isosceles", "30-60-90", "box3"])
+def test_torus_of_any_table_is_lattice_periodic_and_one_to_one_on_the_cell(name, rng):
+    from billiard_unfolding import Box, make_shape
+
+    table = Box(1.0, 0.7, 0.5) if name == "box3" else make_shape(name, 1.3)
+    B = table.lattice_basis
+    x = rng.uniform(-5, 5, (200, table.dim))
+    k = rng.integers(-3, 4, (200, table.dim))
+    assert np.allclose(torus_map(table, x), torus_map(table, x + k @ B.T), atol=1e-12)
+    cell = rng.random((300, table.dim)) @ B.T
+    X = torus_map(table, cell)
+    assert X.shape == (300, 3 if table.dim == 2 else 2 * table.dim)
+    d_img = np.linalg.norm(X[:, None] - X[None], axis=-1)
+    d_src = np.linalg.norm(cell[:, None] - cell[None], axis=-1)
+    off = ~np.eye(len(cell), dtype=bool)
+    assert np.all(d_img[off] > 0.01 * np.minimum(d_src[off], 1e-3))
+    assert torus_map(table, cell[0]).shape == X.shape[1:]  # one point
+    if table.dim == 2:  # the rectangle Table(2 |b1|, |b2|) of the map (5)
+        rect = rectangular_table(table)
+        assert pytest.approx((2 * np.linalg.norm(B[:, 0]), np.linalg.norm(B[:, 1]))) == (rect.L1, rect.L2)
+        s = np.linalg.solve(B, cell.T).T
+        assert np.allclose(X, torus_map(rect, 2.0 * s * rect.lengths))
+    else:  # circle j of radius |b_j| / (2 pi), at the angle 2 pi s_j
+        s = np.linalg.solve(B, cell.T).T
+        pairs = X.reshape(len(X), table.dim, 2)
+        assert np.allclose(np.linalg.norm(pairs, axis=-1), np.linalg.norm(B, axis=0) / (2 * np.pi))
+        assert np.allclose(np.mod(np.arctan2(pairs[..., 1], pairs[..., 0]) / (2 * np.pi), 1.0), np.mod(s, 1.0),
+                           atol=1e-12)
+        with pytest.raises(ValueError, match="in the plane"):
+            rectangular_table(table)
+    with pytest.raises(ValueError, match=f"last axis {table.dim}"):
+        torus_map(table, np.zeros(table.dim + 1))
+    with pytest.raises(TypeError, match="table must be a table"):
+        torus_map("triangle", [0.1, 0.2])
