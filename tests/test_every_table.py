@@ -98,8 +98,7 @@ def test_a_sweep_runs_every_table(tmp_path):
         from billiard_unfolding.studies.spec import build_scenario
 
         sc = build_scenario(row)
-        assert sc.table == TABLES[name] if name not in ("rectangle", "box3") else sc.table.dim == {"rectangle": 2,
-                                                                                                "box3": 3}[name]
+        assert sc.table == TABLES[name]  # the spec's table (a default one: the table's canonical run)
         direct = simulate(sc, method="exact")
         assert out["impacts"] == len(direct.impacts)
         assert out["final_error"] == pytest.approx(float(direct.tracking_error[-1]), rel=1e-9, abs=1e-15)

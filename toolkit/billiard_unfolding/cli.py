@@ -248,7 +248,6 @@ def table_scenario_from_options(shape: str = "rectangle", size=(), start=(), vel
             raise click.BadParameter(str(exc), param_hint="--size") from None
     n = base.dim
     try:
-        fields = {}
         ball, reference = kw.get("ball"), kw.get("reference")
         for name, value in (("ball", ball), ("reference", reference), ("observer", kw.get("observer")),
                             ("observer_gains", kw.get("observer_gains")),

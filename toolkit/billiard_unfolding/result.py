@@ -42,55 +42,6 @@ class Impact:
         object.__setattr__(self, "v_after", tuple(float(v) for v in self.v_after))
 
 
-class _RunErrors:
-    """The error measures of a run: needs ``q, y`` (in the table), ``q_inf, y_inf, dq_inf``
-    (unfolded), ``qhat, vhat`` (observer), ``impacts`` and ``method``."""
-
-    @property
-    def tracking_error(self) -> np.ndarray:
-        """``|q - y|`` in the table at each grid point (Problem 1)."""
-        return np.linalg.norm(self.q - self.y, axis=-1)
-
-    @property
-    def tracking_error_inf(self) -> np.ndarray:
-        """``|q_inf - y_inf|`` in the unfolded plane."""
-        return np.linalg.norm(self.q_inf - self.y_inf, axis=-1)
-
-    @property
-    def estimation_error(self) -> np.ndarray:
-        """``|(q_inf - qhat, dq_inf - vhat)|`` at each grid point."""
-        return np.linalg.norm(np.hstack([self.q_inf - self.qhat, self.dq_inf - self.vhat]), axis=-1)
-
-    @property
-    def resting(self) -> bool:
-        """True if the ball ends in resting contact with an edge (never on a table without contact)."""
-        return False
-
-    def summary(self, tolerance: float = 1e-3) -> Summary:
-        """Impact count, final errors and whether the run converged (final ``|q - y| < tolerance``).
-
-        A mapping (the keys below) that prints as a table.  On a table with restitution
-        e < 1 (``info["restitution"]``) the loop cannot converge (Remark 3: every impact of the
-        ball takes ``1 - e`` of its normal speed, which the reference keeps); the summary says so.
-        """
-        final = float(self.tracking_error[-1])
-        e = float(self.info.get("restitution", 1.0))
-        out = Summary(
-            method=self.method,
-            impacts=len(self.impacts),
-            final_tracking_error=final,
-            final_tracking_error_inf=float(self.tracking_error_inf[-1]),
-            final_estimation_error=float(self.estimation_error[-1]),
-            resting_contact=self.resting,
-            converged=bool(final < tolerance),
-            tolerance=float(tolerance),
-        )
-        if e < 1.0:
-            out["why_not"] = (f"restitution e = {e:g} < 1: every impact takes {1 - e:.3g} of the ball's normal "
-                              "speed and the reference keeps it, so the error cannot vanish (Remark 3)")
-        return out
-
-
 class Summary(dict):
     """The summary of a run: a dict of its figures that prints as an aligned table."""
 
@@ -106,7 +57,7 @@ class Summary(dict):
 
 
 @dataclass(frozen=True)
-class SimulationResult(_RunErrors):
+class SimulationResult:
     """A closed-loop run sampled on a time grid (arrays of shape (N,) or (N, n)).
 
     Attributes
@@ -163,6 +114,45 @@ class SimulationResult(_RunErrors):
     def resting(self) -> bool:
         """True if the ball ends in resting contact with an edge."""
         return self.contact is not None and bool(np.any(self.contact[-1] != 0))
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """``|q - y|`` in the table at each grid point (Problem 1)."""
+        return np.linalg.norm(self.q - self.y, axis=-1)
+
+    @property
+    def tracking_error_inf(self) -> np.ndarray:
+        """``|q_inf - y_inf|`` in the unfolded plane."""
+        return np.linalg.norm(self.q_inf - self.y_inf, axis=-1)
+
+    @property
+    def estimation_error(self) -> np.ndarray:
+        """``|(q_inf - qhat, dq_inf - vhat)|`` at each grid point."""
+        return np.linalg.norm(np.hstack([self.q_inf - self.qhat, self.dq_inf - self.vhat]), axis=-1)
+
+    def summary(self, tolerance: float = 1e-3) -> Summary:
+        """Impact count, final errors and whether the run converged (final ``|q - y| < tolerance``).
+
+        A mapping (the keys below) that prints as a table.  On a table with restitution
+        e < 1 (``info["restitution"]``) the loop cannot converge (Remark 3: every impact of the
+        ball takes ``1 - e`` of its normal speed, which the reference keeps); the summary says so.
+        """
+        final = float(self.tracking_error[-1])
+        e = float(self.info.get("restitution", 1.0))
+        out = Summary(
+            method=self.method,
+            impacts=len(self.impacts),
+            final_tracking_error=final,
+            final_tracking_error_inf=float(self.tracking_error_inf[-1]),
+            final_estimation_error=float(self.estimation_error[-1]),
+            resting_contact=self.resting,
+            converged=bool(final < tolerance),
+            tolerance=float(tolerance),
+        )
+        if e < 1.0:
+            out["why_not"] = (f"restitution e = {e:g} < 1: every impact takes {1 - e:.3g} of the ball's normal "
+                              "speed and the reference keeps it, so the error cannot vanish (Remark 3)")
+        return out
 
     # ---------------------------------------------------------------------- io
     def table_columns(self) -> np.ndarray:

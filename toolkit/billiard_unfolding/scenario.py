@@ -77,14 +77,14 @@ class Scenario:
         n = self.table.dim
         zero = np.zeros(n)
 
-        def vec(name, label, value):
+        def vec(label, value):
             return zero if value is None else finite_vector(label, value, n)
 
-        q0 = vec("q0", "q0", self.q0)
+        q0 = vec("q0", self.q0)
         set_(self, "q0", self.table.check_in_table("initial ball position q0", q0))
-        set_(self, "dq0", vec("dq0", "initial ball velocity dq0", self.dq0))
-        set_(self, "qhat0", vec("qhat0", "observer qhat0", self.qhat0))
-        set_(self, "vhat0", vec("vhat0", "observer vhat0", self.vhat0))
+        set_(self, "dq0", vec("initial ball velocity dq0", self.dq0))
+        set_(self, "qhat0", vec("observer qhat0", self.qhat0))
+        set_(self, "vhat0", vec("observer vhat0", self.vhat0))
         set_(self, "gains", Gains.per_axis(1.0 if self.gains is None else self.gains, n))
         copy0 = self.table.identity_label if self.copy0 is None else self.copy0
         if isinstance(self.table, Box):

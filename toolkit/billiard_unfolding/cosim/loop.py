@@ -422,6 +422,7 @@ def cosimulate(
         "fmi": fmi,
         "plant": plant,
         "communication_points": len(grid),
+        "restitution": float(scenario.restitution),
         "fmu_dir": str(d),
     }
     if plant == "casadi":

@@ -103,6 +103,7 @@ def _result(sc: Scenario, controller, h, observer, t, rec, events, noise, error)
     impacts = tuple(Impact(float(e[0]), _EDGES[int(e[1])], (float(e[2]), float(e[3])), (float(e[4]), float(e[5])))
                     for e in events)
     info = {"h": h, "observer": observer, "q_meas": q + noise, "impact_count": len(impacts),
+            "restitution": float(sc.restitution),
             "q_inf_controller": rec[:, 14:16].copy(), "copy_controller": rec[:, 16:18].copy()}
     if error:
         info["error"] = error

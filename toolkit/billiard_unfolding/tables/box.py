@@ -70,7 +70,7 @@ class Box(ReflectionTable):
     #: how a side is named in error messages (``Table``: ``L1``, ``L2``)
     _side = "box side L{}"
 
-    def __new__(cls, *lengths: float, **kw):
+    def __new__(cls, *lengths: float):
         # the 2-D box is the paper's rectangle: Box(L1, L2) is a Table
         if cls is Box and len(lengths) == 2:
             cls = Table
