@@ -673,15 +673,6 @@ def test_closed_form_on_long_horizons_agrees_with_theorem2(horizon, points):
     assert np.all(np.abs(got - want) <= 1e-8), (got, want)
 
 
-def test_closed_form_refuses_where_its_error_estimate_exceeds_the_tolerance(monkeypatch):
-    import billiard_unfolding.exact as E
-
-    monkeypatch.setattr(E, "PRECISION", 1e-30)  # no run can meet it: the refusal, not a silent answer
-    with pytest.raises(ValueError, match=r"horizon T = 60 is too long for the closed form in double precision here: "
-                                         r"its positions differ from Theorem 2's error dynamics by"):
-        simulate_exact(paper_example(horizon=60.0, points=61), impacts=False)
-
-
 # ------------------------------------------------------------------ boxes in n dimensions
 @given(st.lists(st.floats(0.1, 10.0), min_size=1, max_size=6))
 def test_box_diameter_is_the_largest_distance_between_its_corners(lengths):

@@ -50,6 +50,36 @@ def _check(sc, r, idx):
     assert np.allclose(r.dq_inf[idx], dq, rtol=0, atol=1e-9)
 
 
+def _error_mp(sc, j, t):
+    """``q_inf_j - y_inf_j`` at ``t`` from ``expm(A t) e(0)`` in 40-digit arithmetic (mpmath), A from law (4)."""
+    import mpmath as mp
+
+    with mp.workdps(40):
+        A = mp.matrix(law4_matrix(*sc.gains.axis(j)).tolist())
+        y0, v = sc.reference.start[j], sc.reference.velocity[j]
+        q, dq = sc.q0_inf[j], sc.dq0_inf[j]
+        e0 = mp.matrix([q - y0, dq - v, q - sc.qhat0[j], dq - sc.vhat0[j]])
+        return float((mp.expm(A * mp.mpf(t)) * e0)[0])
+
+
+@pytest.mark.parametrize("gains", ["repeated", "distinct"])
+@pytest.mark.parametrize("horizon", [100.0, 1000.0, 1e4])
+@pytest.mark.parametrize("grid", ["uniform", "given"])
+def test_closed_form_is_exact_to_rounding_at_long_horizons(gains, horizon, grid):
+    # the paper's gains (all 1) give the error dynamics the repeated eigenvalues of
+    # (s^2 + s + 1)^2; once the transient has died |q_inf - y_inf| must be at rounding level
+    sc = paper_example(horizon=horizon, points=1001)
+    if gains == "distinct":
+        sc = Scenario(**(sc.__dict__ | {"gains": Gains((2.5, 2.0, 1.8, 1.2), (1.9, 1.3, 1.6, 1.0))}))
+    t = None if grid == "uniform" else np.unique(np.concatenate([np.linspace(0, horizon, 777), [horizon / 3]]))
+    r = simulate_exact(sc, t=t, impacts=False)
+    for k in sorted({r.t.size // 3, r.t.size // 2, r.t.size - 1}):
+        for j in (0, 1):
+            want = _error_mp(sc, j, r.t[k])
+            got = r.q_inf[k, j] - r.y_inf[k, j]
+            assert abs(got - want) / (1.0 + abs(r.y_inf[k, j])) <= 1e-12, (r.t[k], j, got, want)
+
+
 def test_long_uniform_grid_is_theorem_2():
     # more than 4096 points: the uniform grid is evaluated in blocks, each block from its own start
     sc = _scenario(points=9001)

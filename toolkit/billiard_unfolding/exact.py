@@ -6,26 +6,30 @@ below is one axis of the box (n of them).  The other tables have their own close
 
 In P_inf the plant is ``ddq_inf = sigma u`` (2) and controller (4) applies
 ``u = sigma w`` with ``w = ddy + k1 (dy - vh) + k2 (y - qh)``; with ``sigma^2 = 1`` the
-loop is linear.  For the free-ball reference ``y_inf = y0 + v t`` each axis is the
-time-invariant system ``z' = M z`` in ``z = (q, dq, qh, vh, t, 1)``, so
-``z(t) = expm(M t) z(0)``.  The result is folded back to P.
+loop is linear.  For the free-ball reference ``y_inf = y0 + v t`` the errors of each axis,
+``e = (q - y, dq - v, qh - y, vh - v)``, obey Theorem 2's ``e' = A e`` (``A`` the 4x4
+matrix of :func:`error_matrix`), so ``e(t) = expm(A t) e(0)``, and the state is the
+reference plus the error: ``q_inf = y0 + v t + e_1`` and so on.  The error decays and the
+reference is a straight line, so computed apart each is exact to rounding at any horizon
+(the product of the two in one 6x6 system is not: with repeated eigenvalues its powers
+lose the error under the growing reference).  The result is folded back to P.
 
-How it is evaluated, at a cost linear in the number of output points for any grid:
-the states at anchors ``tau_m = t_0 + m H`` (``H = 1 / (2 |A|)``, ``A`` the 4x4 block of
-``M`` without the reference; a few anchors per second for the paper's gains) are powers
-of ``expm(M H)`` applied to ``z(t_0)``; between anchors ``z`` is its Taylor series (``NT``
-terms, remainder below rounding because ``|A H| <= 1/2``), evaluated at the output times
-by Horner's rule.  On a uniform grid (the scenario's own grid) the states are
-``E^k z(0)`` with ``E = expm(M h)``, the powers cached (sweeps) and applied in blocks.
+How it is evaluated, at a cost linear in the number of output points and impacts, for any
+grid: the errors at anchors ``tau_m = t_0 + m H`` (``H = 1 / (2 |A|)``, a few anchors per
+second for the paper's gains) are powers of ``expm(A H)`` applied to ``e(t_0)``; between
+anchors ``e`` is its Taylor series (``NT`` terms, remainder below rounding because
+``|A H| <= 1/2``), evaluated at the output times by Horner's rule.  On a uniform grid (the
+scenario's own grid) the errors are ``E^k e(0)`` with ``E = expm(A h)``, the powers cached
+(sweeps) and applied in blocks.
 
 Impacts are the crossings of ``q_inf_j`` with the lattice lines ``k L_j``, from the
 closed form: each anchor interval is split where ``dq_inf_j`` changes sign (a bound on the
 Taylor series proves most intervals monotone; in the others the series of ``dq`` is
 sampled on 32 sub-intervals and each sign change refined by Newton), and on each piece
 every lattice line between the end values is a crossing, located by safeguarded Newton
-on the series.  Several crossings within one output interval are all found, whatever the
-grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end of the grid belongs to a
-longer run.
+on the series, all axes and pieces at once.  Several crossings within one output interval
+are all found, whatever the grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end
+of the grid belongs to a longer run.
 
 **Starts on an edge** (the same rule as :func:`~billiard_unfolding.simulate_hybrid`): a
 ball that starts on an edge of P (``q_j = 0`` or ``q_j = L_j``) moving out of P along
@@ -46,24 +50,28 @@ from scipy.optimize import brentq
 from ._limits import RESOLUTION, check_fold_range, check_memory
 from ._validate import time_grid
 from .reference import FreeBallReference
-from .result import Impact, SimulationResult
+from .result import Impact, SimulationResult, impact_tuple
 from .scenario import Scenario
 from .tables import Box
 
-__all__ = ["MAX_ANCHORS", "axis_matrix", "simulate_exact"]
+__all__ = ["MAX_ANCHORS", "axis_matrix", "error_matrix", "simulate_exact"]
 
 #: Taylor terms between anchors (|A H| <= 1/2: the remainder is far below rounding)
 NT = 20
 #: at most this many anchors (a horizon longer than ``MAX_ANCHORS * H`` is refused)
 MAX_ANCHORS = 20_000_000
-#: anchors processed at once (bounds the memory of the Taylor coefficients)
-_BLOCK = 4096
-#: a uniform grid is evaluated in blocks of this many powers of ``expm(M h)`` (cached)
-_UNIFORM_BLOCK = 4096
+#: anchor intervals processed at once (bounds the memory of the crossing search)
+_BLOCK = 65536
+#: a uniform grid is evaluated in blocks of this many powers of ``expm(A h)`` (cached)
+_UNIFORM_BLOCK = 65536
 
 
 def axis_matrix(l1: float, l2: float, k1: float, k2: float, y0: float, v: float) -> np.ndarray:
-    """The 6x6 matrix ``M`` of one axis, state ``(q, dq, qh, vh, t, 1)``."""
+    """The 6x6 matrix ``M`` of one axis, state ``(q, dq, qh, vh, t, 1)``: ``z' = M z``.
+
+    Its upper-left 4x4 block is :func:`error_matrix` (the reference's columns 5 and 6 cancel
+    in the errors); the reflection tables' closed form and the tests use the whole system.
+    """
     w = np.array([0.0, 0.0, -k2, -k1, k2 * v, k1 * v + k2 * y0])  # w = k1 (v - vh) + k2 (y0 + v t - qh)
     M = np.zeros((6, 6))
     M[0, 1] = 1.0
@@ -76,23 +84,40 @@ def axis_matrix(l1: float, l2: float, k1: float, k2: float, y0: float, v: float)
     return M
 
 
+def error_matrix(l1: float, l2: float, k1: float, k2: float) -> np.ndarray:
+    """``A`` of one axis: ``e' = A e`` for ``e = (q - y, dq - dy, qh - y, vh - dy)`` (Theorem 2).
+
+    Examples
+    --------
+    >>> error_matrix(1, 2, 3, 4).tolist()[1]
+    [0.0, 0.0, -4.0, -3.0]
+    """
+    return axis_matrix(l1, l2, k1, k2, 0.0, 0.0)[:4, :4]
+
+
+def _square(b: bytes) -> np.ndarray:
+    a = np.frombuffer(b)
+    d = int(round(a.size**0.5))
+    return a.reshape(d, d)
+
+
 @lru_cache(maxsize=256)
-def _propagator(M_bytes: bytes, h: float) -> np.ndarray:
-    """``expm(M h)``, cached: scenarios that share gains and reference share it (sweeps)."""
-    M = np.frombuffer(M_bytes).reshape(6, 6)
-    return expm(M * h)
+def _propagator(A_bytes: bytes, h: float) -> np.ndarray:
+    """``expm(A h)``, cached: scenarios that share gains share it (sweeps)."""
+    return expm(_square(A_bytes) * h)
 
 
 @lru_cache(maxsize=64)
-def _powers(M_bytes: bytes, h: float, n: int) -> np.ndarray:
-    """``[expm(M h k)]`` for k < n: (n, 6, 6), cached.
+def _powers(A_bytes: bytes, h: float, n: int) -> np.ndarray:
+    """``[expm(A h k)]`` for k < n: (n, d, d), cached.
 
     Built by doubling (log2 n batched products).  Scenarios that differ only in their
     initial state (a sweep over initial conditions) reuse it: their run is one product.
     """
-    E = _propagator(M_bytes, h)
-    out = np.empty((n, 6, 6))
-    out[0] = np.eye(6)
+    E = _propagator(A_bytes, h)
+    d = E.shape[0]
+    out = np.empty((n, d, d))
+    out[0] = np.eye(d)
     k = 1
     while k < n:
         m = min(k, n - k)
@@ -103,13 +128,14 @@ def _powers(M_bytes: bytes, h: float, n: int) -> np.ndarray:
     return out
 
 
-def _orbit(M: np.ndarray, z0: np.ndarray, h: float, n: int) -> np.ndarray:
-    """``[expm(M h k) z0]`` for k < n: (n, 6), by doubling on vectors (O(n) memory)."""
+def _orbit(A: np.ndarray, e0: np.ndarray, h: float, n: int) -> np.ndarray:
+    """``[expm(A h k) e0]`` for k < n: (n, d), by doubling on vectors (O(n) memory)."""
+    d = e0.size
     if n <= 4096:
-        return (_powers(np.ascontiguousarray(M).tobytes(), h, n).reshape(-1, 6) @ z0).reshape(n, 6)
-    out = np.empty((n, 6))
-    out[0] = z0
-    E = _propagator(np.ascontiguousarray(M).tobytes(), h)
+        return (_powers(np.ascontiguousarray(A).tobytes(), h, n).reshape(-1, d) @ e0).reshape(n, d)
+    out = np.empty((n, d))
+    out[0] = e0
+    E = _propagator(np.ascontiguousarray(A).tobytes(), h)
     k = 1
     while k < n:
         m = min(k, n - k)
@@ -120,40 +146,39 @@ def _orbit(M: np.ndarray, z0: np.ndarray, h: float, n: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _axis_matrices(gains: bytes, start: bytes, velocity: bytes) -> np.ndarray:
-    """``M`` of every axis (n, 6, 6), cached per gains (``Gains.vector`` order) and reference."""
-    g, y0, v = np.frombuffer(gains), np.frombuffer(start), np.frombuffer(velocity)
-    n = y0.size
-    Ms = np.stack([axis_matrix(g[2 * j], g[2 * j + 1], g[2 * n + 2 * j], g[2 * n + 2 * j + 1], y0[j], v[j])
-                   for j in range(n)])
-    Ms.setflags(write=False)
-    return Ms
+def _error_matrices(gains: bytes) -> np.ndarray:
+    """``A`` of every axis (n, 4, 4), cached per gains (``Gains.vector`` order)."""
+    g = np.frombuffer(gains)
+    n = g.size // 4
+    As = np.stack([error_matrix(g[2 * j], g[2 * j + 1], g[2 * n + 2 * j], g[2 * n + 2 * j + 1]) for j in range(n)])
+    As.setflags(write=False)
+    return As
 
 
 @lru_cache(maxsize=256)
-def _taylor_matrices(M_bytes: bytes) -> np.ndarray:
-    """``[M^n / n!]`` for n < NT, transposed and stacked: (6, NT * 6), cached per M.
+def _taylor_matrices(A_bytes: bytes) -> np.ndarray:
+    """``[A^n / n!]`` for n < NT, transposed and stacked: (d, NT * d), cached per A.
 
-    ``z @ K`` gives every Taylor coefficient of ``expm(M d) z`` at once.
+    ``e @ K`` gives every Taylor coefficient of ``expm(A s) e`` at once.
     """
-    M = np.frombuffer(M_bytes).reshape(6, 6)
-    T = [np.eye(6)]
+    A = _square(A_bytes)
+    T = [np.eye(A.shape[0])]
     for k in range(1, NT):
-        T.append(T[-1] @ M / k)
+        T.append(T[-1] @ A / k)
     K = np.concatenate([t.T for t in T], axis=1)
     K.setflags(write=False)
     return K
 
 
-def _anchor_step(Ms: np.ndarray) -> float:
-    """``H`` with ``|A H|_inf <= 1/2`` for both axes (``A = M[:4, :4]``), at most 1 s."""
-    a = max(float(np.abs(M[:4, :4]).sum(axis=1).max()) for M in Ms)
+def _anchor_step(As: np.ndarray) -> float:
+    """``H`` with ``|A H|_inf <= 1/2`` for every axis, at most 1 s."""
+    a = float(np.abs(As).sum(axis=2).max())
     return min(1.0, 0.5 / a) if a > 0 else 1.0
 
 
-def _check_span(Ms: np.ndarray, t0: float, t1: float) -> int:
+def _check_span(As: np.ndarray, t0: float, t1: float) -> int:
     """Number of anchors on ``[t0, t1]``; ``ValueError`` naming the horizon past :data:`MAX_ANCHORS`."""
-    H = _anchor_step(Ms)
+    H = _anchor_step(As)
     n = max(1.0, np.ceil((t1 - t0) / H))
     if n > MAX_ANCHORS or t1 + H == t1:
         raise ValueError(
@@ -165,146 +190,104 @@ def _check_span(Ms: np.ndarray, t0: float, t1: float) -> int:
 
 
 class _Series:
-    """The closed form of every axis on ``[t0, t1]``: anchors and their Taylor series."""
+    """The closed form of every axis on ``[t0, t1]``: the errors' anchors and Taylor series.
 
-    def __init__(self, Ms: np.ndarray, z0s: np.ndarray, t0: float, t1: float):
-        self.Ms, self.t0, self.t1 = Ms, t0, t1
-        span = t1 - t0
-        self.H = H = _anchor_step(Ms)
-        n = _check_span(Ms, t0, t1)
-        self.n = n
-        zs = [expm(M * t0) @ z for M, z in zip(Ms, z0s, strict=True)] if t0 != 0.0 else list(z0s)
-        # anchor states (n + 1, 6) per axis; the last anchor is t1 itself
-        self.Z = np.stack([_orbit(M, z, H, n + 1) for M, z in zip(Ms, zs, strict=True)])
-        # the last anchor is t1: the series of anchor n - 1 there (not another expm)
+    ``Z`` (axes, anchors + 1, 4) holds the errors at the anchors ``tau`` (the last one is
+    ``t1``), ``Y`` (axes, anchors + 1) the reference positions there.
+    """
+
+    def __init__(self, As: np.ndarray, e0s: np.ndarray, y0: np.ndarray, v: np.ndarray, t0: float, t1: float):
+        self.As, self.t0, self.t1 = As, t0, t1
+        self.y0, self.v = y0, v
+        self.H = H = _anchor_step(As)
+        self.n = n = _check_span(As, t0, t1)
+        self.K = [_taylor_matrices(np.ascontiguousarray(A).tobytes()) for A in As]
+        es = [expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)] if t0 != 0.0 else list(e0s)
+        self.Z = np.stack([_orbit(A, e, H, n + 1) for A, e in zip(As, es, strict=True)])
         self.h = np.full(n, H)
-        self.h[-1] = span - (n - 1) * H
-        for a in range(len(Ms)):
-            c = self.coefficients(n - 1, n, (a,))[a][:, 0]  # (NT, 6)
-            self.Z[a, n] = (c * (self.h[-1] ** np.arange(NT))[:, None]).sum(axis=0)
+        self.h[-1] = (t1 - t0) - (n - 1) * H
+        # the last anchor is t1: the series of anchor n - 1 there (not another expm)
+        pw = self.h[-1] ** np.arange(NT)
+        for a in range(len(As)):
+            self.Z[a, n] = pw @ (self.Z[a, n - 1] @ self.K[a]).reshape(NT, 4)
+        self.H_powers = H ** np.arange(NT)
+        self.tau = t0 + np.arange(n + 1) * H
+        self.tau[n] = t1
+        self.Y = y0[:, None] + v[:, None] * self.tau[None, :]
         if not np.all(np.isfinite(self.Z)):
             raise ValueError(
                 "the closed-form state is not finite (float overflow): the velocities, gains or "
                 f"horizon T = {t1:.6g} are too large for double precision"
             )
 
-    def coefficients(self, lo: int, hi: int, axes=None) -> np.ndarray:
-        """Taylor coefficients ``M^n z_m / n!`` of anchors ``lo:hi``: (n, NT, hi - lo, 6)."""
-        axes = range(len(self.Ms)) if axes is None else axes
-        C = np.empty((len(self.Ms), NT, hi - lo, 6))
-        for a in axes:
-            K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
-            C[a] = (self.Z[a, lo:hi] @ K).reshape(hi - lo, NT, 6).transpose(1, 0, 2)
-        return C
-
-    def qdq(self, lo: int, hi: int, a: int) -> tuple[np.ndarray, np.ndarray]:
-        """Taylor coefficients of ``q`` and ``dq`` only (rows: anchors ``lo:hi``): two (B, NT)."""
-        K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
-        C = self.Z[a, lo:hi] @ K.reshape(6, NT, 6)[:, :, :2].reshape(6, 2 * NT)
-        C = C.reshape(hi - lo, NT, 2)
-        return C[:, :, 0], C[:, :, 1]
+    def series(self, axes: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``q(s) - Y_m`` and ``dq(s)`` on the anchor intervals ``rows`` of ``axes`` (paired), as series
+        in ``s = (t - tau_m) / h_m`` in [0, 1]: two (rows, NT) arrays of ascending coefficients."""
+        C = np.empty((rows.size, NT, 4))
+        for a in np.unique(axes).tolist():
+            sel = axes == a
+            C[sel] = (self.Z[a, rows[sel]] @ self.K[a]).reshape(-1, NT, 4)
+        h = self.h[rows]
+        pw = np.where(h == self.H, 1.0, h / self.H)[:, None] ** np.arange(NT) * self.H_powers
+        qa, dq = C[:, :, 0] * pw, C[:, :, 1] * pw
+        v = self.v[axes]
+        qa[:, 1] += v * h
+        dq[:, 0] += v
+        return qa, dq
 
     def states(self, t: np.ndarray) -> np.ndarray:
-        """``z(t_k)`` of every axis: (n, N, 6), by Horner on the series of each point's anchor."""
+        """``e(t_k)`` of every axis: (axes, N, 4), from the series of each point's anchor."""
         m = np.clip(np.floor((t - self.t0) / self.H).astype(np.int64), 0, self.n - 1)
-        d = t - (self.t0 + m * self.H)
-        out = np.empty((len(self.Ms), t.size, 6))
+        d = t - self.tau[m]
+        out = np.empty((len(self.As), t.size, 4))
         for c0 in range(0, t.size, 8192):  # chunks that stay in cache
             c1 = min(c0 + 8192, t.size)
-            mc = m[c0:c1]  # sorted (t is increasing): unique anchors without a sort
-            new_anchor = np.concatenate([[True], mc[1:] != mc[:-1]])
-            u, inv = mc[new_anchor], np.cumsum(new_anchor) - 1
-            dc = d[c0:c1, None]
-            for a in range(len(self.Ms)):
-                K = _taylor_matrices(np.ascontiguousarray(self.Ms[a]).tobytes())
-                C = (self.Z[a, u] @ K).reshape(u.size, NT, 6)
-                acc = C[inv, NT - 1]
-                for k in range(NT - 2, -1, -1):
-                    acc *= dc
-                    acc += C[inv, k]
+            mc = m[c0:c1]
+            u, inv = np.unique(mc, return_inverse=True)
+            V = np.vander(d[c0:c1], NT, increasing=True)
+            for a in range(len(self.As)):
+                C = (self.Z[a, u] @ self.K[a]).reshape(u.size, NT, 4)
+                acc = np.einsum("nk,nkd->nd", V, C[inv])
                 out[a, c0:c1] = acc
         return out
 
 
-def _states(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, uniform: bool) -> np.ndarray:
-    """``z(t_k)`` of every axis for a grid ``t`` starting at or after 0: (n, N, 6)."""
+def _error_states(As: np.ndarray, e0s: np.ndarray, y0, v, t: np.ndarray, uniform: bool) -> np.ndarray:
+    """``e(t_k)`` of every axis for a grid ``t`` starting at or after 0: (axes, N, 4)."""
     if t.size == 1:
-        return np.stack([expm(M * t[0]) @ z for M, z in zip(Ms, z0s, strict=True)])[:, None]
+        return np.stack([expm(A * t[0]) @ e for A, e in zip(As, e0s, strict=True)])[:, None]
     if uniform and t[0] == 0.0:
-        # z_k = E^k z0 with E = expm(M h), E^k cached per (M, h, N); on a long grid in two
-        # levels: block starts E^(B b) z0, then the cached E^k (k < B) within each block
+        # e_k = E^k e0 with E = expm(A h), E^k cached per (A, h, N); on a long grid in two
+        # levels: block starts E^(B b) e0, then the cached E^k (k < B) within each block
         h = float(t[1] - t[0])
-        out = np.empty((len(Ms), t.size, 6))
+        out = np.empty((len(As), t.size, 4))
         B = min(t.size, _UNIFORM_BLOCK)
         nb = -(-t.size // B)
-        for a in range(len(Ms)):
-            Phi = _powers(np.ascontiguousarray(Ms[a]).tobytes(), h, B)  # (B, 6, 6)
-            starts = _orbit(Ms[a], z0s[a], h * B, nb) if nb > 1 else z0s[a][None]
-            full = (Phi.reshape(-1, 6) @ starts.T).reshape(B, 6, nb).transpose(2, 0, 1).reshape(-1, 6)
+        for a in range(len(As)):
+            Phi = _powers(np.ascontiguousarray(As[a]).tobytes(), h, B)  # (B, 4, 4)
+            starts = _orbit(As[a], e0s[a], h * B, nb) if nb > 1 else e0s[a][None]
+            full = (Phi.reshape(-1, 4) @ starts.T).reshape(B, 4, nb).transpose(2, 0, 1).reshape(-1, 4)
             out[a] = full[: t.size]
         return out
-    return _Series(Ms, z0s, float(t[0]), float(t[-1])).states(t)
+    return _Series(As, e0s, y0, v, float(t[0]), float(t[-1])).states(t)
 
 
-#: the closed form's positions must agree with Theorem 2 to this fraction of the shorter side
-PRECISION = 1e-8
+def _check_reach(scenario: Scenario, q_inf: np.ndarray, qhat: np.ndarray) -> None:
+    """``ValueError`` if a position of the run (ball or observer) is beyond what double precision folds.
 
-
-@lru_cache(maxsize=512)
-def _error_propagator(A_bytes: bytes, t: float) -> np.ndarray:
-    """``expm(A t)`` of the 4x4 error dynamics of Theorem 2, cached (sweeps share gains and grids)."""
-    return expm(np.frombuffer(A_bytes).reshape(4, 4) * t)
-
-
-def _theorem2_gap(Ms: np.ndarray, z0s: np.ndarray, t: np.ndarray, Z: np.ndarray, ref) -> float:
-    """An estimate of the closed form's error: its positions against Theorem 2's error dynamics.
-
-    ``e = (q - y, dq - v, qh - y, vh - v)`` obeys ``e' = A e`` (``A = M[:4, :4]``), so
-    ``e(t) = expm(A t) e(0)``: computed in ``e`` it stays as small as ``e`` (no reference
-    growth), an independent value of what the closed form holds in ``z``.  Checked at the
-    middle and the last output time; the largest gap of ``q`` and ``qh`` over both axes.
-    """
-    gap = 0.0
-    for k in sorted({t.size // 2, t.size - 1}):
-        for a in range(len(Ms)):
-            y0, v = float(ref.start[a]), float(ref.velocity[a])
-            A = np.ascontiguousarray(Ms[a, :4, :4])
-            e = _error_propagator(A.tobytes(), float(t[k])) @ (z0s[a, :4] - (y0, v, y0, v))
-            y = y0 + v * t[k]
-            gap = max(gap, abs(Z[a, k, 0] - y - e[0]), abs(Z[a, k, 2] - y - e[2]))
-    return float(gap)
-
-
-def _checked_precision(scenario: Scenario, Ms, z0s, t, Z, uniform: bool) -> np.ndarray:
-    """``Z`` if double precision folds it and it agrees with Theorem 2, else ``ValueError``.
-
-    Every unfolded position of the run (ball and observer) must lie where the fold keeps
-    ``RESOLUTION min(L)`` (see :func:`~billiard_unfolding._limits.check_fold_range`), and
-    the positions must agree with :func:`_theorem2_gap` to ``PRECISION min(L)``.  Powers of
-    ``expm(M h)`` on a long uniform step lose precision first: then the anchors' series is
-    evaluated instead and checked again.
+    Every unfolded position must lie where the fold keeps ``RESOLUTION min(L)`` (see
+    :func:`~billiard_unfolding._limits.check_fold_range`, which checks the reference's reach
+    before any work).
     """
     L = scenario.table.lengths
     most = RESOLUTION * float(L.min()) / np.finfo(float).eps
-    reach = np.abs(Z[:, :, [0, 2]]).max(axis=(1, 2)) + L
+    reach = np.maximum(np.abs(q_inf).max(axis=0), np.abs(qhat).max(axis=0)) + L
     for j in range(scenario.dim):
         if reach[j] > most:
             raise ValueError(
                 f"the run reaches |q_inf{j + 1}| = {reach[j]:.3g} (ball or observer; from dq0, qhat0, vhat0 or the "
                 f"gains), beyond |q_inf{j + 1}| <= {most:.6g}, where double precision folds positions to "
                 f"{RESOLUTION:g} x min(L)")
-    ref = scenario.reference
-    tol = PRECISION * float(L.min())
-    gap = _theorem2_gap(Ms, z0s, t, Z, ref)
-    if gap > tol and uniform:  # powers of expm(M h) lost precision on a long step: the anchors' series
-        Z = _Series(Ms, z0s, float(t[0]), float(t[-1])).states(t)
-        gap = _theorem2_gap(Ms, z0s, t, Z, ref)
-    if not gap <= tol:
-        raise ValueError(
-            f"horizon T = {t[-1]:.6g} is too long for the closed form in double precision here: its positions "
-            f"differ from Theorem 2's error dynamics by {gap:.3g}, more than {PRECISION:g} x min(L) = {tol:.3g}; "
-            "shorten the horizon or use method 'hybrid'")
-    return Z
 
 
 def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> SimulationResult:
@@ -356,34 +339,40 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         t, uniform = scenario.t, True
     else:
         t = time_grid("t (output grid)", t, min_size=1)
-    q0, dq0 = scenario.q0_inf, scenario.dq0_inf
-    Ms = _axis_matrices(scenario.gains.vector().tobytes(), ref.start.tobytes(), ref.velocity.tobytes())
     n = scenario.dim
-    z0s = np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in range(n)])
-    _check_span(Ms, float(t[0]), float(t[-1]))
+    y0, v = ref.start, ref.velocity
+    As = _error_matrices(scenario.gains.vector().tobytes())
+    q0, dq0 = scenario.q0_inf, scenario.dq0_inf
+    e0s = np.column_stack([q0 - y0, dq0 - v, scenario.qhat0 - y0, scenario.vhat0 - v])
+    _check_span(As, float(t[0]), float(t[-1]))
     check_fold_range(scenario, float(t[-1]))
-    Z = _states(Ms, z0s, t, uniform)  # (n, N, 6)
-    imp: tuple[Impact, ...] = ()
-    info = {}
-    if not np.all(np.isfinite(Z)):
+    E = _error_states(As, e0s, y0, v, t, uniform)  # (n, N, 4)
+    if not np.all(np.isfinite(E)):
         raise ValueError(
             "the closed-form state is not finite (float overflow): the velocities, gains or "
             f"horizon T = {t[-1]:.6g} are too large for double precision"
         )
+    y_inf = ref.y_inf(t)
+    q_inf = y_inf + E[:, :, 0].T
+    qhat = y_inf + E[:, :, 2].T
+    imp: tuple[Impact, ...] = ()
+    info = {}
     if impacts == "count":
-        info["impact_count"] = _count(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1]))) if t.size > 1 else 0
+        info["impact_count"] = _count(scenario, _Series(As, e0s, y0, v, float(t[0]), float(t[-1]))) \
+            if t.size > 1 else 0
     elif impacts and t.size > 1:
-        imp = _impacts(scenario, _Series(Ms, z0s, float(t[0]), float(t[-1])))
-    Z = _checked_precision(scenario, Ms, z0s, t, Z, uniform)
-    q_inf, dq_inf, qhat, vhat = (Z[:, :, i].T for i in range(4))
-    w = np.column_stack([Z[a] @ Ms[a, 1] for a in range(n)])  # unfolded acceleration of each axis
+        imp = _impacts(scenario, _Series(As, e0s, y0, v, float(t[0]), float(t[-1])))
+    _check_reach(scenario, q_inf, qhat)
+    dq_inf = v + E[:, :, 1].T
+    vhat = v + E[:, :, 3].T
+    w = np.einsum("anj,aj->na", E, As[:, 1])  # unfolded acceleration of each axis: -k2 e_qh - k1 e_vh
     L = table.lengths
     m4 = np.mod(q_inf, 2.0 * L)  # fold and sigma from one mod (Table.fold / Table.sigma)
     sigma = np.where(m4 <= L, 1.0, -1.0)
-    y_inf = ref.y_inf(t)
+    q = L - np.abs(m4 - L)
     return SimulationResult(
         t=t,
-        q=L - np.abs(m4 - L),
+        q=q,
         dq=sigma * dq_inf,
         q_inf=q_inf,
         dq_inf=dq_inf,
@@ -398,7 +387,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         method="exact",
         info=info,
         R=sigma[:, :, None] * np.eye(n),
-        c=q_inf - sigma * (L - np.abs(m4 - L)),
+        c=q_inf - sigma * q,
         table=table,
         owned=True,
     )
@@ -430,11 +419,6 @@ def _edge_line(q0: float, L: float, copy: int, tol: float = 0.0) -> int | None:
     return None
 
 
-def _polyval(c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Rows ``c`` (n, K) of coefficients (ascending) at ``s`` (n,)."""
-    return _polyval_t(np.ascontiguousarray(c.T), s)
-
-
 def _polyval_t(ct: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Columns ``ct`` (K, n) of coefficients (ascending) at ``s`` (n,)."""
     acc = ct[-1].copy()
@@ -449,24 +433,33 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
     """Roots of ``poly_i(s) = target_i`` bracketed in ``[lo_i, hi_i]`` (``sgn_i`` = slope sign).
 
     ``c`` (n, K): ascending coefficients per row; safeguarded Newton from ``s``: a step
-    that leaves the bracket is a bisection.
+    that leaves the bracket is a bisection.  The polynomials are evaluated as one product
+    with the powers of ``s`` (``s`` in [0, 1] and the series' terms decay, so the sum is
+    as accurate as Horner's rule); the rows still moving are iterated alone.
     """
-    ct = np.ascontiguousarray(c.T)
-    dct = ct[1:] * np.arange(1, ct.shape[0])[:, None]
-    lo, hi = lo.copy(), hi.copy()
+    K = c.shape[1]
+    dc = c[:, 1:] * np.arange(1, K)
+    lo, hi, s = lo.copy(), hi.copy(), s.copy()
+    act = np.arange(s.size)
+    ca, da, ta, ga, fa, la, ha = c, dc, target, sgn, tol_f, lo, hi
     for _ in range(60):
-        f = sgn * (_polyval_t(ct, s) - target)
-        fp = sgn * _polyval_t(dct, s)
+        sa = s[act]
+        V = np.vander(sa, K, increasing=True)
+        f = ga * (np.einsum("ij,ij->i", ca, V) - ta)
+        fp = ga * np.einsum("ij,ij->i", da, V[:, :-1])
         past = f > 0
-        hi = np.where(past, s, hi)
-        lo = np.where(past, lo, s)
-        s_new = s - f / np.where(fp > 0, fp, 1.0)
-        bad = (fp <= 0) | (s_new < lo) | (s_new > hi)
-        s_new = np.where(bad, 0.5 * (lo + hi), s_new)
-        done = (np.abs(s_new - s) <= 1e-15) | (np.abs(f) <= tol_f)
-        s = s_new
+        ha = np.where(past, sa, ha)
+        la = np.where(past, la, sa)
+        s_new = sa - f / np.where(fp > 0, fp, 1.0)
+        bad = (fp <= 0) | (s_new < la) | (s_new > ha)
+        s_new = np.where(bad, 0.5 * (la + ha), s_new)
+        done = (np.abs(s_new - sa) <= 1e-15) | (np.abs(f) <= fa)
+        s[act] = s_new
         if done.all():
             break
+        if done.any():
+            keep = ~done
+            act, ca, da, ta, ga, fa, la, ha = (x[keep] for x in (act, ca, da, ta, ga, fa, la, ha))
     return s
 
 
@@ -505,80 +498,108 @@ def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows[keep], roots[keep]
 
 
-def _snap(q: np.ndarray, L: float, tol: float) -> np.ndarray:
-    """``q`` with the values within ``tol`` of a line ``k L`` set to ``k L``."""
+def _snap(q: np.ndarray, L, tol) -> np.ndarray:
+    """``q`` with the values within ``tol`` of a line ``k L`` set to ``k L`` (``L``, ``tol``: per value or one)."""
     k = np.round(q / L)
     return np.where(np.abs(q - k * L) <= tol, k * L, q)
 
 
 def _line_tol(ser: _Series, j: int, L: float) -> float:
     """Distance from a line ``k L`` of axis ``j`` that counts as on it (rounding of the closed form)."""
-    return 64 * np.finfo(float).eps * max(L, float(np.abs(ser.Z[j, :, 0]).max()))
+    reach = float(np.abs(ser.Y[j]).max() + np.abs(ser.Z[j, :, 0]).max())
+    return 64 * np.finfo(float).eps * max(L, reach)
 
 
-def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate: bool = True):
-    """Crossings of axis ``j`` with the lines ``k L`` in ``(t0, t1]``: arrays (time, k, dir).
+#: ``|expm(A s)|_inf <= exp(|A|_inf s) <= exp(1/2)`` on an anchor interval (``|A H|_inf <= 1/2``), with a margin
+_GROWTH = 1.65
 
-    With ``locate=False`` only their number.
+
+def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = True):
+    """Crossings of every axis with its lines ``k L_j`` in ``(t0, t1]``: arrays (time, axis, k, dir).
+
+    With ``locate=False`` only their number.  ``exclude_first[j]``: the line axis ``j`` starts
+    on (not crossed again at t = 0), or None.  On anchor interval ``m`` (``s`` in [0, 1])
+    ``q(s) = Y_m + v h s + e(s)``: the reference's line plus the series of the error.  An
+    interval where ``|v|`` exceeds the bound ``exp(1/2) |e(tau_m)|_inf`` of the error's speed
+    is monotone without its series (after the transient, nearly all of them); only the others,
+    and the intervals holding a crossing, have their series computed.  The intervals of all
+    axes are processed together, one row each.
     """
-    times, lines, dirs = [], [], []
+    n_ax = len(L)
+    times, axes_out, lines, dirs = [], [], [], []
     n_total = 0
-    snap_tol = _line_tol(ser, j, L)
+    snap_tol = np.array([_line_tol(ser, j, L[j]) for j in range(n_ax)])
     first = True
     for lo in range(0, ser.n, _BLOCK):
         hi = min(lo + _BLOCK, ser.n)
-        cq, cdq = ser.qdq(lo, hi, j)  # (B, NT)
-        h = ser.h[lo:hi]
-        powers = h[:, None] ** np.arange(NT)[None, :]
-        a = cq * powers  # q(s) = sum a_k s^k, s = (t - tau_m) / h_m in [0, 1]
-        b = cdq * powers  # dq in the same variable
-        # monotone where |dq(0)| exceeds the sum of the other terms of its series
-        free = np.abs(b[:, 0]) > np.abs(b[:, 1:]).sum(axis=1)
-        # pieces: (interval, s_a, s_b, q_a, q_b); anchors' values keep the counts telescoping
-        qa_anchor, qb_anchor = ser.Z[j, lo:hi, 0], ser.Z[j, lo + 1 : hi + 1, 0]
-        iv = [np.nonzero(free)[0]]
-        sa, sb = [np.zeros(iv[0].size)], [np.ones(iv[0].size)]
-        qa, qb = [qa_anchor[iv[0]]], [qb_anchor[iv[0]]]
-        flagged = np.nonzero(~free)[0]
+        B = hi - lo
+        ax_all = np.repeat(np.arange(n_ax), B)  # rows: axis after axis, intervals lo..hi-1 each
+        Zb = ser.Z[:, lo : hi + 1]
+        qa_anchor = (ser.Y[:, lo:hi] + Zb[:, :-1, 0]).reshape(-1)
+        qb_anchor = (ser.Y[:, lo + 1 : hi + 1] + Zb[:, 1:, 0]).reshape(-1)
+        m_all = np.tile(np.arange(lo, hi), n_ax)
+        # monotone where dq cannot vanish: by the growth bound, else by the series
+        # (|dq(0)| above the sum of the other terms)
+        free = (np.abs(ser.v)[:, None] > _GROWTH * np.abs(Zb[:, :-1]).max(axis=2)).reshape(-1)
+        check = np.nonzero(~free)[0]
+        flagged = check
+        if check.size:
+            a_c, b_c = ser.series(ax_all[check], m_all[check])
+            mono = np.abs(b_c[:, 0]) > np.abs(b_c[:, 1:]).sum(axis=1)
+            free[check[mono]] = True
+            flagged, a_f, b_f = check[~mono], a_c[~mono], b_c[~mono]
+        # pieces: (row, s_a, s_b, q_a, q_b), the free rows whole, then the flagged rows split at
+        # the roots of dq (pieces between consecutive breaks); anchors' values keep the counts
+        # telescoping.  Their order does not matter: the impacts are sorted by time at the end.
+        iv = np.nonzero(free)[0]
+        sa, sb, qa, qb = np.zeros(iv.size), np.ones(iv.size), qa_anchor[iv], qb_anchor[iv]
         if flagged.size:
-            # flagged intervals split at the roots of dq: pieces between consecutive breaks
-            rr, r = _dq_roots_grid(b[flagged])
+            rr, r = _dq_roots_grid(b_f)
             rows = flagged[rr]
-            q_r = _polyval_t(np.ascontiguousarray(a[rows].T), r)
+            q_r = ser.Y[ax_all[rows], m_all[rows]] + _polyval_t(np.ascontiguousarray(a_f[rr].T), r)
             brk_iv = np.concatenate([flagged, rows, flagged])
             brk_s = np.concatenate([np.zeros(flagged.size), r, np.ones(flagged.size)])
             brk_q = np.concatenate([qa_anchor[flagged], q_r, qb_anchor[flagged]])
             o = np.lexsort((brk_s, brk_iv))
             brk_iv, brk_s, brk_q = brk_iv[o], brk_s[o], brk_q[o]
             same = brk_iv[1:] == brk_iv[:-1]
-            iv.append(brk_iv[:-1][same])
-            sa.append(brk_s[:-1][same])
-            sb.append(brk_s[1:][same])
-            qa.append(brk_q[:-1][same])
-            qb.append(brk_q[1:][same])
-        iv, sa, sb, qa, qb = (np.concatenate(x) for x in (iv, sa, sb, qa, qb))
-        order = np.lexsort((sa, iv))
-        iv, sa, sb, qa, qb = iv[order], sa[order], sb[order], qa[order], qb[order]
+            iv = np.concatenate([iv, brk_iv[:-1][same]])
+            sa = np.concatenate([sa, brk_s[:-1][same]])
+            sb = np.concatenate([sb, brk_s[1:][same]])
+            qa = np.concatenate([qa, brk_q[:-1][same]])
+            qb = np.concatenate([qb, brk_q[1:][same]])
+        ax = ax_all[iv]
+        Lp = L[ax]
         # values within rounding of a line are on it: a ball resting on (or sliding along)
         # a line does not cross it back and forth on rounding noise
-        qa, qb = _snap(qa, L, snap_tol), _snap(qb, L, snap_tol)
-        worst = max(float(np.abs(qa).max(initial=0.0)), float(np.abs(qb).max(initial=0.0)))
-        if not worst / L < 2.0**52:
+        qa, qb = _snap(qa, Lp, snap_tol[ax]), _snap(qb, Lp, snap_tol[ax])
+        reach = np.maximum(np.abs(qa), np.abs(qb)) / Lp
+        if iv.size and not reach.max() < 2.0**52:
+            j = int(ax[np.argmax(reach)])
+            worst = float(reach.max() * L[j])
             raise ValueError(
-                f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L:.3g} L{j + 1} before t = {ser.t1:.6g}: "
+                f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L[j]:.3g} L{j + 1} before t = {ser.t1:.6g}: "
                 "beyond 2^52 copies the closed form cannot count its impacts (valid: |q_inf| < 2^52 L); the "
                 "initial velocity dq0, the observer state or the gains are too large for double precision"
             )
         inc = qb > qa
         # lines reached in (a, b]: inc k in [floor(qa/L)+1, floor(qb/L)]; dec in [ceil(qb/L), ceil(qa/L)-1]
-        k_lo = np.where(inc, np.floor(qa / L) + 1, np.ceil(qb / L))
-        k_hi = np.where(inc, np.floor(qb / L), np.ceil(qa / L) - 1)
-        if first and exclude_first is not None and iv.size:
-            # the edge the ball starts on is not crossed again at t = 0
-            if inc[0] and k_lo[0] == exclude_first:
-                k_lo[0] += 1
-            elif not inc[0] and k_hi[0] == exclude_first:
-                k_hi[0] -= 1
+        k_lo = np.where(inc, np.floor(qa / Lp) + 1, np.ceil(qb / Lp))
+        k_hi = np.where(inc, np.floor(qb / Lp), np.ceil(qa / Lp) - 1)
+        if first:
+            # the edge the ball starts on is not crossed again at t = 0: the piece that starts
+            # the run (row of interval 0 of its axis, s_a = 0)
+            for j, line in enumerate(exclude_first):
+                if line is None:
+                    continue
+                i0 = np.nonzero((iv == j * B) & (sa == 0.0))[0]
+                if i0.size == 0:
+                    continue
+                i0 = int(i0[0])
+                if inc[i0] and k_lo[i0] == line:
+                    k_lo[i0] += 1
+                elif not inc[i0] and k_hi[i0] == line:
+                    k_hi[i0] -= 1
         first = False
         count = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64)
         count[qb == qa] = 0
@@ -588,22 +609,26 @@ def _crossings(ser: _Series, j: int, L: float, exclude_first: int | None, locate
             continue
         p = np.repeat(np.arange(iv.size), count)
         k = k_lo[p] + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
-        target = k * L
+        axp = ax[p]
+        target = k * Lp[p]
         lo_s, hi_s = sa[p], sb[p]
         sgn = np.where(inc[p], 1.0, -1.0)
         # initial guess: linear between the piece's end values
         span_q = np.where(qb[p] != qa[p], qb[p] - qa[p], 1.0)
         s0 = np.clip(lo_s + (target - qa[p]) / span_q * (hi_s - lo_s), lo_s, hi_s)
-        s = _solve(a[iv[p]], target, lo_s, hi_s, sgn, s0, 8 * np.finfo(float).eps * np.maximum(np.abs(target), L))
-        m = lo + iv[p]
-        times.append(ser.t0 + m * ser.H + s * ser.h[m])
+        m = m_all[iv[p]]
+        a_m, _ = ser.series(axp, m)
+        s = _solve(a_m, target - ser.Y[axp, m], lo_s, hi_s, sgn, s0,
+                   8 * np.finfo(float).eps * np.maximum(np.abs(target), Lp[p]))
+        times.append(ser.tau[m] + s * ser.h[m])
+        axes_out.append(axp)
         lines.append(k.astype(np.int64))
         dirs.append(sgn.astype(np.int64))
     if not locate:
         return n_total
     if not times:
-        return np.empty(0), np.empty(0, np.int64), np.empty(0, np.int64)
-    return np.concatenate(times), np.concatenate(lines), np.concatenate(dirs)
+        return np.empty(0), np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int64)
+    return tuple(np.concatenate(x) for x in (times, axes_out, lines, dirs))
 
 
 def _count(scenario: Scenario, ser: _Series) -> int:
@@ -612,74 +637,81 @@ def _count(scenario: Scenario, ser: _Series) -> int:
     at_start = ser.t0 == 0.0
     tol = [_line_tol(ser, j, L[j]) for j in range(scenario.dim)]
     n = len(start_impacts(scenario.q0, scenario.dq0, L, tol)) if at_start else 0
-    for j in range(scenario.dim):
-        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
-        n += _crossings(ser, j, L[j], excl, locate=False)
-    return n
+    excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
+            for j in range(scenario.dim)]
+    return n + _crossings(ser, L, excl, locate=False)
 
 
-def _parity(cell) -> float:
-    return 1.0 if int(cell) % 2 == 0 else -1.0
+def _corner_partners(times: np.ndarray, axes: np.ndarray, v: np.ndarray, L_min: float) -> np.ndarray:
+    """For each hit (sorted by time) the index of the hit of another axis at the same point, or -1.
+
+    Two crossings of different axes within 1e-6 s whose distance apart (their time apart times
+    the speed along the other axis) is at most 1e-9 min(L) are one corner; each hit has at most
+    one partner, taken in time order.
+    """
+    partner = np.full(times.size, -1, dtype=np.int64)
+    cand = np.nonzero(np.diff(times) <= 1e-6)[0]
+    for i in cand.tolist():
+        for i2 in range(i + 1, times.size):
+            if times[i2] - times[i] > 1e-6:
+                break
+            ja, jb = axes[i], axes[i2]
+            close = (times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= 1e-9 * L_min
+            if ja != jb and partner[i] < 0 and partner[i2] < 0 and close:
+                partner[i], partner[i2] = i2, i
+    return partner
 
 
 def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     """Every crossing of ``q_inf_j`` with a line ``k L_j`` in ``(t0, t1]``, and the edge starts."""
     table = scenario.table
     L = table.lengths
-    n, names = scenario.dim, table.edge_names
+    n = scenario.dim
     at_start = ser.t0 == 0.0
     tol = [_line_tol(ser, j, L[j]) for j in range(n)]
     starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
-    hits = []  # (time, axis, k, direction)
-    for j in range(n):
-        excl = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
-        tj, kj, dj = _crossings(ser, j, L[j], excl)
-        hits.extend(zip(tj.tolist(), [j] * tj.size, kj.tolist(), dj.tolist(), strict=True))
+    excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None for j in range(n)]
+    tc, ac, kc, dc = _crossings(ser, L, excl)
+    ts, ax, ks, ds = [tc], [ac], [kc], [dc]
     for j, _side in starts:
-        k = _edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j])
-        d = 1 if scenario.dq0_inf[j] > 0 else -1
-        hits.append((0.0, j, k, d))
+        ts.append(np.zeros(1))
+        ax.append(np.array([j]))
+        ks.append(np.array([_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j])], dtype=np.int64))
+        ds.append(np.array([1 if scenario.dq0_inf[j] > 0 else -1]))
+    times, axes, ks, ds = (np.concatenate(x) for x in (ts, ax, ks, ds))
     # an impact exactly at the horizon belongs to the run after it (as in the hybrid model,
     # whose events trigger just past the edge): impacts lie in [t0, t1)
     t_end = ser.t1 - 8 * np.finfo(float).eps * max(1.0, abs(ser.t1))
-    hits = [h for h in hits if h[0] < t_end]
-    if not hits:
+    keep = times < t_end
+    times, axes, ks, ds = times[keep], axes[keep], ks[keep], ds[keep]
+    order = np.lexsort((ds, ks, axes, times))
+    times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]
+    if times.size == 0:
         return ()
-    hits.sort()
-    times = np.array([h[0] for h in hits])
-    st = ser.states(times)  # (n, hits, 6)
-    q, v = st[:, :, 0].T, st[:, :, 1].T
-    # corners: crossings of both axes within 1e-9 L of the same point
-    partner = [-1] * len(hits)
-    for i in range(len(hits) - 1):
-        for i2 in range(i + 1, len(hits)):
-            if times[i2] - times[i] > 1e-6:
-                break
-            ja, jb = hits[i][1], hits[i2][1]
-            close = abs(times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= 1e-9 * min(L)
-            if ja != jb and partner[i] < 0 and partner[i2] < 0 and close:
-                partner[i], partner[i2] = i2, i
-    out = []
-    start_axes = {j for j, _ in starts}
-    for i, (ti, j, k, _d) in enumerate(hits):
-        if ti == 0.0 and j in start_axes:
-            # an edge start: the velocity in P is dq0; the axes that start moving out reflect
-            flip = set(start_axes) | ({hits[partner[i]][1]} if partner[i] >= 0 else set())
-            vb = tuple(float(x) for x in scenario.dq0)
-            va = tuple(-vb[a] if a in flip else vb[a] for a in range(n))
-            out.append(Impact(time=0.0, edge=names[2 * j + int(k) % 2], v_before=vb, v_after=va))
-            continue
-        before = [np.floor(q[i, a] / L[a]) for a in range(n)]
-        after = list(before)
-        for idx in (i, partner[i]):
-            if idx < 0:
-                continue
-            _, jj, kk, dd = hits[idx]
-            before[jj], after[jj] = (kk - 1, kk) if dd > 0 else (kk, kk - 1)
-        vb = tuple(_parity(before[a]) * float(v[i, a]) for a in range(n))
-        va = tuple(_parity(after[a]) * float(v[i, a]) for a in range(n))
-        out.append(Impact(time=float(ti), edge=names[2 * j + int(k) % 2], v_before=vb, v_after=va))
-    return tuple(out)
+    e = ser.states(times)  # (n, hits, 4)
+    q = ser.y0 + times[:, None] * ser.v + e[:, :, 0].T
+    v = ser.v + e[:, :, 1].T
+    partner = _corner_partners(times, axes, v, float(L.min()))
+    # the cells of every axis before and after: floor(q / L) off the crossing, the line's two
+    # sides on the axis crossed (and on the partner's, at a corner)
+    before = np.floor(q / L)
+    after = before.copy()
+    rows = np.arange(times.size)
+    for idx_rows, src in ((rows, rows), (rows[partner >= 0], partner[partner >= 0])):
+        jj, kk, dd = axes[src], ks[src], ds[src]
+        before[idx_rows, jj] = np.where(dd > 0, kk - 1, kk)
+        after[idx_rows, jj] = np.where(dd > 0, kk, kk - 1)
+    vb = np.where(np.mod(before, 2) == 0, v, -v)
+    va = np.where(np.mod(after, 2) == 0, v, -v)
+    if starts:
+        # an edge start: the velocity in P is dq0; the axes that start moving out reflect
+        start_axes = {j for j, _ in starts}
+        for i in np.nonzero((times == 0.0) & np.isin(axes, list(start_axes)))[0]:
+            flip = set(start_axes) | ({int(axes[partner[i]])} if partner[i] >= 0 else set())
+            vb[i] = scenario.dq0
+            va[i] = [-scenario.dq0[a] if a in flip else scenario.dq0[a] for a in range(n)]
+    names = np.array(table.edge_names)[2 * axes + np.mod(ks, 2)]
+    return impact_tuple(times, names, vb, va)
 
 # ---------------------------------------------------------- the reflection tables
 # The closed loop on any reflection table, in closed form in the unfolded space.
@@ -706,23 +738,24 @@ def _reflection_z0(scenario: Scenario) -> np.ndarray:
     return np.array([[q0[j], dq0[j], scenario.qhat0[j], scenario.vhat0[j], 0.0, 1.0] for j in range(scenario.dim)])
 
 
-def _reflection_states(Ms: np.ndarray, z0: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(n, N, 6): ``expm(M_j t_k) z0_j`` on the uniform grid ``t = linspace(0, T, N)``.
+def _reflection_states(Ms: np.ndarray, z0: np.ndarray, t: np.ndarray, ref: FreeBallReference) -> np.ndarray:
+    """(n, N, 6): ``expm(M_j t_k) z0_j`` on the uniform grid ``t = linspace(0, T, N)`` (``ref``: the free ball of ``M``).
 
-    ``expm(M k h) = expm(M h)^k``, built by doubling (log2 N batched products).
+    Computed as the boxes' closed form is, the reference plus Theorem 2's error
+    ``expm(A t) e(0)`` (exact to rounding at any horizon); the columns ``t, 1`` complete ``z``.
     """
-    h, n_t = float(t[1] - t[0]), len(t)
-    out = np.empty((len(Ms), n_t, 6))
-    for j, M in enumerate(Ms):
-        P = np.empty((n_t, 6, 6))
-        P[0] = np.eye(6)
-        E, k = expm(M * h), 1
-        while k < n_t:
-            m = min(k, n_t - k)
-            np.matmul(E, P[:m], out=P[k : k + m])
-            k += m
-            E = E @ E
-        out[j] = P @ z0[j]
+    As = np.ascontiguousarray(Ms[:, :4, :4])
+    y0, v = ref.start, ref.velocity
+    e0s = z0[:, :4] - np.column_stack([y0, v, y0, v])
+    E = _error_states(As, e0s, y0, v, t, uniform=True)
+    out = np.empty((len(Ms), t.size, 6))
+    y = y0[:, None] + v[:, None] * t[None, :]
+    out[:, :, 0] = y + E[:, :, 0]
+    out[:, :, 1] = v[:, None] + E[:, :, 1]
+    out[:, :, 2] = y + E[:, :, 2]
+    out[:, :, 3] = v[:, None] + E[:, :, 3]
+    out[:, :, 4] = t
+    out[:, :, 5] = 1.0
     return out
 
 
@@ -740,7 +773,7 @@ def _simulate_reflection_exact(scenario: Scenario, impacts: bool = True) -> Simu
                          "use method 'hybrid'")
     table, t = scenario.table, scenario.t
     Ms, z0 = _reflection_axis_matrices(scenario), _reflection_z0(scenario)
-    Z = _reflection_states(Ms, z0, t)
+    Z = _reflection_states(Ms, z0, t, scenario.reference)
     q_inf, dq_inf, qhat, vhat = (Z[:, :, i].T for i in range(4))
     a = np.stack([Z[j] @ Ms[j, 1] for j in range(scenario.dim)], axis=-1)
     q, R, c = table.fold_with_copy(q_inf)
@@ -783,7 +816,7 @@ def _reflection_impacts(scenario: Scenario, Ms, z0) -> tuple[Impact, ...]:
     table = scenario.table
     T = scenario.horizon
     tf = np.linspace(0.0, T, int(np.ceil(T / 0.01)) + 1)
-    Z = _reflection_states(Ms, z0, tf)
+    Z = _reflection_states(Ms, z0, tf, scenario.reference)
     X = Z[:, :, 0].T
     N, h = table.normals, table.offsets
     out_tol = 1e-12 * table.scale

@@ -42,6 +42,23 @@ class Impact:
         object.__setattr__(self, "v_after", tuple(float(v) for v in self.v_after))
 
 
+def impact_tuple(times, edges, v_before, v_after) -> tuple[Impact, ...]:
+    """:class:`Impact` s from arrays: times (m,), edge names (m,), velocities in P (m, n).
+
+    The solvers' path: the arrays hold floats already, so each field is set as it is
+    (the conversions of :meth:`Impact.__post_init__` would cost more than locating the impact).
+    """
+    new = object.__new__
+    out = []
+    for t, e, b, a in zip(np.asarray(times, dtype=float).tolist(), np.asarray(edges).tolist(),
+                          np.asarray(v_before, dtype=float).tolist(), np.asarray(v_after, dtype=float).tolist(),
+                          strict=True):
+        m = new(Impact)
+        m.__dict__.update(time=t, edge=e, v_before=tuple(b), v_after=tuple(a))
+        out.append(m)
+    return tuple(out)
+
+
 class Summary(dict):
     """The summary of a run: a dict of its figures that prints as an aligned table."""
 
