@@ -97,7 +97,7 @@ def error_matrix(l1: float, l2: float, k1: float, k2: float) -> np.ndarray:
 
 def _square(b: bytes) -> np.ndarray:
     a = np.frombuffer(b)
-    d = int(round(a.size**0.5))
+    d = round(a.size**0.5)
     return a.reshape(d, d)
 
 
@@ -739,7 +739,9 @@ def _reflection_z0(scenario: Scenario) -> np.ndarray:
 
 
 def _reflection_states(Ms: np.ndarray, z0: np.ndarray, t: np.ndarray, ref: FreeBallReference) -> np.ndarray:
-    """(n, N, 6): ``expm(M_j t_k) z0_j`` on the uniform grid ``t = linspace(0, T, N)`` (``ref``: the free ball of ``M``).
+    """(n, N, 6): ``expm(M_j t_k) z0_j`` on the uniform grid ``t = linspace(0, T, N)``.
+
+    ``ref`` is the free ball that ``M`` holds.
 
     Computed as the boxes' closed form is, the reference plus Theorem 2's error
     ``expm(A t) e(0)`` (exact to rounding at any horizon); the columns ``t, 1`` complete ``z``.
