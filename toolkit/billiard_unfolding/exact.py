@@ -535,9 +535,11 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
         B = hi - lo
         ax_all = np.repeat(np.arange(n_ax), B)  # rows: axis after axis, intervals lo..hi-1 each
         Zb = ser.Z[:, lo : hi + 1]
-        qa_anchor = (ser.Y[:, lo:hi] + Zb[:, :-1, 0]).reshape(-1)
-        qb_anchor = (ser.Y[:, lo + 1 : hi + 1] + Zb[:, 1:, 0]).reshape(-1)
-        m_all = np.tile(np.arange(lo, hi), n_ax)
+        # values within rounding of a line are on it: a ball resting on (or sliding along)
+        # a line does not cross it back and forth on rounding noise
+        Q = _snap(ser.Y[:, lo : hi + 1] + Zb[:, :, 0], L[:, None], snap_tol[:, None])
+        qa_anchor, qb_anchor = Q[:, :-1].reshape(-1), Q[:, 1:].reshape(-1)
+        m_all = np.arange(n_ax * B) % B + lo
         # monotone where dq cannot vanish: by the growth bound, else by the series
         # (|dq(0)| above the sum of the other terms)
         free = (np.abs(ser.v)[:, None] > _GROWTH * np.abs(Zb[:, :-1]).max(axis=2)).reshape(-1)
@@ -557,6 +559,7 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
             rr, r = _dq_roots_grid(b_f)
             rows = flagged[rr]
             q_r = ser.Y[ax_all[rows], m_all[rows]] + _polyval_t(np.ascontiguousarray(a_f[rr].T), r)
+            q_r = _snap(q_r, L[ax_all[rows]], snap_tol[ax_all[rows]])
             brk_iv = np.concatenate([flagged, rows, flagged])
             brk_s = np.concatenate([np.zeros(flagged.size), r, np.ones(flagged.size)])
             brk_q = np.concatenate([qa_anchor[flagged], q_r, qb_anchor[flagged]])
@@ -570,9 +573,6 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
             qb = np.concatenate([qb, brk_q[1:][same]])
         ax = ax_all[iv]
         Lp = L[ax]
-        # values within rounding of a line are on it: a ball resting on (or sliding along)
-        # a line does not cross it back and forth on rounding noise
-        qa, qb = _snap(qa, Lp, snap_tol[ax]), _snap(qb, Lp, snap_tol[ax])
         reach = np.maximum(np.abs(qa), np.abs(qb)) / Lp
         if iv.size and not reach.max() < 2.0**52:
             j = int(ax[np.argmax(reach)])
