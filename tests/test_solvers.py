@@ -17,6 +17,7 @@ from billiard_unfolding.hybrid import EDGE_EPS, HeldForcePlant, simulate_hybrid,
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.linalg import expm
+from scipy.optimize import brentq
 
 TAB = Table(3.0, 1.0)
 GAINS = Gains(observer=(2.0, 1.5, 3.0, 2.0), controller=(1.5, 0.8, 2.5, 1.2))
@@ -738,3 +739,44 @@ def test_closed_loop_impacts_with_restitution_reflect(e):
         assert len(impacts) >= 5
         for i in impacts:
             assert_reflection(i, e, tol)
+
+
+def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts():
+    # reference at rest at x = 2.5, observer started on the ball (its error stays 0), all gains
+    # 1: x'' = -(x - 2.5) - x', a damped oscillator.  From x = 2.9998 at speed 0.02 the ball
+    # passes x = 3 by 2e-4 and turns back within 0.07 s, inside the first anchor interval
+    # (0.125 s): two crossings of the line x = 3 the end values of the interval do not show
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[2.5, 0.5], velocity=[0.0, 0.0]),
+                  gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[2.9998, 0.5], dq0=[0.02, 0.0],
+                  qhat0=[2.9998, 0.5], vhat0=[0.02, 0.0], horizon=1.0, points=11)
+    w = math.sqrt(3) / 2
+    x0, v0 = 0.4998, 0.02  # x - 2.5 and x' at t = 0
+
+    def x(t):  # x(t) - 3 of the damped oscillator from (x0, v0)
+        return math.exp(-t / 2) * (x0 * math.cos(w * t) + (v0 + x0 / 2) / w * math.sin(w * t)) - 0.5
+
+    t_peak = max((k * 1e-4 for k in range(1, 2000)), key=x)
+    assert x(t_peak) > 0 and t_peak < 0.1
+    t1 = brentq(x, 0.0, t_peak, xtol=1e-15)
+    t2 = brentq(x, t_peak, 0.5, xtol=1e-15)
+    assert t2 < 0.125
+    r = simulate_exact(sc)
+    assert [i.edge for i in r.impacts] == ["R", "R"]
+    assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
+
+
+def test_reflection_tables_closed_form_holds_the_observer_of_theorem_2():
+    # the triangles' closed form: every unfolded axis z = (q, dq, qh, vh, t, 1) of expm(M t) z0
+    from billiard_unfolding import shape_example
+
+    sc = shape_example("equilateral", horizon=8.0, points=81)
+    sc = Scenario(**(sc.__dict__ | {"qhat0": np.array([0.3, -0.2]), "vhat0": np.array([0.5, 0.1])}))
+    r = simulate_exact(sc, impacts=False)
+    ref = sc.reference
+    for j in (0, 1):
+        M = axis_matrix(*sc.gains.axis(j), ref.start[j], ref.velocity[j])
+        z0 = np.array([sc.q0_inf[j], sc.dq0_inf[j], sc.qhat0[j], sc.vhat0[j], 0.0, 1.0])
+        want = np.array([expm(M * tk) @ z0 for tk in r.t])
+        got = np.column_stack([r.q_inf[:, j], r.dq_inf[:, j], r.qhat[:, j], r.vhat[:, j]])
+        assert np.allclose(got, want[:, :4], rtol=0, atol=1e-12 * (1 + np.abs(want[:, :4]).max()))
