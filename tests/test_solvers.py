@@ -74,7 +74,7 @@ def test_closed_form_is_exact_to_rounding_at_long_horizons(gains, horizon, grid)
         sc = Scenario(**(sc.__dict__ | {"gains": Gains((2.5, 2.0, 1.8, 1.2), (1.9, 1.3, 1.6, 1.0))}))
     t = None if grid == "uniform" else np.unique(np.concatenate([np.linspace(0, horizon, 777), [horizon / 3]]))
     r = simulate_exact(sc, t=t, impacts=False)
-    for k in sorted({r.t.size // 3, r.t.size // 2, r.t.size - 1}):
+    for k in sorted({1, 2, 5, r.t.size // 3, r.t.size // 2, r.t.size - 1}):
         for j in (0, 1):
             want = _error_mp(sc, j, r.t[k])
             got = r.q_inf[k, j] - r.y_inf[k, j]
@@ -86,6 +86,14 @@ def test_long_uniform_grid_is_theorem_2():
     sc = _scenario(points=9001)
     r = simulate_exact(sc, impacts=False)
     _check(sc, r, np.array([0, 1, 4095, 4096, 4097, 8191, 8192, 8193, 9000]))
+
+
+def test_given_grid_longer_than_one_chunk_is_theorem_2():
+    # a given grid is evaluated from the anchors' series in chunks of 8192 points
+    sc = _scenario()
+    t = np.sort(np.random.default_rng(7).uniform(0.0, 12.0, 9000))
+    r = simulate_exact(sc, t=t, impacts=False)
+    _check(sc, r, np.array([0, 8190, 8191, 8192, 8193, 8999]))
 
 
 @pytest.mark.parametrize("grid", [[0.7, 1.3, 2.9, 6.1, 11.5], [4.0], [0.0, 0.25, 5.5, 12.0]])
@@ -741,19 +749,21 @@ def test_closed_loop_impacts_with_restitution_reflect(e):
             assert_reflection(i, e, tol)
 
 
-def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts():
-    # reference at rest at x = 2.5, observer started on the ball (its error stays 0), all gains
-    # 1: x'' = -(x - 2.5) - x', a damped oscillator.  From x = 2.9998 at speed 0.02 the ball
-    # passes x = 3 by 2e-4 and turns back within 0.07 s, inside the first anchor interval
-    # (0.125 s): two crossings of the line x = 3 the end values of the interval do not show
-    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[2.5, 0.5], velocity=[0.0, 0.0]),
+@pytest.mark.parametrize("v", [0.0, -0.01, -0.2])
+def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts(v):
+    # reference from x = 2.5 at speed v, observer started on the ball (its error stays 0), all
+    # gains 1: e = x - y obeys e'' = -e - e', a damped oscillator.  From x = 2.9998 at speed
+    # 0.02 the ball passes x = 3 by about 2e-4 and turns back within 0.07 s, inside the first
+    # anchor interval (0.125 s): two crossings of x = 3 that the interval's end values do not show
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[2.5, 0.5], velocity=[v, 0.0]),
                   gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[2.9998, 0.5], dq0=[0.02, 0.0],
                   qhat0=[2.9998, 0.5], vhat0=[0.02, 0.0], horizon=1.0, points=11)
     w = math.sqrt(3) / 2
-    x0, v0 = 0.4998, 0.02  # x - 2.5 and x' at t = 0
+    e0, de0 = 0.4998, 0.02 - v  # e and e' at t = 0
 
-    def x(t):  # x(t) - 3 of the damped oscillator from (x0, v0)
-        return math.exp(-t / 2) * (x0 * math.cos(w * t) + (v0 + x0 / 2) / w * math.sin(w * t)) - 0.5
+    def x(t):  # x(t) - 3
+        e = math.exp(-t / 2) * (e0 * math.cos(w * t) + (de0 + e0 / 2) / w * math.sin(w * t))
+        return 2.5 + v * t + e - 3.0
 
     t_peak = max((k * 1e-4 for k in range(1, 2000)), key=x)
     assert x(t_peak) > 0 and t_peak < 0.1
@@ -764,6 +774,18 @@ def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_ha
     assert [i.edge for i in r.impacts] == ["R", "R"]
     assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
+
+
+def test_impacts_over_many_blocks_of_anchors_are_the_references():
+    # a ball started on the reference stays on it: its impacts are the line's crossings
+    # (k L - y0) / v; 1e4 s are 80000 anchors, more than one block of the search
+    sc = _on_reference([1.0, 0.3], [0.9, -0.35], 1e4, points=101)
+    analytic = sc.reference.impacts(1e4)
+    r = simulate_exact(sc)
+    assert len(r.impacts) == len(analytic) > 6000
+    assert [i.edge for i in r.impacts] == [w for _, w in analytic]
+    assert np.allclose([i.time for i in r.impacts], [t for t, _ in analytic], rtol=1e-13, atol=1e-9)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == len(analytic)
 
 
 def test_reflection_tables_closed_form_holds_the_observer_of_theorem_2():
