@@ -23,7 +23,7 @@ from functools import cached_property
 import numpy as np
 
 from ._validate import finite_vector, positive, restitution
-from .controller import Gains
+from .controller import COMPENSATIONS, Gains
 from .reference import FreeBallReference, Reference
 from .tables import Box, ReflectionTable, Table, make_shape
 
@@ -50,6 +50,12 @@ class Scenario:
     points : number of output grid points (>= 2) on ``[0, T]``.
     restitution : e in (0, 1] (Remark 3); e < 1 on boxes only (their faces have the
         contact model with resting contact).
+    compensation : how the controller meets the restitution losses (boxes only): ``"none"``
+        (controller (4) exactly, the default), ``"known"`` (its observer's velocity jumps by
+        ``restitution`` at each impact it sees, and a feed-forward gives the lost velocity
+        back) or ``"learned"`` (the same with e estimated online from ``restitution_guess``);
+        :func:`~billiard_unfolding.controller_function`.
+    restitution_guess : the initial guess of e in (0, 1] of ``compensation="learned"``.
     """
 
     table: ReflectionTable
@@ -63,6 +69,8 @@ class Scenario:
     horizon: float = 100.0
     points: int = 1001
     restitution: float = 1.0
+    compensation: str = "none"
+    restitution_guess: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.table, ReflectionTable):
@@ -102,6 +110,15 @@ class Scenario:
             raise ValueError(f"points (output grid size) must be an integer >= 2, got {self.points!r}")
         set_(self, "points", int(self.points))
         set_(self, "restitution", restitution(self.restitution))
+        if self.compensation not in COMPENSATIONS:
+            raise ValueError(f"compensation must be one of {', '.join(COMPENSATIONS)}, got {self.compensation!r}")
+        if self.compensation != "none" and not isinstance(self.table, Box):
+            raise ValueError(f"compensation {self.compensation!r} meets restitution losses, which only boxes have; "
+                             f"on {self.table!r} it must be 'none'")
+        try:
+            set_(self, "restitution_guess", restitution(self.restitution_guess))
+        except ValueError:
+            raise ValueError(f"restitution_guess must be in (0, 1], got {self.restitution_guess!r}") from None
         if self.restitution < 1.0 and not isinstance(self.table, Box):
             raise ValueError(f"restitution e = {self.restitution} < 1 needs the contact model with resting "
                              f"contact, which the boxes have (faces along the axes); on {self.table!r} an impact "

@@ -58,7 +58,13 @@ import numpy as np
 from .._limits import check_fold_range, check_memory
 from .._validate import finite_number, positive, time_grid
 from .._validate import finite_vector as finite_vector_of
-from ..controller import controller_function
+from ..controller import (
+    compensation_initial_state,
+    compensation_jump_function,
+    compensation_states,
+    controller_function,
+    restitution_estimate_function,
+)
 from ..impact import impact_function
 from ..reference import FreeBallReference, Reference
 from ..result import Impact, SimulationResult
@@ -68,17 +74,23 @@ from .driver import _NO_CAUSE, EDGE_EPS, MAX_EVENTS, MAX_INTERVALS, Layout, adva
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
-def state_layout(n: int) -> Layout:
+def state_layout(n: int, compensation: str = "none") -> Layout:
     """The state ``x`` of a box in n dimensions: the ball in P, the observer (unfolded), the
-    unfolding bookkeeping ``q_inf = c + s q``, the contact flags and the edge thresholds (each n)."""
-    return Layout(*((name, n) for name in ("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL")))
+    unfolding bookkeeping ``q_inf = c + s q``, the contact flags and the edge thresholds (each n),
+    and with a compensation of the restitution losses its state ``comp``
+    (:func:`~billiard_unfolding.controller.compensation_states`)."""
+    blocks = [(name, n) for name in ("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL")]
+    size = sum(k for _, k in compensation_states(n, compensation))
+    return Layout(*blocks, *([("comp", size)] if size else []))
 
 
-def params_layout(n: int) -> Layout:
+def params_layout(n: int, compensation: str = "none") -> Layout:
     """The parameters ``p``: the sides, the restitution, the gains (4n, in the order of
     :meth:`Gains.vector`), the free-ball reference ``y0 + v t``, the chunk start ``t0`` (the
-    model's time is ``t0 + tau``) and the held force ``u`` of ``force="input"``."""
-    return Layout(("lengths", n), ("restitution", 1), ("gains", 4 * n), ("y0", n), ("v", n), ("t0", 1), ("u", n))
+    model's time is ``t0 + tau``), the held force ``u`` of ``force="input"``, and for
+    ``compensation="learned"`` the initial guess of e (``guess``)."""
+    blocks = [("lengths", n), ("restitution", 1), ("gains", 4 * n), ("y0", n), ("v", n), ("t0", 1), ("u", n)]
+    return Layout(*blocks, *([("guess", 1)] if compensation == "learned" else []))
 
 
 #: the rectangle's layouts (n = 2), which the FMUs and the co-simulation read
@@ -104,6 +116,12 @@ class HybridModel:
     rest_velocity : rebound speed below which an impact becomes resting contact.
     rest_time : for e < 1, an impact also becomes resting contact when the rest of its Zeno
         sequence under the current push (``2 e |v| / (a (1 - e))``) would last less than this.
+    n : the box's dimension.
+    compensation : ``"none"`` (controller (4)), ``"known"`` or ``"learned"``: the controller's
+        compensation of the restitution losses (:func:`~billiard_unfolding.controller_function`);
+        its state is the block ``comp`` of ``x``, and the transition applies its jump
+        (:func:`~billiard_unfolding.controller.compensation_jump_function`) to every axis
+        whose ``sigma`` flips.
 
     Attributes
     ----------
@@ -114,7 +132,7 @@ class HybridModel:
     """
 
     def __init__(self, force: str | Callable = "controller", reference: Reference | None = None,
-                 rest_velocity: float = 1e-6, rest_time: float = 5e-2, n: int = 2):
+                 rest_velocity: float = 1e-6, rest_time: float = 5e-2, n: int = 2, compensation: str = "none"):
         if not (force in ("controller", "input") or callable(force)):
             raise ValueError(f"force must be 'controller', 'input' or a callable f(t) -> n values, got {force!r}")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -123,14 +141,19 @@ class HybridModel:
         self.rest_time = positive("rest_time", rest_time)
         self.n = n = int(n)
         self.name = "billiard" if n == 2 else f"billiard_{n}d"
-        self.state, self.params = X, P = state_layout(n), params_layout(n)
+        if compensation != "none" and force != "controller":
+            raise ValueError(f"compensation {compensation!r} is the controller's: it needs force='controller'")
+        self.compensation = comp_kind = compensation
+        self.state, self.params = X, P = state_layout(n, compensation), params_layout(n, compensation)
         tau = ca.SX.sym("t")
         x = ca.SX.sym("x", X.size)
         # the integrator runs in chunks whose own time starts at 0: the model's time is t0 + tau
         p = ca.SX.sym("p", P.size)
         t = tau + p[P["t0"]]
         L, e, gains = p[P["lengths"]], p[P["restitution"]], p[P["gains"]]
-        q, dq, qh, vh, c, s, k, b0, bL = (x[X[n]] for n in X.names)
+        # the e the compensation starts from: the edges' own (known) or the initial guess (learned)
+        e0 = p[P["guess"]] if comp_kind == "learned" else e
+        q, dq, qh, vh, c, s, k, b0, bL = (x[X[name]] for name in ("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL"))
 
         def force_of(xx):
             qq, cc, ss = xx[X["q"]], xx[X["c"]], xx[X["s"]]
@@ -141,19 +164,23 @@ class HybridModel:
                     ddy = ca.SX.zeros(n) + 0 * t
                 else:
                     y, dy, ddy = reference.symbolic(t)
-                out = controller_function(n)(
-                    cc + ss * qq, ss, y, dy, ddy, xx[X["qh"]], xx[X["vh"]], gains
-                )
-                return out[0], out[1], out[2]
+                args = [cc + ss * qq, ss, y, dy, ddy, xx[X["qh"]], xx[X["vh"]], gains]
+                if comp_kind == "none":
+                    out = controller_function(n)(*args)
+                    return out[0], out[1], out[2], None
+                out = controller_function(n, "sigma", comp_kind)(*args, xx[X["comp"]], e0)
+                return out[0], out[1], out[2], out[3]
             if force == "input":
-                return p[P["u"]] + 0 * t, ca.SX.zeros(n), ca.SX.zeros(n)
+                return p[P["u"]] + 0 * t, ca.SX.zeros(n), ca.SX.zeros(n), None
             fu = force(t)
             u = ca.vertcat(*[ca.SX(fu[j]) for j in range(n)]) + 0 * t
-            return u, ca.SX.zeros(n), ca.SX.zeros(n)
+            return u, ca.SX.zeros(n), ca.SX.zeros(n), None
 
-        u, dqh, dvh = force_of(x)
+        u, dqh, dvh, dcomp = force_of(x)
         acc = ca.if_else(k == 0, u, ca.if_else(k < 0, ca.fmax(u, 0), ca.fmin(u, 0)))
-        ode = ca.vertcat(dq, acc, dqh, dvh, ca.SX.zeros(X.size - X["c"].start))
+        ode = ca.vertcat(dq, acc, dqh, dvh, ca.SX.zeros(X["bL"].stop - X["c"].start))
+        if dcomp is not None:
+            ode = ca.vertcat(ode, dcomp)
         # the edge indicators trigger at b0 <= -EDGE_EPS L and bL >= L + EDGE_EPS L, just past
         # the edges: a crossing exactly on an output time (frequent for rational data such as
         # the paper's) is otherwise missed by CasADi 3.8, and after an event located early the
@@ -179,8 +206,12 @@ class HybridModel:
         into = ca.logic_or(ca.logic_and(at0, dq < 0), ca.logic_and(atL, dq > 0))
         s_new = ca.if_else(into, -s, s)
         c_new = ca.if_else(ca.logic_and(into, atL), c + 2 * s * L, c)
+        # the compensation's jump (the observer's velocity follows the ball's), first as if no
+        # impact became resting contact: the post-impact force decides which do
+        jump = None if comp_kind == "none" else compensation_jump_function(n, comp_kind)
+        vh_tent, comp_tent = (vh, None) if jump is None else jump(vh, x[X["comp"]], e0, into, ca.SX.zeros(n))
         x_tent = ca.vertcat(ca.if_else(at0, 0, ca.if_else(atL, L, q)), ca.if_else(into, -e * dq, dq),
-                            qh, vh, c_new, s_new, k, b0, bL)
+                            qh, vh_tent, c_new, s_new, k, b0, bL, *([] if jump is None else [comp_tent]))
         u_post = force_of(x_tent)[0]
         # Event-time correction.  In normal coordinates (d = distance inside the edge,
         # vn, an = velocity and acceleration along the inward normal) the ball crossed the
@@ -221,6 +252,11 @@ class HybridModel:
         b0_new = ca.fmin(q_new, 0) - EDGE_EPS * L
         bL_new = ca.fmax(q_new, L) + EDGE_EPS * L
         post = ca.vertcat(q_new, dq_new, qh, vh, c_new, s_new, k_new, b0_new, bL_new)
+        if jump is not None:
+            vh_post, comp_post = jump(vh, x[X["comp"]], e0, into, ca.logic_and(into, rest))
+            post = ca.vertcat(q_new, dq_new, qh, vh_post, c_new, s_new, k_new, b0_new, bL_new, comp_post)
+            self.estimate_fn = ca.Function("estimate", [x, p], [restitution_estimate_function(n, comp_kind)(
+                x[X["comp"]], e0)], ["x", "p"], ["e_hat"])
         self.transition = ca.Function(
             "transition", {"index": index, "t": tau, "x": x, "p": p, "post_x": post}, ca.event_in(), ca.event_out()
         )
@@ -240,8 +276,9 @@ class HybridModel:
 
 
 @lru_cache(maxsize=16)
-def _model(force, reference, rest_velocity: float, rest_time: float, n: int = 2) -> HybridModel:
-    return HybridModel(force, reference, rest_velocity, rest_time, n)
+def _model(force, reference, rest_velocity: float, rest_time: float, n: int = 2,
+           compensation: str = "none") -> HybridModel:
+    return HybridModel(force, reference, rest_velocity, rest_time, n, compensation)
 
 
 def _first_miss(x: np.ndarray, slack: bool = True, X: Layout = STATE) -> tuple[int, int] | None:
@@ -344,10 +381,14 @@ def _arm(table: Table) -> dict[str, np.ndarray]:
     return {"b0": -EDGE_EPS * table.lengths, "bL": (1 + EDGE_EPS) * table.lengths}
 
 
-def _state(table: Table, q0, dq0, qh0=0.0, vh0=0.0, copy=None) -> np.ndarray:
-    """The initial state: the ball at ``q0, dq0`` in the copy ``copy`` (default P), free, thresholds armed."""
+def _state(table: Table, q0, dq0, qh0=0.0, vh0=0.0, copy=None, compensation: str = "none",
+           guess: float = 1.0) -> np.ndarray:
+    """The initial state: the ball at ``q0, dq0`` in the copy ``copy`` (default P), free, thresholds armed,
+    the compensation's state (if any) at 0."""
     c, s = table.copy_transform(table.identity_label if copy is None else copy)
-    return state_layout(table.dim).pack(q=q0, dq=dq0, qh=qh0, vh=vh0, c=c, s=s, k=0.0, **_arm(table))
+    extra = {} if compensation == "none" else {"comp": compensation_initial_state(table.dim, compensation, guess)}
+    return state_layout(table.dim, compensation).pack(q=q0, dq=dq0, qh=qh0, vh=vh0, c=c, s=s, k=0.0,
+                                                      **_arm(table), **extra)
 
 
 def _plant_params(table: Table, e: float) -> np.ndarray:
@@ -360,8 +401,10 @@ def _params(scenario: Scenario) -> np.ndarray:
     ref = scenario.reference
     n = scenario.dim
     y0, v = (ref.start, ref.velocity) if isinstance(ref, FreeBallReference) else (np.zeros(n), np.zeros(n))
-    return params_layout(n).pack(lengths=scenario.table.lengths, restitution=scenario.restitution,
-                       gains=scenario.gains.vector(), y0=y0, v=v, t0=0.0, u=0.0)
+    extra = {"guess": scenario.restitution_guess} if scenario.compensation == "learned" else {}
+    return params_layout(n, scenario.compensation).pack(
+        lengths=scenario.table.lengths, restitution=scenario.restitution, gains=scenario.gains.vector(), y0=y0, v=v,
+        t0=0.0, u=0.0, **extra)
 
 
 def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1,
@@ -398,8 +441,9 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     if not isinstance(table, Box):
         raise ValueError(f"the contact model is the boxes' (faces along the axes); {table!r} runs the reflection "
                          "model: use billiard_unfolding.simulate")
-    model = _model("controller", key, float(rest_velocity), float(rest_time), table.dim)
-    x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0)
+    model = _model("controller", key, float(rest_velocity), float(rest_time), table.dim, scenario.compensation)
+    x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0,
+                scenario.compensation, scenario.restitution_guess)
     p = _params(scenario)
     t = scenario.t
     check_force(model, x0, p, t, "the controller's force (from the reference)")
@@ -441,10 +485,19 @@ def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
         impacts=_impacts_from_log(table, log),
         contact=xs[:, X["k"]].astype(int),
         method=method,
-        info={"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
-              "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))},
+        info=_info(model, table, t, xs, p, log, q_raw),
         table=table,
     )
+
+
+def _info(model, table, t, xs, p, log, q_raw) -> dict:
+    info = {"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
+            "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))}
+    if getattr(model, "compensation", "none") != "none":
+        info["compensation"] = model.compensation
+        e_hat = model.estimate_fn.map(len(t))(xs.T, np.tile(p[:, None], len(t)))
+        info["restitution_estimate"] = np.array(e_hat).ravel()
+    return info
 
 
 def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, restitution: float = 1.0,

@@ -1,0 +1,193 @@
+"""Tracking on inelastic boxes: the compensation of the restitution losses (e known or learned).
+
+Independent values: the closed form in P_inf (e = 1), the true restitution of the run, controller
+(4)'s own settled error on the same scenario, and the compensation's jump rule written out here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from billiard_unfolding import Box, FreeBallReference, Gains, Scenario, Table, paper_example, simulate
+from billiard_unfolding.controller import (
+    compensation_initial_state,
+    compensation_jump_function,
+    controller_function,
+    restitution_estimate_function,
+)
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+TAB = Table(2.0, 1.5)
+
+
+def issue_scenario(e: float = 1.0, **changes) -> Scenario:
+    """2 x 1.5 table, ball (0.5, 0.4, 0.8, 0.6), free-ball reference (1.5, 1.0, 0.7, -0.9), 57 impacts in 60 s."""
+    base = {"table": TAB, "reference": FreeBallReference(TAB, (1.5, 1.0), (0.7, -0.9)),
+            "gains": Gains((2.5, 2.0, 1.8, 1.2), (1.9, 1.3, 1.6, 1.0)), "q0": (0.5, 0.4), "dq0": (0.8, 0.6),
+            "horizon": 60.0, "points": 601, "restitution": e}
+    base.update(changes)
+    return Scenario(**base)
+
+
+def settled(r, t0: float = 50.0) -> float:
+    """Median |q - y| over t >= t0."""
+    return float(np.median(np.linalg.norm(r.q - r.y, axis=1)[r.t >= t0]))
+
+
+def after_impacts(r, count: int = 20) -> float:
+    """The estimate of e just after the ``count``-th impact."""
+    t = r.impacts[count - 1].time
+    return float(r.info["restitution_estimate"][np.searchsorted(r.t, t + 1e-9)])
+
+
+# ----------------------------------------------------------------- the Functions
+
+
+def test_jump_rule_against_its_statement():
+    """vhat_j -> e vhat_j where an axis is hit, m_j += (1 - e) vhat_j / RESTORE_TIME, vhat_j -> 0 at rest."""
+    from billiard_unfolding.controller import RESTORE_TIME
+
+    f = compensation_jump_function(3, "known")
+    vh, comp = (np.array(v).ravel() for v in f([1.0, -2.0, 0.5], [0.1, 0.2, 0.3], 0.8, [1, 0, 1], [0, 0, 1]))
+    assert vh.tolist() == [0.8, -2.0, 0.0]
+    assert np.allclose(comp, [0.1 + 0.2 * 1.0 / RESTORE_TIME, 0.2, 0.3], rtol=0, atol=1e-15)
+
+
+def test_learned_jump_drives_the_regressors():
+    g = compensation_jump_function(2, "learned")
+    comp0 = compensation_initial_state(2, "learned", 0.6)
+    e_hat = float(restitution_estimate_function(2, "learned")(comp0, 1.0))
+    assert e_hat == pytest.approx(0.6, abs=1e-15)
+    vh, comp = (np.array(v).ravel() for v in g([2.0, 3.0], comp0, 1.0, [0, 1], [0, 0]))
+    # blocks m, psi, dpsi, chi, dchi (2 each), S, C
+    assert vh.tolist() == [2.0, pytest.approx(0.6 * 3.0)]
+    assert comp[4:6].tolist() == [0.0, 3.0]                      # dpsi += vhat on the hit axis
+    assert comp[8:10].tolist() == [0.0, pytest.approx(1.8)]     # dchi += e_hat vhat
+
+
+def test_learned_estimate_solves_the_regression():
+    """With eps + chi = e psi exactly, the least-squares sums' ratio C / S is e (the flow of the Function)."""
+    n, e = 2, 0.83
+    f = controller_function(n, "sigma", "learned")
+    rng = np.random.default_rng(3)
+    comp = np.zeros(4 * n * 1 + n + 2)
+    S = C = 0.0
+    for _ in range(50):
+        psi, chi = rng.normal(size=n), rng.normal(size=n)
+        comp[n:2 * n], comp[3 * n:4 * n] = psi, chi
+        qh = np.zeros(n)
+        q = e * psi - chi + qh                                   # eps = q - qh = e psi - chi
+        out = f(q_inf=q, sigma=[1, 1], y_inf=0, dy_inf=0, ddy_inf=0, qhat=qh, vhat=0, gains=np.ones(4 * n),
+                comp=comp, restitution=1.0)
+        d = np.array(out["dcomp"]).ravel()
+        from billiard_unfolding.controller import FORGET_RATE
+
+        assert d[-2] == pytest.approx(np.sum(psi**2) - FORGET_RATE * comp[-2])
+        S += np.sum(psi**2)
+        C += d[-1] + FORGET_RATE * comp[-1]
+    assert pytest.approx(e, rel=1e-12) == C / S
+
+
+# ----------------------------------------------------------------- e = 1: nothing changes
+
+
+@pytest.mark.parametrize("compensation", ["known", "learned"])
+@pytest.mark.parametrize("make", [lambda: issue_scenario(), paper_example], ids=["issue", "paper"])
+def test_elastic_agrees_with_the_closed_form(make, compensation):
+    s = make()
+    exact = simulate(s, method="exact")
+    r = simulate(s.replace(compensation=compensation))
+    assert np.max(np.abs(r.q_inf - exact.q_inf)) <= 1e-9
+    assert np.max(np.abs(r.vhat - exact.vhat)) <= 1e-9
+    assert np.all(r.info["restitution_estimate"] == 1.0)
+
+
+def test_default_is_controller_4():
+    s = issue_scenario(0.9)
+    assert s.compensation == "none"
+    r = simulate(s)
+    assert "restitution_estimate" not in r.info
+    assert settled(r) > 0.2      # the loss the compensation removes (2.5 (1 - e) here)
+
+
+# ----------------------------------------------------------------- e < 1: the targets
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("e", [0.8, 0.9, 0.95])
+@pytest.mark.parametrize("make", [issue_scenario, lambda e: paper_example(restitution=e)], ids=["issue", "paper"])
+def test_compensation_rejects_the_losses(make, e):
+    s = make(e)
+    none = settled(simulate(s))
+    known = settled(simulate(s.replace(compensation="known")))
+    learned = simulate(s.replace(compensation="learned"))   # told nothing: the guess is 1
+    assert known <= none / 5
+    assert settled(learned) <= 1.5 * known
+    assert after_impacts(learned) == pytest.approx(e, rel=1e-2)
+    assert learned.info["restitution_estimate"][-1] == pytest.approx(e, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_random_initial_states(rng):
+    e = 0.9
+    for _ in range(8):
+        s = issue_scenario(e, q0=rng.uniform(0, 1, 2) * TAB.lengths, dq0=rng.uniform(-1, 1, 2))
+        none = settled(simulate(s))
+        known = settled(simulate(s.replace(compensation="known")))
+        learned = simulate(s.replace(compensation="learned"))
+        assert known <= none / 5
+        assert settled(learned) <= 1.5 * known
+        assert after_impacts(learned) == pytest.approx(e, rel=1e-2)
+
+
+@pytest.mark.slow
+def test_a_wrong_guess_is_learned_away():
+    learned = simulate(issue_scenario(0.9, compensation="learned", restitution_guess=0.6))
+    assert learned.info["restitution_estimate"][0] == pytest.approx(0.6)
+    assert after_impacts(learned) == pytest.approx(0.9, rel=1e-2)
+
+
+@pytest.mark.slow
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.floats(1.0, 3.0), st.floats(1.0, 3.0), st.floats(0.8, 0.95), st.floats(0.7, 1.3), st.floats(0.7, 1.3),
+       st.floats(-0.9, 0.9), st.floats(-0.9, 0.9))
+def test_random_tables_and_gains(a, b, e, gl, gk, v1, v2):
+    """Any box and gains: known at most 1/5 of controller (4)'s settled error; learned within 1.5x, e within 1 %."""
+    v = np.array([v1, v2])
+    v = np.where(np.abs(v) < 0.3, 0.3 * np.sign(v + 1e-12), v)      # impacts on both axes
+    tab = Table(a, b)
+    obs, ctl = (2.5 * gl, 2.0 * gl**2), (1.9 * gk, 1.3 * gk**2)
+    s = Scenario(table=tab, reference=FreeBallReference(tab, (0.4 * a, 0.6 * b), v), gains=Gains(obs * 2, ctl * 2),
+                 q0=(0.5 * a, 0.5 * b), dq0=v, horizon=80.0, points=801, restitution=e)
+    none, known = (settled(simulate(s.replace(compensation=c)), 60.0) for c in ("none", "known"))
+    learned = simulate(s.replace(compensation="learned"))
+    assert known <= none / 5
+    assert settled(learned, 60.0) <= 1.5 * known
+    assert learned.info["restitution_estimate"][-1] == pytest.approx(e, rel=1e-2)
+
+
+@pytest.mark.slow
+def test_three_dimensional_box():
+    box = Box(1.0, 0.7, 0.5)
+    s = Scenario(table=box, reference=FreeBallReference(box, (0.2, 0.3, 0.1), (0.5, 0.3, 0.35)),
+                 gains=(2.5, 2.0, 1.9, 1.3), q0=(0.6, 0.1, 0.4), dq0=(0.0, 0.2, -0.5), horizon=80.0, points=801,
+                 restitution=0.9)
+    none, known = (settled(simulate(s.replace(compensation=c)), 60.0) for c in ("none", "known"))
+    learned = simulate(s.replace(compensation="learned"))
+    assert known <= none / 5
+    assert learned.info["restitution_estimate"][-1] == pytest.approx(0.9, rel=1e-2)
+
+
+# ----------------------------------------------------------------- bad input
+
+
+def test_bad_compensation_names_the_parameter():
+    with pytest.raises(ValueError, match="compensation must be one of none, known, learned"):
+        issue_scenario(compensation="yes")
+    with pytest.raises(ValueError, match=r"restitution_guess must be in \(0, 1\]"):
+        issue_scenario(compensation="learned", restitution_guess=1.5)
+    from billiard_unfolding import shape_example
+
+    with pytest.raises(ValueError, match="only boxes"):
+        shape_example("equilateral", compensation="known")
