@@ -191,3 +191,40 @@ def test_bad_compensation_names_the_parameter():
 
     with pytest.raises(ValueError, match="only boxes"):
         shape_example("equilateral", compensation="known")
+
+
+# ----------------------------------------------------------------- command line
+
+
+def test_simulate_command_runs_the_compensation(tmp_path):
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    args = ["simulate", "--table", "2", "1.5", "--ball", "0.5", "0.4", "0.8", "0.6", "--reference", "1.5", "1.0",
+            "0.7", "-0.9", "--observer-gains", "2.5", "2", "1.8", "1.2", "--controller-gains", "1.9", "1.3", "1.6",
+            "1.0", "--horizon", "60", "--points", "601", "--restitution", "0.9", "--out", str(tmp_path / "run.npz")]
+    res = CliRunner().invoke(main, [*args, "--compensation", "learned", "--restitution-guess", "0.7"])
+    assert res.exit_code == 0, res.output
+    assert "compensation      learned (final estimate of e 0.9" in res.output
+    r = simulate(issue_scenario(0.9, compensation="learned", restitution_guess=0.7))
+    with np.load(tmp_path / "run.npz") as saved:
+        assert np.array_equal(saved["q"], r.q)
+    bad = CliRunner().invoke(main, [*args, "--compensation", "learned", "--restitution-guess", "0"])
+    assert bad.exit_code == 2 and "--restitution-guess" in bad.output and "(0, 1]" in bad.output
+
+
+def test_sweep_spec_key_compensation():
+    from billiard_unfolding.studies import SweepSpec, run_scenario
+
+    spec = SweepSpec.from_dict({"base": {"table": [2.0, 1.5], "ball": [0.5, 0.4, 0.8, 0.6],
+                                         "reference": [1.5, 1.0, 0.7, -0.9],
+                                         "gains": [2.5, 2.0, 1.8, 1.2, 1.9, 1.3, 1.6, 1.0], "copy": [0, 0],
+                                         "horizon": 60.0, "points": 601, "restitution": 0.9},
+                                "grid": {"compensation": ["none", "known", "learned"]}})
+    rows = [run_scenario(r) for r in spec.scenarios()]
+    assert [r["method"] for r in rows] == ["hybrid"] * 3
+    for row, comp in zip(rows, ("none", "known", "learned"), strict=True):
+        want = simulate(issue_scenario(0.9, compensation=comp)).tracking_error[-1]
+        assert row["final_error"] == pytest.approx(want, rel=1e-12)
+    bad = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "known"}}).scenarios()[0]
+    assert "continuous time" in run_scenario(bad)["error"]

@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .controller import Gains
+from .controller import COMPENSATIONS, Gains
 from .reference import FreeBallReference
 from .scenario import SCENARIOS, Scenario, named_scenario, paper_example
 from .tables import SHAPES, Table
@@ -306,6 +306,8 @@ def print_summary(result, seconds: float, scenario: Scenario | None = None) -> N
     verdict = "yes" if s["converged"] else "no"
     click.echo(f"converged         {verdict} (final |q - y| {'<' if s['converged'] else '>='} {s['tolerance']:g})"
                + (f"; {s['why_not']}" if "why_not" in s else ""))
+    if "restitution_estimate" in s:
+        click.echo(f"compensation      {s['compensation']} (final estimate of e {s['restitution_estimate']:.6g})")
     if s["resting_contact"]:
         click.echo("ends in resting contact with an edge")
     click.echo(f"time taken        {seconds:.3f} s")
@@ -358,13 +360,23 @@ def report_run(result, seconds: float, out, scenario: Scenario | None = None) ->
               help="hybrid: CasADi model in P with impacts as events; exact: closed form in P_inf.")
 @click.option("--figure", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also draw the run (P_inf, P, inputs, errors) to this PNG/PDF.")
+@click.option("--compensation", type=click.Choice(list(COMPENSATIONS)), default="none", show_default=True,
+              help="How the controller meets the restitution losses on a box: none (controller (4)), known (told "
+                   "--restitution) or learned (e estimated online from --restitution-guess).")
+@click.option("--restitution-guess", type=float, metavar="E0", default=1.0, show_default=True,
+              help="Initial guess of e in (0, 1] for --compensation learned.")
 @shape_options
 @click.pass_context
-def simulate(ctx, out, method, figure, **kw) -> None:
+def simulate(ctx, out, method, figure, compensation, restitution_guess, **kw) -> None:
     """Simulate the closed loop with controller (4) on any table and print a summary."""
     from . import simulate as run
 
     scenario = table_scenario_from_options(ctx=ctx, **kw)
+    try:
+        scenario = scenario.replace(compensation=compensation, restitution_guess=restitution_guess)
+    except ValueError as exc:
+        hint = "--restitution-guess" if "restitution_guess" in str(exc) else "--compensation"
+        raise click.BadParameter(str(exc), param_hint=hint) from None
 
     def draw(result, path):
         from .plotting import plot_run

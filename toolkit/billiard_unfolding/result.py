@@ -149,9 +149,16 @@ class SimulationResult:
             converged=bool(final < tolerance),
             tolerance=float(tolerance),
         )
-        if e < 1.0:
+        comp = self.info.get("compensation", "none")
+        if comp != "none":
+            out["compensation"] = comp
+            out["restitution_estimate"] = float(np.asarray(self.info["restitution_estimate"])[-1])
+        if e < 1.0 and comp == "none":
             out["why_not"] = (f"restitution e = {e:g} < 1: every impact takes {1 - e:.3g} of the ball's normal "
                               "speed and the reference keeps it, so the error cannot vanish (Remark 3)")
+        elif e < 1.0:
+            out["why_not"] = (f"restitution e = {e:g} < 1: the compensation gives back the speed each impact takes "
+                              "over a short time, so a small error follows every impact")
         return out
 
     # ---------------------------------------------------------------------- io

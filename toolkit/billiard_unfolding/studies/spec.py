@@ -24,7 +24,10 @@ dy2`` (free-ball reference), ``l11 l12 l21 l22 k11 k12 k21 k22`` (gains), ``qh1 
 vh2`` (observer start), ``e`` (restitution), ``noise_std`` (position samples), ``saturation``
 (``|u_j|`` bound, ``inf`` = none), ``h`` (sampling period, 0 = continuous time),
 ``controller`` (``unfolding``, ``naive``, ``mirror``), ``observer`` (its discretisation,
-``discrete`` or ``hold``), ``horizon``, ``points`` (output grid of continuous-time runs).
+``discrete`` or ``hold``), ``horizon``, ``points`` (output grid of continuous-time runs),
+``compensation`` (of the restitution losses: ``none``, ``known``, ``learned``; continuous
+time on boxes, run by the hybrid model) and ``restitution_guess`` (the initial guess of e of
+``learned``).
 
 Any table: ``shape`` (``rectangle``, the default, or ``equilateral``, ``right-isosceles``,
 ``30-60-90``, ``box``); a triangle's side a is ``L1``.  A box in n > 2 dimensions has the
@@ -85,7 +88,7 @@ _VECTORS = {
 }
 _SCALAR_ALIASES = {"restitution": "e", "sampling_period": "h"}
 _INTS = ("copy1", "copy2", "points")
-_STRINGS = ("controller", "observer", "shape")
+_STRINGS = ("controller", "observer", "shape", "compensation")
 #: per-axis parameters of axis j (j = 1, 2 are in PARAMETERS; a box's axes j > 2 follow the pattern)
 _AXIS_KEYS = ("L{}", "q{}", "dq{}", "copy{}", "y{}", "dy{}", "l{}1", "l{}2", "k{}1", "k{}2", "qh{}", "vh{}")
 _MAX_AXES = 9
@@ -115,7 +118,8 @@ def _defaults() -> dict:
                  [*p.reference.start.tolist(), *p.reference.velocity.tolist()], strict=True))
     d.update(zip(_VECTORS["gains"], p.gains.vector().tolist(), strict=True))
     d.update(qh1=0.0, qh2=0.0, vh1=0.0, vh2=0.0, e=1.0, noise_std=0.0, saturation=math.inf, h=0.0,
-             controller="unfolding", observer="discrete", horizon=p.horizon, points=p.points, shape="rectangle")
+             controller="unfolding", observer="discrete", horizon=p.horizon, points=p.points, shape="rectangle",
+             compensation="none", restitution_guess=1.0)
     return d
 
 
@@ -358,10 +362,21 @@ def method_for(row: dict) -> str:
         raise ValueError(f"sampling period h = {row['h']!r} must not exceed the horizon T = {row['horizon']!r} "
                          "(h in [0, T]; 0 = continuous time)")
     if row["h"] > 0.0:
+        if row.get("compensation", "none") != "none":
+            raise ValueError(f"compensation {row['compensation']!r} runs in continuous time (h = 0, the hybrid "
+                             "model); the sampled-data controllers are controller (4) without it")
         if row.get("shape", "rectangle") != "rectangle":
             raise ValueError(f"the sampled-data controllers (h > 0) run on the rectangle only; shape "
                              f"{row['shape']!r} runs in continuous time (h = 0)")
         return "sampled"
+    if row.get("compensation", "none") != "none":
+        if row["controller"] != "unfolding":
+            raise ValueError(f"compensation {row['compensation']!r} is the unfolding controller's; "
+                             f"controller {row['controller']!r} has none")
+        if row["noise_std"] > 0.0 or math.isfinite(row["saturation"]):
+            raise ValueError("measurement noise and saturation need a sampling period h > 0, and the compensation "
+                             "runs in continuous time (h = 0)")
+        return "hybrid"
     if row["controller"] != "unfolding":
         raise ValueError(f"controller {row['controller']!r} runs sampled only: set a sampling period h > 0")
     if row["noise_std"] > 0.0 or math.isfinite(row["saturation"]):
@@ -389,6 +404,8 @@ def build_scenario(row: dict) -> Scenario:
         horizon=row["horizon"],
         points=row["points"],
         restitution=row["e"],
+        compensation=row.get("compensation", "none"),
+        restitution_guess=row.get("restitution_guess", 1.0),
     )
 
 
@@ -436,6 +453,8 @@ def _build_table_scenario(row: dict, shape: str) -> Scenario:
         horizon=row["horizon"],
         points=row["points"],
         restitution=row["e"],
+        compensation=row.get("compensation", "none"),
+        restitution_guess=row.get("restitution_guess", 1.0),
     )
 
 
