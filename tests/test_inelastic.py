@@ -30,6 +30,17 @@ def issue_scenario(e: float = 1.0, **changes) -> Scenario:
     return Scenario(**base)
 
 
+def test_the_study_scenario_is_this_one():
+    from billiard_unfolding.studies.inelastic import issue_scenario as study_scenario
+
+    a, b = study_scenario(0.9), issue_scenario(0.9)
+    for name in ("q0", "dq0", "qhat0", "vhat0"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert (a.table, a.gains, a.horizon, a.points, a.restitution) == (b.table, b.gains, b.horizon, b.points, 0.9)
+    assert np.array_equal(a.reference.start, b.reference.start)
+    assert np.array_equal(a.reference.velocity, b.reference.velocity)
+
+
 def settled(r, t0: float = 50.0) -> float:
     """Median |q - y| over t >= t0."""
     return float(np.median(np.linalg.norm(r.q - r.y, axis=1)[r.t >= t0]))
@@ -228,3 +239,63 @@ def test_sweep_spec_key_compensation():
         assert row["final_error"] == pytest.approx(want, rel=1e-12)
     bad = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "known"}}).scenarios()[0]
     assert "continuous time" in run_scenario(bad)["error"]
+
+
+# ----------------------------------------------------------------- the study's closed form
+
+
+@pytest.mark.parametrize("compensation", ["none", "known"])
+@pytest.mark.parametrize("e", [0.8, 0.95])
+def test_periodic_orbit_predicts_the_hybrid_model(e, compensation):
+    """The settled error of the hybrid model against the axes' periodic orbits in closed form."""
+    from billiard_unfolding.studies.inelastic import predicted_settled_error
+
+    s = issue_scenario(e, horizon=80.0, points=801, compensation=compensation)
+    r = simulate(s)
+    assert settled(r, 50.0) == pytest.approx(predicted_settled_error(s, compensation), rel=0.03)
+
+
+def test_mean_lag_of_controller_4():
+    """The hybrid model's mean q_inf - y_inf per axis against the periodic orbit's mean (closed form), and that
+    against the averaged loop's lag, which is first order in 1 - e (relative error about (1 - e) / 2)."""
+    from billiard_unfolding.studies.inelastic import periodic_orbit, settled_lag
+
+    e = 0.9
+    s = issue_scenario(e, horizon=120.0, points=12001)
+    r = simulate(s)
+    late = r.t >= 90.0
+    for j in range(2):
+        v, L = s.reference.velocity[j], TAB.lengths[j]
+        phases = np.linspace(0, L / abs(v), 4001)[:-1]
+        orbit_mean = -np.mean(periodic_orbit(v, L, e, s.gains.axis(j), phases=phases)[:, 0])
+        assert -np.mean((r.q_inf - r.y_inf)[late, j]) == pytest.approx(orbit_mean, rel=1e-2)
+        for ee in (0.99, 0.9):
+            lag = settled_lag(v, L, ee, *s.gains.axis(j))
+            exact = -np.mean(periodic_orbit(v, L, ee, s.gains.axis(j), phases=phases)[:, 0])
+            assert np.sign(lag) == np.sign(v) and abs(exact / lag - 1) <= 0.6 * (1 - ee)
+
+
+def test_loss_per_impact_is_what_the_hybrid_model_takes():
+    from billiard_unfolding.studies.inelastic import loss_per_impact
+
+    r = simulate(issue_scenario(0.8, horizon=20.0, points=201))
+    for imp in r.impacts[5:10]:
+        j = TAB.edge_names.index(imp.edge) // 2                 # faces in order: 2 j + side
+        before, after = abs(imp.v_before[j]), abs(imp.v_after[j])
+        # the velocities are recorded at the located event, within ~1e-6 s of the crossing
+        assert before - after == pytest.approx(loss_per_impact(before, 0.8), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_study_main_writes_its_table_and_figure(tmp_path, capsys):
+    from billiard_unfolding.studies.inelastic import main
+
+    path = main(tmp_path)
+    assert path == tmp_path / "inelastic.png" and path.stat().st_size > 10_000
+    lines = (tmp_path / "inelastic.csv").read_text().splitlines()
+    assert lines[0].startswith("sweep,value,none,none_predicted,known")
+    row = dict(zip(lines[0].split(","), lines[3].split(","), strict=True))      # e = 0.9
+    assert float(row["value"]) == 0.9
+    assert float(row["known"]) <= float(row["none"]) / 5
+    assert float(row["estimate_20"]) == pytest.approx(0.9, rel=1e-2)
+    assert "wrote" in capsys.readouterr().out

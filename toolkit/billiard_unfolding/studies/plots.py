@@ -11,7 +11,8 @@ import numpy as np
 
 from ..plotting import STYLE, draw_table, plt, save
 
-__all__ = ["CONTROLLER_COLORS", "plot_compare", "plot_convergence_vs", "plot_robustness", "plot_success_map"]
+__all__ = ["CONTROLLER_COLORS", "plot_compare", "plot_convergence_vs", "plot_inelastic", "plot_robustness",
+           "plot_success_map"]
 
 
 # Figures of ``billiard-unfolding sweep`` / ``compare``; ``table`` is a sweep table
@@ -152,3 +153,49 @@ def plot_robustness(summary, copy_runs, path, title: str = "") -> Path:
         ax.legend(fontsize=7, loc="upper left")
         fig.tight_layout()
         return save(fig, path)[0]
+
+
+#: colours of the compensations of the restitution losses (:mod:`.inelastic`)
+COMPENSATION_COLORS = {"none": "tab:red", "known": "tab:blue", "learned": "tab:green"}
+
+
+def plot_inelastic(res: dict, path, show: bool = False) -> Path:
+    """The settled error against e (a) and against the gains' scale (b), measured (markers) and in
+    closed form (lines), and the estimate of e after 20 impacts against the truth (c).
+
+    ``res`` is what :func:`billiard_unfolding.studies.inelastic.study` returns.
+    """
+    floor = 1e-6
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+        for ax, sweep, key, label in ((axes[0], "e", "e", "restitution e"),
+                                      (axes[1], "gains", "scale", "gain scale g (poles times g), e = 0.9")):
+            rows = [r for r in res[sweep] if sweep != "e" or r["e"] < 1.0]
+            x = np.array([r[key] for r in rows])
+            for comp, col in COMPENSATION_COLORS.items():
+                meas = np.maximum([r[comp] for r in rows], floor)
+                ax.semilogy(x, meas, "osD"[list(COMPENSATION_COLORS).index(comp)], color=col, ms=6, mfc="none",
+                            label=f"{comp} (hybrid model)")
+                if comp != "learned":
+                    ax.semilogy(x, np.maximum([r[f"{comp}_predicted"] for r in rows], floor), "-", color=col,
+                                lw=1.2, label=f"{comp} (periodic orbit, closed form)")
+            ax.set_xlabel(label)
+            ax.set_ylabel("median |q - y| over t >= 50 s")
+        axes[0].legend(fontsize=7)
+        axes[0].set_title("(a) settled error against e")
+        axes[1].set_title("(b) settled error against the gains")
+        ax = axes[2]
+        rows = [r for r in res["e"] if r["e"] < 1.0] + list(res["gains"])
+        truth = np.array([r["e"] for r in rows])
+        est = np.array([r["estimate_20"] for r in rows])
+        ax.plot(truth, 100 * (est - truth) / truth, "s", color=COMPENSATION_COLORS["learned"], mfc="none")
+        ax.axhline(1.0, color="0.5", ls=":", lw=1)
+        ax.axhline(-1.0, color="0.5", ls=":", lw=1)
+        ax.set_xlabel("true restitution e")
+        ax.set_ylabel("estimate after 20 impacts - e  (% of e)")
+        ax.set_title("(c) learned e (initial guess 1)")
+        fig.tight_layout()
+        out = save(fig, path)[0]
+    if show:
+        print(out)
+    return out
