@@ -299,3 +299,71 @@ def test_study_main_writes_its_table_and_figure(tmp_path, capsys):
     assert float(row["known"]) <= float(row["none"]) / 5
     assert float(row["estimate_20"]) == pytest.approx(0.9, rel=1e-2)
     assert "wrote" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------- the SymPy claim and its numeric cross-checks
+
+
+def test_claim_holds_and_is_in_verify():
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.derivations import EXTENSION_CLAIM_IDS, run_extension_claims
+    from click.testing import CliRunner
+
+    (res,) = run_extension_claims()
+    assert res.id == "compensation_error_dynamics" and res.verdict == "holds" and res.residual == "0"
+    assert "(s + 10)" in res.evidence          # 1 / RESTORE_TIME
+    out = CliRunner().invoke(main, ["verify", "--only", "compensation_error_dynamics"])
+    assert out.exit_code == 0 and "compensation_error_dynamics" in out.output and "holds" in out.output
+    assert EXTENSION_CLAIM_IDS == ("compensation_error_dynamics",)
+
+
+def test_claim_fails_for_a_wrong_jump_or_flow():
+    import sympy as sp
+    from billiard_unfolding.derivations import compensation as C
+
+    def no_scaling(kind, vh, comp, restitution):          # the observer does not follow the ball
+        return vh, C.package_jump(kind, vh, comp, restitution)[1]
+
+    def no_feed_forward(kind):                            # the force forgets m
+        u, dqh, dvh, dcomp = C.package_flow(kind)
+        m = C._SIG[8]
+        return u.subs(m, 0), dqh, dvh.subs(m, 0), dcomp
+
+    def wrong_regressor(kind, vh, comp, restitution):     # dchi jumps by vhat instead of e_hat vhat
+        vh_post, comp_post = C.package_jump(kind, vh, comp, restitution)
+        if kind == "learned":
+            comp_post[4] = comp[4] + vh
+        return vh_post, comp_post
+
+    for kw, failing in (({"jump": no_scaling}, "known: w+ = e w"),
+                        ({"flow": no_feed_forward}, "compensated mean lag = 0"),
+                        ({"jump": wrong_regressor}, "jumps by (e - e_hat) vhat")):
+        res = C.compensation_error_dynamics(**kw)
+        assert res.verdict == "fails" and failing in res.residual, (kw, res.residual)
+        assert res.correction_verified is True
+    assert isinstance(C.E, sp.Symbol)
+
+
+def test_claims_lag_is_the_studys(rng):
+    """The claim's averaged lag (SymPy, lambdified) against studies.inelastic.settled_lag."""
+    import sympy as sp
+    from billiard_unfolding.derivations.compensation import GAINS, E, lag_expression
+    from billiard_unfolding.studies.inelastic import settled_lag
+
+    lag, v, L = lag_expression()
+    f = sp.lambdify((v, L, E, *GAINS), lag, "numpy")
+    for _ in range(20):
+        args = (rng.uniform(-2, 2), rng.uniform(0.5, 3), rng.uniform(0.5, 1), *rng.uniform(0.2, 4, 4))
+        assert f(*args) == pytest.approx(settled_lag(*args), rel=1e-12)
+
+
+def test_estimation_error_never_grows_with_e_known():
+    """V = l2 eps^2 + w^2 per axis is non-increasing along a hybrid run (flows and impacts), as the claim derives;
+    with controller (4) it grows at impacts."""
+    s = issue_scenario(0.8, horizon=30.0, points=3001)
+    for comp, grows in (("known", False), ("none", True)):
+        r = simulate(s.replace(compensation=comp))
+        l2 = s.gains.rows[:, 1]
+        V = l2 * (r.q_inf - r.qhat) ** 2 + (r.dq_inf - r.vhat) ** 2
+        rise = np.max(np.diff(V, axis=0) / V[:-1].max(axis=0), axis=0)
+        assert bool(np.all(rise <= 1e-7)) is not grows, (comp, rise)

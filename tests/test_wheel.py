@@ -152,11 +152,11 @@ def test_simulate_matches_the_reference_csv(venv):
 
 
 def test_verify_checks_every_claim(venv):
-    from billiard_unfolding.derivations import CLAIM_IDS, VERDICTS
+    from billiard_unfolding.derivations import CLAIM_IDS, EXTENSION_CLAIM_IDS, VERDICTS
 
     _ok(venv.run("verify", "--json", "claims.json"))
     claims = json.loads((venv.work / "claims.json").read_text())
-    assert [c["id"] for c in claims] == list(CLAIM_IDS)
+    assert [c["id"] for c in claims] == [*CLAIM_IDS, *EXTENSION_CLAIM_IDS]
     assert {c["verdict"] for c in claims} <= set(VERDICTS)
 
 

@@ -189,6 +189,7 @@ API_PACKAGES = (
     ("billiard_unfolding.studies.plots", "The plots of the studies (matplotlib, Agg)"),
     ("billiard_unfolding.studies.report", "The report.html of a sweep"),
     ("billiard_unfolding.studies.robustness", "Robustness to measurement noise: copy-index errors, their bound"),
+    ("billiard_unfolding.studies.inelastic", "Tracking on inelastic boxes: the settled error"),
 )
 #: Packages whose modules state their concept's contract in the module docstring: each
 #: module's docstring follows the package's section (its names are documented above).

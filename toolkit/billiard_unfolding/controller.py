@@ -273,9 +273,10 @@ def compensation_jump_function(n: int = 2, compensation: str = "known") -> ca.Fu
     eh = _estimate(b, e0, compensation)
     scaled = ca.logic_and(hit, ca.logic_not(stop))
     vh_new = ca.if_else(stop, 0, ca.if_else(scaled, eh * vh, vh))
-    new = {"m": b["m"] + scaled * (1 - eh) * vh / RESTORE_TIME}
+    vh_hit = ca.if_else(scaled, vh, 0)   # the pre-impact vhat on the axes hit, 0 elsewhere
+    new = {"m": b["m"] + (1 - eh) * vh_hit / RESTORE_TIME}
     if compensation == "learned":
-        new.update(psi=b["psi"], dpsi=b["dpsi"] + scaled * vh, chi=b["chi"], dchi=b["dchi"] + scaled * eh * vh,
+        new.update(psi=b["psi"], dpsi=b["dpsi"] + vh_hit, chi=b["chi"], dchi=b["dchi"] + eh * vh_hit,
                    S=b["S"], C=b["C"])
     comp_new = ca.vertcat(*[new[name] for name, _ in compensation_states(n, compensation)])
     name = "compensation_jump" if n == 2 else f"compensation_jump_{n}"

@@ -1,6 +1,8 @@
 """``billiard-unfolding verify``: run the SymPy checks of every claim of the paper.
 
-Prints one row per claim (id | equation | verdict | evidence, with the correction for a
+After the paper's claims it checks the claims beyond the paper that the toolkit adds
+(:data:`~billiard_unfolding.derivations.EXTENSION_CLAIM_IDS`: the compensation of the
+restitution losses).  Prints one row per claim (id | equation | verdict | evidence, with the correction for a
 claim that fails as printed); ``--json PATH`` writes every result, one object per claim.
 The checks live in :mod:`billiard_unfolding.derivations` (imported only when the command
 runs, so the rest of the command line does not pay for SymPy).
@@ -40,10 +42,10 @@ def results_json(results, timings=None) -> list[dict]:
 def verify(json_path, only, width, shapes) -> None:
     """Check every claim of the paper symbolically and print the verdicts."""
     from .cli import check_out
-    from .derivations import CLAIM_IDS, format_table, run_claims
+    from .derivations import CLAIM_IDS, EXTENSION_CLAIM_IDS, format_table, run_claims, run_extension_claims
 
     check_out(json_path, "--json", None)
-    valid = list(CLAIM_IDS)
+    valid = list(CLAIM_IDS) + list(EXTENSION_CLAIM_IDS)
     if shapes:
         from .derivations import shape_claim_ids
 
@@ -56,10 +58,13 @@ def verify(json_path, only, width, shapes) -> None:
     t0 = time.perf_counter()
     paper_only = [i for i in only if i in CLAIM_IDS]
     results = run_claims(only=paper_only or None, timings=timings) if paper_only or not only else []
+    extension = [i for i in only if i in EXTENSION_CLAIM_IDS] or ([] if only else list(EXTENSION_CLAIM_IDS))
+    if extension:
+        results += run_extension_claims(only=extension, timings=timings)
     if shapes:
         from .derivations import run_shape_claims
 
-        shape_ids = [i for i in only if i not in CLAIM_IDS] or ([] if only else list(shape_claim_ids()))
+        shape_ids = [i for i in only if i in shape_claim_ids()] or ([] if only else list(shape_claim_ids()))
         if shape_ids:  # the slow part (tens of seconds): one progress line per claim, on stderr
             click.echo(f"checking {len(shape_ids)} claims of the tables beyond the rectangle:", err=True)
         for k, cid in enumerate(shape_ids, 1):

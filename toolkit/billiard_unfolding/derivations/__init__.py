@@ -19,8 +19,9 @@ from collections.abc import Callable, Iterable
 
 from ._claim import VERDICTS, ClaimResult
 
-__all__ = ["CLAIM_IDS", "GROUPS", "VERDICTS", "ClaimResult", "claim_functions", "corrected_inputs", "format_table",
-           "print_results", "run_claims", "run_shape_claims", "shape_claim_ids"]
+__all__ = ["CLAIM_IDS", "EXTENSION_CLAIM_IDS", "GROUPS", "VERDICTS", "ClaimResult", "claim_functions",
+           "corrected_inputs", "format_table", "print_results", "run_claims", "run_extension_claims",
+           "run_shape_claims", "shape_claim_ids"]
 
 #: group module -> claim ids it checks, in the order of the paper
 GROUPS: dict[str, tuple[str, ...]] = {
@@ -98,6 +99,28 @@ def run_claims(only: Iterable[str] | None = None, timings: dict | None = None) -
             if res.id != cid:
                 raise RuntimeError(f"claim function {cid} returned id {res.id!r}")
             out.append(res)
+    return out
+
+
+#: the claims beyond the paper that ``billiard-unfolding verify`` checks beside the paper's (not in the errata)
+EXTENSION_CLAIM_IDS: tuple[str, ...] = ("compensation_error_dynamics",)
+
+
+def run_extension_claims(only: Iterable[str] | None = None, timings: dict | None = None) -> list[ClaimResult]:
+    """Run the claims beyond the paper (:data:`EXTENSION_CLAIM_IDS`; all, or the ids in ``only``)."""
+    from . import compensation
+
+    ids = list(EXTENSION_CLAIM_IDS) if only is None else list(only)
+    unknown = [i for i in ids if i not in EXTENSION_CLAIM_IDS]
+    if unknown:
+        raise ValueError(f"unknown claim id(s) {unknown}; valid ids: {', '.join(EXTENSION_CLAIM_IDS)}")
+    out = []
+    for claim in compensation.CLAIMS:
+        if claim.__name__ in ids:
+            t0 = time.perf_counter()
+            out.append(claim())
+            if timings is not None:
+                timings[claim.__name__] = time.perf_counter() - t0
     return out
 
 

@@ -38,8 +38,8 @@ from .. import controller as ctl
 from ..reference import FreeBallReference
 from ..scenario import Scenario
 
-__all__ = ["issue_scenario", "loss_per_impact", "main", "mean_drag", "measured_settled_error", "periodic_orbit",
-           "predicted_settled_error", "settled_lag", "study"]
+__all__ = ["estimate_after", "issue_scenario", "loss_per_impact", "main", "mean_drag", "measured_settled_error",
+           "periodic_orbit", "predicted_settled_error", "settled_lag", "study"]
 
 
 def loss_per_impact(v: float, e: float) -> float:
