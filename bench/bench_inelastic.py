@@ -8,6 +8,10 @@ jump with the feed-forward at several time constants, and ``learned`` (initial g
 impacts and at the end.  Also the learned runs from the paper's example and from 8 random
 initial states of the scenario (estimate after 20 impacts: the largest deviation from e).
 
+Last, the sampled unfolding controller (h = 0.01) without noise and with noise 0.03 (2 % of the
+shorter side), controller (4) and ``known``, on the scenario and on its 8 random initial
+states (median over them).
+
 Run: ``.venv/bin/python bench/bench_inelastic.py``.
 """
 
@@ -66,6 +70,27 @@ def main() -> None:
         print(f"{'':<44s}paper's example and 8 random states: largest |estimate after 20 - e| / e = "
               f"{max(dev):.2%}")
     configure(**defaults)
+    sampled()
+
+
+def sampled() -> None:
+    from billiard_unfolding.studies import simulate_sampled_batch
+
+    rng = np.random.default_rng(20261212)
+    states = [(rng.uniform(0, 1, 2) * np.array([2.0, 1.5]), rng.uniform(-1, 1, 2)) for _ in range(8)]
+    print("sampled, h = 0.01: settled |q - y| of controller (4) / known (the scenario; median of 8 random states)")
+    for noise in (0.0, 0.03):
+        cells = []
+        for e in E:
+            vals = []
+            for comp in ("none", "known"):
+                one = simulate_sampled_batch([issue_scenario(e, compensation=comp)], "unfolding", 0.01, noise,
+                                             seeds=[1])[0]
+                many = simulate_sampled_batch([issue_scenario(e, q0=q0, dq0=dq0, compensation=comp)
+                                               for q0, dq0 in states], "unfolding", 0.01, noise, seeds=list(range(8)))
+                vals.append((measured_settled_error(one), np.median([measured_settled_error(r) for r in many])))
+            cells.append(f"{vals[0][0]:.4f} / {vals[1][0]:.4f} ({vals[0][1]:.4f} / {vals[1][1]:.4f})")
+        print(f"noise {noise:<5g}" + "  ".join(f"{c:>36s}" for c in cells))
 
 
 if __name__ == "__main__":

@@ -237,8 +237,56 @@ def test_sweep_spec_key_compensation():
     for row, comp in zip(rows, ("none", "known", "learned"), strict=True):
         want = simulate(issue_scenario(0.9, compensation=comp)).tracking_error[-1]
         assert row["final_error"] == pytest.approx(want, rel=1e-12)
-    bad = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "known"}}).scenarios()[0]
+    bad = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "learned"}}).scenarios()[0]
     assert "continuous time" in run_scenario(bad)["error"]
+    sampled = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "known"}}).scenarios()[0]
+    assert run_scenario(sampled)["method"] == "sampled"
+
+
+# ----------------------------------------------------------------- the sampled-data controller
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("e", [0.8, 0.9, 0.95])
+def test_sampled_known_with_noise(e):
+    """Sampled at h = 0.01 with noise 2 % of the shorter side: known at most 1/5 of controller (4)'s settled error."""
+    from billiard_unfolding.studies import simulate_sampled
+
+    s = issue_scenario(e)
+    runs = {c: simulate_sampled(s.replace(compensation=c), h=0.01, noise_std=0.03, seed=3) for c in ("none", "known")}
+    none, known = settled(runs["none"]), settled(runs["known"])
+    assert none > 2.0 * (1 - e)           # controller (4)'s loss, about 2.5 (1 - e)
+    assert known <= none / 5
+
+
+@pytest.mark.slow
+def test_sampled_known_random_states(rng):
+    from billiard_unfolding.studies import simulate_sampled_batch
+
+    base = [issue_scenario(0.9, q0=rng.uniform(0, 1, 2) * TAB.lengths, dq0=rng.uniform(-1, 1, 2)) for _ in range(8)]
+    for comp in ("none", "known"):
+        runs = simulate_sampled_batch([s.replace(compensation=comp) for s in base], "unfolding", 0.01, 0.03,
+                                      seeds=list(range(8)))
+        if comp == "none":
+            none = [settled(r) for r in runs]
+        else:
+            assert all(settled(r) <= n / 5 for r, n in zip(runs, none, strict=True))
+
+
+def test_sampled_compensation_is_off_by_default_and_refuses_learned():
+    from billiard_unfolding.sampled import PARAMS
+    from billiard_unfolding.sampled.packing import parameters
+
+    assert parameters(issue_scenario(0.9))[PARAMS["compensation"]] == 0.0
+    assert parameters(issue_scenario(0.9, compensation="known"))[PARAMS["compensation"]] == 1.0
+    with pytest.raises(ValueError, match="'learned' runs in continuous time"):
+        parameters(issue_scenario(0.9, compensation="learned"))
+    from billiard_unfolding.studies import simulate_sampled
+
+    with pytest.raises(ValueError, match="is the unfolding controller's"):
+        simulate_sampled(issue_scenario(0.9, compensation="known"), controller="mirror")
+    r = simulate_sampled(issue_scenario(0.9, horizon=5.0, compensation="known"), h=0.01)
+    assert r.summary()["compensation"] == "known" and r.summary()["restitution_estimate"] == 0.9
 
 
 # ----------------------------------------------------------------- the study's closed form

@@ -131,8 +131,10 @@ def _unfolding_step(mode="full"):
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
         c, qinf, coast = _estimate(q[j], x, t, p, j, vh, xn, mode)
         s = _parity_sign(c)
+        vh, m = _compensate(x, t, p, j, c, vh)
+        xn[STATE["ffwd1"] + j] = m
         y, dy, ddy = _reference(p, ref, t, j)
-        a = ddy + k1 * (dy - vh) + k2 * (y - qh)
+        a = ddy + k1 * (dy - vh) + k2 * (y - qh) + m
         raw[j] = s * a
         u[j] = ca.if_else(coast, 0, _saturate(raw[j], p[PARAMS["u_max"]]))
         qn, vn = _apply_observer(obs, j, qh, vh, qinf, s * u[j])
@@ -216,6 +218,25 @@ def _mirror_step(est_mode="full"):
     _advance_time(x, xn, t)
     return _function(_variant("mirror_controller_step", est_mode), ins, u, xn,
                      [*dq_, *dc_, *dy_, *de_, *ds_, *raw, overflow])
+
+
+def _compensate(x, t, p, j, copy, vh):
+    """The compensation of the restitution losses on axis ``j`` at this sample: ``(vhat, m)``.
+
+    ``p[compensation] = 1`` (e known, ``p[restitution]``): the feed-forward ``m`` decays as
+    ``exp(-dt / RESTORE_TIME)`` since the last sample, and where the copy index changed since
+    then (the ball hit an edge of the axis in between) the jump of the continuous controller,
+    :func:`~billiard_unfolding.controller.compensation_jump_function`, acts on the observer's
+    prediction: ``vhat -> e vhat``, ``m += (1 - e) vhat / RESTORE_TIME``.  With 0, ``(vhat, 0)``.
+    """
+    from ..controller import RESTORE_TIME, compensation_jump_function
+
+    on = p[PARAMS["compensation"]] > 0
+    fresh = ca.logic_and(x[STATE["samples"]] > 0, ca.logic_not(_repeat(x, t)))
+    m = x[STATE["ffwd1"] + j] * ca.if_else(fresh, ca.exp(-(t - x[STATE["t_prev"]]) / RESTORE_TIME), 1)
+    hit = ca.logic_and(fresh, copy != x[STATE["copy1"] + j])
+    vh_post, m_post = compensation_jump_function(1, "known")(vh, m, p[PARAMS["restitution"]], hit, 0)
+    return ca.if_else(on, vh_post, vh), ca.if_else(on, m_post, 0)
 
 
 def _variant(name, mode):

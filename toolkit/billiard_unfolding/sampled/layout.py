@@ -41,6 +41,7 @@ STATE = _layout(
     # after the last sample, and their covariance (see copy_estimate_function)
     "kq1", "kq2", "kv1", "kv2", "kp11_1", "kp11_2", "kp12_1", "kp12_2", "kp22_1", "kp22_2",
     "kr1", "kr2",  # its estimate of the noise variance from the residuals (0 before the first sample)
+    "ffwd1", "ffwd2",  # the compensation's feed-forward m (unfolded acceleration) at the last sample
 )
 #: Controller parameters ``p``.
 PARAMS = _layout(
@@ -52,6 +53,7 @@ PARAMS = _layout(
     "noise_std",  # standard deviation of the position noise the estimator assumes
     "estimator",  # copy-index estimator with noise: 0 its filter, 1 the rule before it (ESTIMATORS)
     "restitution",  # the coefficient of restitution e the estimator's filter assumes at the edges (0, 1]
+    "compensation",  # of the restitution losses: 0 none (controller (4)), 1 known (e = restitution)
 )
 #: Diagnostics ``diag``.
 DIAG = _layout("qinf1", "qinf2", "copy1", "copy2", "yinf1", "yinf2", "err1", "err2", "sigma1", "sigma2",

@@ -52,6 +52,10 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["external"]] = float(external)
     p[PARAMS["noise_std"]] = noise_std
     p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
+    if scenario.compensation == "learned":
+        raise ValueError("compensation 'learned' runs in continuous time (the hybrid model); the sampled-data "
+                         "controller has compensation 'none' or 'known'")
+    p[PARAMS["compensation"]] = 1.0 if scenario.compensation == "known" else 0.0
     e = scenario.restitution if restitution is None else restitution
     try:
         p[PARAMS["restitution"]] = _restitution(e)  # a number in (0, 1], not a bool

@@ -166,6 +166,10 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
         raise ValueError(f"errors must be 'raise' or 'keep', got {errors!r}")
     if not list(scenarios):
         return []
+    for sc in scenarios:
+        if isinstance(sc, Scenario) and sc.compensation != "none" and controller != "unfolding":
+            raise ValueError(f"compensation {sc.compensation!r} is the unfolding controller's; controller "
+                             f"{controller!r} runs without it (compensation='none')")
     scenarios, h, out, noise = _batch(scenarios, controller, h, noise_std, saturation, seeds, rest_velocity,
                                       observer, estimator=estimator, assumed_noise_std=assumed_noise_std,
                                       assumed_restitution=assumed_restitution)
@@ -174,7 +178,12 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
         err = out.error(i)
         if err and errors == "raise":
             raise RuntimeError(f"sampled simulation of scenario {i} stopped: {err}")
-        results.append(_result(sc, controller, h, observer, out.t, out.rec[i], out.events[i], noise[i], err))
+        r = _result(sc, controller, h, observer, out.t, out.rec[i], out.events[i], noise[i], err)
+        if controller == "unfolding" and sc.compensation == "known":
+            # the e the controller is told: the scenario's, or assumed_restitution
+            told = sc.restitution if assumed_restitution is None else float(assumed_restitution)
+            r.info.update(compensation="known", restitution_estimate=np.full(len(r.t), told))
+        results.append(r)
     return results
 
 

@@ -25,9 +25,9 @@ vh2`` (observer start), ``e`` (restitution), ``noise_std`` (position samples), `
 (``|u_j|`` bound, ``inf`` = none), ``h`` (sampling period, 0 = continuous time),
 ``controller`` (``unfolding``, ``naive``, ``mirror``), ``observer`` (its discretisation,
 ``discrete`` or ``hold``), ``horizon``, ``points`` (output grid of continuous-time runs),
-``compensation`` (of the restitution losses: ``none``, ``known``, ``learned``; continuous
-time on boxes, run by the hybrid model) and ``restitution_guess`` (the initial guess of e of
-``learned``).
+``compensation`` (of the restitution losses: ``none``, ``known``, ``learned``; ``learned``
+in continuous time only, on boxes, run by the hybrid model; ``known`` also by the sampled
+unfolding controller) and ``restitution_guess`` (the initial guess of e of ``learned``).
 
 Any table: ``shape`` (``rectangle``, the default, or ``equilateral``, ``right-isosceles``,
 ``30-60-90``, ``box``); a triangle's side a is ``L1``.  A box in n > 2 dimensions has the
@@ -362,9 +362,12 @@ def method_for(row: dict) -> str:
         raise ValueError(f"sampling period h = {row['h']!r} must not exceed the horizon T = {row['horizon']!r} "
                          "(h in [0, T]; 0 = continuous time)")
     if row["h"] > 0.0:
-        if row.get("compensation", "none") != "none":
-            raise ValueError(f"compensation {row['compensation']!r} runs in continuous time (h = 0, the hybrid "
-                             "model); the sampled-data controllers are controller (4) without it")
+        if row.get("compensation", "none") == "learned":
+            raise ValueError("compensation 'learned' runs in continuous time (h = 0, the hybrid model); the "
+                             "sampled-data controller has 'none' or 'known'")
+        if row.get("compensation", "none") != "none" and row["controller"] != "unfolding":
+            raise ValueError(f"compensation {row['compensation']!r} is the unfolding controller's; "
+                             f"controller {row['controller']!r} has none")
         if row.get("shape", "rectangle") != "rectangle":
             raise ValueError(f"the sampled-data controllers (h > 0) run on the rectangle only; shape "
                              f"{row['shape']!r} runs in continuous time (h = 0)")
