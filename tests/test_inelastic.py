@@ -415,3 +415,42 @@ def test_estimation_error_never_grows_with_e_known():
         V = l2 * (r.q_inf - r.qhat) ** 2 + (r.dq_inf - r.vhat) ** 2
         rise = np.max(np.diff(V, axis=0) / V[:-1].max(axis=0), axis=0)
         assert bool(np.all(rise <= 1e-7)) is not grows, (comp, rise)
+
+
+# ----------------------------------------------------------------- the controller FMU
+
+
+@pytest.mark.slow
+def test_controller_fmu_runs_the_sampled_compensation(fmu_dir):
+    """Co-Simulation with compensation = known: the studies' sampled controller to 1e-9 (one rule, generated C)."""
+    import shutil
+
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    from billiard_unfolding.cosim import cosimulate
+    from billiard_unfolding.studies import simulate_sampled
+
+    s = issue_scenario(0.8, horizon=30.0, points=301, compensation="known")
+    for fmi in (2, 3):
+        c = cosimulate(s, step=0.01, fmi=fmi, plant="fmu", fmu_dir=fmu_dir)
+        r = simulate_sampled(s, h=0.01)
+        idx = np.round(c.t / 0.01).astype(int)
+        assert np.abs(c.q - r.q[idx]).max() < 1e-9
+        assert np.abs(c.u - r.u[idx]).max() < 1e-9
+    none = simulate_sampled(s.replace(compensation="none"), h=0.01)
+    assert settled(r, 20.0) <= settled(none, 20.0) / 5
+    with pytest.raises(ValueError, match="'learned' runs in continuous time"):
+        cosimulate(s.replace(compensation="learned"), step=0.01, plant="fmu", fmu_dir=fmu_dir)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_controller_fmu_refuses_the_compensation_in_model_exchange(fmu_dir, capfd, fmi):
+    from fmpy import simulate_fmu
+    from fmpy.fmi1 import FMICallException  # fmpy raises it for every FMI version
+
+    path = fmu_dir / f"fmi{fmi}" / "UnfoldingController.fmu"
+    with pytest.raises(FMICallException):
+        simulate_fmu(str(path), fmi_type="ModelExchange", start_values={"compensation": 1}, stop_time=0.1)
+    out = capfd.readouterr().out
+    assert "compensation = 1" in out and "Co-Simulation only" in out, out

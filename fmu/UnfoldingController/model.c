@@ -46,6 +46,7 @@ static void parameters(ModelInstance *comp, double p[SAMPLED_NP]) {
     p[P_external] = (double)I(external_reference);
     p[P_noise_std] = R(noise_std);
     p[P_restitution] = R(restitution);
+    p[P_compensation] = (double)I(compensation);
 }
 
 static void external(ModelInstance *comp, double ref[6]) {
@@ -197,6 +198,10 @@ Status initializeModel(ModelInstance *comp) {
                                   "representable; valid: L%d <= %g.",
                             j + 1, L[j], j + 1, (int)c0[j], span, j + 1, 1e300 / (fabs((double)c0[j]) + 1.0));
     }
+    if (I(compensation) != 0 && comp->type != CoSimulation)
+        return logError(comp, "compensation = %d: the compensation of the restitution losses runs in "
+                              "Co-Simulation only; in Model Exchange the controller is (4): set compensation = 0.",
+                        (int)I(compensation));
     double y0[2] = {R(y0_1), R(y0_2)};
     for (int j = 0; j < 2 && !I(external_reference); ++j)
         if (y0[j] < 0.0 || y0[j] > L[j])

@@ -36,7 +36,7 @@ __all__ = ["cosimulate", "ensure_fmus", "fmu_parameters", "locate_fmus"]
 WALLS = ("R", "T", "L", "B")
 #: the FMI types of the parameters that are not Real (FMI 2 declares the Enumeration an Integer)
 PARAMETER_TYPES = {"copy0_1": "Integer", "copy0_2": "Integer", "observer": "Enumeration",
-                   "external_reference": "Boolean"}
+                   "compensation": "Enumeration", "external_reference": "Boolean"}
 
 
 def parameter_type(name: str, fmi: int) -> str:
@@ -118,6 +118,14 @@ def locate_fmus(fmu_dir: str | Path | None = None, search: str | Path = ".") -> 
                "once, --fmu-dir DIR reuses them)")
 
 
+def _compensation_code(scenario: Scenario) -> int:
+    """The controller FMU's ``compensation`` (0 none, 1 known) for the scenario's."""
+    if scenario.compensation == "learned":
+        raise ValueError("compensation 'learned' runs in continuous time (the hybrid model); the controller FMU "
+                         "has 'none' or 'known'")
+    return 1 if scenario.compensation == "known" else 0
+
+
 def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation: float = math.inf,
                    observer: str = "discrete", noise_std: float = 0.0) -> tuple[dict, dict]:
     """Start values ``(controller, plant)`` of the two FMUs for a scenario.
@@ -161,6 +169,7 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation:
         "observer": OBSERVERS.index(observer),
         "noise_std": float(noise_std),
         "restitution": float(scenario.restitution),
+        "compensation": _compensation_code(scenario),
         "q1": scenario.q0[0],
         "q2": scenario.q0[1],
     }
