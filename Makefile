@@ -10,7 +10,7 @@ OUT     ?= out
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,studies,docs]"
+	$(BIN)/python -m pip install --quiet -e ".[test,studies,docs,peers]"
 	touch $(STAMP)
 
 venv: $(STAMP)

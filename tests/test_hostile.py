@@ -139,7 +139,8 @@ API = [
      ["reference start", "outside"]),
     ("reference velocity nan", lambda: FreeBallReference(T31, [1, 0], [NAN, 0]), ValueError,
      ["reference velocity", "finite"]),
-    ("method", lambda: simulate(paper_example(), method="euler"), ValueError, ["method", "'hybrid' or 'exact'"]),
+    ("method", lambda: simulate(paper_example(), method="euler"), ValueError,
+     ["method", "'hybrid', 'exact', 'heyoka'"]),
     ("exact with e < 1", lambda: simulate_exact(paper_example(restitution=0.9)), ValueError, ["restitution"]),
     # exact.py: the reference, the impacts option, a state beyond double precision
     ("exact unfolded reference", lambda: simulate_exact(_unfolded_reference()), ValueError,

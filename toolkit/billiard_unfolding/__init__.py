@@ -80,25 +80,35 @@ __all__ = [
 
 __version__ = "0.1.0"
 
+#: the solvers of :func:`simulate`
+METHODS = ("hybrid", "exact", "heyoka")
+
 
 def simulate(scenario: Scenario, method: str = "hybrid", **options) -> SimulationResult:
     """Simulate a scenario on any table with ``method="hybrid"`` (CasADi events) or ``"exact"`` (closed form).
 
     ``"exact"`` is the closed form of the boxes (the rectangle among them) or of the
     triangles; ``"hybrid"`` is the contact model with restitution and resting contact on every
-    box, the reflection model on the triangles (:mod:`billiard_unfolding.hybrid`).
+    box, the reflection model on the triangles (:mod:`billiard_unfolding.hybrid`);
+    ``"heyoka"`` is the same contact model integrated by heyoka's Taylor integrator, compiled
+    from the model's CasADi expressions (boxes only; needs the ``peers`` extra, see
+    :func:`~billiard_unfolding.hybrid.taylor.simulate_heyoka`).
 
     >>> from billiard_unfolding import shape_example
     >>> r = simulate(shape_example("equilateral", horizon=20.0, points=201), method="exact")
     >>> r.dim, bool(r.tracking_error[-1] < 1e-3)
     (2, True)
     """
-    if method not in ("hybrid", "exact"):
-        raise ValueError(f"method must be 'hybrid' or 'exact', got {method!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if method == "exact":
         return simulate_exact(scenario, **options)
+    if method == "heyoka":
+        from .hybrid.taylor import simulate_heyoka
+
+        return simulate_heyoka(scenario, **options)
     if isinstance(scenario.table, Box):
         return simulate_hybrid(scenario, **options)
     return simulate_reflection(scenario, **options)

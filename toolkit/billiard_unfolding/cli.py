@@ -354,8 +354,9 @@ def report_run(result, seconds: float, out, scenario: Scenario | None = None) ->
 
 @main.command()
 @scenario_options
-@click.option("--method", type=click.Choice(["hybrid", "exact"]), default="hybrid", show_default=True,
-              help="hybrid: CasADi model in P with impacts as events; exact: closed form in P_inf.")
+@click.option("--method", type=click.Choice(["hybrid", "exact", "heyoka"]), default="hybrid", show_default=True,
+              help="hybrid: CasADi model in P with impacts as events; exact: closed form in P_inf; heyoka: the "
+                   "hybrid model on a box compiled into heyoka's Taylor integrator (the peers extra).")
 @click.option("--figure", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also draw the run (P_inf, P, inputs, errors) to this PNG/PDF.")
 @shape_options

@@ -418,12 +418,15 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
             raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
-def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
+def _result(table, model, ref, t, xs, p, log, method, u=None) -> SimulationResult:
+    """The result of a run from its states ``xs`` on ``t`` and its event log (``u``: the force on
+    the grid when the caller has it, else evaluated here with ``model.force_fn``)."""
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
-    u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
+    if u is None:
+        u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
     y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     return SimulationResult(

@@ -1,0 +1,506 @@
+"""A second engine for the boxes' contact model: heyoka's Taylor integrator, built from its CasADi expressions.
+
+The contact model (:class:`~billiard_unfolding.hybrid.contact.HybridModel`) is written once,
+in CasADi.  This engine translates its SX graph into heyoka expressions instruction by
+instruction (:func:`casadi_to_heyoka`), so the ODE and the event indicators heyoka compiles
+are the model's own, and it applies the model's own ``transition`` Function (evaluated
+through a CasADi buffer) at each event:
+
+* the state entries whose derivative is not identically zero (the ball ``q, dq`` and the
+  observer ``qh, vh``) are heyoka's state; the others (the copy ``c, s``, the contact flags
+  ``k``, the thresholds ``b0, bL``) are constant between events and become heyoka runtime
+  parameters, followed by the model's parameters ``p``.  The conditionals of the model on
+  them (a contact flag switching the force's clipping and the indicators) are heyoka
+  ``select`` expressions, so one compiled integrator serves every contact mode;
+* each ``zero`` output is a terminal event in the negative direction (the model's events
+  trigger when an indicator becomes negative).  Its callback assembles the model's state
+  ``x`` from heyoka's state and parameters, applies ``transition`` for the indicator that
+  fired, then for every other edge the state is still past (a corner), and writes the new
+  state back; heyoka goes on from there in the same call;
+* heyoka locates an event as a root of the indicator's Taylor polynomial in each step, to
+  rounding, so the retries, scans and refinements that the CVODES driver
+  (:mod:`~billiard_unfolding.hybrid.driver`) needs are not needed here: a crossing is never
+  missed and the time is exact to the integrator's tolerance.
+
+The hard cases are those of the model itself: restitution, corners (the transition treats
+an edge within ``1e-9 L`` as hit too), grazing (an edge touched without crossing its
+threshold, ``EDGE_EPS L`` past it, fires no event), resting contact and the end of a Zeno
+sequence (the transition's ``rest_velocity`` and ``rest_time`` rules) and the release of a
+contact (its indicator).  A model whose expressions use an operation heyoka has no
+counterpart for (``floor``, ``fmod``, ...) is refused with the operation's name.
+
+heyoka is an optional dependency (the ``peers`` extra: ``pip install 'billiard-unfolding[peers]'``).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .._limits import check_memory
+from .._validate import positive, time_grid
+from ..reference import FreeBallReference
+from ..result import SimulationResult
+from ..scenario import Scenario
+from ..tables import Box
+from .contact import _check_reference, _model, _params, _result, _state
+from .driver import MAX_EVENTS
+
+__all__ = ["HeyokaEngine", "casadi_to_heyoka", "heyoka_available", "simulate_heyoka"]
+
+
+def heyoka_available() -> bool:
+    """Whether heyoka can be imported (the ``peers`` extra)."""
+    try:
+        import heyoka  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _hy():
+    try:
+        import heyoka
+    except ImportError:
+        raise ImportError("method='heyoka' needs the heyoka package: pip install 'billiard-unfolding[peers]' "
+                          "(or pip install 'heyoka>=7.10,<7.15')") from None
+    return heyoka
+
+
+def _ops(hy) -> dict:
+    """CasADi operation code -> function of heyoka expressions (or floats) giving the result."""
+
+    def select(c, a, b):
+        return hy.select(c, a, b)
+
+    def fmin(a, b):
+        return select(hy.lt(a, b), a, b)
+
+    def fmax(a, b):
+        return select(hy.gt(a, b), a, b)
+
+    def fabs(a):
+        return select(hy.lt(a, 0.0), -a, a)
+
+    def sign(a):
+        return select(hy.gt(a, 0.0), 1.0, select(hy.lt(a, 0.0), -1.0, 0.0))
+
+    return {
+        ca.OP_ASSIGN: lambda a: a,
+        ca.OP_ADD: operator.add,
+        ca.OP_SUB: operator.sub,
+        ca.OP_MUL: operator.mul,
+        ca.OP_DIV: operator.truediv,
+        ca.OP_NEG: operator.neg,
+        ca.OP_TWICE: lambda a: 2.0 * a,
+        ca.OP_SQ: lambda a: a * a,
+        ca.OP_INV: lambda a: 1.0 / a,
+        ca.OP_POW: operator.pow,
+        ca.OP_CONSTPOW: operator.pow,
+        ca.OP_SQRT: hy.sqrt,
+        ca.OP_EXP: hy.exp,
+        ca.OP_LOG: hy.log,
+        ca.OP_SIN: hy.sin,
+        ca.OP_COS: hy.cos,
+        ca.OP_TAN: hy.tan,
+        ca.OP_ASIN: hy.asin,
+        ca.OP_ACOS: hy.acos,
+        ca.OP_ATAN: hy.atan,
+        ca.OP_ATAN2: hy.atan2,
+        ca.OP_SINH: hy.sinh,
+        ca.OP_COSH: hy.cosh,
+        ca.OP_TANH: hy.tanh,
+        ca.OP_ASINH: hy.asinh,
+        ca.OP_ACOSH: hy.acosh,
+        ca.OP_ATANH: hy.atanh,
+        ca.OP_ERF: hy.erf,
+        ca.OP_EQ: hy.eq,
+        ca.OP_NE: hy.neq,
+        ca.OP_LT: hy.lt,
+        ca.OP_LE: hy.lte,
+        ca.OP_NOT: lambda a: hy.eq(a, 0.0),
+        ca.OP_AND: lambda a, b: hy.logical_and([a, b]),
+        ca.OP_OR: lambda a, b: hy.logical_or([a, b]),
+        ca.OP_IF_ELSE_ZERO: lambda c, a: select(c, a, 0.0),
+        ca.OP_FMIN: fmin,
+        ca.OP_FMAX: fmax,
+        ca.OP_FABS: fabs,
+        ca.OP_SIGN: sign,
+    }
+
+
+#: the same operations on two numbers (constants are folded while translating, as CasADi does)
+_NUMERIC = {
+    ca.OP_ASSIGN: lambda a: a,
+    ca.OP_ADD: operator.add,
+    ca.OP_SUB: operator.sub,
+    ca.OP_MUL: operator.mul,
+    ca.OP_NEG: operator.neg,
+    ca.OP_TWICE: lambda a: 2.0 * a,
+    ca.OP_SQ: lambda a: a * a,
+    ca.OP_EQ: lambda a, b: float(a == b),
+    ca.OP_NE: lambda a, b: float(a != b),
+    ca.OP_LT: lambda a, b: float(a < b),
+    ca.OP_LE: lambda a, b: float(a <= b),
+    ca.OP_NOT: lambda a: float(a == 0),
+    ca.OP_AND: lambda a, b: float(a != 0 and b != 0),
+    ca.OP_OR: lambda a, b: float(a != 0 or b != 0),
+    ca.OP_IF_ELSE_ZERO: lambda c, a: a if c != 0 else 0.0,
+    ca.OP_FMIN: min,
+    ca.OP_FMAX: max,
+    ca.OP_FABS: abs,
+}
+
+
+def _op_name(code: int) -> str:
+    names = [n for n in dir(ca) if n.startswith("OP_") and getattr(ca, n) == code]
+    return names[0] if names else f"operation {code}"
+
+
+def casadi_to_heyoka(f: ca.Function, inputs: list) -> list[list]:
+    """The outputs of the SX Function ``f`` as heyoka expressions, from its instructions.
+
+    Parameters
+    ----------
+    f : an SX Function whose inputs are dense (column vectors or scalars).
+    inputs : one sequence per input of ``f``: the heyoka expression (or number) of each of
+        its entries.
+
+    Returns
+    -------
+    One list per output of ``f``, one entry per element (column-major); a structural zero,
+    and any entry whose value folds to a constant, is a Python float.
+
+    Raises
+    ------
+    ValueError
+        If ``f`` is not an SX Function, an input is sparse or of the wrong size, or ``f``
+        uses an operation heyoka has no counterpart for (named in the message).
+
+    Examples
+    --------
+    >>> import heyoka as hy
+    >>> x = ca.SX.sym("x", 2)
+    >>> f = ca.Function("f", [x], [ca.vertcat(ca.fmax(x[0], 0) * x[1], 0)])
+    >>> a, b = hy.make_vars("a", "b")
+    >>> out = casadi_to_heyoka(f, [[a, b]])[0]
+    >>> str(out[0]).startswith("(select("), out[1]
+    (True, 0.0)
+    """
+    hy = _hy()
+    if not isinstance(f, ca.Function) or not f.is_a("SXFunction"):
+        raise ValueError(f"f must be a CasADi SX Function, got {f!r}")
+    if len(inputs) != f.n_in():
+        raise ValueError(f"inputs must have one entry per input of {f.name()} ({f.n_in()}), got {len(inputs)}")
+    for i, given in enumerate(inputs):
+        sp = f.sparsity_in(i)
+        if not sp.is_dense():
+            raise ValueError(f"input {f.name_in(i)!r} of {f.name()} must be dense")
+        if len(given) != sp.numel():
+            raise ValueError(f"input {f.name_in(i)!r} of {f.name()} has {sp.numel()} entries, got {len(given)}")
+    ops = _ops(hy)
+    outs = [[0.0] * f.sparsity_out(i).numel() for i in range(f.n_out())]
+    rows = [_elements(f.sparsity_out(i)) for i in range(f.n_out())]
+    w: list = [None] * f.sz_w()
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        ins, out = f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_CONST:
+            w[out[0]] = float(f.instruction_constant(k))
+        elif op == ca.OP_INPUT:
+            v = inputs[ins[0]][ins[1]]
+            w[out[0]] = float(v) if isinstance(v, (int, float, np.number)) else v
+        elif op == ca.OP_OUTPUT:
+            outs[out[0]][rows[out[0]][out[1]]] = w[ins[0]]
+        else:
+            args = [w[i] for i in ins]
+            w[out[0]] = _apply(op, args, ops)
+    return outs
+
+
+def _elements(sp: ca.Sparsity) -> list[int]:
+    """The element (column-major) of each nonzero of a sparsity pattern."""
+    return [c * sp.size1() + r for r, c in zip(sp.row(), sp.get_col(), strict=True)]
+
+
+def _apply(op: int, args: list, ops: dict):
+    if all(isinstance(a, float) for a in args) and op in _NUMERIC:
+        return float(_NUMERIC[op](*args))
+    if op == ca.OP_MUL and any(isinstance(a, float) and a == 0.0 for a in args):
+        return 0.0  # CasADi's own SX simplification (0 * x is 0)
+    if op == ca.OP_ADD and isinstance(args[0], float) and args[0] == 0.0:
+        return args[1]
+    if op in (ca.OP_ADD, ca.OP_SUB) and isinstance(args[1], float) and args[1] == 0.0:
+        return args[0]
+    if op == ca.OP_IF_ELSE_ZERO and isinstance(args[0], float):
+        return args[1] if args[0] != 0 else 0.0
+    fn = ops.get(op)
+    if fn is None:
+        raise ValueError(f"the model uses {_op_name(op)}, which has no heyoka counterpart here; "
+                         "run it with method='hybrid'")
+    return fn(*args)
+
+
+class HeyokaEngine:
+    """A compiled heyoka integrator for one contact model (an event model of the driver's interface).
+
+    Parameters
+    ----------
+    model : the :class:`~billiard_unfolding.hybrid.contact.HybridModel` (its ``dae`` with
+        ``t, x, p, ode, zero`` and its ``transition``).
+    tol : heyoka's tolerance (default: machine epsilon).
+
+    Attributes
+    ----------
+    continuous, discrete : the indices of ``x`` integrated by heyoka and those held as runtime
+        parameters (constant between events).
+    """
+
+    def __init__(self, model, tol: float | None = None):
+        hy = _hy()
+        self.model = model
+        X = model.state
+        dae = model.dae
+        f = ca.Function("ode_zero", [dae["t"], dae["x"], dae["p"]], [dae["ode"], dae["zero"]])
+        # first pass, with every entry of x a variable: those whose derivative folds to 0 are held
+        probe = hy.make_vars(*[f"x{i}" for i in range(X.size)])
+        ode0, _ = casadi_to_heyoka(f, [[hy.time], probe, [hy.par[i] for i in range(model.params.size)]])
+        self.continuous = np.array([i for i in range(X.size) if not (isinstance(ode0[i], float) and ode0[i] == 0.0)])
+        self.discrete = np.array([i for i in range(X.size) if i not in set(self.continuous.tolist())])
+        if self.continuous.size == 0:
+            raise ValueError("the model has no state with a non-zero derivative")
+        nd = self.discrete.size
+        names = {int(i): n for n in X for i in range(X[n].start, X[n].stop)}
+        variables = hy.make_vars(*[f"{names[int(i)]}_{int(i) - X[names[int(i)]].start}" for i in self.continuous])
+        xs: list = [None] * X.size
+        for v, i in zip(variables, self.continuous, strict=True):
+            xs[int(i)] = v
+        for j, i in enumerate(self.discrete):
+            xs[int(i)] = hy.par[j]
+        params = [hy.par[nd + i] for i in range(model.params.size)]
+        ode, zero = casadi_to_heyoka(f, [[hy.time], xs, params])
+        self._nd = nd
+        self._cont, self._disc = _slice_of(self.continuous), _slice_of(self.discrete)
+        self.tol = float(np.finfo(float).eps) if tol is None else positive("tol", tol)
+        events = []
+        self.indicators = []
+        for i, z in enumerate(zero):
+            if isinstance(z, float):
+                continue  # an indicator that is constant never fires
+            events.append(hy.t_event(z, callback=_Callback(self, i), direction=hy.event_direction.negative))
+            self.indicators.append(i)
+        sys = [(v, ode[int(i)]) for v, i in zip(variables, self.continuous, strict=True)]
+        # heyoka holds the parameters up to the last one the expressions use (the model's
+        # trailing ones, e.g. the held force of force="input", may be unused)
+        self.ta = hy.taylor_adaptive(sys, np.zeros(len(variables)), t_events=events, tol=self.tol)
+        self._npars = len(self.ta.pars)
+        # the transition, and the indicators after it, through CasADi buffers: one evaluation
+        # each without argument conversion
+        X = model.state
+        self._index, self._t = np.zeros(1), np.zeros(1)
+        self._x, self._p, self._post = np.zeros(X.size), np.zeros(model.params.size), np.zeros(X.size)
+        self._z = np.zeros(f.size1_out(1))
+        tr = model.transition
+        self._tr = _Buffered(tr, {"index": self._index, "t": self._t, "x": self._x, "p": self._p},
+                             {"post_x": self._post})
+        zf = ca.Function("zero", [dae["t"], dae["x"], dae["p"]], [dae["zero"]], ["t", "x", "p"], ["zero"])
+        self._zero = _Buffered(zf, {"t": self._t, "x": self._post, "p": self._p}, {"zero": self._z})
+        # the force on a grid (the result's u, the check of the reference), compiled from the model's force_fn
+        tau = hy.make_vars("tau")
+        xv = hy.make_vars(*[f"x{i}" for i in range(X.size)])
+        (u,) = casadi_to_heyoka(model.force_fn, [[tau], xv, [hy.par[i] for i in range(model.params.size)]])
+        self._force = hy.cfunc([hy.expression(v) if isinstance(v, float) else v for v in u], [tau, *xv])
+        self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.limit = MAX_EVENTS
+        self.overflow: tuple[float, np.ndarray] | None = None
+
+    def force(self, t: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The model's force ``u`` at the times ``t`` (model time) and states ``xs`` (rows), shape (len(t), n)."""
+        t = np.asarray(t, dtype=float)
+        inputs = np.vstack([t[None, :], np.asarray(xs, dtype=float).T])
+        pars = np.tile(np.asarray(p, dtype=float)[: self._force.nparams, None], (1, len(t)))
+        return self._force(np.ascontiguousarray(inputs), pars=np.ascontiguousarray(pars)).T
+
+    def transition(self, index: int, t: float, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
+        """The model's transition for the indicator ``index`` at the model time ``t`` (a new array);
+        ``p`` default: the parameters of the current run."""
+        self._index[0], self._t[0] = index, t
+        self._x[:] = x
+        if p is not None:
+            self._p[:] = p
+        self._tr()
+        return self._post.copy()
+
+    def _event(self, ta, index: int) -> bool:
+        """An event of the indicator ``index``: the transition applied to heyoka's state and parameters."""
+        pars = ta.pars
+        x = self._x
+        x[self._cont] = ta.state
+        x[self._disc] = pars[: self._nd]
+        pre = x.copy()
+        if len(self.log) >= self.limit:
+            self.overflow = (ta.time, pre)
+            return False
+        self._index[0] = index
+        self._t[0] = ta.time  # the run's t0 is 0: heyoka's time is the model's
+        self._tr()
+        # a corner: an indicator still negative after the transition (another edge the ball is
+        # past) fires there too, at most once per indicator
+        for _ in range(len(self._z)):
+            self._zero()
+            if not self._z.min() < 0:
+                break
+            x[:] = self._post
+            self._index[0] = int(np.argmin(self._z))
+            self._tr()
+        post = self._post.copy()
+        ta.state[:] = post[self._cont]
+        pars[: self._nd] = post[self._disc]
+        self.log.append((ta.time, pre, post))
+        return True
+
+    def integrate(self, x0: np.ndarray, p: np.ndarray, t: np.ndarray, max_events: int = MAX_EVENTS):
+        """States on the grid ``t`` from ``x0`` at ``t[0]``, and the log of events ``(t, pre, post)``.
+
+        The same contract as :func:`billiard_unfolding.hybrid.driver.integrate`; ``p``'s
+        ``t0`` is set to 0 (heyoka's time is the model's time).
+        """
+        hy = _hy()
+        x0 = np.asarray(x0, dtype=float)
+        p = np.array(p, dtype=float)
+        p[self.model.params["t0"]] = 0.0
+        ta = self.ta
+        ta.time = float(t[0])
+        ta.state[:] = x0[self.continuous]
+        ta.pars[: self._nd] = x0[self.discrete]
+        ta.pars[self._nd :] = p[: self._npars - self._nd]
+        self._p[:] = p
+        ta.reset_cooldowns()
+        self.log, self.limit, self.overflow = [], int(max_events), None
+        res = ta.propagate_grid(np.asarray(t, dtype=float))
+        outcome, states = res[0], res[-1]
+        if self.overflow is not None:
+            t_last, pre = self.overflow
+            speed = float(np.max(np.abs(pre[self.model.state["dq"]])))
+            raise RuntimeError(
+                f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} there): "
+                "the closed loop diverges or chatters (check the gains and the force); raise max_events for a "
+                "run that really has that many impacts")
+        if outcome != hy.taylor_outcome.time_limit or len(states) != len(t):
+            stop = float(t[len(states) - 1]) if len(states) else float(t[0])
+            cause = self.model.cause(self._state_at(x0, ta), p)
+            raise RuntimeError(f"the heyoka integration stopped ({outcome}) after t = {stop:.6g}: "
+                               + (cause or "the state or the force is not finite there"))
+        xs = np.empty((len(t), self.model.state.size))
+        xs[:, self.continuous] = states
+        # the held entries on the grid: those after the last event at or before each time
+        times = np.array([e[0] for e in self.log])
+        held = np.vstack([x0[self.discrete]] + [e[2][self.discrete] for e in self.log])
+        xs[:, self.discrete] = held[np.searchsorted(times, t, side="right")]
+        return xs, self.log
+
+    def _state_at(self, x0, ta) -> np.ndarray:
+        x = np.array(x0, dtype=float)
+        x[self.continuous] = ta.state
+        x[self.discrete] = ta.pars[: self._nd]
+        return x
+
+
+def _slice_of(idx: np.ndarray):
+    """``idx`` as a slice if it is a contiguous range (faster indexing), else the array."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
+class _Buffered:
+    """A CasADi Function evaluated in place on fixed NumPy arrays (``Function.buffer``):
+    ``inputs`` and ``outputs`` map names to the arrays; an input not given is empty."""
+
+    def __init__(self, f: ca.Function, inputs: dict, outputs: dict):
+        self._keep = (inputs, outputs)
+        self._buf, self._eval = f.buffer()
+        for name, arr in inputs.items():
+            self._buf.set_arg(f.index_in(name), memoryview(arr))
+        for name, arr in outputs.items():
+            self._buf.set_res(f.index_out(name), memoryview(arr))
+
+    def __call__(self) -> None:
+        self._eval()
+
+
+class _Callback:
+    """The callback of one terminal event (heyoka deep-copies callbacks with the integrator:
+    this one looks its engine up at call time through a plain reference)."""
+
+    def __init__(self, engine: HeyokaEngine, index: int):
+        self._engine = engine
+        self._index = index
+
+    def __call__(self, ta, d_sgn) -> bool:
+        return self._engine._event(ta, self._index)
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+@lru_cache(maxsize=16)
+def _engine(model, tol: float | None) -> HeyokaEngine:
+    return HeyokaEngine(model, tol)
+
+
+def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_velocity: float = 1e-6,
+                    rest_time: float = 5e-2, max_events: int = MAX_EVENTS) -> SimulationResult:
+    """Simulate the closed loop in a box with heyoka's Taylor integrator (the contact model's expressions).
+
+    The model is :class:`~billiard_unfolding.hybrid.contact.HybridModel`, the one
+    ``method="hybrid"`` integrates with CVODES; its ODE and indicators are translated into
+    heyoka expressions and compiled once per model and tolerance (cached).
+
+    Parameters
+    ----------
+    scenario : a Scenario on a box (the rectangle or a box in n dimensions).
+    tol : heyoka's tolerance (default: machine epsilon).
+    rest_velocity, rest_time : when an impact turns into resting contact (see :class:`HybridModel`).
+    max_events : the run stops with ``RuntimeError`` after this many impacts.
+
+    Examples
+    --------
+    >>> from billiard_unfolding import paper_example
+    >>> r = simulate_heyoka(paper_example(horizon=20.0, points=201))  # doctest: +SKIP
+    >>> r.impacts[0].edge, round(r.impacts[0].time, 6)                # doctest: +SKIP
+    ('B', 1.817177)
+    """
+    table = scenario.table
+    if not isinstance(table, Box):
+        raise ValueError(f"method='heyoka' integrates the boxes' contact model; {table!r} is not a box: use "
+                         "method='hybrid' (the reflection model) or method='exact'")
+    if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
+        raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
+    if tol is not None:
+        positive("tol", tol)
+    check_memory(f"points = {scenario.points}", scenario.points, "hybrid point", "use fewer output points")
+    ref = scenario.reference
+    key = None if isinstance(ref, FreeBallReference) else ref
+    t = time_grid("t (time grid)", scenario.t)
+    if key is not None:
+        _check_reference(ref, t)
+    model = _model("controller", key, float(positive("rest_velocity", rest_velocity)),
+                   float(positive("rest_time", rest_time)), table.dim)
+    x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0)
+    p = _params(scenario)
+    engine = _engine(model, None if tol is None else float(tol))
+    u0 = engine.force(t, np.tile(x0, (len(t), 1)), p)
+    bad = np.nonzero(~np.all(np.isfinite(u0), axis=1))[0]
+    if bad.size:  # the message of driver.check_force
+        i = int(bad[0])
+        raise ValueError(f"the controller's force (from the reference) is not finite at t = {t[i]:.6g} "
+                         f"(u = {u0[i].tolist()}); it must be finite at every time")
+    xs, log = engine.integrate(x0, p, t, int(max_events))
+    if not math.isfinite(float(np.max(np.abs(xs)))):
+        raise RuntimeError("the heyoka integration produced non-finite states: " + (model.cause(xs[0], p) or ""))
+    return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p))
