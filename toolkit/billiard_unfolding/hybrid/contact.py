@@ -418,9 +418,9 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
             raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
-def _result(table, model, ref, t, xs, p, log, method, u=None) -> SimulationResult:
-    """The result of a run from its states ``xs`` on ``t`` and its event log (``u``: the force on
-    the grid when the caller has it, else evaluated here with ``model.force_fn``)."""
+def _result(table, model, ref, t, xs, p, log, method, u=None, impacts=None) -> SimulationResult:
+    """The result of a run from its states ``xs`` on ``t`` and its event log (``u``, ``impacts``:
+    the force on the grid and the impacts when the caller has them, else found here)."""
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
@@ -441,7 +441,7 @@ def _result(table, model, ref, t, xs, p, log, method, u=None) -> SimulationResul
         u=u,
         qhat=xs[:, X["qh"]],
         vhat=xs[:, X["vh"]],
-        impacts=_impacts_from_log(table, log),
+        impacts=_impacts_from_log(table, log) if impacts is None else impacts,
         contact=xs[:, X["k"]].astype(int),
         method=method,
         info={"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),

@@ -44,13 +44,13 @@ import numpy as np
 from .._limits import check_memory
 from .._validate import positive, time_grid
 from ..reference import FreeBallReference
-from ..result import SimulationResult
+from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 from ..tables import Box
-from .contact import _check_reference, _model, _params, _result, _state
+from .contact import _check_reference, _model, _params, _result, _state, state_layout
 from .driver import MAX_EVENTS
 
-__all__ = ["HeyokaEngine", "casadi_to_heyoka", "heyoka_available", "simulate_heyoka"]
+__all__ = ["HeyokaEngine", "casadi_to_heyoka", "heyoka_available", "impacts_of_log", "simulate_heyoka"]
 
 
 def heyoka_available() -> bool:
@@ -265,7 +265,7 @@ class HeyokaEngine:
         self.model = model
         X = model.state
         dae = model.dae
-        f = ca.Function("ode_zero", [dae["t"], dae["x"], dae["p"]], [dae["ode"], dae["zero"]])
+        self._f = f = ca.Function("ode_zero", [dae["t"], dae["x"], dae["p"]], [dae["ode"], dae["zero"]])
         # first pass, with every entry of x a variable: those whose derivative folds to 0 are held
         probe = hy.make_vars(*[f"x{i}" for i in range(X.size)])
         ode0, _ = casadi_to_heyoka(f, [[hy.time], probe, [hy.par[i] for i in range(model.params.size)]])
@@ -273,34 +273,13 @@ class HeyokaEngine:
         self.discrete = np.array([i for i in range(X.size) if i not in set(self.continuous.tolist())])
         if self.continuous.size == 0:
             raise ValueError("the model has no state with a non-zero derivative")
-        nd = self.discrete.size
-        names = {int(i): n for n in X for i in range(X[n].start, X[n].stop)}
-        variables = hy.make_vars(*[f"{names[int(i)]}_{int(i) - X[names[int(i)]].start}" for i in self.continuous])
-        xs: list = [None] * X.size
-        for v, i in zip(variables, self.continuous, strict=True):
-            xs[int(i)] = v
-        for j, i in enumerate(self.discrete):
-            xs[int(i)] = hy.par[j]
-        params = [hy.par[nd + i] for i in range(model.params.size)]
-        ode, zero = casadi_to_heyoka(f, [[hy.time], xs, params])
-        self._nd = nd
+        self._nd = self.discrete.size
         self._cont, self._disc = _slice_of(self.continuous), _slice_of(self.discrete)
+        self._modes = X["k"] if "k" in X else slice(0, 0)
         self.tol = float(np.finfo(float).eps) if tol is None else positive("tol", tol)
-        events = []
-        self.indicators = []
-        for i, z in enumerate(zero):
-            if isinstance(z, float):
-                continue  # an indicator that is constant never fires
-            events.append(hy.t_event(z, callback=_Callback(self, i), direction=hy.event_direction.negative))
-            self.indicators.append(i)
-        sys = [(v, ode[int(i)]) for v, i in zip(variables, self.continuous, strict=True)]
-        # heyoka holds the parameters up to the last one the expressions use (the model's
-        # trailing ones, e.g. the held force of force="input", may be unused)
-        self.ta = hy.taylor_adaptive(sys, np.zeros(len(variables)), t_events=events, tol=self.tol)
-        self._npars = len(self.ta.pars)
+        self._integrators: dict[tuple, object] = {}
         # the transition, and the indicators after it, through CasADi buffers: one evaluation
         # each without argument conversion
-        X = model.state
         self._index, self._t = np.zeros(1), np.zeros(1)
         self._x, self._p, self._post = np.zeros(X.size), np.zeros(model.params.size), np.zeros(X.size)
         self._z = np.zeros(f.size1_out(1))
@@ -317,6 +296,41 @@ class HeyokaEngine:
         self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.limit = MAX_EVENTS
         self.overflow: tuple[float, np.ndarray] | None = None
+        self._switch = False
+
+    def integrator(self, mode: tuple[float, ...]):
+        """The compiled integrator of one contact mode (the values of the state block ``k``), built on first use.
+
+        The contact flags enter the expressions as numbers, so CasADi's conditionals on them
+        fold away (a free ball's integrator has neither the force's clipping nor the release
+        indicators); the copy, the thresholds and the model's parameters are runtime
+        parameters.
+        """
+        ta = self._integrators.get(mode)
+        if ta is not None:
+            return ta
+        hy = _hy()
+        X, model = self.model.state, self.model
+        names = {int(i): n for n in X for i in range(X[n].start, X[n].stop)}
+        variables = hy.make_vars(*[f"{names[int(i)]}_{int(i) - X[names[int(i)]].start}" for i in self.continuous])
+        xs: list = [None] * X.size
+        for v, i in zip(variables, self.continuous, strict=True):
+            xs[int(i)] = v
+        for j, i in enumerate(self.discrete):
+            xs[int(i)] = hy.par[j]
+        for j, i in enumerate(range(self._modes.start, self._modes.stop)):
+            xs[i] = float(mode[j])
+        params = [hy.par[self._nd + i] for i in range(model.params.size)]
+        ode, zero = casadi_to_heyoka(self._f, [[hy.time], xs, params])
+        events = [hy.t_event(z, callback=_Callback(self, i), direction=hy.event_direction.negative)
+                  for i, z in enumerate(zero) if not isinstance(z, float)]  # a constant indicator never fires
+        sys = [(v, hy.expression(ode[int(i)]) if isinstance(ode[int(i)], float) else ode[int(i)])
+               for v, i in zip(variables, self.continuous, strict=True)]
+        # heyoka holds the parameters up to the last one the expressions use (the model's
+        # trailing ones, e.g. the held force of force="input", may be unused)
+        ta = hy.taylor_adaptive(sys, np.zeros(len(variables)), t_events=events, tol=self.tol)
+        self._integrators[mode] = ta
+        return ta
 
     def force(self, t: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The model's force ``u`` at the times ``t`` (model time) and states ``xs`` (rows), shape (len(t), n)."""
@@ -336,11 +350,14 @@ class HeyokaEngine:
         return self._post.copy()
 
     def _event(self, ta, index: int) -> bool:
-        """An event of the indicator ``index``: the transition applied to heyoka's state and parameters."""
-        pars = ta.pars
+        """An event of the indicator ``index``: the transition applied to heyoka's state and parameters.
+
+        Returns False (heyoka stops) when the contact mode changes, for :meth:`integrate` to go on
+        with that mode's integrator, or when the run has used up its events."""
+        state, pars = self._views  # heyoka's state and the held entries (NumPy views, no copy)
         x = self._x
-        x[self._cont] = ta.state
-        x[self._disc] = pars[: self._nd]
+        x[self._cont] = state
+        x[self._disc] = pars
         pre = x.copy()
         if len(self.log) >= self.limit:
             self.overflow = (ta.time, pre)
@@ -350,64 +367,79 @@ class HeyokaEngine:
         self._tr()
         # a corner: an indicator still negative after the transition (another edge the ball is
         # past) fires there too, at most once per indicator
-        for _ in range(len(self._z)):
+        z = self._z
+        for _ in range(len(z)):
             self._zero()
-            if not self._z.min() < 0:
+            if min(z.tolist()) >= 0:
                 break
             x[:] = self._post
-            self._index[0] = int(np.argmin(self._z))
+            self._index[0] = int(np.argmin(z))
             self._tr()
         post = self._post.copy()
-        ta.state[:] = post[self._cont]
-        pars[: self._nd] = post[self._disc]
+        state[:] = post[self._cont]
+        pars[:] = post[self._disc]
         self.log.append((ta.time, pre, post))
-        return True
+        self._switch = post[self._modes].tolist() != self._mode
+        return not self._switch
+
+    def _start(self, ta, time: float, x: np.ndarray) -> None:
+        ta.time = time
+        ta.state[:] = x[self._cont]
+        held = np.concatenate([x[self._disc], self._p])
+        ta.pars[:] = held[: len(ta.pars)]
+        ta.reset_cooldowns()
+        self._views = (ta.state, ta.pars[: self._nd])
+        self._mode = x[self._modes].tolist()
 
     def integrate(self, x0: np.ndarray, p: np.ndarray, t: np.ndarray, max_events: int = MAX_EVENTS):
         """States on the grid ``t`` from ``x0`` at ``t[0]``, and the log of events ``(t, pre, post)``.
 
         The same contract as :func:`billiard_unfolding.hybrid.driver.integrate`; ``p``'s
-        ``t0`` is set to 0 (heyoka's time is the model's time).
+        ``t0`` is set to 0 (heyoka's time is the model's time).  A change of contact mode
+        stops heyoka at the event; the rest of the grid goes on with that mode's integrator.
         """
         hy = _hy()
-        x0 = np.asarray(x0, dtype=float)
+        x = np.array(x0, dtype=float)
         p = np.array(p, dtype=float)
         p[self.model.params["t0"]] = 0.0
-        ta = self.ta
-        ta.time = float(t[0])
-        ta.state[:] = x0[self.continuous]
-        ta.pars[: self._nd] = x0[self.discrete]
-        ta.pars[self._nd :] = p[: self._npars - self._nd]
         self._p[:] = p
-        ta.reset_cooldowns()
+        t = np.asarray(t, dtype=float)
         self.log, self.limit, self.overflow = [], int(max_events), None
-        res = ta.propagate_grid(np.asarray(t, dtype=float))
-        outcome, states = res[0], res[-1]
-        if self.overflow is not None:
-            t_last, pre = self.overflow
-            speed = float(np.max(np.abs(pre[self.model.state["dq"]])))
-            raise RuntimeError(
-                f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} there): "
-                "the closed loop diverges or chatters (check the gains and the force); raise max_events for a "
-                "run that really has that many impacts")
-        if outcome != hy.taylor_outcome.time_limit or len(states) != len(t):
-            stop = float(t[len(states) - 1]) if len(states) else float(t[0])
-            cause = self.model.cause(self._state_at(x0, ta), p)
-            raise RuntimeError(f"the heyoka integration stopped ({outcome}) after t = {stop:.6g}: "
-                               + (cause or "the state or the force is not finite there"))
+        parts, done, time = [], 0, float(t[0])
+        while done < len(t):
+            ta = self.integrator(tuple(x[self._modes]))
+            self._start(ta, time, x)
+            self._switch = False
+            # the grid from the current time (after a switch: the event's time prepended)
+            fresh = t[done] != time
+            grid = np.concatenate([[time], t[done:]]) if fresh else t[done:]
+            res = ta.propagate_grid(grid)
+            outcome, states = res[0], res[-1]
+            states = states[1:] if fresh else states
+            parts.append(states)
+            done += len(states)
+            if self._switch and self.overflow is None:
+                x, time = self.log[-1][2].copy(), ta.time
+                continue
+            if self.overflow is not None:
+                t_last, pre = self.overflow
+                speed = float(np.max(np.abs(pre[self.model.state["dq"]])))
+                raise RuntimeError(
+                    f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} "
+                    "there): the closed loop diverges or chatters (check the gains and the force); raise "
+                    "max_events for a run that really has that many impacts")
+            if outcome != hy.taylor_outcome.time_limit or done != len(t):
+                stop = float(t[done - 1]) if done else float(t[0])
+                cause = self.model.cause(x, p)
+                raise RuntimeError(f"the heyoka integration stopped ({outcome}) after t = {stop:.6g}: "
+                                   + (cause or "the state or the force is not finite there"))
         xs = np.empty((len(t), self.model.state.size))
-        xs[:, self.continuous] = states
+        xs[:, self.continuous] = np.vstack(parts)
         # the held entries on the grid: those after the last event at or before each time
         times = np.array([e[0] for e in self.log])
-        held = np.vstack([x0[self.discrete]] + [e[2][self.discrete] for e in self.log])
+        held = np.vstack([np.asarray(x0, dtype=float)[self.discrete]] + [e[2][self.discrete] for e in self.log])
         xs[:, self.discrete] = held[np.searchsorted(times, t, side="right")]
         return xs, self.log
-
-    def _state_at(self, x0, ta) -> np.ndarray:
-        x = np.array(x0, dtype=float)
-        x[self.continuous] = ta.state
-        x[self.discrete] = ta.pars[: self._nd]
-        return x
 
 
 def _slice_of(idx: np.ndarray):
@@ -503,4 +535,38 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     xs, log = engine.integrate(x0, p, t, int(max_events))
     if not math.isfinite(float(np.max(np.abs(xs)))):
         raise RuntimeError("the heyoka integration produced non-finite states: " + (model.cause(xs[0], p) or ""))
-    return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p))
+    return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p),
+                   impacts=impacts_of_log(table, log))
+
+
+def impacts_of_log(table, log) -> tuple[Impact, ...]:
+    """The impacts of an event log ``(t, pre, post)`` of the contact model, sorted by time.
+
+    The rule of :func:`billiard_unfolding.hybrid.contact._impacts_from_log` on all events at
+    once: an axis whose copy sign flips, or that enters resting contact, had an impact on the
+    face its ball is nearest after the event, at the event's time moved back to where the
+    motion crossed the face (first order).
+    """
+    if not log:
+        return ()
+    X = state_layout(table.dim)
+    t = np.array([e[0] for e in log])
+    pre = np.array([e[1] for e in log])
+    post = np.array([e[2] for e in log])
+    k_pre, k_post = pre[:, X["k"]], post[:, X["k"]]
+    hit = (pre[:, X["s"]] != post[:, X["s"]]) | ((k_pre == 0) & (k_post != 0))
+    L = table.lengths
+    side = (post[:, X["q"]] >= 0.5 * L).astype(int)
+    q_pre, v_pre = pre[:, X["q"]], pre[:, X["dq"]]
+    overshoot = np.where(side == 1, q_pre - L, -q_pre)
+    moving = v_pre != 0
+    back = np.divide(overshoot, np.abs(v_pre), out=np.zeros_like(overshoot), where=moving)
+    t_hit = np.where(moving, np.maximum(0.0, t[:, None] - back), t[:, None])
+    rows, axes = np.nonzero(hit)
+    names = table.edge_names
+    v_before, v_after = pre[:, X["dq"]].tolist(), post[:, X["dq"]].tolist()
+    out = [Impact(th, names[2 * j + sd], v_before[i], v_after[i])
+           for i, j, th, sd in zip(rows.tolist(), axes.tolist(), t_hit[rows, axes].tolist(), side[rows, axes].tolist(),
+                                   strict=True)]
+    out.sort(key=lambda i: i.time)
+    return tuple(out)

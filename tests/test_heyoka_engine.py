@@ -1,0 +1,250 @@
+"""method="heyoka": the contact model in heyoka against the closed form, the CVODES engine and analytic runs."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+hy = pytest.importorskip("heyoka", reason="method='heyoka' needs the optional heyoka package (the peers extra)")
+
+from billiard_unfolding import (  # noqa: E402
+    FreeBallReference,
+    Gains,
+    Scenario,
+    Table,
+    UnfoldedReference,
+    make_shape,
+    simulate,
+)
+from billiard_unfolding.hybrid.contact import (  # noqa: E402
+    HybridModel,
+    _impacts_from_log,
+    _model,
+    _plant_params,
+    _result,
+    _state,
+)
+from billiard_unfolding.hybrid.taylor import HeyokaEngine, casadi_to_heyoka, impacts_of_log  # noqa: E402
+
+TAB = Table(2.0, 1.5)
+TWO = Scenario(TAB, FreeBallReference(TAB, [1.5, 1.0], [0.7, -0.9]), Gains((2.5, 2.0, 1.8, 1.2), (1.9, 1.3, 1.6, 1.0)),
+               q0=[0.5, 0.4], dq0=[0.8, 0.6], copy0=(0, 0), horizon=60.0, points=601)
+
+
+def _same_impacts(a, b, atol):
+    """The same impacts, edge by edge, at times within atol (simultaneous ones in any order)."""
+    assert len(a.impacts) == len(b.impacts)
+    ka = sorted((round(i.time, 5), i.edge) for i in a.impacts)
+    kb = sorted((round(i.time, 5), i.edge) for i in b.impacts)
+    assert [e for _, e in ka] == [e for _, e in kb]
+    ta = np.sort([i.time for i in a.impacts])
+    tb = np.sort([i.time for i in b.impacts])
+    return float(np.max(np.abs(ta - tb))) if len(ta) else 0.0
+
+
+# ----------------------------------------------------------------------------- the translation
+@pytest.fixture(scope="module")
+def transition_cfunc():
+    """The model's transition translated into one compiled heyoka function of (index, t, x, p)."""
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    tr = m.transition
+    args = hy.make_vars("index", "t", *[f"x{i}" for i in range(18)], *[f"p{i}" for i in range(18)])
+    (post, _) = casadi_to_heyoka(tr, [[args[0]], [args[1]], args[2:20], [], args[20:], []])
+    return m, hy.cfunc([hy.expression(v) if isinstance(v, float) else v for v in post], list(args))
+
+
+def _random_states(rng, n):
+    """States at and near the edges (inside, on them, just past their thresholds), every contact flag
+    and copy sign, with the index of an indicator that can fire there (an edge the ball is at, or the
+    release of an axis in contact)."""
+    L = np.array([3.0, 1.0])
+    out = []
+    for _ in range(n):
+        where = rng.choice(["in", "edge0", "edgeL", "past0", "pastL"], size=2)
+        q = rng.uniform(0, 1, 2) * L
+        q = np.select([where == "edge0", where == "edgeL", where == "past0", where == "pastL"],
+                      [0.0, L, -1.5e-9 * L, (1 + 1.5e-9) * L], q)
+        dq = rng.normal(size=2) * rng.choice([0.0, 1e-7, 1.0], 2)
+        k = np.where(np.isin(where, ["edge0", "edgeL"]), rng.choice([-1.0, 0.0, 1.0], 2), 0.0)
+        s = rng.choice([-1.0, 1.0], 2)
+        x = np.concatenate([q, dq, rng.normal(size=2), rng.normal(size=2), rng.integers(-3, 3, 2) * L, s, k,
+                            -1e-9 * L, (1 + 1e-9) * L])
+        p = np.concatenate([L, [rng.choice([1.0, 0.5])], rng.uniform(0.5, 3, 8), rng.normal(size=2),
+                            rng.normal(size=2), [0.0], rng.normal(size=2)])
+        can = [2 * j + (1 if w.endswith("L") else 0) for j, w in enumerate(where) if w != "in"]
+        can += [4 + j for j in range(2) if k[j] != 0]
+        out.append((float(rng.choice(can)) if can else -1.0, float(rng.uniform(0, 10)), x, p))  # -1: none fired
+    return out
+
+
+def test_the_translated_transition_is_casadis_on_states_at_every_edge_and_mode(transition_cfunc, rng):
+    m, cf = transition_cfunc
+    cases = _random_states(rng, 400)
+    got = cf(np.array([np.concatenate([[i, t], x, p]) for i, t, x, p in cases]).T.copy()).T
+    want = np.array([np.array(m.transition(index=i, t=t, x=x, p=p)["post_x"]).ravel() for i, t, x, p in cases])
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)  # (heyoka may fuse a multiply-add)
+    # the cases reach the transition's branches: impacts, resting contact, releases
+    assert np.any(got[:, 10:12] != np.array([x[10:12] for _, _, x, _ in cases]))  # s flipped
+    assert np.any((got[:, 12:14] != 0) & (np.array([x[12:14] for _, _, x, _ in cases]) == 0))  # rest entered
+
+
+def test_the_translated_ode_and_indicators_are_casadis(rng):
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    f = ca.Function("f", [m.dae["t"], m.dae["x"], m.dae["p"]], [m.dae["ode"], m.dae["zero"]])
+    args = hy.make_vars("t", *[f"x{i}" for i in range(18)], *[f"p{i}" for i in range(18)])
+    ode, zero = casadi_to_heyoka(f, [[args[0]], args[1:19], args[19:]])
+    cf = hy.cfunc([hy.expression(v) if isinstance(v, float) else v for v in ode + zero], list(args))
+    cases = _random_states(rng, 200)
+    got = cf(np.array([np.concatenate([[t], x, p]) for _, t, x, p in cases]).T.copy()).T
+    want = np.array([np.concatenate([np.array(v).ravel() for v in f(t, x, p)]) for _, t, x, p in cases])
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)  # (heyoka may fuse a multiply-add)
+
+
+def test_translation_refuses_what_heyoka_cannot_express():
+    x = ca.SX.sym("x")
+    with pytest.raises(ValueError, match="OP_FLOOR"):
+        casadi_to_heyoka(ca.Function("f", [x], [ca.floor(x) + x]), [[hy.make_vars("a")]])
+    with pytest.raises(ValueError, match="one entry per input"):
+        casadi_to_heyoka(ca.Function("f", [x], [x]), [])
+    with pytest.raises(ValueError, match="SX Function"):
+        casadi_to_heyoka(ca.Function("f", [ca.MX.sym("y")], [ca.MX.sym("y") * 0]), [[1.0]])
+
+
+# ----------------------------------------------------------------------------- closed loop
+def test_paper_example_agrees_with_the_closed_form_to_1e_11(paper):
+    ex = simulate(paper, method="exact")
+    hk = simulate(paper, method="heyoka")
+    assert hk.method == "heyoka" and len(ex.impacts) > 40
+    assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-11
+    assert np.max(np.abs(hk.dq_inf - ex.dq_inf)) <= 1e-11
+    assert np.max(np.abs(hk.qhat - ex.qhat)) <= 1e-11
+    np.testing.assert_allclose(hk.q, ex.q, atol=1e-11)
+    # u in P flips with the copy at an impact: at t = 50, an impact of the reference on the grid,
+    # the force is ~1e-9 and either side of the impact is within 2 |u|
+    np.testing.assert_allclose(hk.u, ex.u, atol=3e-9)
+    assert _same_impacts(hk, ex, 1e-9) <= 1e-9
+
+
+def test_impacts_are_the_default_engines(paper):
+    hk = simulate(paper, method="heyoka")
+    cv = simulate(paper, method="hybrid")
+    assert _same_impacts(hk, cv, 1e-7) <= 1e-7  # CVODES locates events to ~1e-7 s here
+    for a, b in zip(hk.impacts, cv.impacts, strict=True):
+        np.testing.assert_allclose(a.v_before, b.v_before, atol=1e-7)
+        np.testing.assert_allclose(a.v_after, b.v_after, atol=1e-7)
+
+
+def test_a_second_table_with_distinct_gains_agrees_with_the_closed_form():
+    ex = simulate(TWO, method="exact")
+    hk = simulate(TWO, method="heyoka")
+    assert len(ex.impacts) == 57
+    assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-11
+    assert _same_impacts(hk, ex, 1e-9) <= 1e-9
+
+
+def test_restitution_below_one_agrees_with_the_default_engine():
+    sc = TWO.replace(restitution=0.8)
+    hk = simulate(sc, method="heyoka")
+    cv = simulate(sc, method="hybrid")
+    assert len(hk.impacts) > 20
+    np.testing.assert_allclose(hk.q_inf, cv.q_inf, atol=1e-7)
+    np.testing.assert_allclose(hk.dq, cv.dq, atol=1e-7)
+    assert _same_impacts(hk, cv, 1e-6) <= 1e-6
+    # e < 1: the rebound is e times the speed into the edge
+    for imp in hk.impacts:
+        j = 0 if imp.edge in "LR" else 1
+        assert imp.v_after[j] == pytest.approx(-0.8 * imp.v_before[j], rel=1e-9)
+
+
+def test_a_reference_that_is_not_a_free_ball_agrees_with_the_default_engine():
+    wave = UnfoldedReference.from_position(TAB, lambda t: [1.0 + 0.7 * t + 0.3 * ca.sin(t), 0.75 - 0.9 * ca.cos(t)])
+    sc = TWO.replace(reference=wave, horizon=30.0, points=301)
+    hk = simulate(sc, method="heyoka")
+    cv = simulate(sc, method="hybrid")
+    assert len(hk.impacts) > 10
+    np.testing.assert_allclose(hk.q_inf, cv.q_inf, atol=1e-8)
+    assert _same_impacts(hk, cv, 1e-7) <= 1e-7
+
+
+def test_on_its_reference_the_ball_hits_the_corner_as_the_free_ball_does():
+    # reference and ball from (1.5, 0.5) with velocity (1.5, 0.5) on 3 x 1: the corner (3, 1) at t = 1,
+    # back to (0, 0) at t = 3; the observer starts exact, so u = 0 and the ball is the free ball
+    table = Table(3.0, 1.0)
+    ref = FreeBallReference(table, [1.5, 0.5], [1.5, 0.5])
+    sc = Scenario(table, ref, Gains(), q0=[1.5, 0.5], dq0=[1.5, 0.5], qhat0=[1.5, 0.5], vhat0=[1.5, 0.5],
+                  horizon=5.0, points=51)
+    r = simulate(sc, method="heyoka")
+    want = [(t, w) for t, w in ref.impacts(5.0) if t < 5.0 - 1e-9]  # (those at T = 5 are past the run)
+    assert sorted((round(i.time, 9), i.edge) for i in r.impacts) == sorted((round(t, 9), w) for t, w in want)
+    assert {w for t, w in want if abs(t - 1.0) < 1e-12} == {"R", "T"}
+    np.testing.assert_allclose(r.q_inf, ref.y_inf(r.t), atol=1e-12)
+    np.testing.assert_allclose(r.q, ref.y(r.t), atol=1e-12)
+
+
+def _plant(force, e, q0, dq0, t):
+    """The plant alone under an open-loop force, integrated by the engine (the model of simulate_plant)."""
+    model = HybridModel(force, None, 1e-6, 5e-2, 2)
+    engine = HeyokaEngine(model)
+    p = _plant_params(Table(3.0, 1.0), e)
+    xs, log = engine.integrate(_state(Table(3.0, 1.0), q0, dq0), p, t)
+    return _result(Table(3.0, 1.0), model, None, t, xs, p, log, "heyoka", u=engine.force(t, xs, p)), engine
+
+
+def test_pushed_ball_comes_to_rest_at_the_zeno_time():
+    # force -1 towards B from rest at height 0.5, e = 0.5: impacts at 3 - 2 * 0.5^(n-1) (n >= 1), the
+    # Zeno limit t = 3, then resting contact on B (the model's rest_time rule ends the sequence)
+    t = np.linspace(0.0, 4.0, 41)
+    r, engine = _plant(lambda tt: [0.0, -1.0], 0.5, [1.0, 0.5], [0.0, 0.0], t)
+    # integrated: q and dq2; dq1 (no force along axis 1) and the observer (none in the plant) are held
+    assert engine.continuous.tolist() == [0, 1, 3]
+    times = [i.time for i in r.impacts]
+    assert all(i.edge == "B" for i in r.impacts)
+    np.testing.assert_allclose(times[:6], [1.0, 2.0, 2.5, 2.75, 2.875, 2.9375], atol=1e-12)
+    # the velocities at the event, which triggers EDGE_EPS L past the face (~1e-9 s after the impact)
+    np.testing.assert_allclose([i.v_after[1] for i in r.impacts[:3]], [0.5, 0.25, 0.125], rtol=1e-7)
+    assert 3.0 - 5e-2 <= times[-1] <= 3.0
+    late = r.t >= 3.0
+    assert np.all(r.contact[late, 1] == -1) and np.all(r.contact[:, 0] == 0)
+    assert np.all(r.contact[r.t < 2.9, 1] == 0)
+    np.testing.assert_allclose(r.q[late, 1], 0.0, atol=1e-15)
+    np.testing.assert_allclose(r.dq[late, 1], 0.0, atol=1e-15)
+
+
+def test_a_resting_ball_is_released_when_the_force_turns():
+    # u2 = t - 2 pushes the ball onto B until t = 2 and pulls it up after: it comes to rest on B (its
+    # Zeno sequence ends before t = 2), is released at t = 2 and then rises as q2 = (t - 2)^3 / 6
+    t = np.linspace(0.0, 3.0, 31)
+    r, _ = _plant(lambda tt: [0.0, tt - 2.0], 0.5, [1.0, 0.08], [0.0, 0.0], t)
+    assert len(r.impacts) >= 3 and all(i.edge == "B" for i in r.impacts)
+    resting = (r.t > 1.5) & (r.t < 2.0)
+    assert np.all(r.contact[resting, 1] == -1)
+    np.testing.assert_allclose(r.q[resting, 1], 0.0, atol=1e-15)
+    free = r.t > 2.0
+    assert np.all(r.contact[free, 1] == 0)
+    np.testing.assert_allclose(r.q[free, 1], (r.t[free] - 2.0) ** 3 / 6, atol=1e-12)
+
+
+def test_impacts_of_a_log_are_the_contact_models(paper):
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    engine = HeyokaEngine(m)
+    from billiard_unfolding.hybrid.contact import _params
+
+    x0 = _state(paper.table, paper.q0, paper.dq0, paper.qhat0, paper.vhat0, paper.copy0)
+    _, log = engine.integrate(x0, _params(paper), paper.t)
+    assert impacts_of_log(paper.table, log) == _impacts_from_log(paper.table, log)
+    assert impacts_of_log(paper.table, []) == ()
+
+
+def test_bad_input_is_refused_by_name(paper):
+    with pytest.raises(ValueError, match="not a box"):
+        simulate(Scenario(make_shape("equilateral", 1.0), FreeBallReference(make_shape("equilateral", 1.0),
+                                                                          [0.4, 0.2], [1.0, 0.3])),
+                 method="heyoka")
+    with pytest.raises(ValueError, match="max_events"):
+        simulate(paper, method="heyoka", max_events=0)
+    with pytest.raises(ValueError, match="tol"):
+        simulate(paper, method="heyoka", tol=-1.0)
+    with pytest.raises(RuntimeError, match="max_events = 5"):
+        simulate(paper, method="heyoka", max_events=5)
