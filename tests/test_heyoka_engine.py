@@ -248,3 +248,14 @@ def test_bad_input_is_refused_by_name(paper):
         simulate(paper, method="heyoka", tol=-1.0)
     with pytest.raises(RuntimeError, match="max_events = 5"):
         simulate(paper, method="heyoka", max_events=5)
+
+
+def test_no_indicator_is_negative_after_a_transition(rng):
+    """What the engine relies on at a corner: the transition leaves every indicator positive (no second
+    transition is due), on states at and past every edge, in every contact mode."""
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    zero = ca.Function("zero", [m.dae["t"], m.dae["x"], m.dae["p"]], [m.dae["zero"]])
+    for index, t, x, p in _random_states(rng, 300):
+        post = np.array(m.transition(index=index, t=t, x=x, p=p)["post_x"]).ravel()
+        assert np.all(np.array(zero(t, post, p)).ravel() > 0)
+

@@ -9,25 +9,33 @@ through a CasADi buffer) at each event:
 * the state entries whose derivative is not identically zero (the ball ``q, dq`` and the
   observer ``qh, vh``) are heyoka's state; the others (the copy ``c, s``, the contact flags
   ``k``, the thresholds ``b0, bL``) are constant between events and become heyoka runtime
-  parameters, followed by the model's parameters ``p``.  The conditionals of the model on
-  them (a contact flag switching the force's clipping and the indicators) are heyoka
-  ``select`` expressions, so one compiled integrator serves every contact mode;
-* each ``zero`` output is a terminal event in the negative direction (the model's events
-  trigger when an indicator becomes negative).  Its callback assembles the model's state
-  ``x`` from heyoka's state and parameters, applies ``transition`` for the indicator that
-  fired, then for every other edge the state is still past (a corner), and writes the new
-  state back; heyoka goes on from there in the same call;
-* heyoka locates an event as a root of the indicator's Taylor polynomial in each step, to
-  rounding, so the retries, scans and refinements that the CVODES driver
-  (:mod:`~billiard_unfolding.hybrid.driver`) needs are not needed here: a crossing is never
-  missed and the time is exact to the integrator's tolerance.
+  parameters, followed by the model's parameters ``p``;
+* the contact flags ``k`` enter as numbers, one compiled integrator per contact mode (built
+  on first use and cached): CasADi's conditionals on them fold away while translating, so a
+  free ball's integrator holds neither the clipping of the force nor the release
+  indicators.  The conditionals that remain (on the force, in a resting mode) are heyoka
+  ``select`` expressions;
+* each ``zero`` output that is not constant is a terminal event in the negative direction
+  (the model's events trigger when an indicator becomes negative).  Its callback assembles
+  the model's state ``x`` from heyoka's state and parameters, applies ``transition`` for the
+  indicator that fired (the transition handles a corner itself) and writes the new state
+  back; heyoka goes on in the same call or, if the contact mode changed, stops there and the
+  run goes on with that mode's integrator;
+* heyoka finds an event as a root of the indicator's Taylor polynomial in each step, so the
+  retries, scans and refinements that the CVODES driver (:mod:`~billiard_unfolding.hybrid.driver`)
+  needs to locate CasADi 3.8's events are not needed: the event time is exact to the
+  integrator's tolerance (machine epsilon by default).
 
 The hard cases are those of the model itself: restitution, corners (the transition treats
 an edge within ``1e-9 L`` as hit too), grazing (an edge touched without crossing its
 threshold, ``EDGE_EPS L`` past it, fires no event), resting contact and the end of a Zeno
 sequence (the transition's ``rest_velocity`` and ``rest_time`` rules) and the release of a
 contact (its indicator).  A model whose expressions use an operation heyoka has no
-counterpart for (``floor``, ``fmod``, ...) is refused with the operation's name.
+counterpart for (``floor``, ``fmod``, ...) is refused with the operation's name.  What a
+Taylor integrator does not see: a force that jumps in time inside a step (a reference
+written with ``if_else`` on ``t``) is taken from the branch at the step's start, and a
+release indicator that jumps past zero (rather than crossing it) fires no event; the
+controller's force with a smooth reference is smooth between events.
 
 heyoka is an optional dependency (the ``peers`` extra: ``pip install 'billiard-unfolding[peers]'``).
 """
@@ -278,16 +286,12 @@ class HeyokaEngine:
         self._modes = X["k"] if "k" in X else slice(0, 0)
         self.tol = float(np.finfo(float).eps) if tol is None else positive("tol", tol)
         self._integrators: dict[tuple, object] = {}
-        # the transition, and the indicators after it, through CasADi buffers: one evaluation
-        # each without argument conversion
+        # the transition through a CasADi buffer: one evaluation without argument conversion
         self._index, self._t = np.zeros(1), np.zeros(1)
         self._x, self._p, self._post = np.zeros(X.size), np.zeros(model.params.size), np.zeros(X.size)
-        self._z = np.zeros(f.size1_out(1))
         tr = model.transition
         self._tr = _Buffered(tr, {"index": self._index, "t": self._t, "x": self._x, "p": self._p},
                              {"post_x": self._post})
-        zf = ca.Function("zero", [dae["t"], dae["x"], dae["p"]], [dae["zero"]], ["t", "x", "p"], ["zero"])
-        self._zero = _Buffered(zf, {"t": self._t, "x": self._post, "p": self._p}, {"zero": self._z})
         # the force on a grid (the result's u, the check of the reference), compiled from the model's force_fn
         tau = hy.make_vars("tau")
         xv = hy.make_vars(*[f"x{i}" for i in range(X.size)])
@@ -365,16 +369,8 @@ class HeyokaEngine:
         self._index[0] = index
         self._t[0] = ta.time  # the run's t0 is 0: heyoka's time is the model's
         self._tr()
-        # a corner: an indicator still negative after the transition (another edge the ball is
-        # past) fires there too, at most once per indicator
-        z = self._z
-        for _ in range(len(z)):
-            self._zero()
-            if min(z.tolist()) >= 0:
-                break
-            x[:] = self._post
-            self._index[0] = int(np.argmin(z))
-            self._tr()
+        # a corner needs no second transition: the transition treats every edge within 1e-9 L as
+        # hit, and re-arms every axis's thresholds past the ball, so no indicator is negative after it
         post = self._post.copy()
         state[:] = post[self._cont]
         pars[:] = post[self._disc]
@@ -435,10 +431,11 @@ class HeyokaEngine:
                                    + (cause or "the state or the force is not finite there"))
         xs = np.empty((len(t), self.model.state.size))
         xs[:, self.continuous] = np.vstack(parts)
-        # the held entries on the grid: those after the last event at or before each time
+        # the held entries on the grid: those after the last event before each time (heyoka reports
+        # a grid time that is an event's time with the state before the event: so are the held ones)
         times = np.array([e[0] for e in self.log])
         held = np.vstack([np.asarray(x0, dtype=float)[self.discrete]] + [e[2][self.discrete] for e in self.log])
-        xs[:, self.discrete] = held[np.searchsorted(times, t, side="right")]
+        xs[:, self.discrete] = held[np.searchsorted(times, t, side="left")]
         return xs, self.log
 
 
