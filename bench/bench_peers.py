@@ -10,11 +10,15 @@ The peers, each given the same closed loop written by hand (kept here, not in th
 
 Ours: ``simulate(s, method="exact")`` (the closed form), ``method="hybrid"`` (CasADi/CVODES
 events) and ``method="heyoka"`` (the same hybrid model compiled into heyoka's Taylor
-integrator).  Each method runs best-of-N after one untimed run (which builds the compiled
-models; building is excluded).  Printed per scenario and method: the best time, its ratio
-to the hand-written heyoka, the max |q_inf - q_inf(closed form)| over the grid (or, where
-the closed form does not apply, e < 1 or a reference that is not a free ball, against the
-hand-written heyoka, marked "vs peer"), and the number of impacts.
+integrator), and that engine's integration alone (the states on the grid and the event log,
+as the peers return them, without building the result: the force, the reference, the
+folded positions and the impact records on the grid).
+
+Each method runs best-of-N after one untimed run (which builds the compiled models; building
+is excluded).  Printed per scenario and method: the best time, its ratio to the hand-written
+heyoka, the max |q_inf - q_inf(closed form)| over the grid (where the closed form does not
+apply, e < 1 or a reference that is not a free ball: against the hand-written heyoka, marked
+"vs peer") and the number of impacts.
 
 Run: ``.venv/bin/python bench/bench_peers.py [--repeat N] [--only NAME ...] [--markdown]``.
 """
@@ -130,7 +134,8 @@ class HeyokaPeer:
         log = np.array(self.log).reshape(-1, 5)
         held = np.vstack([np.concatenate([c0, s0])[None], log[:, 1:]])
         cs = held[np.searchsorted(log[:, 0], t, side="right")]
-        return cs[:, :2] + cs[:, 2:] * states[:, :2], log[:, 0]
+        hits = log[:, 0]
+        return cs[:, :2] + cs[:, 2:] * states[:, :2], hits[hits < t[-1]]  # (one on T is past the run)
 
 
 def scipy_peer(sc: Scenario):
@@ -172,6 +177,13 @@ def scipy_peer(sc: Scenario):
         fired = [i for i, te in enumerate(sol.t_events) if te.size]
         te = sol.t_events[fired[0]][0]
         x = sol.y_events[fired[0]][0].copy()
+        # a corner: the other axis at its wall at the same time, moving out, is hit too (solve_ivp
+        # sees no crossing that starts on the restart's first point)
+        for j in (0, 1):
+            for side in (0, 1):
+                at = abs(x[j] - side * L[j]) <= 1e-9 * L[j] and (x[2 + j] > 0 if side else x[2 + j] < 0)
+                if at and 2 * j + side not in fired:
+                    fired.append(2 * j + side)
         for i in fired:
             j, side = divmod(i, 2)
             x[2 + j] = -e * x[2 + j]
@@ -184,7 +196,26 @@ def scipy_peer(sc: Scenario):
         if te >= t_grid[-1]:
             break
     _, first = np.unique(np.round(np.array(times), 12), return_index=True)
-    return np.array(out)[first], np.array(hits)
+    hits = np.array(hits)
+    return np.array(out)[first], hits[hits < t_grid[-1]]
+
+
+def _engine_only(sc: Scenario):
+    """The heyoka engine's integration alone (states on the grid and the event log; no result object)."""
+    from billiard_unfolding.hybrid.contact import _model, _params, _state
+    from billiard_unfolding.hybrid.taylor import _engine
+
+    ref = None if isinstance(sc.reference, FreeBallReference) else sc.reference
+    engine = _engine(_model("controller", ref, 1e-6, 5e-2, sc.dim), None)
+    x0 = _state(sc.table, sc.q0, sc.dq0, sc.qhat0, sc.vhat0, sc.copy0)
+    p = _params(sc)
+
+    def run():
+        xs, log = engine.integrate(x0, p, sc.t)
+        c, s = xs[:, engine.model.state["c"]], xs[:, engine.model.state["s"]]
+        return c + s * xs[:, engine.model.state["q"]], [e[0] for e in log]
+
+    return run
 
 
 # --------------------------------------------------------------------------- timing
@@ -207,6 +238,7 @@ def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tupl
         "ours: exact": (lambda: simulate(sc, method="exact"), repeat) if closed_form else None,
         "ours: hybrid (CasADi)": (lambda: simulate(sc, method="hybrid"), slow_repeat),
         "ours: heyoka engine": (lambda: simulate(sc, method="heyoka"), repeat),
+        "  its integration alone": (_engine_only(sc), repeat),
     }
     results = {}
     for label, spec in runs.items():

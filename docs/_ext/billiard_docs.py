@@ -178,6 +178,7 @@ API_PACKAGES = (
     ("billiard_unfolding", "The toolkit: tables, references, controller, hybrid and closed-form closed loop"),
     ("billiard_unfolding.tables", "Every table behind one protocol: the rectangle, boxes, the triangles"),
     ("billiard_unfolding.hybrid.driver", "The hybrid event driver and the interface its models answer"),
+    ("billiard_unfolding.hybrid.taylor", "The heyoka engine of the contact model (optional: the peers extra)"),
     ("billiard_unfolding.sampled", "The sampled-data controllers and the zero-order-hold plant (CasADi Functions)"),
     ("billiard_unfolding.native", "The sampled-data loop compiled (the generated steps in a C loop)"),
     ("billiard_unfolding.studies", "Studies: sampled-data loop, controllers, sweeps on Dask"),

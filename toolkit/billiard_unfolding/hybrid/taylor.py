@@ -500,9 +500,9 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     Examples
     --------
     >>> from billiard_unfolding import paper_example
-    >>> r = simulate_heyoka(paper_example(horizon=20.0, points=201))  # doctest: +SKIP
-    >>> r.impacts[0].edge, round(r.impacts[0].time, 6)                # doctest: +SKIP
-    ('B', 1.817177)
+    >>> r = simulate_heyoka(paper_example(horizon=20.0, points=201))
+    >>> r.impacts[0].edge, round(r.impacts[0].time, 6), r.method
+    ('B', 1.817177, 'heyoka')
     """
     table = scenario.table
     if not isinstance(table, Box):
@@ -516,10 +516,12 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     ref = scenario.reference
     key = None if isinstance(ref, FreeBallReference) else ref
     t = time_grid("t (time grid)", scenario.t)
-    if key is not None:
-        _check_reference(ref, t)
     model = _model("controller", key, float(positive("rest_velocity", rest_velocity)),
                    float(positive("rest_time", rest_time)), table.dim)
+    if key is not None:
+        # the reference on the grid, compiled from its CasADi form (the one the model holds)
+        ref = _compiled_reference(key)
+        _check_reference(ref, t)
     x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0)
     p = _params(scenario)
     engine = _engine(model, None if tol is None else float(tol))
@@ -534,6 +536,43 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
         raise RuntimeError("the heyoka integration produced non-finite states: " + (model.cause(xs[0], p) or ""))
     return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p),
                    impacts=impacts_of_log(table, log))
+
+
+class _SampledReference:
+    """A reference's ``y_inf, dy_inf, ddy_inf`` on a grid from one heyoka function compiled from
+    its CasADi form (:meth:`Reference.symbolic`): one vectorised call instead of one per time."""
+
+    def __init__(self, reference):
+        hy = _hy()
+        tau = ca.SX.sym("t")
+        parts = reference.symbolic(tau)
+        f = ca.Function("reference", [tau], list(parts))
+        t = hy.make_vars("t")
+        outs = casadi_to_heyoka(f, [[t]])
+        self._n = len(outs[0])
+        self._fn = hy.cfunc([hy.expression(v) if isinstance(v, float) else v for o in outs for v in o], [t])
+        self._cache: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _values(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        if self._cache is None or self._cache[0] is not t:
+            flat = t.reshape(1, -1)
+            self._cache = (t, self._fn(np.ascontiguousarray(flat)).T.reshape((*t.shape, 3, self._n)))
+        return self._cache[1]
+
+    def y_inf(self, t) -> np.ndarray:
+        return self._values(t)[..., 0, :]
+
+    def dy_inf(self, t) -> np.ndarray:
+        return self._values(t)[..., 1, :]
+
+    def ddy_inf(self, t) -> np.ndarray:
+        return self._values(t)[..., 2, :]
+
+
+@lru_cache(maxsize=16)
+def _compiled_reference(reference) -> _SampledReference:
+    return _SampledReference(reference)
 
 
 def impacts_of_log(table, log) -> tuple[Impact, ...]:
