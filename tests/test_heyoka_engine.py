@@ -5,6 +5,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 hy = pytest.importorskip("heyoka", reason="method='heyoka' needs the optional heyoka package (the peers extra)")
 
@@ -102,6 +104,35 @@ def test_the_translated_ode_and_indicators_are_casadis(rng):
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)  # (heyoka may fuse a multiply-add)
 
 
+_BUILDERS = {
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b,
+    "neg": lambda a, b: -a, "twice": lambda a, b: 2 * a, "sq": lambda a, b: a**2, "eq": lambda a, b: a == b,
+    "ne": lambda a, b: a != b, "lt": lambda a, b: a < b, "le": lambda a, b: a <= b,
+    "not": lambda a, b: ca.logic_not(a), "and": lambda a, b: ca.logic_and(a, b),
+    "or": lambda a, b: ca.logic_or(a, b), "if_else": lambda a, b: ca.if_else(a, b, 0),
+    "fmin": lambda a, b: ca.fmin(a, b), "fmax": lambda a, b: ca.fmax(a, b), "fabs": lambda a, b: ca.fabs(a),
+}
+
+
+@pytest.mark.parametrize("name", list(_BUILDERS))
+def test_numbers_fold_as_casadi_evaluates_them_and_symbols_compile_to_the_same(name):
+    """Every operation, on numbers (folded while translating, as the contact flags are) and on heyoka
+    variables (compiled), gives CasADi's own value; the pairs include ties, zeros and signs."""
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    f = ca.Function("f", [a, b], [_BUILDERS[name](a, b)])
+    va, vb = hy.make_vars("va", "vb")
+    (compiled,) = casadi_to_heyoka(f, [[va], [vb]])
+    cf = hy.cfunc([hy.expression(e) if isinstance(e, float) else e for e in compiled], [va, vb])
+    pairs = [(0.0, 1.0), (1.0, 1.0), (2.0, -3.0), (-1.0, 0.0), (0.0, 0.0), (-2.5, -2.5), (3.0, 0.5)]
+    for x, y in pairs:
+        want = float(f(x, y))
+        (folded,) = casadi_to_heyoka(f, [[x], [y]])[0]
+        assert isinstance(folded, float)
+        assert folded == want or (np.isnan(folded) and np.isnan(want)), (name, x, y)
+        got = float(cf(np.array([x, y]))[0])
+        assert got == want or (np.isnan(got) and np.isnan(want)), (name, x, y)
+
+
 def test_translation_refuses_what_heyoka_cannot_express():
     x = ca.SX.sym("x")
     with pytest.raises(ValueError, match="OP_FLOOR"):
@@ -142,6 +173,32 @@ def test_a_second_table_with_distinct_gains_agrees_with_the_closed_form():
     assert len(ex.impacts) == 57
     assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-11
     assert _same_impacts(hk, ex, 1e-9) <= 1e-9
+
+
+def _before(result, horizon):
+    """The impacts of a run before the last microsecond of its horizon (one on T may be on either side)."""
+    return [(i.time, i.edge) for i in result.impacts if i.time < horizon - 1e-6]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_any_elastic_box_run_agrees_with_the_closed_form(seed):
+    """Random tables, gains, references, copies and observer starts: the engine is the closed form
+    to 1e-10 in P_inf, with the same impacts (one compiled model serves them all: they are parameters)."""
+    rng = np.random.default_rng(seed)
+    table = Table(*rng.uniform(0.5, 3.0, 2))
+    ref = FreeBallReference(table, rng.uniform(0, 1, 2) * table.lengths, rng.uniform(-1.5, 1.5, 2))
+    sc = Scenario(table, ref, Gains(tuple(rng.uniform(0.5, 3, 4)), tuple(rng.uniform(0.5, 3, 4))),
+                  q0=rng.uniform(0, 1, 2) * table.lengths, dq0=rng.uniform(-2, 2, 2),
+                  copy0=tuple(rng.integers(-2, 3, 2)), qhat0=rng.normal(size=2), vhat0=rng.normal(size=2),
+                  horizon=30.0, points=301)
+    ex = simulate(sc, method="exact")
+    hk = simulate(sc, method="heyoka")
+    assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-10
+    a, b = _before(hk, sc.horizon), _before(ex, sc.horizon)
+    assert len(a) == len(b)
+    assert sorted(e for _, e in a) == sorted(e for _, e in b)
+    assert np.max(np.abs(np.sort([t for t, _ in a]) - np.sort([t for t, _ in b])), initial=0.0) <= 1e-9
 
 
 def test_restitution_below_one_agrees_with_the_default_engine():
@@ -224,6 +281,15 @@ def test_a_resting_ball_is_released_when_the_force_turns():
     free = r.t > 2.0
     assert np.all(r.contact[free, 1] == 0)
     np.testing.assert_allclose(r.q[free, 1], (r.t[free] - 2.0) ** 3 / 6, atol=1e-12)
+
+
+def test_a_ball_grazing_along_an_edge_has_no_impact_on_it():
+    # along B at q2 = 0 with dq2 = 0 and no force: the impacts are R (t = 2) and L (t = 5) only
+    t = np.linspace(0.0, 6.0, 61)
+    r, _ = _plant(lambda tt: [0.0, 0.0], 1.0, [1.0, 0.0], [1.0, 0.0], t)
+    assert [(round(i.time, 12), i.edge) for i in r.impacts] == [(2.0, "R"), (5.0, "L")]
+    np.testing.assert_allclose(r.q[:, 1], 0.0, atol=0.0)
+    np.testing.assert_allclose(r.q[:, 0], np.where(t <= 2, 1 + t, np.where(t <= 5, 5 - t, t - 5)), atol=1e-12)
 
 
 def test_impacts_of_a_log_are_the_contact_models(paper):

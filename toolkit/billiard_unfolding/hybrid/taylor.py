@@ -147,6 +147,7 @@ _NUMERIC = {
     ca.OP_ADD: operator.add,
     ca.OP_SUB: operator.sub,
     ca.OP_MUL: operator.mul,
+    ca.OP_DIV: lambda a, b: float(np.divide(np.float64(a), b)),  # IEEE: x / 0 is +-inf or nan, as in CasADi
     ca.OP_NEG: operator.neg,
     ca.OP_TWICE: lambda a: 2.0 * a,
     ca.OP_SQ: lambda a: a * a,
@@ -237,7 +238,8 @@ def _elements(sp: ca.Sparsity) -> list[int]:
 
 def _apply(op: int, args: list, ops: dict):
     if all(isinstance(a, float) for a in args) and op in _NUMERIC:
-        return float(_NUMERIC[op](*args))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(_NUMERIC[op](*args))
     if op == ca.OP_MUL and any(isinstance(a, float) and a == 0.0 for a in args):
         return 0.0  # CasADi's own SX simplification (0 * x is 0)
     if op == ca.OP_ADD and isinstance(args[0], float) and args[0] == 0.0:
