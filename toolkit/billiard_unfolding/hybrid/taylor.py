@@ -50,7 +50,7 @@ import casadi as ca
 import numpy as np
 
 from .._limits import check_memory
-from .._validate import positive, time_grid
+from .._validate import positive
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
@@ -294,6 +294,7 @@ class HeyokaEngine:
         tr = model.transition
         self._tr = _Buffered(tr, {"index": self._index, "t": self._t, "x": self._x, "p": self._p},
                              {"post_x": self._post})
+        self._tr_eval = self._tr._eval
         # the force on a grid (the result's u, the check of the reference), compiled from the model's force_fn
         tau = hy.make_vars("tau")
         xv = hy.make_vars(*[f"x{i}" for i in range(X.size)])
@@ -359,26 +360,30 @@ class HeyokaEngine:
         """An event of the indicator ``index``: the transition applied to heyoka's state and parameters.
 
         Returns False (heyoka stops) when the contact mode changes, for :meth:`integrate` to go on
-        with that mode's integrator, or when the run has used up its events."""
+        with that mode's integrator, or when the run has used up its events.  (The body runs
+        once per impact: it keeps to a few NumPy operations on preallocated arrays.)"""
         state, pars = self._views  # heyoka's state and the held entries (NumPy views, no copy)
-        x = self._x
+        x, log = self._x, self.log
         x[self._cont] = state
         x[self._disc] = pars
         pre = x.copy()
-        if len(self.log) >= self.limit:
-            self.overflow = (ta.time, pre)
+        time = ta.time
+        if len(log) >= self.limit:
+            self.overflow = (time, pre)
             return False
         self._index[0] = index
-        self._t[0] = ta.time  # the run's t0 is 0: heyoka's time is the model's
-        self._tr()
+        self._t[0] = time  # the run's t0 is 0: heyoka's time is the model's
+        self._tr_eval()
         # a corner needs no second transition: the transition treats every edge within 1e-9 L as
         # hit, and re-arms every axis's thresholds past the ball, so no indicator is negative after it
         post = self._post.copy()
         state[:] = post[self._cont]
         pars[:] = post[self._disc]
-        self.log.append((ta.time, pre, post))
-        self._switch = post[self._modes].tolist() != self._mode
-        return not self._switch
+        log.append((time, pre, post))
+        if post[self._modes].tolist() != self._mode:
+            self._switch = True
+            return False
+        return True
 
     def _start(self, ta, time: float, x: np.ndarray) -> None:
         ta.time = time
@@ -469,11 +474,11 @@ class _Callback:
     this one looks its engine up at call time through a plain reference)."""
 
     def __init__(self, engine: HeyokaEngine, index: int):
-        self._engine = engine
+        self._event = engine._event  # (the bound method: one attribute lookup per event)
         self._index = index
 
     def __call__(self, ta, d_sgn) -> bool:
-        return self._engine._event(ta, self._index)
+        return self._event(ta, self._index)
 
     def __deepcopy__(self, memo):
         return self
@@ -517,7 +522,7 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     check_memory(f"points = {scenario.points}", scenario.points, "hybrid point", "use fewer output points")
     ref = scenario.reference
     key = None if isinstance(ref, FreeBallReference) else ref
-    t = time_grid("t (time grid)", scenario.t)
+    t = scenario.t  # (a valid grid by construction: linspace(0, T, points))
     model = _model("controller", key, float(positive("rest_velocity", rest_velocity)),
                    float(positive("rest_time", rest_time)), table.dim)
     if key is not None:
