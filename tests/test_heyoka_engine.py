@@ -292,6 +292,29 @@ def test_a_ball_grazing_along_an_edge_has_no_impact_on_it():
     np.testing.assert_allclose(r.q[:, 0], np.where(t <= 2, 1 + t, np.where(t <= 5, 5 - t, t - 5)), atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", [0, 5, 9])
+def test_pushed_balls_come_to_rest_in_a_corner_as_with_cvodes(seed):
+    """A constant force on a random table with random e: Zeno sequences on both axes, ending at rest
+    on two faces (a corner); the impacts and the final contacts are the CVODES engine's."""
+    from billiard_unfolding import simulate_plant
+
+    rng = np.random.default_rng(seed)
+    table = Table(*rng.uniform(0.5, 3.0, 2))
+    e, g = rng.uniform(0.2, 1.0), rng.uniform(-2, 2, 2)
+    q0, dq0 = rng.uniform(0.0, 1.0, 2) * table.lengths, rng.uniform(-3, 3, 2)
+    t = np.linspace(0, 20, 201)
+    model = HybridModel(lambda tt: [g[0], g[1]], None, 1e-6, 5e-2, 2)
+    engine = HeyokaEngine(model)
+    p = _plant_params(table, e)
+    xs, log = engine.integrate(_state(table, q0, dq0), p, t)
+    r = _result(table, model, None, t, xs, p, log, "heyoka", u=engine.force(t, xs, p))
+    c = simulate_plant(table, q0, dq0, t, force=lambda tt: [g[0], g[1]], restitution=e)
+    assert np.all(r.contact[-1] != 0) and r.contact[-1].tolist() == c.contact[-1].tolist()
+    assert _same_impacts(r, c, 1e-6) <= 1e-6
+    np.testing.assert_allclose(r.q, c.q, atol=1e-8)
+    assert r.info["max_outside"] == 0.0
+
+
 def test_impacts_of_a_log_are_the_contact_models(paper):
     m = _model("controller", None, 1e-6, 5e-2, 2)
     engine = HeyokaEngine(m)
