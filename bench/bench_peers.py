@@ -190,7 +190,7 @@ def scipy_peer(sc: Scenario):
             if side:
                 c[j] += 2 * s[j] * L[j]
             s[j] = -s[j]
-            x[j] = side * L[j]
+            x[j] = 2 * side * L[j] - x[j]  # the mirror image: q_inf = c + s q unchanged
             hits.append(te)
         t0 = te
         if te >= t_grid[-1]:
@@ -210,10 +210,15 @@ def _engine_only(sc: Scenario):
     x0 = _state(sc.table, sc.q0, sc.dq0, sc.qhat0, sc.vhat0, sc.copy0)
     p = _params(sc)
 
+    X = engine.model.state
+
     def run():
         xs, log = engine.integrate(x0, p, sc.t)
-        c, s = xs[:, engine.model.state["c"]], xs[:, engine.model.state["s"]]
-        return c + s * xs[:, engine.model.state["q"]], [e[0] for e in log]
+        q_inf = xs[:, X["c"]] + xs[:, X["s"]] * xs[:, X["q"]]
+        # the impacts: per event, the axes whose copy flips or that come to rest (a corner has two)
+        pre, post = np.array([e[1] for e in log]), np.array([e[2] for e in log])
+        hits = (pre[:, X["s"]] != post[:, X["s"]]) | ((pre[:, X["k"]] == 0) & (post[:, X["k"]] != 0))
+        return q_inf, np.repeat([e[0] for e in log], hits.sum(axis=1))
 
     return run
 

@@ -75,7 +75,7 @@ def _hy():
         import heyoka
     except ImportError:
         raise ImportError("method='heyoka' needs the heyoka package: pip install 'billiard-unfolding[peers]' "
-                          "(or pip install 'heyoka>=7.10,<7.15')") from None
+                          "(or pip install 'heyoka>=7.13,<7.15')") from None
     return heyoka
 
 
