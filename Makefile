@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_exact_grids.py
 	$(BIN)/python bench/bench_sampled.py
+	$(BIN)/python bench/bench_peers.py
 
 # Mutation testing of the numeric core with cosmic-ray (slow, not in CI; docs/guide/mutation.md):
 # `make mutation` runs every module of mutation/modules.toml, `make mutation MODULE=exact` one
