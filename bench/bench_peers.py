@@ -15,7 +15,8 @@ as the peers return them, without building the result: the force, the reference,
 folded positions and the impact records on the grid).
 
 Each method runs best-of-N after one untimed run (which builds the compiled models; building
-is excluded).  Printed per scenario and method: the best time, its ratio to the hand-written
+is excluded), in interleaved rounds (each method once per round), so that the load of a
+shared machine weighs on all alike.  Printed per scenario and method: the best time, its ratio to the hand-written
 heyoka, the max |q_inf - q_inf(closed form)| over the grid (where the closed form does not
 apply, e < 1 or a reference that is not a free ball: against the hand-written heyoka, marked
 "vs peer") and the number of impacts.
@@ -224,16 +225,6 @@ def _engine_only(sc: Scenario):
 
 
 # --------------------------------------------------------------------------- timing
-def best_of(fn, repeat: int):
-    out = fn()  # untimed: builds and caches compiled models
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
-
-
 def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tuple]:
     peer = HeyokaPeer(sc)
     closed_form = sc.restitution == 1.0 and isinstance(sc.reference, FreeBallReference)
@@ -245,17 +236,24 @@ def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tupl
         "ours: heyoka engine": (lambda: simulate(sc, method="heyoka"), repeat),
         "  its integration alone": (_engine_only(sc), repeat),
     }
+    runs = {label: spec for label, spec in runs.items() if spec is not None}
+    # interleaved: round after round, each method once (the slow ones in their first rounds only),
+    # so that the load of a shared machine weighs on every method alike; the best round counts
+    outs = {label: fn() for label, (fn, _) in runs.items()}  # untimed: builds and caches compiled models
+    best = dict.fromkeys(runs, np.inf)
+    for r in range(max(n for _, n in runs.values())):
+        for label, (fn, n) in runs.items():
+            if r < n:
+                t0 = time.perf_counter()
+                outs[label] = fn()
+                best[label] = min(best[label], time.perf_counter() - t0)
     results = {}
-    for label, spec in runs.items():
-        if spec is None:
-            continue
-        fn, n = spec
-        t, out = best_of(fn, n)
+    for label, out in outs.items():
         if isinstance(out, tuple):
             q_inf, n_imp = out[0], len(out[1])
         else:
             q_inf, n_imp = out.q_inf, len(out.impacts)
-        results[label] = (t, q_inf, n_imp)
+        results[label] = (best[label], q_inf, n_imp)
     ref_label = "ours: exact" if closed_form else "heyoka (by hand)"
     q_ref = results[ref_label][1]
     t_peer = results["heyoka (by hand)"][0]
