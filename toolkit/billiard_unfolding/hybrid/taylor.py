@@ -42,6 +42,8 @@ heyoka is an optional dependency (the ``peers`` extra: ``pip install 'billiard-u
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import operator
 from functools import lru_cache
@@ -416,7 +418,8 @@ class HeyokaEngine:
             # the grid from the current time (after a switch: the event's time prepended)
             fresh = t[done] != time
             grid = np.concatenate([[time], t[done:]]) if fresh else t[done:]
-            res = ta.propagate_grid(grid)
+            with _collector_paused():  # (the callbacks allocate the event log)
+                res = ta.propagate_grid(grid)
             outcome, states = res[0], res[-1]
             states = states[1:] if fresh else states
             parts.append(states)
@@ -539,10 +542,26 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
         raise ValueError(f"the controller's force (from the reference) is not finite at t = {t[i]:.6g} "
                          f"(u = {u0[i].tolist()}); it must be finite at every time")
     xs, log = engine.integrate(x0, p, t, int(max_events))
+    with _collector_paused():
+        impacts = impacts_of_log(table, log)
     if not math.isfinite(float(np.max(np.abs(xs)))):
         raise RuntimeError("the heyoka integration produced non-finite states: " + (model.cause(xs[0], p) or ""))
-    return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p),
-                   impacts=impacts_of_log(table, log))
+    return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p), impacts=impacts)
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """Python's cyclic garbage collector paused (and restored as it was) while a run allocates its
+    event log and impact records: one tuple per event and one record per impact, none of them in a
+    cycle.  Its passes over the whole heap during that allocation were measured to cost more than
+    the records themselves on long runs (T = 10^4 s, 9500 impacts: ~80 ms of ~180 ms)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 class _SampledReference:
@@ -582,6 +601,15 @@ def _compiled_reference(reference) -> _SampledReference:
     return _SampledReference(reference)
 
 
+def _impact(time: float, edge: str, v_before: tuple, v_after: tuple) -> Impact:
+    """An :class:`Impact` from fields that already have its types (Python floats, tuples of them):
+    the same record as ``Impact(...)`` without its conversions, which cost more than the rest of
+    a long run's result (``tests/test_heyoka_engine.py`` compares the two)."""
+    imp = object.__new__(Impact)
+    imp.__dict__.update(time=time, edge=edge, v_before=v_before, v_after=v_after)
+    return imp
+
+
 def impacts_of_log(table, log) -> tuple[Impact, ...]:
     """The impacts of an event log ``(t, pre, post)`` of the contact model, sorted by time.
 
@@ -608,7 +636,7 @@ def impacts_of_log(table, log) -> tuple[Impact, ...]:
     rows, axes = np.nonzero(hit)
     names = table.edge_names
     v_before, v_after = pre[:, X["dq"]].tolist(), post[:, X["dq"]].tolist()
-    out = [Impact(th, names[2 * j + sd], v_before[i], v_after[i])
+    out = [_impact(th, names[2 * j + sd], tuple(v_before[i]), tuple(v_after[i]))
            for i, j, th, sd in zip(rows.tolist(), axes.tolist(), t_hit[rows, axes].tolist(), side[rows, axes].tolist(),
                                    strict=True)]
     out.sort(key=lambda i: i.time)
