@@ -348,3 +348,19 @@ def test_no_indicator_is_negative_after_a_transition(rng):
         post = np.array(m.transition(index=index, t=t, x=x, p=p)["post_x"]).ravel()
         assert np.all(np.array(zero(t, post, p)).ravel() > 0)
 
+
+
+def test_the_command_line_runs_the_engine(tmp_path):
+    from billiard_unfolding.cli import main
+    from click.testing import CliRunner
+
+    out = tmp_path / "run.csv"
+    res = CliRunner().invoke(main, ["simulate", "--method", "heyoka", "--restitution", "0.9", "--horizon", "10",
+                                    "--points", "101", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "heyoka" in res.output
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    from billiard_unfolding import paper_example
+
+    ref = simulate(paper_example(restitution=0.9, horizon=10.0, points=101), method="hybrid")
+    np.testing.assert_allclose(data[:, 5:7], ref.q_inf, atol=1e-7)  # qinf1, qinf2
