@@ -26,6 +26,7 @@ from billiard_unfolding.hybrid.contact import (  # noqa: E402
     _plant_params,
     _result,
     _state,
+    simulate_hybrid,
 )
 from billiard_unfolding.hybrid.taylor import HeyokaEngine, casadi_to_heyoka, impacts_of_log  # noqa: E402
 
@@ -111,6 +112,7 @@ _BUILDERS = {
     "not": lambda a, b: ca.logic_not(a), "and": lambda a, b: ca.logic_and(a, b),
     "or": lambda a, b: ca.logic_or(a, b), "if_else": lambda a, b: ca.if_else(a, b, 0),
     "fmin": lambda a, b: ca.fmin(a, b), "fmax": lambda a, b: ca.fmax(a, b), "fabs": lambda a, b: ca.fabs(a),
+    "sign": lambda a, b: ca.sign(a),
 }
 
 
@@ -123,7 +125,11 @@ def test_numbers_fold_as_casadi_evaluates_them_and_symbols_compile_to_the_same(n
     va, vb = hy.make_vars("va", "vb")
     (compiled,) = casadi_to_heyoka(f, [[va], [vb]])
     cf = hy.cfunc([hy.expression(e) if isinstance(e, float) else e for e in compiled], [va, vb])
-    pairs = [(0.0, 1.0), (1.0, 1.0), (2.0, -3.0), (-1.0, 0.0), (0.0, 0.0), (-2.5, -2.5), (3.0, 0.5)]
+    pairs = [(0.0, 1.0), (1.0, 1.0), (2.0, -3.0), (-1.0, 0.0), (0.0, 0.0), (-2.5, -2.5), (3.0, 0.5), (0.5, -1.0),
+             (-0.5, 0.0), (-1.0, 1.0)]
+    # one operand a number, the other a variable: the simplifications of the translation (x + 0, 0 * x, ...)
+    mixed = [hy.cfunc([hy.expression(e) if isinstance(e, float) else e for e in casadi_to_heyoka(f, args)[0]],
+                      [va, vb]) for args in ([[va], [y]] for y in (0.0, 1.0, -1.0))]
     for x, y in pairs:
         want = float(f(x, y))
         (folded,) = casadi_to_heyoka(f, [[x], [y]])[0]
@@ -131,6 +137,35 @@ def test_numbers_fold_as_casadi_evaluates_them_and_symbols_compile_to_the_same(n
         assert folded == want or (np.isnan(folded) and np.isnan(want)), (name, x, y)
         got = float(cf(np.array([x, y]))[0])
         assert got == want or (np.isnan(got) and np.isnan(want)), (name, x, y)
+        if y in (0.0, 1.0, -1.0):
+            got = float(mixed[(0.0, 1.0, -1.0).index(y)](np.array([x, 0.0]))[0])
+            assert got == want or (np.isnan(got) and np.isnan(want)), (name, x, y, "mixed")
+
+
+def test_a_structural_zero_is_zero():
+    x = ca.SX.sym("x")
+    f = ca.Function("f", [x], [ca.vertcat(x, ca.SX(1, 1), 2 * x)])
+    assert not f.sparsity_out(0).is_dense()
+    out = casadi_to_heyoka(f, [[hy.make_vars("a")]])[0]
+    assert out[1] == 0.0 and isinstance(out[1], float)
+
+
+def test_the_engine_runs_the_default_engines_model_by_default():
+    import inspect
+
+    from billiard_unfolding.hybrid.taylor import simulate_heyoka
+
+    mine, theirs = inspect.signature(simulate_heyoka).parameters, inspect.signature(simulate_hybrid).parameters
+    for name in ("rest_velocity", "rest_time", "max_events"):
+        assert mine[name].default == theirs[name].default
+
+
+def test_a_force_that_overflows_is_refused_at_its_first_time():
+    # the reference is finite, the force 10 (y - qhat) is not from t = 17 on (10 * 1e306 * 18 > 1.8e308)
+    ref = UnfoldedReference(TAB, lambda t: [1e306 * (1 + t), 0.75], lambda t: [1e306, 0.0], lambda t: [0.0, 0.0])
+    sc = TWO.replace(reference=ref, gains=Gains((1, 1, 1, 1), (1, 10, 1, 1)), horizon=20.0, points=21)
+    with pytest.raises(ValueError, match=r"force \(from the reference\) is not finite at t = 17 "):
+        simulate(sc, method="heyoka")
 
 
 def test_translation_refuses_what_heyoka_cannot_express():

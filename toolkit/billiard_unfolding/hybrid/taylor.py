@@ -164,6 +164,7 @@ _NUMERIC = {
     ca.OP_FMIN: min,
     ca.OP_FMAX: max,
     ca.OP_FABS: abs,
+    ca.OP_SIGN: lambda a: float(np.sign(a)),
 }
 
 
@@ -254,7 +255,8 @@ def _apply(op: int, args: list, ops: dict):
     if fn is None:
         raise ValueError(f"the model uses {_op_name(op)}, which has no heyoka counterpart here; "
                          "run it with method='hybrid'")
-    return fn(*args)
+    hy = _hy()
+    return fn(*[hy.expression(a) if isinstance(a, float) else a for a in args])
 
 
 class HeyokaEngine:
@@ -348,16 +350,6 @@ class HeyokaEngine:
         pars = np.tile(np.asarray(p, dtype=float)[: self._force.nparams, None], (1, len(t)))
         return self._force(np.ascontiguousarray(inputs), pars=np.ascontiguousarray(pars)).T
 
-    def transition(self, index: int, t: float, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
-        """The model's transition for the indicator ``index`` at the model time ``t`` (a new array);
-        ``p`` default: the parameters of the current run."""
-        self._index[0], self._t[0] = index, t
-        self._x[:] = x
-        if p is not None:
-            self._p[:] = p
-        self._tr()
-        return self._post.copy()
-
     def _event(self, ta, index: int) -> bool:
         """An event of the indicator ``index``: the transition applied to heyoka's state and parameters.
 
@@ -435,9 +427,8 @@ class HeyokaEngine:
                     "there): the closed loop diverges or chatters (check the gains and the force); raise "
                     "max_events for a run that really has that many impacts")
             if outcome != hy.taylor_outcome.time_limit or done != len(t):
-                stop = float(t[done - 1]) if done else float(t[0])
                 cause = self.model.cause(x, p)
-                raise RuntimeError(f"the heyoka integration stopped ({outcome}) after t = {stop:.6g}: "
+                raise RuntimeError(f"the heyoka integration stopped ({outcome}) at t = {ta.time:.6g}: "
                                    + (cause or "the state or the force is not finite there"))
         xs = np.empty((len(t), self.model.state.size))
         xs[:, self.continuous] = np.vstack(parts)
