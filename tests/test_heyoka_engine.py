@@ -31,6 +31,7 @@ from billiard_unfolding.hybrid.contact import (  # noqa: E402
 from billiard_unfolding.hybrid.taylor import HeyokaEngine, casadi_to_heyoka, impacts_of_log  # noqa: E402
 
 TAB = Table(2.0, 1.5)
+STATE_LAYOUT = _model("controller", None, 1e-6, 5e-2, 2).state
 TWO = Scenario(TAB, FreeBallReference(TAB, [1.5, 1.0], [0.7, -0.9]), Gains((2.5, 2.0, 1.8, 1.2), (1.9, 1.3, 1.6, 1.0)),
                q0=[0.5, 0.4], dq0=[0.8, 0.6], copy0=(0, 0), horizon=60.0, points=601)
 
@@ -112,7 +113,7 @@ _BUILDERS = {
     "not": lambda a, b: ca.logic_not(a), "and": lambda a, b: ca.logic_and(a, b),
     "or": lambda a, b: ca.logic_or(a, b), "if_else": lambda a, b: ca.if_else(a, b, 0),
     "fmin": lambda a, b: ca.fmin(a, b), "fmax": lambda a, b: ca.fmax(a, b), "fabs": lambda a, b: ca.fabs(a),
-    "sign": lambda a, b: ca.sign(a),
+    "sign": lambda a, b: ca.sign(a), "inv": lambda a, b: 1 / a,
 }
 
 
@@ -174,6 +175,8 @@ def test_translation_refuses_what_heyoka_cannot_express():
         casadi_to_heyoka(ca.Function("f", [x], [ca.floor(x) + x]), [[hy.make_vars("a")]])
     with pytest.raises(ValueError, match="one entry per input"):
         casadi_to_heyoka(ca.Function("f", [x], [x]), [])
+    with pytest.raises(ValueError, match="has 1 entries, got 2"):
+        casadi_to_heyoka(ca.Function("f", [x], [x]), [[1.0, 2.0]])
     with pytest.raises(ValueError, match="SX Function"):
         casadi_to_heyoka(ca.Function("f", [ca.MX.sym("y")], [ca.MX.sym("y") * 0]), [[1.0]])
 
@@ -359,6 +362,29 @@ def test_impacts_of_a_log_are_the_contact_models(paper):
     _, log = engine.integrate(x0, _params(paper), paper.t)
     assert impacts_of_log(paper.table, log) == _impacts_from_log(paper.table, log)
     assert impacts_of_log(paper.table, []) == ()
+
+
+def test_a_run_may_use_exactly_max_events():
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    from billiard_unfolding.hybrid.contact import _params
+
+    x0 = _state(TWO.table, TWO.q0, TWO.dq0, TWO.qhat0, TWO.vhat0, TWO.copy0)
+    _, log = HeyokaEngine(m).integrate(x0, _params(TWO), TWO.t)
+    assert len(simulate(TWO, method="heyoka", max_events=len(log)).impacts) == 57
+    with pytest.raises(RuntimeError, match=f"max_events = {len(log) - 1}"):
+        simulate(TWO, method="heyoka", max_events=len(log) - 1)
+
+
+def test_an_event_that_only_starts_a_rest_is_an_impact():
+    """A graze pushed onto a face starts resting contact without flipping the copy: still an impact
+    (the rule of the contact model's own log reader), on the face the ball is at."""
+    X = STATE_LAYOUT
+    pre = X.pack(q=[1.0, 0.0], dq=[0.5, 0.0], qh=0, vh=0, c=0, s=1, k=0, b0=-1e-9, bL=[3.0, 1.0])
+    post = X.pack(q=[1.0, 0.0], dq=[0.5, 0.0], qh=0, vh=0, c=0, s=1, k=[0, -1], b0=-1e-9, bL=[3.0, 1.0])
+    log = [(2.0, pre, post)]
+    want = _impacts_from_log(Table(3.0, 1.0), log)
+    assert [(i.time, i.edge) for i in want] == [(2.0, "B")]
+    assert impacts_of_log(Table(3.0, 1.0), log) == want
 
 
 def test_bad_input_is_refused_by_name(paper):

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import math
 import operator
 from functools import lru_cache
 
@@ -153,6 +152,7 @@ _NUMERIC = {
     ca.OP_NEG: operator.neg,
     ca.OP_TWICE: lambda a: 2.0 * a,
     ca.OP_SQ: lambda a: a * a,
+    ca.OP_INV: lambda a: float(np.divide(1.0, np.float64(a))),
     ca.OP_EQ: lambda a, b: float(a == b),
     ca.OP_NE: lambda a, b: float(a != b),
     ca.OP_LT: lambda a, b: float(a < b),
@@ -532,11 +532,9 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
         i = int(bad[0])
         raise ValueError(f"the controller's force (from the reference) is not finite at t = {t[i]:.6g} "
                          f"(u = {u0[i].tolist()}); it must be finite at every time")
-    xs, log = engine.integrate(x0, p, t, int(max_events))
+    xs, log = engine.integrate(x0, p, t, int(max_events))  # (a non-finite state stops it with its cause)
     with _collector_paused():
         impacts = impacts_of_log(table, log)
-    if not math.isfinite(float(np.max(np.abs(xs)))):
-        raise RuntimeError("the heyoka integration produced non-finite states: " + (model.cause(xs[0], p) or ""))
     return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p), impacts=impacts)
 
 
