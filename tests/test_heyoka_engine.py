@@ -425,3 +425,15 @@ def test_the_command_line_runs_the_engine(tmp_path):
 
     ref = simulate(paper_example(restitution=0.9, horizon=10.0, points=101), method="hybrid")
     np.testing.assert_allclose(data[:, 5:7], ref.q_inf, atol=1e-7)  # qinf1, qinf2
+
+
+def test_a_box_in_three_dimensions_agrees_with_the_closed_form():
+    from billiard_unfolding import shape_example
+
+    sc = shape_example("box", horizon=30.0, points=301)
+    assert sc.dim == 3
+    ex = simulate(sc, method="exact")
+    hk = simulate(sc, method="heyoka")
+    assert len(ex.impacts) > 20
+    assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-11
+    assert _same_impacts(hk, ex, 1e-9) <= 1e-9

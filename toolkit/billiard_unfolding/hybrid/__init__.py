@@ -5,6 +5,9 @@
   interface, with :class:`Layout` naming the blocks of state and parameter vectors;
 * :mod:`.contact`: the rectangle's contact model (restitution and resting contact):
   :class:`HybridModel`, :func:`simulate_hybrid`, :func:`simulate_plant`, :class:`HeldForcePlant`;
+* :mod:`.taylor`: a second engine for the contact model, heyoka's Taylor integrator compiled
+  from the model's CasADi expressions (optional: the ``peers`` extra; imported on first use
+  by ``simulate(..., method="heyoka")``);
 * :mod:`.reflection`: the reflection model of every table (the triangles; boxes in n != 2
   dimensions): :class:`ReflectionModel`, :func:`simulate_reflection`, :func:`simulate_free_ball`.
 

@@ -498,6 +498,12 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     rest_velocity, rest_time : when an impact turns into resting contact (see :class:`HybridModel`).
     max_events : the run stops with ``RuntimeError`` after this many impacts.
 
+    Notes
+    -----
+    The compiled engine of a model is cached per process and holds the state of the run it
+    integrates: runs in parallel go to separate processes (as the sweeps' Dask workers do),
+    not to threads of one process.
+
     Examples
     --------
     >>> from billiard_unfolding import paper_example
