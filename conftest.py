@@ -1,7 +1,8 @@
 """Collection rules for the whole checkout: the heyoka engine's doctests need the optional heyoka package."""
 
-import importlib.util
+try:  # heyoka is the peers extra; without it the doctests of the heyoka engine are not collected
+    import heyoka  # noqa: F401
 
-# without heyoka (the peers extra) the doctests of the heyoka engine are not collected;
-# tests/test_heyoka_engine.py skips itself with the reason
-collect_ignore = [] if importlib.util.find_spec("heyoka") else ["toolkit/billiard_unfolding/hybrid/taylor.py"]
+    collect_ignore: list[str] = []
+except ImportError:  # (tests/test_heyoka_engine.py skips itself with the reason)
+    collect_ignore = ["toolkit/billiard_unfolding/hybrid/taylor.py"]

@@ -386,6 +386,8 @@ def run_and_report(run, out, figure, draw, scenario: Scenario | None = None) -> 
         raise click.UsageError(str(exc)) from None
     except RuntimeError as exc:  # the integrator gave up; the message names the cause
         raise click.ClickException(f"the simulation failed: {exc}") from None
+    except ImportError as exc:  # an optional engine (--method heyoka) that is not installed
+        raise click.ClickException(str(exc)) from None
     report_run(result, time.perf_counter() - t0, out, scenario)
     if figure is not None:
         click.echo(f"wrote {draw(result, figure)}")
