@@ -10,7 +10,7 @@ OUT     ?= out
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,studies,docs]"
+	$(BIN)/python -m pip install --quiet -e ".[test,studies,docs,peers]"
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_exact_grids.py
 	$(BIN)/python bench/bench_sampled.py
+	$(BIN)/python bench/bench_peers.py
 
 # Mutation testing of the numeric core with cosmic-ray (slow, not in CI; docs/guide/mutation.md):
 # `make mutation` runs every module of mutation/modules.toml, `make mutation MODULE=exact` one

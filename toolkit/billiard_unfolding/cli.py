@@ -356,8 +356,9 @@ def report_run(result, seconds: float, out, scenario: Scenario | None = None) ->
 
 @main.command()
 @scenario_options
-@click.option("--method", type=click.Choice(["hybrid", "exact"]), default="hybrid", show_default=True,
-              help="hybrid: CasADi model in P with impacts as events; exact: closed form in P_inf.")
+@click.option("--method", type=click.Choice(["hybrid", "exact", "heyoka"]), default="hybrid", show_default=True,
+              help="hybrid: CasADi model in P with impacts as events; exact: closed form in P_inf; heyoka: the "
+                   "hybrid model on a box compiled into heyoka's Taylor integrator (the peers extra).")
 @click.option("--figure", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also draw the run (P_inf, P, inputs, errors) to this PNG/PDF.")
 @click.option("--compensation", type=click.Choice(list(COMPENSATIONS)), default="none", show_default=True,
@@ -397,6 +398,8 @@ def run_and_report(run, out, figure, draw, scenario: Scenario | None = None) -> 
         raise click.UsageError(str(exc)) from None
     except RuntimeError as exc:  # the integrator gave up; the message names the cause
         raise click.ClickException(f"the simulation failed: {exc}") from None
+    except ImportError as exc:  # an optional engine (--method heyoka) that is not installed
+        raise click.ClickException(str(exc)) from None
     report_run(result, time.perf_counter() - t0, out, scenario)
     if figure is not None:
         click.echo(f"wrote {draw(result, figure)}")

@@ -462,12 +462,15 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
             raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
-def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
+def _result(table, model, ref, t, xs, p, log, method, u=None, impacts=None) -> SimulationResult:
+    """The result of a run from its states ``xs`` on ``t`` and its event log (``u``, ``impacts``:
+    the force on the grid and the impacts when the caller has them, else found here)."""
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
-    u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
+    if u is None:
+        u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
     y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     return SimulationResult(
@@ -482,7 +485,7 @@ def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
         u=u,
         qhat=xs[:, X["qh"]],
         vhat=xs[:, X["vh"]],
-        impacts=_impacts_from_log(table, log),
+        impacts=_impacts_from_log(table, log) if impacts is None else impacts,
         contact=xs[:, X["k"]].astype(int),
         method=method,
         info=_info(model, table, t, xs, p, log, q_raw),
