@@ -253,6 +253,20 @@ def test_restitution_below_one_agrees_with_the_default_engine():
         assert imp.v_after[j] == pytest.approx(-0.8 * imp.v_before[j], rel=1e-9)
 
 
+@pytest.mark.parametrize("compensation", ["known", "learned"])
+def test_compensated_controller_agrees_with_the_default_engine(compensation):
+    # the compensation's states and jump come with the model: the same run on both engines
+    # (to the default engine's event location: its jump of the observer is not replayed)
+    sc = TWO.replace(restitution=0.9, compensation=compensation)
+    hk = simulate(sc, method="heyoka")
+    cv = simulate(sc, method="hybrid")
+    assert len(hk.impacts) > 20
+    np.testing.assert_allclose(hk.q_inf, cv.q_inf, atol=2e-6)
+    np.testing.assert_allclose(hk.vhat, cv.vhat, atol=2e-6)
+    assert _same_impacts(hk, cv, 1e-6) <= 1e-6
+    np.testing.assert_allclose(hk.info["restitution_estimate"], cv.info["restitution_estimate"], atol=1e-6)
+
+
 def test_a_reference_that_is_not_a_free_ball_agrees_with_the_default_engine():
     wave = UnfoldedReference.from_position(TAB, lambda t: [1.0 + 0.7 * t + 0.3 * ca.sin(t), 0.75 - 0.9 * ca.cos(t)])
     sc = TWO.replace(reference=wave, horizon=30.0, points=301)

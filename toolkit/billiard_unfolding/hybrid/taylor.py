@@ -524,12 +524,13 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     key = None if isinstance(ref, FreeBallReference) else ref
     t = scenario.t  # (a valid grid by construction: linspace(0, T, points))
     model = _model("controller", key, float(positive("rest_velocity", rest_velocity)),
-                   float(positive("rest_time", rest_time)), table.dim)
+                   float(positive("rest_time", rest_time)), table.dim, scenario.compensation)
     if key is not None:
         # the reference on the grid, compiled from its CasADi form (the one the model holds)
         ref = _compiled_reference(key)
         _check_reference(ref, t)
-    x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0)
+    x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0,
+                scenario.compensation, scenario.restitution_guess)
     p = _params(scenario)
     engine = _engine(model, None if tol is None else float(tol))
     u0 = engine.force(t, np.tile(x0, (len(t), 1)), p)
