@@ -462,8 +462,9 @@ def test_cli_rejects_bad_input_without_traceback(args, code, words, tmp_path):
 
 
 def test_sweep_with_a_failing_scenario_exits_non_zero_saying_how_many_and_why(tmp_path):
-    # valid parameters, but the hybrid model cannot integrate: the ball starts 3e6 from the observer
-    spec = _spec(tmp_path, "[sweep]\nbatch_size = 2\n[base]\nhorizon = 1.0\npoints = 3\nrestitution = 0.9\n"
+    # valid parameters, but the hybrid model stops: the ball starts 3e6 from the observer, whose transient
+    # drives more than max_events impacts (the compiled loop) or impacts too fast for CVODES to locate
+    spec = _spec(tmp_path, "[sweep]\nbatch_size = 2\n[base]\nhorizon = 10.0\npoints = 3\nrestitution = 0.999\n"
                            "[grid]\ncopy = [[0, 0], [1000000, 0]]\n")
     res = CliRunner().invoke(main, ["sweep", spec, "--out", str(tmp_path / "s"), "--workers", "1",
                                     "--no-progress", "--no-plots"])

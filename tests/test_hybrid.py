@@ -31,6 +31,20 @@ from billiard_unfolding.hybrid.driver import integrate
 from scipy.linalg import expm
 
 
+@pytest.fixture(autouse=True, params=["compiled", "cvodes"])
+def engine(request, monkeypatch):
+    """Every test runs on both engines of the driver: the compiled event loop, and CVODES, which
+    the default engine falls back to where no C compiler is found (here: its library refused)."""
+    if request.param == "cvodes":
+        from billiard_unfolding.hybrid import compiled
+
+        def refuse(model):
+            raise compiled.CompiledLoopError("no C compiler (refused by the test)")
+
+        monkeypatch.setattr(compiled, "library", refuse)
+    return request.param
+
+
 def _match_impacts(exact, hybrid, horizon, tol):
     """Every impact of the closed form (before T) is in the hybrid list, same wall, within tol."""
     hyb = [(i.time, i.edge) for i in hybrid.impacts]
@@ -45,7 +59,7 @@ def _match_impacts(exact, hybrid, horizon, tol):
     return worst
 
 
-def test_paper_example_hybrid_vs_exact(paper):
+def test_paper_example_hybrid_vs_exact(paper, engine):
     ex = simulate(paper, method="exact")
     hy = simulate(paper, method="hybrid")
     assert len(ex.impacts) > 40
@@ -58,6 +72,7 @@ def test_paper_example_hybrid_vs_exact(paper):
     _match_impacts(ex, hy, paper.horizon, 1e-7)
     assert hy.info["max_outside"] < 1e-6
     assert hy.tracking_error[-1] < 1e-10
+    assert hy.info["engine"] == engine
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -461,7 +476,8 @@ def test_rest_near_edges(u, q, want_q, want_k):
 
 def test_plant_result_has_no_reference():
     r = simulate_plant(TAB, [1.0, 0.5], [1.0, 0.0], [0.0, 1.0, 2.0])
-    assert r.info["max_outside"] == 0.0          # never at an edge: never outside P
+    # never past an edge (it reaches q1 = L1 = 3 at the last time, t = 2): never outside P, to rounding
+    assert r.info["max_outside"] <= 1e-15
     assert r.y_inf.shape == r.dy_inf.shape == r.y.shape == (3, 2)
     assert np.all(np.isnan(r.y_inf)) and np.all(np.isnan(r.dy_inf))
 

@@ -64,7 +64,20 @@ from ..reference import FreeBallReference, Reference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 from ..tables import Box, Table
-from .driver import _NO_CAUSE, EDGE_EPS, MAX_EVENTS, MAX_INTERVALS, Layout, advance, check_force, integrate, not_finite
+from .driver import (
+    _NO_CAUSE,
+    EDGE_EPS,
+    MAX_EVENTS,
+    MAX_INTERVALS,
+    EventLog,
+    Layout,
+    advance,
+    check_force,
+    engine_name,
+    forces,
+    integrate,
+    not_finite,
+)
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
@@ -320,23 +333,30 @@ def _cause(model, x0, p, seg) -> str:
 
 def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
     X = state_layout(table.dim)
-    out = []
-    for tt, pre, post in log:
-        for j in range(table.dim):
-            s_pre, s_post = pre[X["s"]][j], post[X["s"]][j]
-            k_pre, k_post = pre[X["k"]][j], post[X["k"]][j]
-            if s_pre != s_post or (k_pre == 0 and k_post != 0):
-                L = table.lengths[j]
-                side = 1 if post[X["q"]][j] >= 0.5 * L else 0
-                # the event is located within ~1e-6 s (and past the EDGE_EPS offset): move
-                # the time to where the motion crossed the edge, to first order
-                q_pre, v_pre = pre[X["q"]][j], pre[X["dq"]][j]
-                overshoot = (q_pre - L) if side else -q_pre
-                t_hit = max(0.0, tt - overshoot / abs(v_pre)) if v_pre != 0 else tt
-                out.append(Impact(float(t_hit), table.edge_names[2 * j + side], tuple(pre[X["dq"]]),
-                                  tuple(post[X["dq"]])))
-    out.sort(key=lambda i: i.time)
-    return tuple(out)
+    ev = EventLog.of(log, X.size)
+    if len(ev) == 0:
+        return ()
+    pre, post = ev.pre, ev.post
+    s_pre, s_post, k_pre, k_post = pre[:, X["s"]], post[:, X["s"]], pre[:, X["k"]], post[:, X["k"]]
+    # an impact on axis j: the copy flips there, or the ball comes to rest there
+    hit = (s_pre != s_post) | ((k_pre == 0) & (k_post != 0))
+    L = np.asarray(table.lengths, dtype=float)
+    side = post[:, X["q"]] >= 0.5 * L
+    # the event is located just past the EDGE_EPS offset: move the time to where the motion
+    # crossed the edge, to first order
+    q_pre, v_pre = pre[:, X["q"]], pre[:, X["dq"]]
+    overshoot = np.where(side, q_pre - L, -q_pre)
+    tt = np.broadcast_to(ev.t[:, None], hit.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_hit = np.where(v_pre != 0, np.maximum(0.0, tt - overshoot / np.abs(v_pre)), tt)
+    rows, axes = np.nonzero(hit)  # events in order, axes in order within an event
+    order = np.argsort(t_hit[rows, axes], kind="stable")
+    rows, axes = rows[order], axes[order]
+    names = table.edge_names
+    edge = (2 * axes + side[rows, axes]).tolist()
+    vb, va = pre[rows][:, X["dq"]].tolist(), post[rows][:, X["dq"]].tolist()
+    return tuple(Impact(th, names[e], tuple(b), tuple(a))
+                 for th, e, b, a in zip(t_hit[rows, axes].tolist(), edge, vb, va, strict=True))
 
 
 def _arm(table: Table) -> dict[str, np.ndarray]:
@@ -364,19 +384,23 @@ def _params(scenario: Scenario) -> np.ndarray:
                        gains=scenario.gains.vector(), y0=y0, v=v, t0=0.0, u=0.0)
 
 
-def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1,
+def simulate_hybrid(scenario: Scenario, *, tol: float | None = None, h_max: float = 0.1,
                     rest_velocity: float = 1e-6, rest_time: float = 5e-2,
-                    max_events: int = MAX_EVENTS) -> SimulationResult:
-    """Simulate the closed loop in the table with CasADi/CVODES and event location.
+                    max_events: int = MAX_EVENTS, engine: str = "auto") -> SimulationResult:
+    """Simulate the closed loop in the table: the CasADi model with its impacts as events.
 
     Parameters
     ----------
     scenario : Scenario
-    tol : CVODES absolute and relative tolerance.
-    h_max : the integrator reports (internally) at least every ``h_max`` seconds.
+    tol : absolute and relative tolerance of the integrator; default :data:`~.driver.TOL`
+        of the engine that runs (1e-13 in the compiled loop, 1e-12 with CVODES).
+    h_max : the event indicators are checked at least every ``h_max`` seconds.
     rest_velocity, rest_time : when an impact turns into resting contact (see :class:`HybridModel`).
     max_events : the run stops with ``RuntimeError`` after this many impacts (a diverging or
         chattering loop), instead of following it for ever.
+    engine : ``"auto"`` (default: the compiled event loop where a C compiler is found, else
+        CVODES), ``"compiled"`` or ``"cvodes"`` (:func:`~.driver.integrate`);
+        ``info["engine"]`` of the result says which one ran.
 
     Examples
     --------
@@ -385,8 +409,10 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     >>> r.impacts[0].edge, round(r.impacts[0].time, 6), bool(r.tracking_error[-1] < 1e-2)
     ('B', 1.817177, True)
     """
-    positive("tol", tol)
+    if tol is not None:
+        positive("tol", tol)
     positive("h_max", h_max)
+    engine_name(engine)
     check_memory(f"points = {scenario.points}", scenario.points, "hybrid point", "use fewer output points")
     if scenario.horizon / h_max <= MAX_INTERVALS:  # else the integrator's step count refuses the horizon first
         check_fold_range(scenario)
@@ -402,11 +428,12 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     x0 = _state(table, scenario.q0, scenario.dq0, scenario.qhat0, scenario.vhat0, scenario.copy0)
     p = _params(scenario)
     t = scenario.t
-    check_force(model, x0, p, t, "the controller's force (from the reference)")
+    check_force(model, x0, p, t, "the controller's force (from the reference)", engine)
     if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
         raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
-    xs, log = integrate(model, x0, p, t, tol, h_max, int(max_events))
-    return _result(table, model, ref, t, xs, p, log, "hybrid")
+    info: dict = {}
+    xs, log = integrate(model, x0, p, t, tol, h_max, int(max_events), engine, info)
+    return _result(table, model, ref, t, xs, p, log, "hybrid", info["engine"])
 
 
 def _check_reference(ref: Reference, t: np.ndarray) -> None:
@@ -418,12 +445,12 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
             raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
-def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
+def _result(table, model, ref, t, xs, p, log, method, engine) -> SimulationResult:
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
-    u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
+    u = forces(model, t, xs, p, engine)
     y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     return SimulationResult(
@@ -442,17 +469,19 @@ def _result(table, model, ref, t, xs, p, log, method) -> SimulationResult:
         contact=xs[:, X["k"]].astype(int),
         method=method,
         info={"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
+              "engine": engine,
               "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))},
         table=table,
     )
 
 
 def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, restitution: float = 1.0,
-                   *, tol: float = 1e-12, h_max: float = 0.1, rest_velocity: float = 1e-6,
-                   rest_time: float = 5e-2) -> SimulationResult:
+                   *, tol: float | None = None, h_max: float = 0.1, rest_velocity: float = 1e-6,
+                   rest_time: float = 5e-2, engine: str = "auto") -> SimulationResult:
     """The plant (1) alone under an open-loop force ``force(t)`` in P (default: none).
 
-    The reference and observer columns of the result are NaN / zero.
+    The reference and observer columns of the result are NaN / zero; ``tol``, ``h_max``,
+    ``engine`` as in :func:`simulate_hybrid`.
 
     Examples
     --------
@@ -468,15 +497,18 @@ def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, rest
     q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, n))
     dq0 = finite_vector("initial ball velocity dq0", dq0, n)
     t = time_grid("t (time grid)", t)
-    positive("tol", tol)
+    if tol is not None:
+        positive("tol", tol)
     positive("h_max", h_max)
+    engine_name(engine)
     f = force if force is not None else (lambda tt: [0.0] * n)
     model = HybridModel(f, None, rest_velocity, rest_time, n)
     p = _plant_params(table, e)
     x0 = _state(table, q0, dq0)
-    check_force(model, x0, p, t, "force(t)")
-    xs, log = integrate(model, x0, p, t, tol, h_max)
-    return _result(table, model, None, t, xs, p, log, "plant")
+    check_force(model, x0, p, t, "force(t)", engine)
+    info: dict = {}
+    xs, log = integrate(model, x0, p, t, tol, h_max, engine=engine, info=info)
+    return _result(table, model, None, t, xs, p, log, "plant", info["engine"])
 
 
 class HeldForcePlant:

@@ -37,7 +37,7 @@ import contextlib
 import io
 import multiprocessing
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from functools import lru_cache
 from typing import Protocol
 
@@ -46,8 +46,8 @@ import numpy as np
 
 from .._validate import positive, time_grid
 
-__all__ = ["CHUNK", "EDGE_EPS", "MAX_EVENTS", "RETRIES", "EventModel", "Layout", "advance", "check_force",
-           "integrate", "internal_grid"]
+__all__ = ["CHUNK", "EDGE_EPS", "ENGINES", "MAX_EVENTS", "RETRIES", "TOL", "EventLog", "EventModel", "Layout",
+           "advance", "check_force", "check_steps", "engine_name", "forces", "integrate", "internal_grid"]
 
 #: where the edge indicators trigger: this far past an edge (times the table's size)
 EDGE_EPS = 1e-9
@@ -159,6 +159,35 @@ class EventModel(Protocol):
         ...
 
 
+class EventLog(Sequence):
+    """The events of a run as arrays: ``t`` (m,), ``pre`` and ``post`` (m, state size).
+
+    A sequence of ``(t, pre, post)`` tuples, the form the CVODES path logs (a list of those
+    is turned into one by :meth:`of`).
+    """
+
+    def __init__(self, t: np.ndarray, pre: np.ndarray, post: np.ndarray):
+        self.t, self.pre, self.post = t, pre, post
+
+    @classmethod
+    def of(cls, log, size: int) -> EventLog:
+        """``log`` (an :class:`EventLog` or a list of ``(t, pre, post)``) as an :class:`EventLog`."""
+        if isinstance(log, EventLog):
+            return log
+        if not log:
+            return cls(np.empty(0), np.empty((0, size)), np.empty((0, size)))
+        return cls(np.array([e[0] for e in log], dtype=float), np.array([e[1] for e in log], dtype=float),
+                   np.array([e[2] for e in log], dtype=float))
+
+    def __len__(self) -> int:
+        return self.t.size
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return EventLog(self.t[k], self.pre[k], self.post[k])
+        return float(self.t[k]), self.pre[k], self.post[k]
+
+
 class _Recorder(ca.Callback):
     """The ``transition`` Function wrapped so that every event is logged (time, pre, post)."""
 
@@ -201,8 +230,9 @@ class _Recorder(ca.Callback):
 MAX_INTERVALS = 50_000_000
 
 
-def internal_grid(t: np.ndarray, h_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Output grid refined so no gap exceeds ``h_max``; indices of the user's points."""
+def check_steps(t: np.ndarray, h_max: float) -> None:
+    """Refuse a grid whose horizon needs more than ``MAX_INTERVALS`` intervals of ``h_max``, or
+    whose times do not resolve ``h_max`` (``ValueError``)."""
     need = float(np.sum(np.diff(t)) / h_max)
     if not need <= MAX_INTERVALS:
         raise ValueError(
@@ -211,6 +241,11 @@ def internal_grid(t: np.ndarray, h_max: float) -> tuple[np.ndarray, np.ndarray]:
         )
     if t[-1] + h_max == t[-1]:
         raise ValueError(f"times up to t = {t[-1]:.6g} do not resolve h_max = {h_max:g} s in double precision")
+
+
+def internal_grid(t: np.ndarray, h_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Output grid refined so no gap exceeds ``h_max``; indices of the user's points."""
+    check_steps(t, h_max)
     m = np.maximum(1, np.ceil(np.diff(t) / h_max - 1e-9).astype(int))
     idx = np.concatenate([[0], np.cumsum(m)])
     start = np.repeat(t[:-1], m)
@@ -455,16 +490,36 @@ def not_finite(model: EventModel, x, p) -> str | None:
     return None
 
 
-def check_force(model: EventModel, x0, p, t, what: str) -> None:
+def forces(model: EventModel, t, xs, p, engine: str = "auto") -> np.ndarray:
+    """The force ``force_fn(t_k, x_k, p)`` at each time ``t_k`` (the model's ``tau``), shape ``(len(t), n)``.
+
+    ``xs`` holds one state per time, or one state for every time.  The compiled loop's
+    generated force is used where it is built (``engine`` as in :func:`integrate`), CasADi's
+    otherwise.
+    """
+    t = np.asarray(t, dtype=float)
+    xs = np.asarray(xs, dtype=float)
+    if engine != "cvodes":
+        from . import compiled
+
+        try:
+            return compiled.library(model).forces(t, xs, p)
+        except compiled.CompiledLoopError:
+            if engine == "compiled":
+                raise
+    n = t.size
+    X = np.tile(xs[:, None], n) if xs.ndim == 1 else xs.T
+    return np.array(model.force_fn.map(n)(t, X, np.tile(np.asarray(p, dtype=float)[:, None], n))).T
+
+
+def check_force(model: EventModel, x0, p, t, what: str, engine: str = "auto") -> None:
     """Raise ``ValueError`` if the force at the initial state is not finite on the grid ``t``."""
-    n = len(t)
-    X = np.tile(np.asarray(x0, dtype=float)[:, None], n)
     t0 = np.asarray(p, dtype=float)[model.params["t0"]]
-    u = np.array(model.force_fn.map(n)(np.asarray(t, dtype=float) - t0, X, np.tile(p[:, None], n)))
-    bad = np.nonzero(~np.all(np.isfinite(u), axis=0))[0]
+    u = forces(model, np.asarray(t, dtype=float) - t0, np.asarray(x0, dtype=float), p, engine)
+    bad = np.nonzero(~np.all(np.isfinite(u), axis=1))[0]
     if bad.size:
         i = int(bad[0])
-        raise ValueError(f"{what} is not finite at t = {t[i]:.6g} (u = {u[:, i].tolist()}); "
+        raise ValueError(f"{what} is not finite at t = {t[i]:.6g} (u = {u[i].tolist()}); "
                          "it must be finite at every time")
 
 
@@ -481,7 +536,23 @@ def _vectors(model: EventModel, x0, p) -> tuple[np.ndarray, np.ndarray]:
 MAX_EVENTS = 50_000
 
 
-def integrate(model: EventModel, x0, p, t, tol: float, h_max: float, max_events: int = MAX_EVENTS):
+#: the engines of :func:`integrate`
+ENGINES = ("auto", "compiled", "cvodes")
+#: each engine's default tolerance: what it needs for 1e-11 agreement with the closed form on
+#: the paper's example over 100 s (the compiled loop: ~1e-12; CVODES at 1e-12 reaches ~1.4e-10
+#: and costs ~1.3x more at 1e-14 for ~2e-12; measured by bench/bench_hybrid_engine.py)
+TOL = {"compiled": 1e-13, "cvodes": 1e-12}
+
+
+def engine_name(engine: str) -> str:
+    """``engine`` checked against :data:`ENGINES` (``ValueError`` naming the valid ones)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    return engine
+
+
+def integrate(model: EventModel, x0, p, t, tol: float | None, h_max: float, max_events: int = MAX_EVENTS,
+              engine: str = "auto", info: dict | None = None):
     """States on the grid ``t`` from ``x0`` at ``t[0]``, and the log of events ``(t, pre, post)``.
 
     Parameters
@@ -489,15 +560,46 @@ def integrate(model: EventModel, x0, p, t, tol: float, h_max: float, max_events:
     model : the hybrid model (:class:`EventModel`).
     x0, p : initial state and parameters, laid out as ``model.state`` and ``model.params``.
     t : increasing output times.
-    tol : CVODES absolute and relative tolerance.
-    h_max : the integrator reports (internally) at least every ``h_max`` seconds.
+    tol : absolute and relative tolerance of the integrator (None: the engine's :data:`TOL`).
+    h_max : the event indicators are checked at least every ``h_max`` seconds (the compiled
+        loop samples them 4 times per step, in steps of at most ``4 h_max``; CVODES stops at
+        output intervals of at most ``h_max``).
     max_events : more events than this raise ``RuntimeError`` (a diverging or chattering loop).
+    engine : ``"compiled"``, the model's CasADi functions generated as C in the compiled
+        event loop of :mod:`.compiled` (DOP853, events bracketed to rounding); ``"cvodes"``,
+        CasADi's CVODES integrator with events, in chunks with the retries and scans above;
+        ``"auto"`` (default), the compiled loop where a C compiler is found, CVODES
+        otherwise.  A run the compiled loop stops short (a step size below rounding, a
+        state that is not finite) is run again with CVODES, which diagnoses the cause.
+    info : if given, ``info["engine"]`` is set to the engine that produced the result.
     """
     x0, p = _vectors(model, x0, p)
-    positive("tol", tol)
+    if tol is not None:
+        positive("tol", tol)
     if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
         raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
-    tin, idx = internal_grid(time_grid("t (time grid)", t), positive("h_max", h_max))
+    engine_name(engine)
+    t = time_grid("t (time grid)", t)
+    check_steps(t, positive("h_max", h_max))
+    if engine != "cvodes":
+        from . import compiled
+
+        try:
+            out = compiled.integrate(model, x0, p, t, TOL["compiled"] if tol is None else tol, h_max,
+                                     int(max_events))
+        except compiled.CompiledLoopError:
+            if engine == "compiled":
+                raise
+            out = None
+        except compiled.TooManyEvents as exc:
+            t_last, pre = exc.args[0]
+            raise RuntimeError(_too_many(model, max_events, t_last, pre, x0, p)) from None
+        if out is not None:
+            if info is not None:
+                info["engine"] = "compiled"
+            return out
+    tol = TOL["cvodes"] if tol is None else tol
+    tin, idx = internal_grid(t, h_max)
     xs = [x0]
     log = []
     for k in range(0, len(tin) - 1, CHUNK):
@@ -506,11 +608,21 @@ def integrate(model: EventModel, x0, p, t, tol: float, h_max: float, max_events:
             xf, events = _advance(model, xs[-1], p, seg, tol, limit=max_events - len(log))
         except _TooManyEvents as exc:
             t_last, pre, _ = exc.args[0]
-            speed = float(np.max(np.abs(np.asarray(pre)[model.state["dq"]])))
-            raise RuntimeError(
-                f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} there): "
-                "the closed loop diverges or chatters (check the gains and the force); raise max_events for a "
-                "run that really has that many impacts") from None
+            raise RuntimeError(_too_many(model, max_events, t_last, pre)) from None
         xs.extend(xf)
         log.extend(events)
+    if info is not None:
+        info["engine"] = "cvodes"
     return np.array(xs)[idx], log
+
+
+def _too_many(model: EventModel, max_events: int, t_last: float, pre, x0=None, p=None) -> str:
+    """Why a run stopped at ``max_events``: the model's diagnosis of the start ``x0`` if it names
+    a cause (a far observer), else a diverging or chattering loop."""
+    speed = float(np.max(np.abs(np.asarray(pre)[model.state["dq"]])))
+    head = f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} there): "
+    cause = model.cause(x0, p) if x0 is not None else None
+    if cause is not None:
+        return head + cause
+    return (head + "the closed loop diverges or chatters (check the gains and the force); raise max_events for a "
+            "run that really has that many impacts")

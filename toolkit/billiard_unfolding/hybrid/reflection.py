@@ -35,7 +35,7 @@ from ..controller import controller_function
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
-from .driver import EDGE_EPS, Layout, integrate, not_finite
+from .driver import EDGE_EPS, Layout, engine_name, forces, integrate, not_finite
 
 if TYPE_CHECKING:
     from ..tables import ReflectionTable
@@ -244,13 +244,13 @@ def _x0(model: ReflectionModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
                             c=copy[1], b=b)
 
 
-def _result(model, t, xs, p, log, y_inf, method, dy_inf=None) -> SimulationResult:
+def _result(model, t, xs, p, log, y_inf, method, dy_inf=None, engine="auto") -> SimulationResult:
     table, X, n = model.table, model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     R = model.R_of(xs)
     c = xs[:, X["c"]]
     q_inf = np.einsum("kij,kj->ki", R, q_raw) + c
-    u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T.reshape(len(t), n)
+    u = forces(model, t, xs, p, engine).reshape(len(t), n)
     y = table.fold(y_inf) if np.all(np.isfinite(y_inf)) else y_inf
     q, Rf, cf = table.fold_with_copy(q_inf)
     return SimulationResult(
@@ -259,13 +259,16 @@ def _result(model, t, xs, p, log, y_inf, method, dy_inf=None) -> SimulationResul
         dy_inf=np.full_like(y_inf, np.nan) if dy_inf is None else dy_inf, table=table,
         u=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, u)),
         qhat=xs[:, X["qh"]], vhat=xs[:, X["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
-        info={"events": len(log), "q_raw": q_raw,
+        info={"events": len(log), "q_raw": q_raw, "engine": engine,
               "max_outside": float(np.max(np.maximum(q_raw @ table.normals.T - table.offsets, 0)))},
     )
 
 
-def simulate_reflection(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1) -> SimulationResult:
-    """Simulate the closed loop in any table with the reflection model (CasADi/CVODES events).
+def simulate_reflection(scenario: Scenario, *, tol: float | None = None, h_max: float = 0.1,
+                        engine: str = "auto") -> SimulationResult:
+    """Simulate the closed loop in any table with the reflection model (impacts as events).
+
+    ``tol``, ``h_max`` and ``engine`` are those of :func:`~billiard_unfolding.hybrid.simulate_hybrid`.
 
     The reported ``q`` is ``fold(q_inf)`` (always in P), with ``R, c`` its copy; the raw
     integrator state, which may sit past an edge by the event location error, is in
@@ -280,8 +283,10 @@ def simulate_reflection(scenario: Scenario, *, tol: float = 1e-12, h_max: float 
     >>> bool(r.tracking_error[-1] < 1e-2), len(r.impacts) > 10
     (True, True)
     """
-    positive("tol", tol)
+    if tol is not None:
+        positive("tol", tol)
     positive("h_max", h_max)
+    engine_name(engine)
     if scenario.restitution != 1.0:
         raise ValueError(f"the reflection model is elastic; restitution e = {scenario.restitution} needs the "
                          "contact model of the boxes")
@@ -293,13 +298,17 @@ def simulate_reflection(scenario: Scenario, *, tol: float = 1e-12, h_max: float 
     y0 = ref.start if free else np.zeros(n)
     v = ref.velocity if free else np.zeros(n)
     p = model.params.pack(gains=scenario.gains.vector(), y0=y0, v=v, t0=0.0)
-    xs, log = integrate(model, x0, p, scenario.t, tol, h_max)
-    return _result(model, scenario.t, xs, p, log, ref.y_inf(scenario.t), "hybrid", ref.dy_inf(scenario.t))
+    info: dict = {}
+    xs, log = integrate(model, x0, p, scenario.t, tol, h_max, engine=engine, info=info)
+    return _result(model, scenario.t, xs, p, log, ref.y_inf(scenario.t), "hybrid", ref.dy_inf(scenario.t),
+                   info["engine"])
 
 
-def simulate_free_ball(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12,
-                       h_max: float = 0.1) -> SimulationResult:
+def simulate_free_ball(table: ReflectionTable, q0, dq0, t, *, tol: float | None = None,
+                       h_max: float = 0.1, engine: str = "auto") -> SimulationResult:
     """The free ball in the table (no force), hybrid model; reference columns NaN.
+
+    ``tol``, ``h_max`` and ``engine`` are those of :func:`~billiard_unfolding.hybrid.simulate_hybrid`.
 
     Examples
     --------
@@ -319,5 +328,7 @@ def simulate_free_ball(table: ReflectionTable, q0, dq0, t, *, tol: float = 1e-12
     model = _model(table, "free")
     x0 = _x0(model, q0, dq0, np.zeros(n), np.zeros(n), table.identity())
     p = model.params.pack(gains=0.0, y0=0.0, v=0.0, t0=0.0)
-    xs, log = integrate(model, x0, p, t, tol, h_max)
-    return _result(model, t, xs, p, log, np.full((len(t), n), np.nan), "free")
+    engine_name(engine)
+    info: dict = {}
+    xs, log = integrate(model, x0, p, t, tol, h_max, engine=engine, info=info)
+    return _result(model, t, xs, p, log, np.full((len(t), n), np.nan), "free", engine=info["engine"])
