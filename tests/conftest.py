@@ -23,3 +23,26 @@ def fmu_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("fmus")
     build_all(d)
     return d
+
+
+def pytest_addoption(parser):
+    parser.addoption("--hybrid-engine", choices=("auto", "cvodes"), default="auto",
+                     help="cvodes: run every test with the hybrid models' compiled loop refused (no C compiler), "
+                          "so that the default engine falls back to CVODES")
+
+
+def refuse_compiled_loop(monkeypatch):
+    """The hybrid models' compiled event loop refused, as where no C compiler is found."""
+    from billiard_unfolding.hybrid import compiled
+
+    def refuse(model):
+        raise compiled.CompiledLoopError("no C compiler (refused by the test)")
+
+    monkeypatch.setattr(compiled, "library", refuse)
+
+
+@pytest.fixture(autouse=True)
+def _hybrid_engine(request, monkeypatch):
+    # a test module that runs both engines itself asks for its own ``engine`` fixture
+    if request.config.getoption("--hybrid-engine") == "cvodes" and "engine" not in request.fixturenames:
+        refuse_compiled_loop(monkeypatch)

@@ -90,13 +90,14 @@ def test_default_is_the_named_paper_scenario():
 
 
 def test_casadi_event_note_at_most_once_per_process():
-    """CasADi prints "Event support is experimental" per integrator built; the console sees it once."""
+    """CasADi prints "Event support is experimental" per integrator built; the console sees it once
+    (CVODES builds them: the engine of a run without the compiled loop)."""
     import subprocess
     import sys
 
     code = ("from billiard_unfolding import paper_example, simulate\n"
             "for e, T in ((1.0, 3.0), (0.9, 4.0), (0.8, 30.0)):\n"
-            "    simulate(paper_example(horizon=T, points=31, restitution=e))\n"
+            "    simulate(paper_example(horizon=T, points=31, restitution=e), engine='cvodes')\n"
             "from billiard_unfolding.hybrid import driver\n"
             "print(driver._chunk_integrator.cache_info().currsize)\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

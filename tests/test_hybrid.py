@@ -28,6 +28,7 @@ from billiard_unfolding.hybrid import (
 )
 from billiard_unfolding.hybrid.contact import PARAMS, STATE
 from billiard_unfolding.hybrid.driver import integrate
+from conftest import refuse_compiled_loop
 from scipy.linalg import expm
 
 
@@ -36,12 +37,7 @@ def engine(request, monkeypatch):
     """Every test runs on both engines of the driver: the compiled event loop, and CVODES, which
     the default engine falls back to where no C compiler is found (here: its library refused)."""
     if request.param == "cvodes":
-        from billiard_unfolding.hybrid import compiled
-
-        def refuse(model):
-            raise compiled.CompiledLoopError("no C compiler (refused by the test)")
-
-        monkeypatch.setattr(compiled, "library", refuse)
+        refuse_compiled_loop(monkeypatch)
     return request.param
 
 

@@ -20,8 +20,9 @@
  * Return codes of bu_run: 0 done; 1 the event log is full (cap rows; the event that did
  * not fit is in x_stop at t_stop); 2 the step size fell below rounding; 3 a state that is
  * not finite; 4 a generated function failed; 5 the indicators stay negative after
- * BU_MAX_CHAIN transitions at one instant.  On codes 2-5, t_stop and x_stop hold the
- * time and the state where the loop stopped.
+ * BU_MAX_CHAIN transitions at one instant; 6 more than BU_MAX_STEPS steps within h_max
+ * seconds (CVODES's own bound in one output interval).  On codes 2-6, t_stop and x_stop
+ * hold the time and the state where the loop stopped.
  */
 #include <float.h>
 #include <math.h>
@@ -32,6 +33,7 @@
 
 #define BU_SAMPLES 4
 #define BU_MAX_CHAIN 16
+#define BU_MAX_STEPS 100000
 #define SAFETY 0.9
 #define MIN_FACTOR 0.2
 #define MAX_FACTOR 10.0
@@ -211,8 +213,8 @@ int bu_run(const double* x0, const double* p, const double* tout, long nt, doubl
   double K[16][BU_NX], F[7][BU_NX];
   double x[BU_NX], xn[BU_NX], xs[BU_NX], pre[BU_NX], post[BU_NX];
   double g0[BU_NG], g1[BU_NG], ga[BU_NG], gb[BU_NG];
-  double t, tf, h, h_abs;
-  long k = 1, n = 0;
+  double t, tf, h, h_abs, t_mark, h_check = h_max;
+  long k = 1, n = 0, steps = 0;
   int i, rejected, chain;
   const long row = 2 + 2 * BU_NX;
 
@@ -231,6 +233,7 @@ int bu_run(const double* x0, const double* p, const double* tout, long nt, doubl
   if (c.failed) return 4;
   if (!finite(K[0], BU_NX)) return 3;
   h_max *= BU_SAMPLES; /* the indicators are sampled at least every h_max seconds */
+  t_mark = t;
   h_abs = fmin(first_step(&c, t, x, K[0], rtol, atol), h_max);
 
   while (t < tf) {
@@ -241,6 +244,15 @@ int bu_run(const double* x0, const double* p, const double* tout, long nt, doubl
     /* one accepted step */
     for (;;) {
       double min_step = ulp10(t);
+      if (t - t_mark >= h_check) {
+        t_mark = t;
+        steps = 0;
+      }
+      if (++steps > BU_MAX_STEPS) {
+        *t_stop = t;
+        memcpy(x_stop, x, sizeof x);
+        return 6;
+      }
       if (h_abs > h_max) h_abs = h_max;
       if (h_abs < min_step) {
         *t_stop = t;

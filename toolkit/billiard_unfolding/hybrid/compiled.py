@@ -43,6 +43,7 @@ STATUS = {
     3: "the state is not finite",
     4: "a CasADi-generated function failed",
     5: "the event indicators stay negative after 16 transitions at one instant",
+    6: "more than 100000 steps within h_max seconds",
 }
 
 

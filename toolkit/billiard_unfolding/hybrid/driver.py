@@ -541,7 +541,7 @@ ENGINES = ("auto", "compiled", "cvodes")
 #: each engine's default tolerance: what it needs for 1e-11 agreement with the closed form on
 #: the paper's example over 100 s (the compiled loop: ~1e-12; CVODES at 1e-12 reaches ~1.4e-10
 #: and costs ~1.3x more at 1e-14 for ~2e-12; measured by bench/bench_hybrid_engine.py)
-TOL = {"compiled": 1e-13, "cvodes": 1e-12}
+TOL = {"compiled": 1e-13, "cvodes": 1e-14}
 
 
 def engine_name(engine: str) -> str:
