@@ -9,7 +9,9 @@
  *
  * Events: an indicator (a "zero" output of the model) fires when it becomes negative.
  * After each accepted step the indicators are sampled on the dense output at BU_SAMPLES
- * points of the step; in the first sub-interval where one goes from >= 0 to < 0, the
+ * points of the step, or more, so that they are sampled at least every h_max seconds
+ * (steps are at most BU_MAX_SAMPLES h_max long); in the first sub-interval where one goes
+ * from >= 0 to < 0, the
  * crossing of each such indicator is bracketed to rounding (Illinois' regula falsi on the
  * dense output), the earliest one is the event, the state there is integrated by a
  * Runge-Kutta step from the step's start, and the model's transition is applied with the
@@ -32,6 +34,7 @@
 #include "dop853_tableau.h"
 
 #define BU_SAMPLES 4
+#define BU_MAX_SAMPLES 64
 #define BU_MAX_CHAIN 16
 #define BU_MAX_STEPS 100000
 #define SAFETY 0.9
@@ -232,13 +235,13 @@ int bu_run(const double* x0, const double* p, const double* tout, long nt, doubl
   f_zero(&c, t, x, g0);
   if (c.failed) return 4;
   if (!finite(K[0], BU_NX)) return 3;
-  h_max *= BU_SAMPLES; /* the indicators are sampled at least every h_max seconds */
+  h_max *= BU_MAX_SAMPLES; /* the longest step: the indicators are sampled at least every h_check seconds */
   t_mark = t;
   h_abs = fmin(first_step(&c, t, x, K[0], rtol, atol), h_max);
 
   while (t < tf) {
     double t1, err = 0, factor, a, b;
-    int found = -1, s;
+    int found = -1, s, ns;
     if (tf - t <= ulp10(t)) break;
     rejected = 0;
     /* one accepted step */
@@ -286,9 +289,11 @@ int bu_run(const double* x0, const double* p, const double* tout, long nt, doubl
     memcpy(ga, g0, sizeof ga);
     a = t;
     b = t1;
-    for (s = 1; s <= BU_SAMPLES && found < 0; ++s) {
-      b = (s == BU_SAMPLES) ? t1 : t + h * s / BU_SAMPLES;
-      if (s == BU_SAMPLES) {
+    ns = (int)ceil(h / h_check - 1e-9);
+    if (ns < BU_SAMPLES) ns = BU_SAMPLES;
+    for (s = 1; s <= ns && found < 0; ++s) {
+      b = (s == ns) ? t1 : t + h * s / ns;
+      if (s == ns) {
         memcpy(gb, g1, sizeof gb);
       } else {
         interp(t, x, h, F, b, xs);
