@@ -32,6 +32,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
+	$(BIN)/python bench/bench_hybrid_engine.py
 	$(BIN)/python bench/bench_sweep.py
 	$(BIN)/python bench/bench_exact_grids.py
 	$(BIN)/python bench/bench_sampled.py

@@ -1,6 +1,7 @@
 """Side-by-side cost of three ways to simulate the paper's example (T = 100 s, 1001 points).
 
-(a) the CasADi hybrid model (CVODES, impacts as integrator events);
+(a) the CasADi hybrid model on its default engine (impacts as events; the compiled event
+    loop where a C compiler is found, see ``bench/bench_hybrid_engine.py``);
 (b) what a user would write instead: scipy ``solve_ivp`` with terminal events, restarted at
     each impact, at the same tolerances (kept here, not in the package);
 (c) the closed-form solver in P_inf.
@@ -104,7 +105,7 @@ def main(repeat: int = 5) -> dict:
     err_b = float(np.abs(base - exact.q_inf).max())
     err_b2 = float(np.abs(base2 - exact.q_inf).max())
     rows = [
-        ("(a) CasADi hybrid (CVODES events)", ta, err_a),
+        ("(a) CasADi hybrid (default engine)", ta, err_a),
         ("(b) solve_ivp RK45 + restarts", tb, err_b),
         ("(b') solve_ivp DOP853 + restarts", tb2, err_b2),
         ("(c) closed form (expm)", tc, 0.0),

@@ -1,8 +1,10 @@
 """Hybrid models: impacts as CasADi integrator events, driven by one event driver.
 
-* :mod:`.driver`: the event driver (grids, chunked integration with events, retries, scans,
-  the event recorder, event limits, diagnosis), for any model of its :class:`EventModel`
-  interface, with :class:`Layout` naming the blocks of state and parameter vectors;
+* :mod:`.driver`: the event driver (its two engines; for CVODES grids, chunked integration
+  with events, retries, scans, the event recorder; event limits, diagnosis), for any model of
+  its :class:`EventModel` interface, with :class:`Layout` naming the blocks of state and
+  parameter vectors;
+* :mod:`.compiled`: the driver's compiled event loop (the model's CasADi Functions as C);
 * :mod:`.contact`: the rectangle's contact model (restitution and resting contact):
   :class:`HybridModel`, :func:`simulate_hybrid`, :func:`simulate_plant`, :class:`HeldForcePlant`;
 * :mod:`.reflection`: the reflection model of every table (the triangles; boxes in n != 2

@@ -12,8 +12,9 @@ s, k, b0, bL)`` (each a 2-vector, laid out by :data:`STATE`; the parameters by :
 
 The DAE has six ``zero`` outputs, each triggering when it becomes negative: the four
 edges (``q1``, ``L1 - q1``, ``q2``, ``L2 - q2``, switched off along an axis in contact) and
-one contact-release indicator per axis.  CVODES locates them; the ``transition`` Function
-then, for every edge the ball is on while moving into it:
+one contact-release indicator per axis.  The driver's engine locates them (the compiled loop
+to rounding, CVODES within ~1e-6 s); the ``transition`` Function then, for every edge the
+ball is on while moving into it:
 
 * replays the impact at the crossing: CasADi 3.8 locates an event up to ~1e-6 s early or
   late, so the ball is then slightly before or past the edge.  With ``lag`` the time since
@@ -393,7 +394,7 @@ def simulate_hybrid(scenario: Scenario, *, tol: float | None = None, h_max: floa
     ----------
     scenario : Scenario
     tol : absolute and relative tolerance of the integrator; default :data:`~.driver.TOL`
-        of the engine that runs (1e-13 in the compiled loop, 1e-12 with CVODES).
+        of the engine that runs (1e-13 in the compiled loop, 1e-14 with CVODES).
     h_max : the event indicators are checked at least every ``h_max`` seconds.
     rest_velocity, rest_time : when an impact turns into resting contact (see :class:`HybridModel`).
     max_events : the run stops with ``RuntimeError`` after this many impacts (a diverging or
@@ -515,7 +516,7 @@ class HeldForcePlant:
     """The hybrid model's plant stepped under a force held over each step (co-simulation).
 
     One CasADi integrator with events (force ``"input"``) serves every step; impacts are
-    located by CVODES inside the step exactly as in :func:`simulate_hybrid`.
+    located by CVODES inside the step as by :func:`simulate_hybrid`'s CVODES engine.
 
     Parameters
     ----------

@@ -1,11 +1,13 @@
-"""The hybrid event driver: CasADi/CVODES integration with events, for any model of :class:`EventModel`.
+"""The hybrid event driver: integration with events, for any model of :class:`EventModel`.
 
 A model describes its state and parameter vectors with :class:`Layout` (named blocks), its
 continuous motion and event indicators as a DAE with ``zero`` outputs, and its impacts as a
 ``transition`` Function; the driver integrates it over a time grid and returns the states on
-the grid and the log of events ``(t, x_pre, x_post)``.  What the driver adds to CasADi's own
-event handling is what CasADi 3.8 (whose "event support is experimental") needed to locate
-every impact:
+the grid and the log of events ``(t, x_pre, x_post)``, on one of two engines (:data:`ENGINES`,
+:func:`integrate`): the model's CasADi Functions generated as C in the compiled event loop of
+:mod:`.compiled` (the default where a C compiler is found), or CasADi's CVODES integrator
+with events.  What the driver adds to CasADi's own event handling, for CVODES, is what
+CasADi 3.8 (whose "event support is experimental") needed to locate every impact:
 
 * the grid is refined internally so that no output interval exceeds ``h_max``
   (:func:`internal_grid`), and integrated in chunks of ``CHUNK`` intervals;
