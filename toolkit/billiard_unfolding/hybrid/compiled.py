@@ -200,15 +200,23 @@ _lock = threading.Lock()
 
 
 def library(model) -> _Library:
-    """The model's compiled loop (generated, compiled into the cache on first use)."""
+    """The model's compiled loop (generated, compiled into the cache on first use).
+
+    Raises :class:`CompiledLoopError` if it cannot be built or loaded (no C compiler, the loop's
+    source not installed, a compile error).
+    """
     key = id(model)
     with _lock:
         hit = _libraries.get(key)
         if hit is not None and hit[0] is model:
             return hit[1]
     fns = _functions(model)
+    try:
+        loop = _loop_source()
+    except FileNotFoundError as exc:
+        raise CompiledLoopError(str(exc)) from None
     files = {"hybrid_casadi.c": _generated_c(fns).encode(), "hybrid_model.h": _header(fns).encode(),
-             "dop853_tableau.h": _tableau().encode(), "event_loop.c": _loop_source()}
+             "dop853_tableau.h": _tableau().encode(), "event_loop.c": loop}
     digest = hashlib.sha256()
     for name in sorted(files):
         digest.update(name.encode())
@@ -218,7 +226,10 @@ def library(model) -> _Library:
     so = where / "libhybrid.so"
     if not so.is_file():
         so = _build(where, files)
-    lib = _Library(so, model.state.size, model.params.size, fns[3].nnz_out(0))
+    try:
+        lib = _Library(so, model.state.size, model.params.size, fns[3].nnz_out(0))
+    except OSError as exc:  # a library that does not load (another machine's build in a shared cache)
+        raise CompiledLoopError(f"cannot load the compiled hybrid loop {so}: {exc}") from None
     with _lock:
         if len(_libraries) > 64:
             _libraries.clear()
