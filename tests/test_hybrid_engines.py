@@ -56,7 +56,12 @@ def test_compiled_events_are_located_to_rounding():
     _, log = integrate(_Corridor(), [0.3, v], [0.0], t, 1e-13, 0.04, engine="compiled")
     assert isinstance(log, EventLog) and len(log) == 14
     assert np.abs(log.t - (hits + 1e-9 / v)).max() < 1e-12
-    assert np.abs(log.pre[:, 0] - np.where(np.arange(14) % 2 == 0, 1 + 1e-9, -1e-9)).max() < 1e-13
+    assert log.pre.shape == log.post.shape == (14, 2)
+    wall = np.where(np.arange(14) % 2 == 0, 1.0, 0.0)  # 1, 0, 1, ...
+    assert np.abs(log.pre[:, 0] - (wall + np.where(wall == 1, 1e-9, -1e-9))).max() < 1e-13
+    assert np.abs(log.post[:, 0] - (wall - np.where(wall == 1, 1e-9, -1e-9))).max() < 1e-13  # mirrored
+    assert np.array_equal(log.post[:, 1], -log.pre[:, 1]) and np.abs(np.abs(log.pre[:, 1]) - v).max() == 0
+    assert log[3][0] == log.t[3] and np.array_equal(log[3][2], log.post[3]) and len(log[2:5]) == 3
 
 
 def test_a_full_event_log_is_run_again_with_room(monkeypatch):
@@ -84,10 +89,15 @@ def test_compiled_max_events_counts_every_event(bound, monkeypatch):
 
 def test_a_run_the_loop_stops_short_is_run_with_cvodes(monkeypatch):
     sc = paper_example(horizon=10.0, points=101)
-    monkeypatch.setattr(compiled, "integrate", lambda *args: None)
+
+    def stops(*args):
+        raise compiled.LoopStopped("the state is not finite at t = 1 (refused by the test)")
+
+    monkeypatch.setattr(compiled, "integrate", stops)
     r = simulate_hybrid(sc)
-    assert r.info["engine"] == "cvodes"
+    assert r.info["engine"] == "cvodes" and r.info["compiled_stop"].startswith("the state is not finite at t = 1")
     assert np.abs(r.q_inf - simulate(sc, method="exact").q_inf).max() < 1e-10
+    assert "compiled_stop" not in simulate_hybrid(sc, engine="cvodes").info
 
 
 def test_the_loop_stops_short_at_a_force_that_blows_up():
@@ -95,7 +105,10 @@ def test_the_loop_stops_short_at_a_force_that_blows_up():
     tab = Table(3.0, 1.0)
     model = HybridModel(lambda t: [0.0, 1.0 / (t - 0.55)])
     x0, p = contact._state(tab, [1.0, 0.5], [0.0, 0.0]), contact._plant_params(tab, 1.0)
-    assert compiled.integrate(model, x0, p, np.linspace(0.0, 1.0, 11), 1e-13, 0.1, 100) is None
+    with pytest.raises(compiled.LoopStopped) as info:
+        compiled.integrate(model, x0, p, np.linspace(0.0, 1.0, 11), 1e-13, 0.1, 100)
+    why, where = str(info.value).split(" at t = ")
+    assert why in compiled.STATUS.values() and abs(float(where) - 0.55) < 1e-3
     ok = compiled.integrate(model, x0, p, np.linspace(0.0, 0.5, 6), 1e-13, 0.1, 100)
     # below it: q2'' = 1 / (t - 0.55) from rest, q2 = 0.5 - (0.55 - t) ln(1 - t / 0.55) - t
     assert ok is not None and ok[0][-1, 1] == pytest.approx(0.5 - 0.05 * np.log(0.05 / 0.55) - 0.5, abs=1e-10)
@@ -198,3 +211,34 @@ def test_a_corner_reflects_both_axes(engine):
     wave = np.where(s <= 1.0, s, 2.0 - s)  # the triangle wave of each axis
     assert np.abs(xs[:, 0] - wave).max() < 1e-8 and np.abs(xs[:, 1] - wave).max() < 1e-8
     assert len(log) == 2 * 5  # corners at t = 1.5, 3.5, ..., 9.5, two events each
+
+
+def test_the_loop_is_built_once_into_a_cache_named_by_its_sources(tmp_path, monkeypatch):
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path))
+    model = _Corridor()
+    lib = compiled.library(model)
+    assert compiled.library(model) is lib  # one build per model in a process
+    (folder,) = (tmp_path / "hybrid").iterdir()
+    assert sorted(p.name for p in folder.iterdir()) == ["dop853_tableau.h", "event_loop.c", "hybrid_casadi.c",
+                                                        "hybrid_model.h", "libhybrid.so"]
+    built = (folder / "libhybrid.so").stat().st_mtime_ns
+    xs, log = compiled.integrate(_Corridor(), np.array([0.3, 0.73]), np.zeros(1), np.linspace(0.0, 2.0, 3), 1e-13,
+                                 0.04, 10)  # a second model of the same code: the same library, not rebuilt
+    assert (folder / "libhybrid.so").stat().st_mtime_ns == built and len(log) == 1
+    assert len(list((tmp_path / "hybrid").iterdir())) == 1
+    assert xs[-1, 0] == pytest.approx(2.0 - (0.3 + 0.73 * 2.0), abs=1e-12)
+
+
+def test_a_loop_that_does_not_compile_falls_back_to_cvodes(tmp_path, monkeypatch):
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path))
+    monkeypatch.setenv("CC", "false")  # a "compiler" that fails
+    model = _Corridor()
+    with pytest.raises(compiled.CompiledLoopError, match="compiling the hybrid event loop failed"):
+        compiled.library(model)
+    t = np.linspace(0.0, 2.0, 3)
+    info: dict = {}
+    xs, log = integrate(model, [0.3, 0.73], [0.0], t, 1e-12, 0.04, info=info)
+    assert info == {"engine": "cvodes"} and len(log) == 1
+    with pytest.raises(compiled.CompiledLoopError):
+        integrate(model, [0.3, 0.73], [0.0], t, 1e-12, 0.04, engine="compiled")
+    assert not (tmp_path / "hybrid").exists() or not any((tmp_path / "hybrid").iterdir())  # nothing half-built

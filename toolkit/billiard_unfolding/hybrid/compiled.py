@@ -14,9 +14,10 @@ A library is cached under ``$BILLIARD_NATIVE_DIR/hybrid`` (default
 ``~/.cache/billiard-unfolding/native/hybrid``) in a folder named by the digest of its
 sources: built once per model and machine (about a second), shared by processes.
 
-:func:`integrate` returns None when the loop stops short (a step size below rounding, a
-state that is not finite, indicators that a transition does not clear): the driver then
-runs the model with CVODES, which diagnoses the cause or gets through with its retries.
+:func:`integrate` raises :class:`LoopStopped` when the loop stops short (a step size below
+rounding, a state that is not finite, indicators that a transition does not clear): the
+driver then runs the model with CVODES, which diagnoses the cause or gets through with its
+retries, and records why in ``info["compiled_stop"]``.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CompiledLoopError", "TooManyEvents", "available", "integrate", "library"]
+__all__ = ["CompiledLoopError", "LoopStopped", "TooManyEvents", "integrate", "library"]
 
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 #: what the loop's return codes mean (``bu_run`` in ``event_loop.c``)
@@ -49,6 +50,10 @@ STATUS = {
 
 class CompiledLoopError(RuntimeError):
     """The compiled event loop cannot be built (no C compiler, a compile error)."""
+
+
+class LoopStopped(Exception):
+    """The loop stopped short: ``args[0]`` says why (:data:`STATUS`) and where."""
 
 
 class TooManyEvents(Exception):
@@ -237,27 +242,18 @@ def library(model) -> _Library:
     return lib
 
 
-def available(model) -> bool:
-    """Whether the model's compiled loop can be built here (a C compiler is found)."""
-    try:
-        library(model)
-    except CompiledLoopError:
-        return False
-    return True
-
-
 #: events per run the first call has room for (a run with more is repeated with room for them)
 FIRST_CAP = 1024
 
 
 def integrate(model, x0: np.ndarray, p: np.ndarray, t: np.ndarray, tol: float, h_max: float,
               max_events: int):
-    """States on the grid ``t`` and the events ``(t, pre, post)``, or None if the loop stopped short.
+    """States on the grid ``t`` and the events (an :class:`~.driver.EventLog`).
 
     ``x0, p`` are laid out as the model's state and parameters (the chunk start ``t0`` of
     ``p`` is set to 0: the loop runs in the model's own time).  Raises
-    :class:`TooManyEvents` past ``max_events`` events, :class:`CompiledLoopError` if the
-    loop cannot be built.
+    :class:`TooManyEvents` past ``max_events`` events, :class:`LoopStopped` if the loop
+    stopped short, :class:`CompiledLoopError` if it cannot be built.
     """
     lib = library(model)
     nx = lib.nx
@@ -278,7 +274,7 @@ def integrate(model, x0: np.ndarray, p: np.ndarray, t: np.ndarray, tol: float, h
             raise TooManyEvents((t_stop.value, x_stop.copy()))
         cap = min(max_events, 8 * cap)
     if code != 0:
-        return None
+        raise LoopStopped(f"{STATUS.get(code, f'code {code}')} at t = {t_stop.value:.6g}")
     from .driver import EventLog
 
     ev = ev[: n_ev.value]

@@ -434,7 +434,7 @@ def simulate_hybrid(scenario: Scenario, *, tol: float | None = None, h_max: floa
         raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
     info: dict = {}
     xs, log = integrate(model, x0, p, t, tol, h_max, int(max_events), engine, info)
-    return _result(table, model, ref, t, xs, p, log, "hybrid", info["engine"])
+    return _result(table, model, ref, t, xs, p, log, "hybrid", info)
 
 
 def _check_reference(ref: Reference, t: np.ndarray) -> None:
@@ -446,12 +446,13 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
             raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
-def _result(table, model, ref, t, xs, p, log, method, engine) -> SimulationResult:
+def _result(table, model, ref, t, xs, p, log, method, run: dict) -> SimulationResult:
+    """The result of a run; ``run`` is what :func:`~.driver.integrate` recorded (its engine)."""
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
-    u = forces(model, t, xs, p, engine)
+    u = forces(model, t, xs, p, run["engine"])
     y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     return SimulationResult(
@@ -470,7 +471,7 @@ def _result(table, model, ref, t, xs, p, log, method, engine) -> SimulationResul
         contact=xs[:, X["k"]].astype(int),
         method=method,
         info={"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
-              "engine": engine,
+              **run,
               "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))},
         table=table,
     )
@@ -509,7 +510,7 @@ def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, rest
     check_force(model, x0, p, t, "force(t)", engine)
     info: dict = {}
     xs, log = integrate(model, x0, p, t, tol, h_max, engine=engine, info=info)
-    return _result(table, model, None, t, xs, p, log, "plant", info["engine"])
+    return _result(table, model, None, t, xs, p, log, "plant", info)
 
 
 class HeldForcePlant:

@@ -573,7 +573,8 @@ def integrate(model: EventModel, x0, p, t, tol: float | None, h_max: float, max_
         ``"auto"`` (default), the compiled loop where a C compiler is found, CVODES
         otherwise.  A run the compiled loop stops short (a step size below rounding, a
         state that is not finite) is run again with CVODES, which diagnoses the cause.
-    info : if given, ``info["engine"]`` is set to the engine that produced the result.
+    info : if given, ``info["engine"]`` is set to the engine that produced the result, and
+        ``info["compiled_stop"]`` to why the compiled loop stopped short where CVODES took over.
     """
     x0, p = _vectors(model, x0, p)
     if tol is not None:
@@ -592,6 +593,10 @@ def integrate(model: EventModel, x0, p, t, tol: float | None, h_max: float, max_
         except compiled.CompiledLoopError:
             if engine == "compiled":
                 raise
+            out = None
+        except compiled.LoopStopped as exc:
+            if info is not None:
+                info["compiled_stop"] = str(exc.args[0])
             out = None
         except compiled.TooManyEvents as exc:
             t_last, pre = exc.args[0]

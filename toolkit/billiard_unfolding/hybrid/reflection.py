@@ -244,13 +244,15 @@ def _x0(model: ReflectionModel, q0, dq0, qh0, vh0, copy) -> np.ndarray:
                             c=copy[1], b=b)
 
 
-def _result(model, t, xs, p, log, y_inf, method, dy_inf=None, engine="auto") -> SimulationResult:
+def _result(model, t, xs, p, log, y_inf, method, dy_inf=None, run: dict | None = None) -> SimulationResult:
+    """The result of a run; ``run`` is what :func:`~.driver.integrate` recorded (its engine)."""
+    run = run if run is not None else {"engine": "auto"}
     table, X, n = model.table, model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     R = model.R_of(xs)
     c = xs[:, X["c"]]
     q_inf = np.einsum("kij,kj->ki", R, q_raw) + c
-    u = forces(model, t, xs, p, engine).reshape(len(t), n)
+    u = forces(model, t, xs, p, run["engine"]).reshape(len(t), n)
     y = table.fold(y_inf) if np.all(np.isfinite(y_inf)) else y_inf
     q, Rf, cf = table.fold_with_copy(q_inf)
     return SimulationResult(
@@ -259,7 +261,7 @@ def _result(model, t, xs, p, log, y_inf, method, dy_inf=None, engine="auto") -> 
         dy_inf=np.full_like(y_inf, np.nan) if dy_inf is None else dy_inf, table=table,
         u=np.einsum("kji,kj->ki", Rf, np.einsum("kij,kj->ki", R, u)),
         qhat=xs[:, X["qh"]], vhat=xs[:, X["vh"]], R=Rf, c=cf, impacts=_impacts(model, log), method=method,
-        info={"events": len(log), "q_raw": q_raw, "engine": engine,
+        info={"events": len(log), "q_raw": q_raw, **run,
               "max_outside": float(np.max(np.maximum(q_raw @ table.normals.T - table.offsets, 0)))},
     )
 
@@ -301,7 +303,7 @@ def simulate_reflection(scenario: Scenario, *, tol: float | None = None, h_max: 
     info: dict = {}
     xs, log = integrate(model, x0, p, scenario.t, tol, h_max, engine=engine, info=info)
     return _result(model, scenario.t, xs, p, log, ref.y_inf(scenario.t), "hybrid", ref.dy_inf(scenario.t),
-                   info["engine"])
+                   info)
 
 
 def simulate_free_ball(table: ReflectionTable, q0, dq0, t, *, tol: float | None = None,
@@ -331,4 +333,4 @@ def simulate_free_ball(table: ReflectionTable, q0, dq0, t, *, tol: float | None 
     engine_name(engine)
     info: dict = {}
     xs, log = integrate(model, x0, p, t, tol, h_max, engine=engine, info=info)
-    return _result(model, t, xs, p, log, np.full((len(t), n), np.nan), "free", engine=info["engine"])
+    return _result(model, t, xs, p, log, np.full((len(t), n), np.nan), "free", run=info)
