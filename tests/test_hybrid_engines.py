@@ -238,6 +238,7 @@ def test_a_loop_that_does_not_compile_falls_back_to_cvodes(tmp_path, monkeypatch
     t = np.linspace(0.0, 2.0, 3)
     info: dict = {}
     xs, log = integrate(model, [0.3, 0.73], [0.0], t, 1e-12, 0.04, info=info)
+    assert xs[-1, 0] == pytest.approx(0.24, abs=1e-8)  # CVODES: 2 - (0.3 + 0.73 * 2)
     assert info == {"engine": "cvodes"} and len(log) == 1
     with pytest.raises(compiled.CompiledLoopError):
         integrate(model, [0.3, 0.73], [0.0], t, 1e-12, 0.04, engine="compiled")
