@@ -230,11 +230,15 @@ def test_the_loop_is_built_once_into_a_cache_named_by_its_sources(tmp_path, monk
 
 
 def test_a_loop_that_does_not_compile_falls_back_to_cvodes(tmp_path, monkeypatch):
-    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path))
-    monkeypatch.setenv("CC", "false")  # a "compiler" that fails
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path / "cache"))
+    cc = tmp_path / "cc"  # a compiler that fails, saying why
+    cc.write_text("#!/bin/sh\necho 'cc: out of order' >&2\nexit 1\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
     model = _Corridor()
-    with pytest.raises(compiled.CompiledLoopError, match="compiling the hybrid event loop failed"):
+    with pytest.raises(compiled.CompiledLoopError, match="compiling the hybrid event loop failed") as info:
         compiled.library(model)
+    assert "cc: out of order" in str(info.value)
     t = np.linspace(0.0, 2.0, 3)
     info: dict = {}
     xs, log = integrate(model, [0.3, 0.73], [0.0], t, 1e-12, 0.04, info=info)
@@ -242,4 +246,20 @@ def test_a_loop_that_does_not_compile_falls_back_to_cvodes(tmp_path, monkeypatch
     assert info == {"engine": "cvodes"} and len(log) == 1
     with pytest.raises(compiled.CompiledLoopError):
         integrate(model, [0.3, 0.73], [0.0], t, 1e-12, 0.04, engine="compiled")
-    assert not (tmp_path / "hybrid").exists() or not any((tmp_path / "hybrid").iterdir())  # nothing half-built
+    assert not any((tmp_path / "cache" / "hybrid").iterdir())  # nothing half-built is left
+
+
+def test_a_cached_library_that_does_not_load_falls_back_to_cvodes(tmp_path, monkeypatch):
+    """A library in the cache that does not load (another machine's build in a shared cache)."""
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path / "a"))
+    compiled.library(_Corridor())
+    (folder,) = (tmp_path / "a" / "hybrid").iterdir()
+    broken = tmp_path / "b" / "hybrid" / folder.name
+    broken.mkdir(parents=True)
+    (broken / "libhybrid.so").write_bytes(b"not a shared library")
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path / "b"))
+    with pytest.raises(compiled.CompiledLoopError, match="cannot load the compiled hybrid loop"):
+        compiled.library(_Corridor())
+    info: dict = {}
+    integrate(_Corridor(), [0.3, 0.73], [0.0], [0.0, 1.0], 1e-12, 0.04, info=info)
+    assert info == {"engine": "cvodes"}
