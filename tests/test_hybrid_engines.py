@@ -108,7 +108,9 @@ def test_the_loop_stops_short_at_a_force_that_blows_up():
     with pytest.raises(compiled.LoopStopped) as info:
         compiled.integrate(model, x0, p, np.linspace(0.0, 1.0, 11), 1e-13, 0.1, 100)
     why, where = str(info.value).split(" at t = ")
-    assert why in compiled.STATUS.values() and abs(float(where) - 0.55) < 1e-3
+    lib = compiled.library(model)
+    assert why in [lib.status(code) for code in (2, 3, 6)] and abs(float(where) - 0.55) < 1e-3
+    assert [lib.status(c) for c in (0, 1, 7)] == ["done", "the event log is full", "unknown return code"]
     ok = compiled.integrate(model, x0, p, np.linspace(0.0, 0.5, 6), 1e-13, 0.1, 100)
     # below it: q2'' = 1 / (t - 0.55) from rest, q2 = 0.5 - (0.55 - t) ln(1 - t / 0.55) - t
     assert ok is not None and ok[0][-1, 1] == pytest.approx(0.5 - 0.05 * np.log(0.05 / 0.55) - 0.5, abs=1e-10)
@@ -259,6 +261,24 @@ def test_a_cached_library_that_does_not_load_falls_back_to_cvodes(tmp_path, monk
     (broken / "libhybrid.so").write_bytes(b"not a shared library")
     monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path / "b"))
     with pytest.raises(compiled.CompiledLoopError, match="cannot load the compiled hybrid loop"):
+        compiled.library(_Corridor())
+    info: dict = {}
+    integrate(_Corridor(), [0.3, 0.73], [0.0], [0.0, 1.0], 1e-12, 0.04, info=info)
+    assert info == {"engine": "cvodes"}
+
+
+def test_no_compiler_or_no_loop_source_is_a_compiled_loop_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(compiled.CompiledLoopError, match="no C compiler found"):
+        compiled.library(_Corridor())
+    monkeypatch.delenv("CC")
+
+    def missing():
+        raise FileNotFoundError("the FMU C sources are not installed (refused by the test)")
+
+    monkeypatch.setattr(compiled, "_loop_source", missing)
+    with pytest.raises(compiled.CompiledLoopError, match="not installed"):
         compiled.library(_Corridor())
     info: dict = {}
     integrate(_Corridor(), [0.3, 0.73], [0.0], [0.0, 1.0], 1e-12, 0.04, info=info)

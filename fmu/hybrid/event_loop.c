@@ -206,6 +206,20 @@ static int finite(const double* x, int n) {
 
 static double ulp10(double t) { return 10 * fabs(nextafter(t, INFINITY) - t); }
 
+/* what a return code of bu_run means */
+const char* bu_status(int code) {
+  switch (code) {
+    case 0: return "done";
+    case 1: return "the event log is full";
+    case 2: return "the step size fell below the time resolution";
+    case 3: return "the state is not finite";
+    case 4: return "a CasADi-generated function failed";
+    case 5: return "the event indicators stay negative after 16 transitions at one instant";
+    case 6: return "more than 100000 steps within h_max seconds";
+    default: return "unknown return code";
+  }
+}
+
 int bu_nx(void) { return BU_NX; }
 int bu_np(void) { return BU_NP; }
 int bu_ng(void) { return BU_NG; }

@@ -37,15 +37,6 @@ import numpy as np
 __all__ = ["CompiledLoopError", "LoopStopped", "TooManyEvents", "integrate", "library"]
 
 CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
-#: what the loop's return codes mean (``bu_run`` in ``event_loop.c``)
-STATUS = {
-    1: "the event log is full",
-    2: "the step size fell below the time resolution",
-    3: "the state is not finite",
-    4: "a CasADi-generated function failed",
-    5: "the event indicators stay negative after 16 transitions at one instant",
-    6: "more than 100000 steps within h_max seconds",
-}
 
 
 class CompiledLoopError(RuntimeError):
@@ -53,7 +44,7 @@ class CompiledLoopError(RuntimeError):
 
 
 class LoopStopped(Exception):
-    """The loop stopped short: ``args[0]`` says why (:data:`STATUS`) and where."""
+    """The loop stopped short: ``args[0]`` says why and where."""
 
 
 class TooManyEvents(Exception):
@@ -180,6 +171,8 @@ class _Library:
         lib.bu_run.argtypes = [dp, dp, dp, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_double,
                                ctypes.c_long, dp, dp, ctypes.POINTER(ctypes.c_long),
                                ctypes.POINTER(ctypes.c_double), dp]
+        lib.bu_status.restype = ctypes.c_char_p
+        lib.bu_status.argtypes = [ctypes.c_int]
         lib.bu_force_rows.restype = ctypes.c_int
         lib.bu_force_rows.argtypes = [dp, dp, ctypes.c_long, ctypes.c_long, dp, dp]
         if (lib.bu_nx(), lib.bu_np(), lib.bu_nu()) != (nx, npar, nu):
@@ -187,6 +180,10 @@ class _Library:
                                     f"not the model's ({nx}, {npar}, {nu})")
         self.lib, self.nx, self.np, self.nu = lib, nx, npar, nu
         self.run = lib.bu_run
+
+    def status(self, code: int) -> str:
+        """What the loop's return code ``code`` means (``bu_status`` in ``event_loop.c``)."""
+        return self.lib.bu_status(code).decode()
 
     def forces(self, t: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The model's force ``(len(t), nu)`` at the times ``t`` and states ``xs`` (one row per time,
@@ -274,7 +271,7 @@ def integrate(model, x0: np.ndarray, p: np.ndarray, t: np.ndarray, tol: float, h
             raise TooManyEvents((t_stop.value, x_stop.copy()))
         cap = min(max_events, 8 * cap)
     if code != 0:
-        raise LoopStopped(f"{STATUS.get(code, f'code {code}')} at t = {t_stop.value:.6g}")
+        raise LoopStopped(f"{lib.status(code)} at t = {t_stop.value:.6g}")
     from .driver import EventLog
 
     ev = ev[: n_ev.value]
