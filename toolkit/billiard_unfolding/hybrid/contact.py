@@ -12,8 +12,9 @@ s, k, b0, bL)`` (each a 2-vector, laid out by :data:`STATE`; the parameters by :
 
 The DAE has six ``zero`` outputs, each triggering when it becomes negative: the four
 edges (``q1``, ``L1 - q1``, ``q2``, ``L2 - q2``, switched off along an axis in contact) and
-one contact-release indicator per axis.  CVODES locates them; the ``transition`` Function
-then, for every edge the ball is on while moving into it:
+one contact-release indicator per axis.  The driver's engine locates them (the compiled loop
+to rounding, CVODES within ~1e-6 s); the ``transition`` Function then, for every edge the
+ball is on while moving into it:
 
 * replays the impact at the crossing: CasADi 3.8 locates an event up to ~1e-6 s early or
   late, so the ball is then slightly before or past the edge.  With ``lag`` the time since
@@ -70,7 +71,20 @@ from ..reference import FreeBallReference, Reference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 from ..tables import Box, Table
-from .driver import _NO_CAUSE, EDGE_EPS, MAX_EVENTS, MAX_INTERVALS, Layout, advance, check_force, integrate, not_finite
+from .driver import (
+    _NO_CAUSE,
+    EDGE_EPS,
+    MAX_EVENTS,
+    MAX_INTERVALS,
+    EventLog,
+    Layout,
+    advance,
+    check_force,
+    engine_name,
+    forces,
+    integrate,
+    not_finite,
+)
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
@@ -357,23 +371,30 @@ def _cause(model, x0, p, seg) -> str:
 
 def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
     X = state_layout(table.dim)
-    out = []
-    for tt, pre, post in log:
-        for j in range(table.dim):
-            s_pre, s_post = pre[X["s"]][j], post[X["s"]][j]
-            k_pre, k_post = pre[X["k"]][j], post[X["k"]][j]
-            if s_pre != s_post or (k_pre == 0 and k_post != 0):
-                L = table.lengths[j]
-                side = 1 if post[X["q"]][j] >= 0.5 * L else 0
-                # the event is located within ~1e-6 s (and past the EDGE_EPS offset): move
-                # the time to where the motion crossed the edge, to first order
-                q_pre, v_pre = pre[X["q"]][j], pre[X["dq"]][j]
-                overshoot = (q_pre - L) if side else -q_pre
-                t_hit = max(0.0, tt - overshoot / abs(v_pre)) if v_pre != 0 else tt
-                out.append(Impact(float(t_hit), table.edge_names[2 * j + side], tuple(pre[X["dq"]]),
-                                  tuple(post[X["dq"]])))
-    out.sort(key=lambda i: i.time)
-    return tuple(out)
+    ev = EventLog.of(log, X.size)
+    if len(ev) == 0:
+        return ()
+    pre, post = ev.pre, ev.post
+    s_pre, s_post, k_pre, k_post = pre[:, X["s"]], post[:, X["s"]], pre[:, X["k"]], post[:, X["k"]]
+    # an impact on axis j: the copy flips there, or the ball comes to rest there
+    hit = (s_pre != s_post) | ((k_pre == 0) & (k_post != 0))
+    L = np.asarray(table.lengths, dtype=float)
+    side = post[:, X["q"]] >= 0.5 * L
+    # the event is located just past the EDGE_EPS offset: move the time to where the motion
+    # crossed the edge, to first order
+    q_pre, v_pre = pre[:, X["q"]], pre[:, X["dq"]]
+    overshoot = np.where(side, q_pre - L, -q_pre)
+    tt = np.broadcast_to(ev.t[:, None], hit.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_hit = np.where(v_pre != 0, np.maximum(0.0, tt - overshoot / np.abs(v_pre)), tt)
+    rows, axes = np.nonzero(hit)  # events in order, axes in order within an event
+    order = np.argsort(t_hit[rows, axes], kind="stable")
+    rows, axes = rows[order], axes[order]
+    names = table.edge_names
+    edge = (2 * axes + side[rows, axes]).tolist()
+    vb, va = pre[rows][:, X["dq"]].tolist(), post[rows][:, X["dq"]].tolist()
+    return tuple(Impact(th, names[e], tuple(b), tuple(a))
+                 for th, e, b, a in zip(t_hit[rows, axes].tolist(), edge, vb, va, strict=True))
 
 
 def _arm(table: Table) -> dict[str, np.ndarray]:
@@ -407,19 +428,23 @@ def _params(scenario: Scenario) -> np.ndarray:
         t0=0.0, u=0.0, **extra)
 
 
-def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.1,
+def simulate_hybrid(scenario: Scenario, *, tol: float | None = None, h_max: float = 0.1,
                     rest_velocity: float = 1e-6, rest_time: float = 5e-2,
-                    max_events: int = MAX_EVENTS) -> SimulationResult:
-    """Simulate the closed loop in the table with CasADi/CVODES and event location.
+                    max_events: int = MAX_EVENTS, engine: str = "auto") -> SimulationResult:
+    """Simulate the closed loop in the table: the CasADi model with its impacts as events.
 
     Parameters
     ----------
     scenario : Scenario
-    tol : CVODES absolute and relative tolerance.
-    h_max : the integrator reports (internally) at least every ``h_max`` seconds.
+    tol : absolute and relative tolerance of the integrator; default :data:`~.driver.TOL`
+        of the engine that runs (1e-13 in the compiled loop, 1e-14 with CVODES).
+    h_max : the event indicators are checked at least every ``h_max`` seconds.
     rest_velocity, rest_time : when an impact turns into resting contact (see :class:`HybridModel`).
     max_events : the run stops with ``RuntimeError`` after this many impacts (a diverging or
         chattering loop), instead of following it for ever.
+    engine : ``"auto"`` (default: the compiled event loop where a C compiler is found, else
+        CVODES), ``"compiled"`` or ``"cvodes"`` (:func:`~.driver.integrate`);
+        ``info["engine"]`` of the result says which one ran.
 
     Examples
     --------
@@ -428,8 +453,10 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
     >>> r.impacts[0].edge, round(r.impacts[0].time, 6), bool(r.tracking_error[-1] < 1e-2)
     ('B', 1.817177, True)
     """
-    positive("tol", tol)
+    if tol is not None:
+        positive("tol", tol)
     positive("h_max", h_max)
+    engine_name(engine)
     check_memory(f"points = {scenario.points}", scenario.points, "hybrid point", "use fewer output points")
     if scenario.horizon / h_max <= MAX_INTERVALS:  # else the integrator's step count refuses the horizon first
         check_fold_range(scenario)
@@ -446,11 +473,12 @@ def simulate_hybrid(scenario: Scenario, *, tol: float = 1e-12, h_max: float = 0.
                 scenario.compensation, scenario.restitution_guess)
     p = _params(scenario)
     t = scenario.t
-    check_force(model, x0, p, t, "the controller's force (from the reference)")
+    check_force(model, x0, p, t, "the controller's force (from the reference)", engine)
     if isinstance(max_events, bool) or not float(max_events).is_integer() or max_events < 1:
         raise ValueError(f"max_events must be an integer >= 1, got {max_events!r}")
-    xs, log = integrate(model, x0, p, t, tol, h_max, int(max_events))
-    return _result(table, model, ref, t, xs, p, log, "hybrid")
+    info: dict = {}
+    xs, log = integrate(model, x0, p, t, tol, h_max, int(max_events), engine, info)
+    return _result(table, model, ref, t, xs, p, log, "hybrid", info)
 
 
 def _check_reference(ref: Reference, t: np.ndarray) -> None:
@@ -462,15 +490,18 @@ def _check_reference(ref: Reference, t: np.ndarray) -> None:
             raise ValueError(f"the reference's {name} is not finite at t = {t[int(bad[0])]:.6g}")
 
 
-def _result(table, model, ref, t, xs, p, log, method, u=None, impacts=None) -> SimulationResult:
-    """The result of a run from its states ``xs`` on ``t`` and its event log (``u``, ``impacts``:
-    the force on the grid and the impacts when the caller has them, else found here)."""
+def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u=None,
+            impacts=None) -> SimulationResult:
+    """The result of a run from its states ``xs`` on ``t`` and its event log; ``run`` is what the
+    integrator recorded (its engine); ``u``, ``impacts``: the force on the grid and the impacts
+    when the caller has them, else found here."""
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
+    run = run or {}
     if u is None:
-        u = np.array(model.force_fn.map(len(t))(t, xs.T, np.tile(p[:, None], len(t)))).T
+        u = forces(model, t, xs, p, run.get("engine", "cvodes"))
     y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
     return SimulationResult(
@@ -488,7 +519,7 @@ def _result(table, model, ref, t, xs, p, log, method, u=None, impacts=None) -> S
         impacts=_impacts_from_log(table, log) if impacts is None else impacts,
         contact=xs[:, X["k"]].astype(int),
         method=method,
-        info=_info(model, table, t, xs, p, log, q_raw),
+        info={**_info(model, table, t, xs, p, log, q_raw), **run},
         table=table,
     )
 
@@ -504,11 +535,12 @@ def _info(model, table, t, xs, p, log, q_raw) -> dict:
 
 
 def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, restitution: float = 1.0,
-                   *, tol: float = 1e-12, h_max: float = 0.1, rest_velocity: float = 1e-6,
-                   rest_time: float = 5e-2) -> SimulationResult:
+                   *, tol: float | None = None, h_max: float = 0.1, rest_velocity: float = 1e-6,
+                   rest_time: float = 5e-2, engine: str = "auto") -> SimulationResult:
     """The plant (1) alone under an open-loop force ``force(t)`` in P (default: none).
 
-    The reference and observer columns of the result are NaN / zero.
+    The reference and observer columns of the result are NaN / zero; ``tol``, ``h_max``,
+    ``engine`` as in :func:`simulate_hybrid`.
 
     Examples
     --------
@@ -524,22 +556,25 @@ def simulate_plant(table: Table, q0, dq0, t, force: Callable | None = None, rest
     q0 = table.check_in_table("initial ball position q0", finite_vector("q0", q0, n))
     dq0 = finite_vector("initial ball velocity dq0", dq0, n)
     t = time_grid("t (time grid)", t)
-    positive("tol", tol)
+    if tol is not None:
+        positive("tol", tol)
     positive("h_max", h_max)
+    engine_name(engine)
     f = force if force is not None else (lambda tt: [0.0] * n)
     model = HybridModel(f, None, rest_velocity, rest_time, n)
     p = _plant_params(table, e)
     x0 = _state(table, q0, dq0)
-    check_force(model, x0, p, t, "force(t)")
-    xs, log = integrate(model, x0, p, t, tol, h_max)
-    return _result(table, model, None, t, xs, p, log, "plant")
+    check_force(model, x0, p, t, "force(t)", engine)
+    info: dict = {}
+    xs, log = integrate(model, x0, p, t, tol, h_max, engine=engine, info=info)
+    return _result(table, model, None, t, xs, p, log, "plant", info)
 
 
 class HeldForcePlant:
     """The hybrid model's plant stepped under a force held over each step (co-simulation).
 
     One CasADi integrator with events (force ``"input"``) serves every step; impacts are
-    located by CVODES inside the step exactly as in :func:`simulate_hybrid`.
+    located by CVODES inside the step as by :func:`simulate_hybrid`'s CVODES engine.
 
     Parameters
     ----------

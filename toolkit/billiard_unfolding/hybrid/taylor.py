@@ -542,7 +542,8 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     xs, log = engine.integrate(x0, p, t, int(max_events))  # (a non-finite state stops it with its cause)
     with _collector_paused():
         impacts = impacts_of_log(table, log)
-    return _result(table, model, ref, t, xs, p, log, "heyoka", u=engine.force(t, xs, p), impacts=impacts)
+    return _result(table, model, ref, t, xs, p, log, "heyoka", {"engine": "heyoka"}, u=engine.force(t, xs, p),
+                   impacts=impacts)
 
 
 @contextlib.contextmanager
