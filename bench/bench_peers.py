@@ -8,8 +8,10 @@ The peers, each given the same closed loop written by hand (kept here, not in th
 * scipy: ``solve_ivp`` (DOP853, rtol = atol = 1e-12) with terminal events, restarted at each
   impact (the baseline of ``bench_simulate.py``, with restitution and any reference).
 
-Ours: ``simulate(s, method="exact")`` (the closed form), ``method="hybrid"`` (CasADi/CVODES
-events) and ``method="heyoka"`` (the same hybrid model compiled into heyoka's Taylor
+Ours: ``simulate(s, method="exact")`` (the closed form), the hybrid model on its two CasADi
+engines (``simulate_hybrid(s, engine="compiled")``, the default of ``method="hybrid"``: the
+model's generated C in a compiled event loop; ``engine="cvodes"``: CVODES events) and
+``method="heyoka"`` (the same hybrid model compiled into heyoka's Taylor
 integrator), and that engine's integration alone (the states on the grid and the event log,
 as the peers return them, without building the result: the force, the reference, the
 folded positions and the impact records on the grid).
@@ -32,6 +34,7 @@ import time
 import casadi as ca
 import numpy as np
 from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, UnfoldedReference, paper_example, simulate
+from billiard_unfolding.hybrid import simulate_hybrid
 from scipy.integrate import solve_ivp
 
 
@@ -232,7 +235,8 @@ def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tupl
         "heyoka (by hand)": (lambda: peer.run(), repeat),
         "scipy solve_ivp DOP853": (lambda: scipy_peer(sc), slow_repeat),
         "ours: exact": (lambda: simulate(sc, method="exact"), repeat) if closed_form else None,
-        "ours: hybrid (CasADi)": (lambda: simulate(sc, method="hybrid"), slow_repeat),
+        "ours: hybrid (compiled loop)": (lambda: simulate_hybrid(sc, engine="compiled"), repeat),
+        "ours: hybrid (CVODES)": (lambda: simulate_hybrid(sc, engine="cvodes"), slow_repeat),
         "ours: heyoka engine": (lambda: simulate(sc, method="heyoka"), repeat),
         "  its integration alone": (_engine_only(sc), repeat),
     }

@@ -355,6 +355,10 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     y_inf = ref.y_inf(t)
     q_inf = y_inf + E[:, :, 0].T
     qhat = y_inf + E[:, :, 2].T
+    dq_inf = v + E[:, :, 1].T
+    vhat = v + E[:, :, 3].T
+    if t[0] == 0.0:  # the grid starts at the initial state itself (y0 + (q0 - y0) may differ from q0 by an ulp)
+        q_inf[0], dq_inf[0], qhat[0], vhat[0] = q0, dq0, scenario.qhat0, scenario.vhat0
     imp: tuple[Impact, ...] = ()
     info = {}
     if impacts == "count":
@@ -363,8 +367,6 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     elif impacts and t.size > 1:
         imp = _impacts(scenario, _Series(As, e0s, y0, v, float(t[0]), float(t[-1])))
     _check_reach(scenario, q_inf, qhat)
-    dq_inf = v + E[:, :, 1].T
-    vhat = v + E[:, :, 3].T
     w = np.einsum("anj,aj->na", E, As[:, 1])  # unfolded acceleration of each axis: -k2 e_qh - k1 e_vh
     L = table.lengths
     m4 = np.mod(q_inf, 2.0 * L)  # fold and sigma from one mod (Table.fold / Table.sigma)
@@ -758,6 +760,7 @@ def _reflection_states(Ms: np.ndarray, z0: np.ndarray, t: np.ndarray, ref: FreeB
     out[:, :, 3] = v[:, None] + E[:, :, 3]
     out[:, :, 4] = t
     out[:, :, 5] = 1.0
+    out[:, 0, :4] = z0[:, :4]  # t[0] = 0: the initial state itself
     return out
 
 
