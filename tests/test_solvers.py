@@ -802,3 +802,13 @@ def test_reflection_tables_closed_form_holds_the_observer_of_theorem_2():
         want = np.array([expm(M * tk) @ z0 for tk in r.t])
         got = np.column_stack([r.q_inf[:, j], r.dq_inf[:, j], r.qhat[:, j], r.vhat[:, j]])
         assert np.allclose(got, want[:, :4], rtol=0, atol=1e-12 * (1 + np.abs(want[:, :4]).max()))
+
+
+@pytest.mark.parametrize(("horizon", "want"), [(2.0, 0), (2.5, 1), (8.0, 2)])
+def test_an_impact_exactly_at_the_horizon_belongs_to_the_next_run_in_both_lists(horizon, want):
+    # on the reference from (1, 0.5) at (1, 0): the ball reaches x = 3 at t = 2 and x = 6 at t = 5,
+    # exactly (binary fractions); impacts lie in [0, T), counted or located
+    sc = _on_reference([1.0, 0.5], [1.0, 0.0], horizon, points=11)
+    assert len(simulate_exact(sc).impacts) == want
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == want
+    assert len(simulate(sc, method="hybrid").impacts) == want

@@ -634,14 +634,21 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
 
 
 def _count(scenario: Scenario, ser: _Series) -> int:
-    """The number of impacts :func:`_impacts` would list (without locating them)."""
+    """The number of impacts :func:`_impacts` would list (located, not built into records)."""
     L = scenario.table.lengths
     at_start = ser.t0 == 0.0
     tol = [_line_tol(ser, j, L[j]) for j in range(scenario.dim)]
     n = len(start_impacts(scenario.q0, scenario.dq0, L, tol)) if at_start else 0
     excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
             for j in range(scenario.dim)]
-    return n + _crossings(ser, L, excl, locate=False)
+    times = _crossings(ser, L, excl)[0]
+    return n + int(np.count_nonzero(times < _end_of(ser)))
+
+
+def _end_of(ser: _Series) -> float:
+    """Impacts lie in ``[t0, t1)``: one exactly at the horizon belongs to the run after it (as in the
+    hybrid model, whose events trigger just past the edge); this is ``t1`` less its rounding."""
+    return ser.t1 - 8 * np.finfo(float).eps * max(1.0, abs(ser.t1))
 
 
 def _corner_partners(times: np.ndarray, axes: np.ndarray, v: np.ndarray, L_min: float) -> np.ndarray:
@@ -681,10 +688,7 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
         ks.append(np.array([_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j])], dtype=np.int64))
         ds.append(np.array([1 if scenario.dq0_inf[j] > 0 else -1]))
     times, axes, ks, ds = (np.concatenate(x) for x in (ts, ax, ks, ds))
-    # an impact exactly at the horizon belongs to the run after it (as in the hybrid model,
-    # whose events trigger just past the edge): impacts lie in [t0, t1)
-    t_end = ser.t1 - 8 * np.finfo(float).eps * max(1.0, abs(ser.t1))
-    keep = times < t_end
+    keep = times < _end_of(ser)
     times, axes, ks, ds = times[keep], axes[keep], ks[keep], ds[keep]
     order = np.lexsort((ds, ks, axes, times))
     times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]

@@ -423,8 +423,8 @@ def closed_loop_study(scenario, hybrid: bool = True, impacts: bool = True, lo: f
                       hi: float = 1e-2) -> dict:
     """Run a scenario in closed form (and with the hybrid model) and measure the decay rates.
 
-    ``impacts=False`` skips locating the closed form's impacts (the slow part); the count of
-    lattice crossings of ``q_inf`` between output grid points is returned as ``"crossings"``.
+    ``impacts=False`` counts the closed form's impacts without locating them; their number
+    (lattice crossings of ``q_inf`` in ``[0, T)``) is returned as ``"crossings"``.
     Returns a dict with the results (``"exact"``, ``"hybrid"`` or None), the predicted rate
     ``Gains.decay_rate()``, the polynomial powers, and three fits (:func:`decay_fit`) on
     the closed-form errors, in blocks of half the period of the slowest eigenvalues:
@@ -434,7 +434,7 @@ def closed_loop_study(scenario, hybrid: bool = True, impacts: bool = True, lo: f
     from .exact import simulate_exact
     from .hybrid import simulate_hybrid
 
-    ex = simulate_exact(scenario, impacts=impacts)
+    ex = simulate_exact(scenario, impacts=True if impacts else "count")
     hy = simulate_hybrid(scenario) if hybrid else None
     g = scenario.gains
     powers = {"tracking": error_polynomial_power(g, "tracking"),
@@ -448,9 +448,7 @@ def closed_loop_study(scenario, hybrid: bool = True, impacts: bool = True, lo: f
         "tracking_naive": decay_fit(ex.t, ex.tracking_error_inf, lo, hi, 0, block),
         "estimation": decay_fit(ex.t, ex.estimation_error, lo, hi, powers["estimation"], block),
     }
-    # impacts of the closed form, cheaply: lattice crossings of q_inf between grid points
-    cells = np.floor(ex.q_inf / scenario.table.lengths)
-    crossings = int(np.abs(np.diff(cells, axis=0)).sum())
+    crossings = len(ex.impacts) if impacts else ex.info["impact_count"]
     return {"exact": ex, "hybrid": hy, "rate": g.decay_rate(), "powers": powers, "fits": fits,
             "eigenvalues": g.eigenvalues(), "crossings": crossings}
 
