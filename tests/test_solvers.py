@@ -812,3 +812,20 @@ def test_an_impact_exactly_at_the_horizon_belongs_to_the_next_run_in_both_lists(
     assert len(simulate_exact(sc).impacts) == want
     assert simulate_exact(sc, impacts="count").info["impact_count"] == want
     assert len(simulate(sc, method="hybrid").impacts) == want
+
+
+def test_a_corner_hit_reflects_both_axes_in_both_records():
+    # on the reference from (1.5, 0.5) at (1.5, 0.5) the ball reaches the corner (3, 1) at t = 1
+    # exactly: two records at t = 1, each with the velocity before and after both reflections
+    sc = _on_reference([1.5, 0.5], [1.5, 0.5], 1.5, points=16)
+    r = simulate_exact(sc)
+    at_one = [i for i in r.impacts if abs(i.time - 1.0) < 1e-12]
+    assert sorted(i.edge for i in at_one) == ["R", "T"]
+    for imp in at_one:
+        assert imp.v_before == pytest.approx((1.5, 0.5), abs=1e-12)
+        assert imp.v_after == pytest.approx((-1.5, -0.5), abs=1e-12)
+    hy = simulate(sc, method="hybrid")
+    def keyed(imps):
+        return sorted((round(i.time, 9), i.edge) for i in imps)
+
+    assert keyed(hy.impacts) == keyed(r.impacts)
