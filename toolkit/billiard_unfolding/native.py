@@ -18,8 +18,6 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
@@ -44,7 +42,6 @@ STATUS = {
     5: "the reference crossed more than one edge per axis in one sampling period (|vy_j| h >= L_j)",
     6: "unknown controller",
 }
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 
 
 class NativeError(RuntimeError):
@@ -86,33 +83,10 @@ def _sources() -> dict[str, bytes]:
     }
 
 
-def _defines() -> list[str]:
-    return ["-DCASADI_SYMBOL_EXPORT="]
-
-
 def _build(where: Path, files: dict[str, bytes]) -> Path:
-    from .fmu.build import find_compiler
+    from .fmu.build import build_loop_library
 
-    cc = find_compiler()
-    where.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix="build-", dir=where.parent))
-    try:
-        for name, data in files.items():
-            (tmp / name).write_bytes(data)
-        cfiles = [str(tmp / n) for n in files if n.endswith(".c")]
-        cmd = [cc, *CFLAGS, *_defines(), "-shared", "-o", str(tmp / "libsampled.so"), *cfiles, "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise NativeError(f"compiling the sampled loop failed:\n{' '.join(cmd)}\n{proc.stderr}")
-        try:
-            tmp.rename(where)  # atomic: another process may have won the race
-        except OSError:
-            if not (where / "libsampled.so").is_file():
-                raise
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return where / "libsampled.so"
+    return build_loop_library(where, files, "libsampled.so", "the sampled loop", NativeError)
 
 
 @lru_cache(maxsize=1)
@@ -123,7 +97,8 @@ def library() -> ctypes.CDLL:
     for name in sorted(files):
         h.update(name.encode())
         h.update(files[name])
-    h.update(" ".join(_defines() + CFLAGS).encode())
+    from .fmu.build import LOOP_CFLAGS
+    h.update(" ".join(LOOP_CFLAGS).encode())
     where = _cache_root() / h.hexdigest()[:20]
     so = where / "libsampled.so"
     if not so.is_file():

@@ -110,12 +110,17 @@ def run_extension_claims(only: Iterable[str] | None = None, timings: dict | None
     """Run the claims beyond the paper (:data:`EXTENSION_CLAIM_IDS`; all, or the ids in ``only``)."""
     from . import compensation
 
-    ids = list(EXTENSION_CLAIM_IDS) if only is None else list(only)
-    unknown = [i for i in ids if i not in EXTENSION_CLAIM_IDS]
+    return _run_claims(compensation.CLAIMS, EXTENSION_CLAIM_IDS, only, timings, "claim")
+
+
+def _run_claims(claims, valid: tuple[str, ...], only, timings: dict | None, kind: str) -> list[ClaimResult]:
+    """Run the ``claims`` whose ids are in ``only`` (all if None), in their order, timing each."""
+    ids = list(valid) if only is None else list(only)
+    unknown = [i for i in ids if i not in valid]
     if unknown:
-        raise ValueError(f"unknown claim id(s) {unknown}; valid ids: {', '.join(EXTENSION_CLAIM_IDS)}")
+        raise ValueError(f"unknown {kind} id(s) {unknown}; valid ids: {', '.join(valid)}")
     out = []
-    for claim in compensation.CLAIMS:
+    for claim in claims:
         if claim.__name__ in ids:
             t0 = time.perf_counter()
             out.append(claim())
@@ -139,18 +144,7 @@ def run_shape_claims(only: Iterable[str] | None = None, timings: dict | None = N
     """
     from . import shapes
 
-    ids = list(shapes.SHAPE_CLAIM_IDS) if only is None else list(only)
-    unknown = [i for i in ids if i not in shapes.SHAPE_CLAIM_IDS]
-    if unknown:
-        raise ValueError(f"unknown shape claim id(s) {unknown}; valid ids: {', '.join(shapes.SHAPE_CLAIM_IDS)}")
-    out = []
-    for claim in shapes.CLAIMS:
-        if claim.__name__ in ids:
-            t0 = time.perf_counter()
-            out.append(claim())
-            if timings is not None:
-                timings[claim.__name__] = time.perf_counter() - t0
-    return out
+    return _run_claims(shapes.CLAIMS, shapes.SHAPE_CLAIM_IDS, only, timings, "shape claim")
 
 
 def format_table(results: Iterable[ClaimResult], width: int | None = None) -> str:

@@ -102,6 +102,43 @@ def find_compiler() -> str:
     )
 
 
+#: the flags of the compiled loops the studies and the hybrid model load (warnings are errors)
+LOOP_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter",
+               "-DCASADI_SYMBOL_EXPORT="]
+
+
+def build_loop_library(where: Path, files: dict[str, bytes], name: str, what: str,
+                       error: type[Exception] = BuildError) -> Path:
+    """Compile the C ``files`` into the shared library ``where / name`` (a cache folder named by
+    their digest), atomically: the build happens in a temporary folder renamed to ``where``, so
+    a process that loses the race to another keeps the winner's library.
+
+    ``BuildError`` if no compiler is found, ``error`` (naming ``what``) if the compilation fails.
+    """
+    import tempfile
+
+    cc = find_compiler()
+    where.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="build-", dir=where.parent))
+    try:
+        for fname, data in files.items():
+            (tmp / fname).write_bytes(data)
+        cfiles = [str(tmp / n) for n in files if n.endswith(".c")]
+        cmd = [cc, *LOOP_CFLAGS, "-shared", "-o", str(tmp / name), *cfiles, "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise error(f"compiling {what} failed:\n{' '.join(cmd)}\n{proc.stderr}")
+        try:
+            tmp.rename(where)  # atomic: another process may have won the race
+        except OSError:
+            if not (where / name).is_file():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return where / name
+
+
 def fmi_headers() -> Path:
     """FMI 2.0 and 3.0 headers as shipped by fmpy (not vendored here)."""
     import fmpy

@@ -25,8 +25,6 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import shutil
-import subprocess
 import tempfile
 import threading
 from pathlib import Path
@@ -35,8 +33,6 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["CompiledLoopError", "LoopStopped", "TooManyEvents", "integrate", "library"]
-
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 
 
 class CompiledLoopError(RuntimeError):
@@ -134,31 +130,12 @@ def _loop_source() -> bytes:
 
 
 def _build(where: Path, files: dict[str, bytes]) -> Path:
-    from ..fmu.build import BuildError, find_compiler
+    from ..fmu.build import BuildError, build_loop_library
 
     try:
-        cc = find_compiler()
+        return build_loop_library(where, files, "libhybrid.so", "the hybrid event loop")
     except BuildError as exc:
         raise CompiledLoopError(str(exc)) from None
-    where.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix="build-", dir=where.parent))
-    try:
-        for name, data in files.items():
-            (tmp / name).write_bytes(data)
-        cfiles = [str(tmp / n) for n in files if n.endswith(".c")]
-        cmd = [cc, *CFLAGS, "-DCASADI_SYMBOL_EXPORT=", "-shared", "-o", str(tmp / "libhybrid.so"), *cfiles, "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise CompiledLoopError(f"compiling the hybrid event loop failed:\n{' '.join(cmd)}\n{proc.stderr}")
-        try:
-            tmp.rename(where)  # atomic: another process may have won the race
-        except OSError:
-            if not (where / "libhybrid.so").is_file():
-                raise
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-    return where / "libhybrid.so"
 
 
 class _Library:
@@ -223,7 +200,8 @@ def library(model) -> _Library:
     for name in sorted(files):
         digest.update(name.encode())
         digest.update(files[name])
-    digest.update(" ".join(CFLAGS).encode())
+    from ..fmu.build import LOOP_CFLAGS
+    digest.update(" ".join(LOOP_CFLAGS).encode())
     where = _cache_root() / digest.hexdigest()[:20]
     so = where / "libhybrid.so"
     if not so.is_file():
