@@ -9,8 +9,9 @@ impacts and at the end.  Also the learned runs from the paper's example and from
 initial states of the scenario (estimate after 20 impacts: the largest deviation from e).
 
 Last, the sampled unfolding controller (h = 0.01) without noise and with noise 0.03 (2 % of the
-shorter side), controller (4) and ``known``, on the scenario and on its 8 random initial
-states (median over them).
+shorter side), controller (4), ``known`` and ``learned`` (guess 1), on the scenario and on its 8
+random initial states (median over them), with the learned estimate's largest deviation from e
+after 20 and after 30 impacts.
 
 Run: ``.venv/bin/python bench/bench_inelastic.py``.
 """
@@ -78,19 +79,25 @@ def sampled() -> None:
 
     rng = np.random.default_rng(20261212)
     states = [(rng.uniform(0, 1, 2) * np.array([2.0, 1.5]), rng.uniform(-1, 1, 2)) for _ in range(8)]
-    print("sampled, h = 0.01: settled |q - y| of controller (4) / known (the scenario; median of 8 random states)")
+    print("sampled, h = 0.01: settled |q - y| of controller (4) / known / learned (the scenario; median of 8 "
+          "random states); learned: the largest |e_hat - e| / e over the 9 runs after 20 and after 30 impacts")
     for noise in (0.0, 0.03):
         cells = []
         for e in E:
-            vals = []
-            for comp in ("none", "known"):
+            vals, dev = [], []
+            for comp in ("none", "known", "learned"):
                 one = simulate_sampled_batch([issue_scenario(e, compensation=comp)], "unfolding", 0.01, noise,
                                              seeds=[1])[0]
                 many = simulate_sampled_batch([issue_scenario(e, q0=q0, dq0=dq0, compensation=comp)
                                                for q0, dq0 in states], "unfolding", 0.01, noise, seeds=list(range(8)))
                 vals.append((measured_settled_error(one), np.median([measured_settled_error(r) for r in many])))
-            cells.append(f"{vals[0][0]:.4f} / {vals[1][0]:.4f} ({vals[0][1]:.4f} / {vals[1][1]:.4f})")
-        print(f"noise {noise:<5g}" + "  ".join(f"{c:>36s}" for c in cells))
+                if comp == "learned":
+                    dev = [max(abs(estimate_after(r, k) - e) / e for r in [one, *many]) for k in (20, 30)]
+            cells.append(" / ".join(f"{v[0]:.4f}" for v in vals) + " (" + " / ".join(f"{v[1]:.4f}" for v in vals)
+                         + f") e: {dev[0]:.2%}, {dev[1]:.2%}")
+        print(f"noise {noise:<5g}")
+        for e, c in zip(E, cells, strict=True):
+            print(f"  e = {e:<5g} {c}")
 
 
 if __name__ == "__main__":

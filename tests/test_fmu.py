@@ -707,7 +707,7 @@ UNIT_OF = {
     **dict.fromkeys(("t_impact_R", "t_impact_T", "t_impact_L", "t_impact_B", "t_sample", "rest_time"), "s"),
     **dict.fromkeys(("l11", "l21", "k11", "k21"), "1/s"),
     **dict.fromkeys(("l12", "l22", "k12", "k22"), "1/s2"),
-    "restitution": "1",
+    "restitution": "1", "restitution_estimate": "1",
 }
 #: SI base-unit exponents (m, s) of each unit
 BASE = {"m": (1, 0), "m/s": (1, -1), "m/s2": (1, -2), "s": (0, 1), "1/s": (0, -1), "1/s2": (0, -2), "1": (0, 0)}
@@ -1038,7 +1038,8 @@ def test_controller_cs_outputs_by_value(fmu_dir, version, observer, external, u_
             u = np.clip(sigma * (ddy + k1 * (dy - vh) + k2 * (y - qh)), -u_max, u_max)
             expected = {"copy1": copies[k, 0], "copy2": copies[k, 1], "qinf1": P[k, 0], "qinf2": P[k, 1],
                         "yinf1": y[0], "yinf2": y[1], "err1": P[k, 0] - y[0], "err2": P[k, 1] - y[1],
-                        "u1": u[0], "u2": u[1], "t_sample": t[k]}
+                        "u1": u[0], "u2": u[1], "t_sample": t[k],
+                        "restitution_estimate": s.restitution}  # no compensation: the e it assumes
             if prev is None:
                 expected.update(qhat1=s.qhat0[0], qhat2=s.qhat0[1], vhat1=s.vhat0[0], vhat2=s.vhat0[1])
             else:  # the observer's update over the last step, from that step's sample and force
@@ -1088,7 +1089,7 @@ def test_controller_me_outputs_by_value(fmu_dir, version):
     u = sigma * (k1 * (s.reference.velocity - vh) + k2 * (y - qh))
     expected = {"copy1": copies[:, 0], "copy2": copies[:, 1], "qinf1": P[:, 0], "qinf2": P[:, 1], "yinf1": y[:, 0],
                 "yinf2": y[:, 1], "err1": P[:, 0] - y[:, 0], "err2": P[:, 1] - y[:, 1], "u1": u[:, 0], "u2": u[:, 1],
-                "t_sample": t}
+                "t_sample": t, "restitution_estimate": np.full(len(t), s.restitution)}
     # qhat, vhat: their start here; their trajectory against the hybrid model in test_fmu (controller ME)
     assert set(expected) | {"qhat1", "qhat2", "vhat1", "vhat2"} == set(names)
     for n, v in expected.items():

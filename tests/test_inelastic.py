@@ -237,10 +237,16 @@ def test_sweep_spec_key_compensation():
     for row, comp in zip(rows, ("none", "known", "learned"), strict=True):
         want = simulate(issue_scenario(0.9, compensation=comp)).tracking_error[-1]
         assert row["final_error"] == pytest.approx(want, rel=1e-12)
-    bad = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "learned"}}).scenarios()[0]
-    assert "continuous time" in run_scenario(bad)["error"]
-    sampled = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "compensation": "known"}}).scenarios()[0]
-    assert run_scenario(sampled)["method"] == "sampled"
+    from billiard_unfolding.studies import simulate_sampled
+
+    for comp, guess in (("known", 1.0), ("learned", 0.7)):
+        row = SweepSpec.from_dict({"base": {"sampling_period": 0.05, "restitution": 0.8, "compensation": comp,
+                                            "restitution_guess": guess}}).scenarios()[0]
+        got = run_scenario(row)
+        assert got["method"] == "sampled"
+        want = simulate_sampled(paper_example().replace(restitution=0.8, compensation=comp,
+                                                        restitution_guess=guess), h=0.05)
+        assert got["final_error"] == pytest.approx(want.tracking_error[-1], rel=1e-12)
 
 
 # ----------------------------------------------------------------- the sampled-data controller
@@ -273,20 +279,79 @@ def test_sampled_known_random_states(rng):
             assert all(settled(r) <= n / 5 for r, n in zip(runs, none, strict=True))
 
 
-def test_sampled_compensation_is_off_by_default_and_refuses_learned():
+@pytest.mark.slow
+@pytest.mark.parametrize("e", [0.8, 0.9, 0.95])
+def test_sampled_learned_with_noise(e):
+    """Sampled, 2 % noise, e not told (guess 1): within 1.5x of e known, e within 1 % after 20 impacts."""
+    from billiard_unfolding.studies import simulate_sampled
+
+    s = issue_scenario(e)
+    runs = {c: simulate_sampled(s.replace(compensation=c), h=0.01, noise_std=0.03, seed=3)
+            for c in ("none", "known", "learned")}
+    assert settled(runs["learned"]) <= 1.5 * settled(runs["known"])
+    assert settled(runs["learned"]) <= settled(runs["none"]) / 5
+    est = runs["learned"].info["restitution_estimate"]
+    assert est[0] == 1.0                        # the guess, before any impact
+    assert after_impacts(runs["learned"]) == pytest.approx(e, rel=1e-2)
+    assert np.all(runs["known"].info["restitution_estimate"] == e)
+
+
+@pytest.mark.slow
+def test_sampled_learned_random_states_and_guesses(rng):
+    """8 random initial states of the scenario, guesses in [0.5, 1]: within 1.5x of e known; e within 1 %."""
+    from billiard_unfolding.studies import simulate_sampled_batch
+
+    base = [issue_scenario(0.9, q0=rng.uniform(0, 1, 2) * TAB.lengths, dq0=rng.uniform(-1, 1, 2),
+                           restitution_guess=float(rng.uniform(0.5, 1.0))) for _ in range(8)]
+    runs = {comp: simulate_sampled_batch([s.replace(compensation=comp) for s in base], "unfolding", 0.01, 0.03,
+                                         seeds=list(range(8))) for comp in ("known", "learned")}
+    for known, learned, s in zip(runs["known"], runs["learned"], base, strict=True):
+        assert learned.info["restitution_estimate"][0] == pytest.approx(s.restitution_guess)
+        assert settled(learned) <= 1.5 * settled(known)
+        assert after_impacts(learned) == pytest.approx(0.9, rel=1e-2)
+
+
+def test_sampled_learned_without_noise_matches_the_continuous_estimate():
+    """Noise-free at h = 0.01, the sampled estimate follows the continuous one (hybrid model) within 2e-3."""
+    from billiard_unfolding.studies import simulate_sampled
+
+    s = issue_scenario(0.8, horizon=30.0, points=301, compensation="learned", restitution_guess=0.6)
+    sampled = simulate_sampled(s, h=0.01)
+    hybrid = simulate(s)
+    for r in (sampled, hybrid):
+        assert after_impacts(r) == pytest.approx(0.8, rel=2e-3)
+    t = hybrid.t[hybrid.t >= 15.0]
+    e_s = np.interp(t, sampled.t, sampled.info["restitution_estimate"])
+    e_h = hybrid.info["restitution_estimate"][hybrid.t >= 15.0]
+    assert np.abs(e_s - e_h).max() < 2e-3
+
+
+def test_sampled_compensation_codes_and_the_guess():
     from billiard_unfolding.sampled import PARAMS
     from billiard_unfolding.sampled.packing import parameters
 
     assert parameters(issue_scenario(0.9))[PARAMS["compensation"]] == 0.0
     assert parameters(issue_scenario(0.9, compensation="known"))[PARAMS["compensation"]] == 1.0
-    with pytest.raises(ValueError, match="'learned' runs in continuous time"):
-        parameters(issue_scenario(0.9, compensation="learned"))
+    p = parameters(issue_scenario(0.9, compensation="learned", restitution_guess=0.7))
+    assert p[PARAMS["compensation"]] == 2.0 and p[PARAMS["restitution"]] == 0.7   # the guess, not the edges' e
+    assert parameters(issue_scenario(0.9, compensation="known"))[PARAMS["restitution"]] == 0.9
     from billiard_unfolding.studies import simulate_sampled
 
     with pytest.raises(ValueError, match="is the unfolding controller's"):
-        simulate_sampled(issue_scenario(0.9, compensation="known"), controller="mirror")
+        simulate_sampled(issue_scenario(0.9, compensation="learned"), controller="mirror")
     r = simulate_sampled(issue_scenario(0.9, horizon=5.0, compensation="known"), h=0.01)
     assert r.summary()["compensation"] == "known" and r.summary()["restitution_estimate"] == 0.9
+
+
+def test_sampled_learned_stays_at_the_guess_without_impacts():
+    """No impact, no data: the estimate is the guess at every sample (the sums decay together)."""
+    from billiard_unfolding.studies import simulate_sampled
+
+    s = issue_scenario(0.9, q0=(1.0, 0.75), dq0=(0.0, 0.0), reference=FreeBallReference(TAB, (1.0, 0.75), (0, 0)),
+                       horizon=10.0, compensation="learned", restitution_guess=0.7)
+    r = simulate_sampled(s, h=0.01)
+    assert len(r.impacts) == 0
+    assert np.allclose(r.info["restitution_estimate"], 0.7, rtol=1e-12)
 
 
 # ----------------------------------------------------------------- the study's closed form
@@ -439,8 +504,31 @@ def test_controller_fmu_runs_the_sampled_compensation(fmu_dir):
         assert np.abs(c.u - r.u[idx]).max() < 1e-9
     none = simulate_sampled(s.replace(compensation="none"), h=0.01)
     assert settled(r, 20.0) <= settled(none, 20.0) / 5
-    with pytest.raises(ValueError, match="'learned' runs in continuous time"):
-        cosimulate(s.replace(compensation="learned"), step=0.01, plant="fmu", fmu_dir=fmu_dir)
+
+
+@pytest.mark.slow
+def test_controller_fmu_learns_e_from_its_restitution_guess(fmu_dir):
+    """Co-Simulation with compensation = learned: restitution is the initial guess; the estimate is an output."""
+    import shutil
+
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    from billiard_unfolding.cosim import cosimulate
+    from billiard_unfolding.cosim.loop import fmu_parameters
+    from billiard_unfolding.studies import simulate_sampled
+
+    s = issue_scenario(0.8, horizon=30.0, points=301, compensation="learned", restitution_guess=0.6)
+    ctrl, plant = fmu_parameters(s)
+    assert (ctrl["compensation"], ctrl["restitution"], plant["restitution"]) == (2, 0.6, 0.8)
+    r = simulate_sampled(s, h=0.01)
+    for fmi in (2, 3):
+        c = cosimulate(s, step=0.01, fmi=fmi, plant="fmu", fmu_dir=fmu_dir)
+        idx = np.round(c.t / 0.01).astype(int)
+        assert np.abs(c.q - r.q[idx]).max() < 1e-9
+        assert np.abs(c.u - r.u[idx]).max() < 1e-9
+        est = c.info["restitution_estimate"]
+        assert np.abs(est - r.info["restitution_estimate"][idx]).max() < 1e-9
+    assert est[0] == 0.6 and est[-1] == pytest.approx(0.8, rel=1e-2)
 
 
 @pytest.mark.slow

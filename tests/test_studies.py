@@ -508,3 +508,49 @@ def test_the_table_columns_of_the_spec_keys_restitution_and_sampling_period():
     assert {TABLE_COLUMNS["restitution"]: 0.9, TABLE_COLUMNS["sampling_period"]: 0.05}.items() <= rows[0].items()
     short = SweepSpec.from_dict({"grid": {"e": [0.9], "h": [0.05]}}).scenarios()
     assert short == rows  # the spec takes the table's names too
+
+
+def test_cli_compare_runs_the_compensations_beside_the_controllers(client, tmp_path):
+    """A spec that names compensations: the unfolding controller runs with each and without, the
+    naive and mirror controllers without; each row is the sampled run of its own scenario."""
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.studies import simulate_sampled
+    from billiard_unfolding.studies.engine import build_scenario
+    from click.testing import CliRunner
+
+    spec = tmp_path / "comp.toml"
+    spec.write_text('[sweep]\nseed = 2\nsamples = 2\nbatch_size = 2\n'
+                    '[base]\nhorizon = 30.0\nsampling_period = 0.05\ncopy = [0, 0]\nrestitution = 0.85\n'
+                    '[grid]\ncompensation = ["known", "learned"]\n[random]\nq1 = [0.5, 2.5]\n')
+    out = tmp_path / "c"
+    res = CliRunner().invoke(main, ["compare", str(spec), "--out", str(out), "--scheduler", client.scheduler.address,
+                                    "--no-progress"])
+    assert res.exit_code == 0, res.output
+    table = pd.read_parquet(out / "results.parquet")
+    pairs = set(zip(table["controller"], table["compensation"], strict=True))
+    assert pairs == {("unfolding", "none"), ("unfolding", "known"), ("unfolding", "learned"), ("naive", "none"),
+                     ("mirror", "none")}
+    summary = pd.read_csv(out / "summary.csv").set_index("controller")
+    assert set(summary.index) == {"unfolding", "unfolding+known", "unfolding+learned", "naive", "mirror"}
+    assert "unfolding+learned" in res.output
+    for _, row in table[table["controller"] == "unfolding"].iterrows():
+        want = simulate_sampled(build_scenario(row.to_dict()), h=0.05)
+        assert row["final_error"] == pytest.approx(want.tracking_error[-1], rel=1e-9)
+    med = table.groupby("compensation")["final_error"].median()
+    assert med["known"] < med["none"] / 5 and med["learned"] < med["none"] / 5   # the losses rejected
+    from billiard_unfolding.studies.cli import _with_controllers
+    from billiard_unfolding.studies.spec import SweepSpec
+
+    with pytest.raises(ValueError, match="give compensation alone"):
+        _with_controllers(SweepSpec(grid={("compensation", "e"): [("known", 0.9)]}))
+
+
+def test_compare_default_set_takes_restitution_and_compensations():
+    from billiard_unfolding.studies.cli import compare_spec
+
+    rows = compare_spec(samples=2, restitution=0.9, compensation=("learned",)).scenarios()
+    assert {(r["controller"], r["compensation"]) for r in rows} == {
+        ("unfolding", "none"), ("unfolding", "learned"), ("naive", "none"), ("mirror", "none")}
+    assert {r["e"] for r in rows} == {0.9} and len(rows) == 8
+    assert {(r["controller"], r["compensation"]) for r in compare_spec(samples=1).scenarios()} == {
+        ("unfolding", "none"), ("naive", "none"), ("mirror", "none")}

@@ -75,6 +75,7 @@ static Status publish(ModelInstance *comp, const double u[2], const double d[SAM
     R(qinf1) = d[D_qinf1], R(qinf2) = d[D_qinf2];
     R(yinf1) = d[D_yinf1], R(yinf2) = d[D_yinf2];
     R(err1) = d[D_err1], R(err2) = d[D_err2];
+    R(restitution_estimate) = d[D_e_hat];
     I(copy1) = (int32_t)d[D_copy1], I(copy2) = (int32_t)d[D_copy2];
     return OK;
 }

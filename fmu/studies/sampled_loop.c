@@ -25,7 +25,7 @@ int observer_coefficients(const double **arg, double **res, casadi_int *iw, doub
 
 /* recorded per sample: q(2) dq(2) copy(2) contact(2) u(2) qhat(2) vhat(2) qinf_est(2) copy_est(2);
  * with light = 1 only q(2) u(2) (what the sweep metrics need) */
-#define NREC 18
+#define NREC 19
 #define NREC_LIGHT 4
 #define PLANT0 8 /* q1 q2 dq1 dq2 contact1 contact2 copy1 copy2 */
 #define PPAR 4   /* L1 L2 e v_rest */
@@ -101,6 +101,7 @@ int sampled_run(int controller, long n_scen, long n_steps, double h, const doubl
                 r[8] = u[0], r[9] = u[1];
                 r[10] = x[4], r[11] = x[5], r[12] = x[6], r[13] = x[7];
                 r[14] = d[0], r[15] = d[1], r[16] = d[2], r[17] = d[3];
+                r[18] = d[D_e_hat];
             }
             memcpy(x, xn, sizeof x);
             if (i == n_steps) break;

@@ -32,7 +32,8 @@ __all__ = ["REC", "NativeError", "SampledRecord", "library", "run_sampled", "zoh
 
 #: Columns of the per-sample record (``sampled_loop.c``).
 REC = {n: i for i, n in enumerate(("q1", "q2", "dq1", "dq2", "copy1", "copy2", "contact1", "contact2", "u1", "u2",
-                                   "qhat1", "qhat2", "vhat1", "vhat2", "qinf1", "qinf2", "ccopy1", "ccopy2"))}
+                                   "qhat1", "qhat2", "vhat1", "vhat2", "qinf1", "qinf2", "ccopy1", "ccopy2",
+                                   "e_hat"))}
 #: Why a scenario stopped (``status`` codes of ``sampled_run``).
 STATUS = {
     1: f"more than {S.MAX_SEGMENTS} impacts in one sampling period",

@@ -119,11 +119,10 @@ def locate_fmus(fmu_dir: str | Path | None = None, search: str | Path = ".") -> 
 
 
 def _compensation_code(scenario: Scenario) -> int:
-    """The controller FMU's ``compensation`` (0 none, 1 known) for the scenario's."""
-    if scenario.compensation == "learned":
-        raise ValueError("compensation 'learned' runs in continuous time (the hybrid model); the controller FMU "
-                         "has 'none' or 'known'")
-    return 1 if scenario.compensation == "known" else 0
+    """The controller FMU's ``compensation`` (0 none, 1 known, 2 learned) for the scenario's."""
+    from ..sampled import COMPENSATION_CODES
+
+    return COMPENSATION_CODES.index(scenario.compensation)
 
 
 def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation: float = math.inf,
@@ -168,7 +167,9 @@ def fmu_parameters(scenario: Scenario, external: bool | None = None, saturation:
         "u_max": 0.0 if math.isinf(saturation) else float(saturation),
         "observer": OBSERVERS.index(observer),
         "noise_std": float(noise_std),
-        "restitution": float(scenario.restitution),
+        # the e the controller assumes: the edges', or the initial guess of the one it learns
+        "restitution": float(scenario.restitution_guess if scenario.compensation == "learned"
+                             else scenario.restitution),
         "compensation": _compensation_code(scenario),
         "q1": scenario.q0[0],
         "q2": scenario.q0[1],
@@ -366,7 +367,8 @@ def cosimulate(
     t_out = scenario.t
     grid = _grid(scenario.horizon, float(step), t_out)
     ctrl = _Slave(d / f"fmi{fmi}" / "UnfoldingController.fmu", ctrl_start, "controller")
-    cvr = [ctrl.vr[n] for n in ("u1", "u2", "qinf1", "qinf2", "qhat1", "qhat2", "vhat1", "vhat2", "yinf1", "yinf2")]
+    cvr = [ctrl.vr[n] for n in ("u1", "u2", "qinf1", "qinf2", "qhat1", "qhat2", "vhat1", "vhat2", "yinf1", "yinf2",
+                                "restitution_estimate")]
     cint = [ctrl.vr["copy1"], ctrl.vr["copy2"]]
     ref = scenario.reference
     names = ("yext1", "yext2", "dyext1", "dyext2", "ddyext1", "ddyext2")
@@ -383,7 +385,7 @@ def cosimulate(
             py = HeldForcePlant(scenario.table, scenario.q0, scenario.dq0, scenario.restitution,
                                 scenario.copy0, rest_velocity=rest_velocity)
             true_qinf = np.empty((len(grid), 2))
-        rows = np.empty((len(grid), 16))
+        rows = np.empty((len(grid), 17))
         contact = np.zeros((len(grid), 2), dtype=int)
         impacts: list[Impact] = []
         counts = [0, 0, 0, 0]
@@ -408,7 +410,7 @@ def cosimulate(
             cv = ctrl.get_reals(cvr)
             copy = ctrl.get_ints(cint)
             sig = [1.0 if c % 2 == 0 else -1.0 for c in copy]
-            rows[i] = [*q, *dq, *cv[2:4], sig[0] * dq[0], sig[1] * dq[1], *cv[0:2], *cv[4:8], *cv[8:10]]
+            rows[i] = [*q, *dq, *cv[2:4], sig[0] * dq[0], sig[1] * dq[1], *cv[0:2], *cv[4:8], *cv[8:11]]
             if i + 1 == len(grid):
                 break
             h = grid[i + 1] - t
@@ -437,6 +439,8 @@ def cosimulate(
     if plant == "casadi":
         info["q_inf_true"] = true_qinf[idx]  # the plant's own unfolding (exact), to judge the reconstruction
     info["y_inf_controller"] = r[:, 14:16]  # the reference the controller FMU used (its outputs yinf1, yinf2)
+    if scenario.compensation != "none":  # the e the controller used (its output restitution_estimate)
+        info.update(compensation=scenario.compensation, restitution_estimate=r[:, 16].copy())
     ref = scenario.reference
     y_inf = ref.y_inf(t_out)
     return SimulationResult(

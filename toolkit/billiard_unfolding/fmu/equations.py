@@ -90,7 +90,7 @@ def controller_me_function() -> ca.Function:
     S._advance_time(x, xc, t)
     dvh = dvh + sig_v * (us - u)  # the observer is told the force applied
     err = qinf_v - ca.vertcat(*y)
-    diag = ca.vertcat(qinf_v, *copy, *y, err, sig_v, u, 0)
+    diag = ca.vertcat(qinf_v, *copy, *y, err, sig_v, u, p[P["restitution"]], 0)
     return ca.Function("controller_me", [q, x, t, p, ref, qh, vh], [us, dqh, dvh, xc, diag],
                        ["q", "x", "t", "p", "ref", "qhat", "vhat"], ["u", "dqhat", "dvhat", "x_commit", "diag"])
 

@@ -9,7 +9,8 @@ One module per concept:
 
 * :mod:`~billiard_unfolding.sampled.layout`: the named layouts of the controller's state
   :data:`STATE`, parameters :data:`PARAMS` and diagnostics :data:`DIAG`, and the codes
-  stored in them (:data:`CONTROLLERS`, :data:`OBSERVERS`, :data:`ESTIMATORS`);
+  stored in them (:data:`CONTROLLERS`, :data:`OBSERVERS`, :data:`ESTIMATORS`,
+  :data:`COMPENSATION_CODES`);
 * :mod:`~billiard_unfolding.sampled.observer`: the observer of one axis over one sampling
   period, ``observer_coefficients(p, h) -> obs``;
 * :mod:`~billiard_unfolding.sampled.estimator`: the copy-index estimator that rebuilds
@@ -56,7 +57,7 @@ from .estimator import ESTIMATOR, ESTIMATOR_MODES, FAR_SIGMAS, copy_estimate_fun
 from .estimator import _log_cdf as _log_cdf
 from .estimator import _mills as _mills
 from .estimator import coast_through as coast_through
-from .layout import CONTROLLERS, DIAG, ESTIMATORS, OBSERVERS, PARAMS, STATE
+from .layout import COMPENSATION_CODES, CONTROLLERS, DIAG, ESTIMATORS, OBSERVERS, PARAMS, STATE
 from .layout import ND as ND
 from .layout import NP as NP
 from .layout import NX as NX
@@ -67,6 +68,7 @@ from .plant import zoh_impact_function as zoh_impact_function
 from .plant import zoh_work_defines as zoh_work_defines
 
 __all__ = [
+    "COMPENSATION_CODES",
     "CONTROLLERS",
     "DIAG",
     "ESTIMATOR",

@@ -48,17 +48,19 @@ from .observer import _apply_observer
 __all__ = ["controller_step_function", "controller_work_defines"]
 
 
-def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full"):
+def _estimate(q, x, t, p, j, vh_unfolded, xn=None, mode="full", e=None):
     """The estimator of axis ``j`` on the controller state ``x``: ``(copy, qinf, coast)``.
 
     With ``xn`` (the next state), its filter's state is stored there (kept on a repeated
-    instant, and by the ``exact`` mode, which has no filter).
+    instant, and by the ``exact`` mode, which has no filter).  ``e`` is the restitution its
+    filter assumes at the edges (``None``: ``p[restitution]``).
     """
     X = STATE
+    e = p[PARAMS["restitution"]] if e is None else e
     c, qinf, _, *filt, _, coast = copy_estimate_function(mode)(
         q, x[X["copy1"] + j], x[X["qinf1"] + j], x[X["qinfpp1"] + j], x[X["acc1"] + j], x[X["accpp1"] + j],
         t - x[X["t_prev"]], x[X["t_prev"]] - x[X["t_pp"]], x[X["samples"]], vh_unfolded, p[PARAMS["noise_std"]],
-        p[PARAMS["L1"] + j], p[PARAMS["restitution"]], *(x[X[k] + j] for k in _FILTER_STATE),
+        p[PARAMS["L1"] + j], e, *(x[X[k] + j] for k in _FILTER_STATE),
         p[PARAMS["estimator"]])
     if xn is not None and mode != "exact":
         rep = _repeat(x, t)
@@ -126,13 +128,16 @@ def _unfolding_step(mode="full"):
     q, x, t, p, ref, obs = ins = _symbols()
     xn = ca.SX(x)
     u, diag_q, diag_c, diag_y, diag_e, diag_s, raw = ([None, None] for _ in range(7))
+    learn = _Learning(x, t, p)
     for j in (0, 1):
         _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
-        c, qinf, coast = _estimate(q[j], x, t, p, j, vh, xn, mode)
+        c, qinf, coast = _estimate(q[j], x, t, p, j, vh, xn, mode, learn.e_filter)
         s = _parity_sign(c)
-        vh, m = _compensate(x, t, p, j, c, vh)
+        vh_pre = vh
+        vh, m = _compensate(x, t, p, j, c, vh, learn.e_hat)
         xn[STATE["ffwd1"] + j] = m
+        learn.axis(xn, obs, j, learn.hit(x, t, j, c), vh_pre, qinf - qh)
         y, dy, ddy = _reference(p, ref, t, j)
         a = ddy + k1 * (dy - vh) + k2 * (y - qh) + m
         raw[j] = s * a
@@ -143,9 +148,10 @@ def _unfolding_step(mode="full"):
         xn[STATE["qhat1"] + j] = qn
         xn[STATE["vhat1"] + j] = vn
         diag_q[j], diag_c[j], diag_y[j], diag_e[j], diag_s[j] = qinf, c, y, qinf - y, s
+    learn.store(xn)
     _advance_time(x, xn, t)
     return _function(_variant("controller_step", mode), ins, u, xn,
-                     [*diag_q, *diag_c, *diag_y, *diag_e, *diag_s, *raw, 0])
+                     [*diag_q, *diag_c, *diag_y, *diag_e, *diag_s, *raw, learn.e_hat, 0])
 
 
 def _naive_step():
@@ -168,7 +174,8 @@ def _naive_step():
         xn[STATE["vhat1"] + j] = vn
         dq_[j], dy_[j], de_[j], ds_[j] = q[j], yinf, q[j] - y, 1
     _advance_time(x, xn, t)
-    return _function("naive_controller_step", ins, u, xn, [*dq_, 0, 0, *dy_, *de_, *ds_, *raw, 0])
+    return _function("naive_controller_step", ins, u, xn,
+                     [*dq_, 0, 0, *dy_, *de_, *ds_, *raw, p[PARAMS["restitution"]], 0])
 
 
 def _mirror_step(est_mode="full"):
@@ -217,26 +224,93 @@ def _mirror_step(est_mode="full"):
     xn[STATE["switches"]] = switches
     _advance_time(x, xn, t)
     return _function(_variant("mirror_controller_step", est_mode), ins, u, xn,
-                     [*dq_, *dc_, *dy_, *de_, *ds_, *raw, overflow])
+                     [*dq_, *dc_, *dy_, *de_, *ds_, *raw, p[PARAMS["restitution"]], overflow])
 
 
-def _compensate(x, t, p, j, copy, vh):
+def _fresh(x, t):
+    """A new sample after an earlier one (neither the first sample nor a repeated instant)."""
+    return ca.logic_and(x[STATE["samples"]] > 0, ca.logic_not(_repeat(x, t)))
+
+
+def _compensate(x, t, p, j, copy, vh, e_hat):
     """The compensation of the restitution losses on axis ``j`` at this sample: ``(vhat, m)``.
 
-    ``p[compensation] = 1`` (e known, ``p[restitution]``): the feed-forward ``m`` decays as
-    ``exp(-dt / RESTORE_TIME)`` since the last sample, and where the copy index changed since
-    then (the ball hit an edge of the axis in between) the jump of the continuous controller,
+    ``p[compensation]`` 1 (e known, ``e_hat = p[restitution]``) or 2 (e learned, ``e_hat`` the
+    estimate, :class:`_Learning`): the feed-forward ``m`` decays as ``exp(-dt / RESTORE_TIME)``
+    since the last sample, and where the copy index changed since then (the ball hit an edge
+    of the axis in between) the jump of the continuous controller,
     :func:`~billiard_unfolding.controller.compensation_jump_function`, acts on the observer's
-    prediction: ``vhat -> e vhat``, ``m += (1 - e) vhat / RESTORE_TIME``.  With 0, ``(vhat, 0)``.
+    prediction: ``vhat -> e_hat vhat``, ``m += (1 - e_hat) vhat / RESTORE_TIME``.  With 0,
+    ``(vhat, 0)``.
     """
     from ..controller import RESTORE_TIME, compensation_jump_function
 
     on = p[PARAMS["compensation"]] > 0
-    fresh = ca.logic_and(x[STATE["samples"]] > 0, ca.logic_not(_repeat(x, t)))
+    fresh = _fresh(x, t)
     m = x[STATE["ffwd1"] + j] * ca.if_else(fresh, ca.exp(-(t - x[STATE["t_prev"]]) / RESTORE_TIME), 1)
     hit = ca.logic_and(fresh, copy != x[STATE["copy1"] + j])
-    vh_post, m_post = compensation_jump_function(1, "known")(vh, m, p[PARAMS["restitution"]], hit, 0)
+    vh_post, m_post = compensation_jump_function(1, "known")(vh, m, e_hat, hit, 0)
     return ca.if_else(on, vh_post, vh), ca.if_else(on, m_post, 0)
+
+
+class _Learning:
+    """The estimate of e of ``p[compensation] = 2`` (learned), sampled, over both axes.
+
+    The continuous rule of :func:`~billiard_unfolding.controller.controller_function` on the
+    samples.  Between impacts the observer's error ``eps = q_inf - qhat`` (its innovation)
+    follows the homogeneous observer map of one period, and the jump at a detected impact
+    sets its velocity part to ``(e - e_hat) vhat``: so ``eps + chi = e psi`` for the
+    regressors ``(psi, dpsi)``, ``(chi, dchi)``, which jump by ``(0, vhat)`` and
+    ``(0, e_hat vhat)`` at the impact and follow the same map (the observer's coefficients with
+    ``m = a = 0``).  The least-squares sums of the samples decay at
+    :data:`~billiard_unfolding.controller.FORGET_RATE`: ``S <- lambda S + dt sum_j psi_j^2``,
+    ``C <- lambda C + dt sum_j psi_j (eps_j + chi_j)``, ``lambda = exp(-FORGET_RATE dt)``, and
+    ``e_hat = C / S`` clipped to ``[0, 1]``; the first sample starts them at ``S = w``,
+    ``C = w p[restitution]`` (the initial guess, weight
+    :data:`~billiard_unfolding.controller.PRIOR_WEIGHT`).  ``e_hat`` is the estimate from the
+    samples before this one; the copy-index estimator's filter assumes it too.  With
+    ``p[compensation]`` 0 or 1, ``e_hat = p[restitution]`` and the sums stay as they are.
+    """
+
+    def __init__(self, x, t, p):
+        from ..controller import FORGET_RATE, PRIOR_WEIGHT
+
+        X = STATE
+        self.x, self.t = x, t
+        self.on = p[PARAMS["compensation"]] > 1
+        e0 = p[PARAMS["restitution"]]
+        first = x[X["samples"]] <= 0
+        self.S0 = ca.if_else(first, PRIOR_WEIGHT, x[X["ls_S"]])
+        self.C0 = ca.if_else(first, PRIOR_WEIGHT * e0, x[X["ls_C"]])
+        learned = ca.fmin(ca.fmax(self.C0 / ca.fmax(self.S0, 1e-300), 0), 1)
+        self.e_hat = ca.if_else(self.on, learned, e0)
+        self.e_filter = self.e_hat
+        fresh = _fresh(x, t)
+        self.dt = ca.if_else(fresh, t - x[X["t_prev"]], 0)
+        self.decay = ca.exp(-FORGET_RATE * self.dt)
+        self.dS, self.dC = 0, 0
+
+    def hit(self, x, t, j, copy):
+        return ca.logic_and(_fresh(x, t), copy != x[STATE["copy1"] + j])
+
+    def axis(self, xn, obs, j, hit, vh, eps):
+        """Axis ``j``: the regressors' jump at this sample, its terms of the sums, their prediction."""
+        X, x = STATE, self.x
+        psi, chi = x[X["psi1"] + j], x[X["chi1"] + j]
+        dpsi = x[X["dpsi1"] + j] + ca.if_else(hit, vh, 0)
+        dchi = x[X["dchi1"] + j] + ca.if_else(hit, self.e_hat * vh, 0)
+        self.dS += self.dt * psi * psi
+        self.dC += self.dt * psi * (eps + chi)
+        keep = ca.logic_or(ca.logic_not(self.on), _repeat(x, self.t))
+        for name, (a, da) in (("psi", (psi, dpsi)), ("chi", (chi, dchi))):
+            an, dan = _apply_observer(obs, j, a, da, 0, 0)
+            xn[X[name + "1"] + j] = ca.if_else(keep, x[X[name + "1"] + j], an)
+            xn[X["d" + name + "1"] + j] = ca.if_else(keep, x[X["d" + name + "1"] + j], dan)
+
+    def store(self, xn):
+        X = STATE
+        xn[X["ls_S"]] = ca.if_else(self.on, self.decay * self.S0 + self.dS, self.x[X["ls_S"]])
+        xn[X["ls_C"]] = ca.if_else(self.on, self.decay * self.C0 + self.dC, self.x[X["ls_C"]])
 
 
 def _variant(name, mode):

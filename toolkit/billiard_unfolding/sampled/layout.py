@@ -12,10 +12,12 @@ them in the same array; the entries a controller does not use stay 0.
 
 from __future__ import annotations
 
-__all__ = ["CONTROLLERS", "DIAG", "ESTIMATORS", "ND", "NP", "NX", "OBSERVERS", "PARAMS", "STATE"]
+__all__ = ["COMPENSATION_CODES", "CONTROLLERS", "DIAG", "ESTIMATORS", "ND", "NP", "NX", "OBSERVERS", "PARAMS", "STATE"]
 
 #: The sampled controllers by name -> name of their CasADi Function.
 CONTROLLERS = {"unfolding": "controller_step", "naive": "naive_controller_step", "mirror": "mirror_controller_step"}
+#: Compensations of the restitution losses, by the code of ``p[compensation]``.
+COMPENSATION_CODES = ("none", "known", "learned")
 #: Observer discretisations, by the code of ``p[observer]``.
 OBSERVERS = ("discrete", "hold")
 #: Copy-index estimators for noisy samples, by the code of ``p[estimator]``
@@ -42,6 +44,9 @@ STATE = _layout(
     "kq1", "kq2", "kv1", "kv2", "kp11_1", "kp11_2", "kp12_1", "kp12_2", "kp22_1", "kp22_2",
     "kr1", "kr2",  # its estimate of the noise variance from the residuals (0 before the first sample)
     "ffwd1", "ffwd2",  # the compensation's feed-forward m (unfolded acceleration) at the last sample
+    # compensation 2 (e learned): the regressor filters, predicted for this sample like the
+    # observer, and the least-squares sums S, C of the estimate e_hat = C / S
+    "psi1", "psi2", "dpsi1", "dpsi2", "chi1", "chi2", "dchi1", "dchi2", "ls_S", "ls_C",
 )
 #: Controller parameters ``p``.
 PARAMS = _layout(
@@ -53,11 +58,12 @@ PARAMS = _layout(
     "noise_std",  # standard deviation of the position noise the estimator assumes
     "estimator",  # copy-index estimator with noise: 0 its filter, 1 the rule before it (ESTIMATORS)
     "restitution",  # the coefficient of restitution e the estimator's filter assumes at the edges (0, 1]
-    "compensation",  # of the restitution losses: 0 none (controller (4)), 1 known (e = restitution)
+    "compensation",  # of the restitution losses: 0 none (controller (4)), 1 known (e = restitution),
+                     # 2 learned (restitution is the initial guess of e)
 )
 #: Diagnostics ``diag``.
 DIAG = _layout("qinf1", "qinf2", "copy1", "copy2", "yinf1", "yinf2", "err1", "err2", "sigma1", "sigma2",
-               "u_raw1", "u_raw2", "overflow")
+               "u_raw1", "u_raw2", "e_hat", "overflow")
 NX, NP, ND = len(STATE), len(PARAMS), len(DIAG)
 
 #: The entries of the estimator's filter in :data:`STATE`, for axis 1 (axis 2 is the next index).

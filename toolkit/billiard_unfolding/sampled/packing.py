@@ -16,7 +16,7 @@ import numpy as np
 from .._validate import nonnegative, positive_or_inf
 from .._validate import restitution as _restitution
 from ..scenario import Scenario
-from .layout import CONTROLLERS, ESTIMATORS, NP, NX, OBSERVERS, PARAMS, STATE
+from .layout import COMPENSATION_CODES, CONTROLLERS, ESTIMATORS, NP, NX, OBSERVERS, PARAMS, STATE
 
 __all__ = ["initial_state", "parameters"]
 
@@ -27,8 +27,9 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     """The parameter vector ``p`` of the controller steps for a scenario (layout :data:`PARAMS`).
 
     ``estimator`` is the copy-index estimator for noisy samples (:data:`ESTIMATORS`);
-    ``restitution`` the coefficient of restitution its filter assumes (``None``: the
-    scenario's, which the plant uses).
+    ``restitution`` the coefficient of restitution its filter and the compensation assume
+    (``None``: the scenario's, which the plant uses; with ``compensation="learned"`` the
+    scenario's ``restitution_guess``, the initial guess of the estimate).
     """
     from ..reference import FreeBallReference
 
@@ -52,11 +53,11 @@ def parameters(scenario: Scenario, saturation: float = math.inf, observer: str =
     p[PARAMS["external"]] = float(external)
     p[PARAMS["noise_std"]] = noise_std
     p[PARAMS["estimator"]] = ESTIMATORS.index(estimator)
-    if scenario.compensation == "learned":
-        raise ValueError("compensation 'learned' runs in continuous time (the hybrid model); the sampled-data "
-                         "controller has compensation 'none' or 'known'")
-    p[PARAMS["compensation"]] = 1.0 if scenario.compensation == "known" else 0.0
-    e = scenario.restitution if restitution is None else restitution
+    p[PARAMS["compensation"]] = COMPENSATION_CODES.index(scenario.compensation)
+    if restitution is not None:
+        e = restitution
+    else:  # learned: the initial guess of e; else the edges' e, which the plant uses
+        e = scenario.restitution_guess if scenario.compensation == "learned" else scenario.restitution
     try:
         p[PARAMS["restitution"]] = _restitution(e)  # a number in (0, 1], not a bool
     except ValueError:

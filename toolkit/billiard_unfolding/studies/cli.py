@@ -201,28 +201,67 @@ def sweep(spec_path, example, out, scheduler, workers, fmt, fresh, no_progress, 
     _failed(run)
 
 
-def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed: int = 1):
+def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed: int = 1,
+                 restitution: float = 1.0, compensation=()):
     """The default comparison set: the paper's example from random initial ball states.
 
     ``samples`` random ball states (position uniform in P, velocity in [-1, 1]^2, copy
-    ``P_00``), each run by the three controllers at sampling period ``h``.
+    ``P_00``), each run by the three controllers at sampling period ``h`` on edges of
+    restitution ``restitution``; the unfolding controller also with each compensation of
+    the restitution losses in ``compensation`` (``"known"``, ``"learned"``: e learned from
+    the guess 1).
     """
     from .spec import SweepSpec
 
-    return SweepSpec.from_dict({
+    grid = {"controller": ["unfolding", "naive", "mirror"]}
+    if list(compensation):
+        grid["compensation"] = list(compensation)
+    spec = SweepSpec.from_dict({
         "sweep": {"seed": seed, "samples": samples, "batch_size": max(1, samples // 2), "name": "compare"},
-        "base": {"horizon": horizon, "sampling_period": h, "copy": [0, 0]},
-        "grid": {"controller": ["unfolding", "naive", "mirror"]},
+        "base": {"horizon": horizon, "sampling_period": h, "copy": [0, 0], "restitution": restitution},
+        "grid": grid,
         "random": {"ball": [[0.0, 3.0], [0.0, 1.0], [-1.0, 1.0], [-1.0, 1.0]]},
     }, name="compare")
+    return _with_controllers(spec) if list(compensation) else spec
 
 
 def _with_controllers(spec):
+    """The spec with its controller axis replaced by the compared controllers.
+
+    The three controllers run every scenario.  A spec that names compensations of the
+    restitution losses (``compensation`` in ``[base]`` or alone in ``[grid]``) compares the
+    unfolding controller with each of them, and without (controller (4)), beside the naive
+    and mirror controllers (which have none).
+    """
     from dataclasses import replace
 
-    grid = {k: v for k, v in spec.grid.items() if k != ("controller",)}
-    grid = {("controller",): [("unfolding",), ("naive",), ("mirror",)], **grid}
-    return replace(spec, grid=grid)
+    comps = [spec.base.get("compensation", "none")]
+    grid = {}
+    for key, values in spec.grid.items():
+        if "compensation" in key and key != ("compensation",):
+            others = [k for k in key if k != "compensation"]
+            raise ValueError("compare runs each compensation beside the three controllers: give compensation "
+                             f"alone in [grid] (or in [base]), not together with {others}")
+        if key == ("compensation",):
+            comps += [v[0] for v in values]
+        elif key != ("controller",):
+            grid[key] = values
+    comps = [c for c in dict.fromkeys(comps) if c != "none"]
+    base = {k: v for k, v in spec.base.items() if k != "compensation"}
+    if comps:
+        pairs = [("unfolding", "none"), *(("unfolding", c) for c in comps), ("naive", "none"), ("mirror", "none")]
+        return replace(spec, base=base, grid={("controller", "compensation"): pairs, **grid})
+    return replace(spec, base=base, grid={("controller",): [("unfolding",), ("naive",), ("mirror",)], **grid})
+
+
+def _variants(table):
+    """The compared variants of a comparison's table: the controller, with its compensation if any."""
+    if "compensation" not in table or (table["compensation"] == "none").all():
+        return table
+    table = table.copy()
+    table["controller"] = [c if comp == "none" else f"{c}+{comp}"
+                           for c, comp in zip(table["controller"], table["compensation"], strict=True)]
+    return table
 
 
 def _fmt_t(x: float) -> str:
@@ -241,14 +280,22 @@ def _fmt_t(x: float) -> str:
               help="Sampling period h of the default set (ignored with SPEC.toml).")
 @click.option("--horizon", type=float, default=60.0, show_default=True,
               help="Horizon T of the default set (ignored with SPEC.toml).")
+@click.option("--restitution", type=float, default=1.0, show_default=True,
+              help="Coefficient of restitution e in (0, 1] of the default set's edges (ignored with SPEC.toml).")
+@click.option("--compensation", "compensations", type=click.Choice(["known", "learned"]), multiple=True,
+              help="Also run the unfolding controller with this compensation of the restitution losses "
+                   "(repeatable; default set: e learned from the guess 1; ignored with SPEC.toml, whose "
+                   "compensation key does the same).")
 @_common_options
-def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fmt, fresh, no_progress,
-            connect_timeout) -> None:
+def compare(spec_path, example, out, samples, h, horizon, restitution, compensations, scheduler, workers, fmt,
+            fresh, no_progress, connect_timeout) -> None:
     """Run the unfolding, naive and mirror controllers on the same scenarios and compare them.
 
     Without SPEC.toml: the paper's example from --samples random initial ball states,
     sampled at --sampling-period.  With SPEC.toml: its scenarios, each run by the three
-    controllers (its sampling period must be > 0).  Prints per controller the success
+    controllers (its sampling period must be > 0).  Where the spec (or --compensation) names
+    compensations of the restitution losses, the unfolding controller runs with each of them
+    and without, listed as e.g. ``unfolding+known``.  Prints per controller the success
     rate, the median and 95th-percentile convergence time (runs that do not converge count
     as never), the peak |u| and the median final error; writes the table, summary.csv
     and compare.png to --out.
@@ -261,7 +308,8 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
     require_studies_extra("compare")
     try:
         if spec_path is None:
-            spec = compare_spec(samples=samples, h=h, horizon=horizon)
+            spec = compare_spec(samples=samples, h=h, horizon=horizon, restitution=restitution,
+                                compensation=compensations)
         else:
             spec = _with_controllers(load_spec(spec_path))
         check_scenarios(spec)
@@ -271,17 +319,19 @@ def compare(spec_path, example, out, samples, h, horizon, scheduler, workers, fm
     _report_run(run)
     if not (run.table["error"] == "").any():
         _failed(run)
-    summary = compare_summary(run.table)
+    table = _variants(run.table)
+    summary = compare_summary(table)
     click.echo("")
-    click.echo(f"{'controller':<10s} {'runs':>5s} {'success':>8s} {'t_conv median':>14s} {'t_conv p95':>11s} "
+    width = max([10, *(len(c) for c in summary["controller"])])
+    click.echo(f"{'controller':<{width}s} {'runs':>5s} {'success':>8s} {'t_conv median':>14s} {'t_conv p95':>11s} "
                f"{'peak|u| median':>15s} {'peak|u| max':>12s} {'final|q-y| median':>18s}")
     for _, r in summary.iterrows():
-        click.echo(f"{r['controller']:<10s} {r['runs']:5d} {r['success_rate']:8.1%} "
+        click.echo(f"{r['controller']:<{width}s} {r['runs']:5d} {r['success_rate']:8.1%} "
                    f"{_fmt_t(r['t_conv_median']):>14s} {_fmt_t(r['t_conv_p95']):>11s} "
                    f"{r['peak_u_median']:15.3f} {r['peak_u_max']:12.3f} {r['final_error_median']:18.2e}")
     summary.to_csv(out / "summary.csv", index=False)
     click.echo(f"wrote {out / 'summary.csv'}")
-    click.echo(f"wrote {plot_compare(run.table, out / 'compare.png')}")
+    click.echo(f"wrote {plot_compare(table, out / 'compare.png')}")
     if run.table["noise_std"].nunique() > 1:
         for line in robustness_report(run.table, out):
             click.echo(line)

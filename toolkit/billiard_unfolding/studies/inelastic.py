@@ -210,8 +210,39 @@ def study(restitutions=(1.0, 0.95, 0.9, 0.8), gain_scales=(0.6, 0.8, 1.0, 1.4, 2
                       for g in gain_scales]}
 
 
+def sampled_study(restitutions=(0.95, 0.9, 0.8), h: float = 0.01, noise_std: float = 0.03, states: int = 8,
+                  seed: int = 20261212, base: Scenario | None = None) -> list[dict]:
+    """The sampled unfolding controller on the study's scenario and ``states`` random initial states of it.
+
+    Per restitution, sampled at ``h`` with position noise ``noise_std`` (one noise seed per
+    run): the median over the runs of the settled error of each compensation (``learned``
+    told nothing: initial guess 1), the largest ratio ``learned / known`` over the runs, and
+    the largest ``|e_hat - e| / e`` after 20 impacts.
+    """
+    from .sampled import simulate_sampled_batch
+
+    base = issue_scenario() if base is None else base
+    rng = np.random.default_rng(seed)
+    L = base.table.lengths
+    starts = [(base.q0, base.dq0)] + [(rng.uniform(0, 1, 2) * L, rng.uniform(-1, 1, 2)) for _ in range(states)]
+    rows = []
+    for e in restitutions:
+        out = {"e": e, "runs": len(starts)}
+        runs = {}
+        for comp in ctl.COMPENSATIONS:
+            scs = [base.replace(restitution=e, q0=q0, dq0=dq0, compensation=comp) for q0, dq0 in starts]
+            runs[comp] = simulate_sampled_batch(scs, "unfolding", h, noise_std, seeds=list(range(len(scs))))
+            out[comp] = float(np.median([measured_settled_error(r) for r in runs[comp]]))
+        out["learned_over_known"] = max(measured_settled_error(a) / measured_settled_error(b)
+                                        for a, b in zip(runs["learned"], runs["known"], strict=True))
+        out["estimate_20_deviation"] = max(abs(estimate_after(r) - e) / e for r in runs["learned"])
+        rows.append(out)
+    return rows
+
+
 def main(out_dir: str | Path = "out/inelastic", show: bool = False) -> Path:
-    """Run :func:`study`, print its two tables, write ``inelastic.csv`` and ``inelastic.png`` to ``out_dir``."""
+    """Run :func:`study` and :func:`sampled_study`, print their tables, write ``inelastic.csv``,
+    ``inelastic_sampled.csv`` and ``inelastic.png`` to ``out_dir``."""
     from .plots import plot_inelastic
 
     out = Path(out_dir)
@@ -227,6 +258,19 @@ def main(out_dir: str | Path = "out/inelastic", show: bool = False) -> Path:
     for r in res["gains"]:
         print(f"{r['scale']:5.2f} {r['none']:8.4f} {r['none_predicted']:8.4f} {r['known']:8.4f} "
               f"{r['known_predicted']:8.4f} {r['learned']:8.4f} {r['estimate_20']:10.4f}")
+    samp = sampled_study()
+    print("sampled unfolding controller, h = 0.01, noise 0.03: median over the scenario and 8 random initial "
+          "states; worst learned / known; worst |e_hat - e| / e after 20 impacts")
+    print(f"{'e':>5s} {'none':>8s} {'known':>8s} {'learned':>8s} {'l / k':>8s} {'e dev.':>8s}")
+    for r in samp:
+        print(f"{r['e']:5.2f} {r['none']:8.4f} {r['known']:8.4f} {r['learned']:8.4f} "
+              f"{r['learned_over_known']:8.3f} {r['estimate_20_deviation']:8.2%}")
+    with (out / "inelastic_sampled.csv").open("w", encoding="utf-8") as fh:
+        keys = ["e", "runs", "none", "known", "learned", "learned_over_known", "estimate_20_deviation"]
+        fh.write(",".join(keys) + "\n")
+        for r in samp:
+            fh.write(",".join(repr(r[k]) for k in keys) + "\n")
+    print(f"wrote {out / 'inelastic_sampled.csv'}")
     with (out / "inelastic.csv").open("w", encoding="utf-8") as fh:
         keys = ["none", "none_predicted", "known", "known_predicted", "learned", "learned_predicted", "estimate_20"]
         fh.write(",".join(["sweep", "value", *keys]) + "\n")

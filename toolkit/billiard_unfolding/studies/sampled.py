@@ -22,7 +22,7 @@ import numpy as np
 from .. import sampled as S
 from .._limits import check_fold_range, check_memory
 from .._validate import nonnegative, positive, positive_or_inf
-from ..native import run_sampled
+from ..native import REC, run_sampled
 from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
@@ -179,10 +179,9 @@ def simulate_sampled_batch(scenarios, controller: str = "unfolding", h: float = 
         if err and errors == "raise":
             raise RuntimeError(f"sampled simulation of scenario {i} stopped: {err}")
         r = _result(sc, controller, h, observer, out.t, out.rec[i], out.events[i], noise[i], err)
-        if controller == "unfolding" and sc.compensation == "known":
-            # the e the controller is told: the scenario's, or assumed_restitution
-            told = sc.restitution if assumed_restitution is None else float(assumed_restitution)
-            r.info.update(compensation="known", restitution_estimate=np.full(len(r.t), told))
+        if controller == "unfolding" and sc.compensation != "none":
+            # the e the compensation uses at each sample: the one it is told (known), or its estimate
+            r.info.update(compensation=sc.compensation, restitution_estimate=out.rec[i, :, REC["e_hat"]].copy())
         results.append(r)
     return results
 

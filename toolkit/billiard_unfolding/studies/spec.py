@@ -25,9 +25,9 @@ vh2`` (observer start), ``e`` (restitution), ``noise_std`` (position samples), `
 (``|u_j|`` bound, ``inf`` = none), ``h`` (sampling period, 0 = continuous time),
 ``controller`` (``unfolding``, ``naive``, ``mirror``), ``observer`` (its discretisation,
 ``discrete`` or ``hold``), ``horizon``, ``points`` (output grid of continuous-time runs),
-``compensation`` (of the restitution losses: ``none``, ``known``, ``learned``; ``learned``
-in continuous time only, on boxes, run by the hybrid model; ``known`` also by the sampled
-unfolding controller) and ``restitution_guess`` (the initial guess of e of ``learned``).
+``compensation`` (of the restitution losses: ``none``, ``known``, ``learned``; in continuous
+time on boxes, run by the hybrid model, and with ``h > 0`` by the sampled unfolding
+controller) and ``restitution_guess`` (the initial guess of e of ``learned``).
 
 Any table: ``shape`` (``rectangle``, the default, or ``equilateral``, ``right-isosceles``,
 ``30-60-90``, ``box``); a triangle's side a is ``L1``.  A box in n > 2 dimensions has the
@@ -362,9 +362,6 @@ def method_for(row: dict) -> str:
         raise ValueError(f"sampling period h = {row['h']!r} must not exceed the horizon T = {row['horizon']!r} "
                          "(h in [0, T]; 0 = continuous time)")
     if row["h"] > 0.0:
-        if row.get("compensation", "none") == "learned":
-            raise ValueError("compensation 'learned' runs in continuous time (h = 0, the hybrid model); the "
-                             "sampled-data controller has 'none' or 'known'")
         if row.get("compensation", "none") != "none" and row["controller"] != "unfolding":
             raise ValueError(f"compensation {row['compensation']!r} is the unfolding controller's; "
                              f"controller {row['controller']!r} has none")
@@ -377,8 +374,8 @@ def method_for(row: dict) -> str:
             raise ValueError(f"compensation {row['compensation']!r} is the unfolding controller's; "
                              f"controller {row['controller']!r} has none")
         if row["noise_std"] > 0.0 or math.isfinite(row["saturation"]):
-            raise ValueError("measurement noise and saturation need a sampling period h > 0, and the compensation "
-                             "runs in continuous time (h = 0)")
+            raise ValueError("measurement noise and saturation need a sampling period h > 0 "
+                             "(the continuous-time models have neither)")
         return "hybrid"
     if row["controller"] != "unfolding":
         raise ValueError(f"controller {row['controller']!r} runs sampled only: set a sampling period h > 0")
