@@ -224,6 +224,26 @@ def test_simulate_command_runs_the_compensation(tmp_path):
     assert bad.exit_code == 2 and "--restitution-guess" in bad.output and "(0, 1]" in bad.output
 
 
+@pytest.mark.slow
+def test_cosim_command_runs_the_compensation(tmp_path, fmu_dir):
+    """`cosim --compensation learned --restitution-guess`: the controller FMU learns e from the guess."""
+    from billiard_unfolding.cli import main
+    from billiard_unfolding.cosim import cosimulate
+    from click.testing import CliRunner
+
+    args = ["cosim", "--fmu-dir", str(fmu_dir), "--table", "2", "1.5", "--ball", "0.5", "0.4", "0.8", "0.6",
+            "--reference", "1.5", "1.0", "0.7", "-0.9", "--observer-gains", "2.5", "2", "1.8", "1.2",
+            "--controller-gains", "1.9", "1.3", "1.6", "1.0", "--horizon", "30", "--points", "301",
+            "--restitution", "0.8", "--out", str(tmp_path / "run.csv")]
+    res = CliRunner().invoke(main, [*args, "--compensation", "learned", "--restitution-guess", "0.6"])
+    assert res.exit_code == 0, res.output
+    want = cosimulate(issue_scenario(0.8, horizon=30.0, points=301, compensation="learned", restitution_guess=0.6),
+                      fmu_dir=fmu_dir)
+    assert f"compensation      learned (final estimate of e {want.info['restitution_estimate'][-1]:.6g})" in res.output
+    bad = CliRunner().invoke(main, [*args, "--compensation", "learned", "--restitution-guess", "1.5"])
+    assert bad.exit_code == 2 and "--restitution-guess" in bad.output and "(0, 1]" in bad.output
+
+
 def test_sweep_spec_key_compensation():
     from billiard_unfolding.studies import SweepSpec, run_scenario
 

@@ -354,6 +354,25 @@ def report_run(result, seconds: float, out, scenario: Scenario | None = None) ->
         click.echo(f"wrote {path}")
 
 
+def compensation_options(f):
+    """The options ``--compensation`` and ``--restitution-guess`` of ``simulate`` and ``cosim``."""
+    f = click.option("--restitution-guess", type=float, metavar="E0", default=1.0, show_default=True,
+                     help="Initial guess of e in (0, 1] for --compensation learned.")(f)
+    return click.option("--compensation", type=click.Choice(list(COMPENSATIONS)), default="none", show_default=True,
+                        help="How the controller meets the restitution losses on a box: none (controller (4)), "
+                             "known (told --restitution) or learned (e estimated online from "
+                             "--restitution-guess).")(f)
+
+
+def with_compensation(scenario, compensation: str, restitution_guess: float):
+    """The scenario with the compensation options, or the option's error (its name and range)."""
+    try:
+        return scenario.replace(compensation=compensation, restitution_guess=restitution_guess)
+    except ValueError as exc:
+        hint = "--restitution-guess" if "restitution_guess" in str(exc) else "--compensation"
+        raise click.BadParameter(str(exc), param_hint=hint) from None
+
+
 @main.command()
 @scenario_options
 @click.option("--method", type=click.Choice(["hybrid", "exact", "heyoka"]), default="hybrid", show_default=True,
@@ -361,23 +380,14 @@ def report_run(result, seconds: float, out, scenario: Scenario | None = None) ->
                    "hybrid model on a box compiled into heyoka's Taylor integrator (the peers extra).")
 @click.option("--figure", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also draw the run (P_inf, P, inputs, errors) to this PNG/PDF.")
-@click.option("--compensation", type=click.Choice(list(COMPENSATIONS)), default="none", show_default=True,
-              help="How the controller meets the restitution losses on a box: none (controller (4)), known (told "
-                   "--restitution) or learned (e estimated online from --restitution-guess).")
-@click.option("--restitution-guess", type=float, metavar="E0", default=1.0, show_default=True,
-              help="Initial guess of e in (0, 1] for --compensation learned.")
+@compensation_options
 @shape_options
 @click.pass_context
 def simulate(ctx, out, method, figure, compensation, restitution_guess, **kw) -> None:
     """Simulate the closed loop with controller (4) on any table and print a summary."""
     from . import simulate as run
 
-    scenario = table_scenario_from_options(ctx=ctx, **kw)
-    try:
-        scenario = scenario.replace(compensation=compensation, restitution_guess=restitution_guess)
-    except ValueError as exc:
-        hint = "--restitution-guess" if "restitution_guess" in str(exc) else "--compensation"
-        raise click.BadParameter(str(exc), param_hint=hint) from None
+    scenario = with_compensation(table_scenario_from_options(ctx=ctx, **kw), compensation, restitution_guess)
 
     def draw(result, path):
         from .plotting import plot_run

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import click
 
-from ..cli import check_out, report_run, scenario_from_options, scenario_options
+from ..cli import (
+    check_out,
+    compensation_options,
+    report_run,
+    scenario_from_options,
+    scenario_options,
+    with_compensation,
+)
 
 __all__ = ["cosim"]
 
@@ -54,11 +61,13 @@ __all__ = ["cosim"]
     default=None,
     help="Also write DIR/closed_loop.ssp (both FMUs connected) and run it with fmpy.",
 )
-def cosim(out, step, fmi, plant, observer_kind, saturation, fmu_dir, ssp, **kw) -> None:
+@compensation_options
+def cosim(out, step, fmi, plant, observer_kind, saturation, fmu_dir, ssp, compensation, restitution_guess,
+          **kw) -> None:
     """Co-simulate controller FMU and plant (fmpy); same options and CSV columns as simulate."""
     from .loop import cosimulate
 
-    scenario = scenario_from_options(**kw)
+    scenario = with_compensation(scenario_from_options(**kw), compensation, restitution_guess)
     if not 0 < step <= scenario.horizon:
         raise click.BadParameter(f"must be in (0, T] with T = --horizon {scenario.horizon:g}, got {step}",
                                  param_hint="--step")
