@@ -75,17 +75,35 @@ def main() -> None:
 
 
 def sampled() -> None:
+    sampled_table()
+    from billiard_unfolding import native
+    from billiard_unfolding.sampled import controllers
+
+    print("the same without the robust weights of the learned regression (OUTLIER_SPREAD = 1e12)")
+    kept = controllers.OUTLIER_SPREAD
+    controllers.OUTLIER_SPREAD = 1e12
+    controllers.controller_step_function.cache_clear()
+    native.library.cache_clear()
+    try:
+        sampled_table(("learned",))
+    finally:
+        controllers.OUTLIER_SPREAD = kept
+        controllers.controller_step_function.cache_clear()
+        native.library.cache_clear()
+
+
+def sampled_table(comps=("none", "known", "learned")) -> None:
     from billiard_unfolding.studies import simulate_sampled_batch
 
     rng = np.random.default_rng(20261212)
     states = [(rng.uniform(0, 1, 2) * np.array([2.0, 1.5]), rng.uniform(-1, 1, 2)) for _ in range(8)]
-    print("sampled, h = 0.01: settled |q - y| of controller (4) / known / learned (the scenario; median of 8 "
-          "random states); learned: the largest |e_hat - e| / e over the 9 runs after 20 and after 30 impacts")
+    print(f"sampled, h = 0.01: settled |q - y| of {' / '.join(comps)} (the scenario; median of 8 random "
+          "states); learned: the largest |e_hat - e| / e over the 9 runs after 20 and after 30 impacts")
     for noise in (0.0, 0.03):
         cells = []
         for e in E:
             vals, dev = [], []
-            for comp in ("none", "known", "learned"):
+            for comp in comps:
                 one = simulate_sampled_batch([issue_scenario(e, compensation=comp)], "unfolding", 0.01, noise,
                                              seeds=[1])[0]
                 many = simulate_sampled_batch([issue_scenario(e, q0=q0, dq0=dq0, compensation=comp)

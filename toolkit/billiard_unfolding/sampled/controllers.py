@@ -253,6 +253,12 @@ def _compensate(x, t, p, j, copy, vh, e_hat):
     return ca.if_else(on, vh_post, vh), ca.if_else(on, m_post, 0)
 
 
+#: The spread of e (about the estimate) beyond which a sample of the learned compensation weighs
+#: less (:class:`_Learning`): with noise, the copy-index estimator can misplace the first impacts
+#: while the estimate is still far from e, and their samples are outliers of the regression.
+OUTLIER_SPREAD = 0.2
+
+
 class _Learning:
     """The estimate of e of ``p[compensation] = 2`` (learned), sampled, over both axes.
 
@@ -264,8 +270,11 @@ class _Learning:
     ``(0, e_hat vhat)`` at the impact and follow the same map (the observer's coefficients with
     ``m = a = 0``).  The least-squares sums of the samples decay at
     :data:`~billiard_unfolding.controller.FORGET_RATE`: ``S <- lambda S + dt sum_j psi_j^2``,
-    ``C <- lambda C + dt sum_j psi_j (eps_j + chi_j)``, ``lambda = exp(-FORGET_RATE dt)``, and
-    ``e_hat = C / S`` clipped to ``[0, 1]``; the first sample starts them at ``S = w``,
+    ``C <- lambda C + dt sum_j psi_j (eps_j + chi_j)``, ``lambda = exp(-FORGET_RATE dt)``, each
+    term weighted by ``w = s^2 / (s^2 + r^2)``, ``s = OUTLIER_SPREAD psi_j``, ``r = eps_j + chi_j -
+    e_hat psi_j`` (a robust regression: a sample whose e is far from ``e_hat`` weighs little; the
+    weight is even in the noise, so noise does not bias it), and ``e_hat = C / S`` clipped to
+    ``[0, 1]``; the first sample starts them at ``S = w``,
     ``C = w p[restitution]`` (the initial guess, weight
     :data:`~billiard_unfolding.controller.PRIOR_WEIGHT`).  ``e_hat`` is the estimate from the
     samples before this one; the copy-index estimator's filter assumes it too.  With
@@ -299,8 +308,13 @@ class _Learning:
         psi, chi = x[X["psi1"] + j], x[X["chi1"] + j]
         dpsi = x[X["dpsi1"] + j] + ca.if_else(hit, vh, 0)
         dchi = x[X["dchi1"] + j] + ca.if_else(hit, self.e_hat * vh, 0)
-        self.dS += self.dt * psi * psi
-        self.dC += self.dt * psi * (eps + chi)
+        # the sample's weight: 1 where it agrees with e_hat, less where the e it implies,
+        # (eps + chi) / psi, is further than OUTLIER_SPREAD from e_hat (a Cauchy weight)
+        r = eps + chi - self.e_hat * psi
+        spread = (OUTLIER_SPREAD * psi) ** 2
+        w = spread / (spread + r * r + 1e-300)
+        self.dS += self.dt * w * psi * psi
+        self.dC += self.dt * w * psi * (eps + chi)
         keep = ca.logic_or(ca.logic_not(self.on), _repeat(x, self.t))
         for name, (a, da) in (("psi", (psi, dpsi)), ("chi", (chi, dchi))):
             an, dan = _apply_observer(obs, j, a, da, 0, 0)

@@ -216,8 +216,8 @@ def sampled_study(restitutions=(0.95, 0.9, 0.8), h: float = 0.01, noise_std: flo
 
     Per restitution, sampled at ``h`` with position noise ``noise_std`` (one noise seed per
     run): the median over the runs of the settled error of each compensation (``learned``
-    told nothing: initial guess 1), the largest ratio ``learned / known`` over the runs, and
-    the largest ``|e_hat - e| / e`` after 20 impacts.
+    told nothing: initial guess 1), the ratio of the medians ``learned / known`` and the largest
+    ratio of one run's, and the largest ``|e_hat - e| / e`` after 20 impacts.
     """
     from .sampled import simulate_sampled_batch
 
@@ -233,8 +233,9 @@ def sampled_study(restitutions=(0.95, 0.9, 0.8), h: float = 0.01, noise_std: flo
             scs = [base.replace(restitution=e, q0=q0, dq0=dq0, compensation=comp) for q0, dq0 in starts]
             runs[comp] = simulate_sampled_batch(scs, "unfolding", h, noise_std, seeds=list(range(len(scs))))
             out[comp] = float(np.median([measured_settled_error(r) for r in runs[comp]]))
-        out["learned_over_known"] = max(measured_settled_error(a) / measured_settled_error(b)
-                                        for a, b in zip(runs["learned"], runs["known"], strict=True))
+        out["learned_over_known"] = out["learned"] / out["known"]
+        out["worst_learned_over_known"] = max(measured_settled_error(a) / measured_settled_error(b)
+                                              for a, b in zip(runs["learned"], runs["known"], strict=True))
         out["estimate_20_deviation"] = max(abs(estimate_after(r) - e) / e for r in runs["learned"])
         rows.append(out)
     return rows
@@ -260,13 +261,16 @@ def main(out_dir: str | Path = "out/inelastic", show: bool = False) -> Path:
               f"{r['known_predicted']:8.4f} {r['learned']:8.4f} {r['estimate_20']:10.4f}")
     samp = sampled_study()
     print("sampled unfolding controller, h = 0.01, noise 0.03: median over the scenario and 8 random initial "
-          "states; worst learned / known; worst |e_hat - e| / e after 20 impacts")
-    print(f"{'e':>5s} {'none':>8s} {'known':>8s} {'learned':>8s} {'l / k':>8s} {'e dev.':>8s}")
+          "states; learned / known (of the medians, and the largest of one run's); the largest |e_hat - e| / e "
+          "after 20 impacts")
+    print(f"{'e':>5s} {'none':>8s} {'known':>8s} {'learned':>8s} {'l / k':>8s} {'largest':>8s} {'e dev.':>8s}")
     for r in samp:
         print(f"{r['e']:5.2f} {r['none']:8.4f} {r['known']:8.4f} {r['learned']:8.4f} "
-              f"{r['learned_over_known']:8.3f} {r['estimate_20_deviation']:8.2%}")
+              f"{r['learned_over_known']:8.3f} {r['worst_learned_over_known']:8.3f} "
+              f"{r['estimate_20_deviation']:8.2%}")
     with (out / "inelastic_sampled.csv").open("w", encoding="utf-8") as fh:
-        keys = ["e", "runs", "none", "known", "learned", "learned_over_known", "estimate_20_deviation"]
+        keys = ["e", "runs", "none", "known", "learned", "learned_over_known", "worst_learned_over_known",
+                "estimate_20_deviation"]
         fh.write(",".join(keys) + "\n")
         for r in samp:
             fh.write(",".join(repr(r[k]) for k in keys) + "\n")
