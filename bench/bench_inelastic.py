@@ -11,7 +11,8 @@ initial states of the scenario (estimate after 20 impacts: the largest deviation
 Last, the sampled unfolding controller (h = 0.01) without noise and with noise 0.03 (2 % of the
 shorter side), controller (4), ``known`` and ``learned`` (guess 1), on the scenario and on its 8
 random initial states (median over them), with the learned estimate's largest deviation from e
-after 20 and after 30 impacts.
+after 20 and after 30 impacts, also without the robust weights of its regression; and one run's
+learned / known ratio over 30 noise seeds.
 
 Run: ``.venv/bin/python bench/bench_inelastic.py``.
 """
@@ -76,6 +77,7 @@ def main() -> None:
 
 def sampled() -> None:
     sampled_table()
+    seeds()
     from billiard_unfolding import native
     from billiard_unfolding.sampled import controllers
 
@@ -90,6 +92,18 @@ def sampled() -> None:
         controllers.OUTLIER_SPREAD = kept
         controllers.controller_step_function.cache_clear()
         native.library.cache_clear()
+
+
+def seeds(e: float = 0.9, n: int = 30) -> None:
+    """One run's learned / known settled error over ``n`` noise seeds of the scenario (noise 0.03)."""
+    from billiard_unfolding.studies import simulate_sampled_batch
+
+    runs = {c: simulate_sampled_batch([issue_scenario(e, compensation=c)] * n, "unfolding", 0.01, 0.03,
+                                      seeds=list(range(n))) for c in ("known", "learned")}
+    ratio = [measured_settled_error(a) / measured_settled_error(b)
+             for a, b in zip(runs["learned"], runs["known"], strict=True)]
+    print(f"e = {e:g}, {n} noise seeds of the scenario: one run's learned / known from {min(ratio):.2f} to "
+          f"{max(ratio):.2f} (median {np.median(ratio):.2f})")
 
 
 def sampled_table(comps=("none", "known", "learned")) -> None:
