@@ -18,7 +18,8 @@ __all__ = ["CONTROLLER_COLORS", "plot_compare", "plot_convergence_vs", "plot_ine
 # Figures of ``billiard-unfolding sweep`` / ``compare``; ``table`` is a sweep table
 # (a pandas DataFrame, used through its columns only).
 
-CONTROLLER_COLORS = {"unfolding": "tab:blue", "naive": "tab:red", "mirror": "tab:green"}
+CONTROLLER_COLORS = {"unfolding": "tab:blue", "naive": "tab:red", "mirror": "tab:green",
+                     "unfolding+known": "tab:purple", "unfolding+learned": "tab:orange"}
 
 
 def _group_label(row, others) -> str:
@@ -113,6 +114,11 @@ def plot_compare(table, path) -> Path:
         c.set_yscale("log")
         c.axhline(1e-3, ls=":", color="k", lw=0.8)
         c.set(title="(c) final $|q-y|$", xticks=range(len(names)), xticklabels=names)
+        if max(len(n) for n in names) > 9:  # the compensations' longer names: slanted, so they do not overlap
+            for ax in (b, c):
+                ax.tick_params(axis="x", labelrotation=25)
+                for lab in ax.get_xticklabels():
+                    lab.set_horizontalalignment("right")
         fig.tight_layout()
         return save(fig, path)[0]
 
