@@ -506,6 +506,44 @@ def start_just_off_an_edge(draw):
     return sc.replace(q0=q0, dq0=dq0, horizon=draw(st.floats(0.5, 2.0))), j, side, d
 
 
+def _line_crossings(sc, j: int, t: np.ndarray) -> np.ndarray:
+    """Where q_inf_j crosses a lattice line between the points of the fine grid ``t`` (the states alone)."""
+    x = simulate_exact(sc, t=t, impacts=False).q_inf[:, j] / sc.table.lengths[j]
+    k = np.floor(x)
+    return t[1:][k[1:] != k[:-1]]
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(start_just_off_an_edge(), st.integers(-3, 3))
+def test_closed_form_sees_a_turn_right_after_a_start_at_rest(case, copy):
+    """A ball at rest just off an edge, in an even or odd copy: every crossing of the edge's line in
+    the first 0.02 s, however close to the start and however small the excursion, is an impact."""
+    sc, j, _, d = case
+    c = list(sc.copy0)
+    c[j] = copy
+    sc = sc.replace(copy0=tuple(c), horizon=0.02, points=2)
+    assume(d > 1e-12)
+    t = np.linspace(0.0, 0.02, 100_001)   # 2e-7 s apart
+    want = _line_crossings(sc, j, t)
+    assume(np.all(np.diff(want) > 1e-6))   # crossings the fine grid separates
+    got = np.array([i.time for i in simulate_exact(sc).impacts if (i.edge in "LR") == (j == 0)])
+    assert got.size == want.size
+    assert np.all(np.abs(got - want) <= 2e-7 + 1e-12)
+
+
+def test_closed_form_sees_the_turn_of_a_ball_at_rest_at_the_start_of_an_odd_copy():
+    """The case that found it: 4.6e-9 off the left edge in copy 1, pulled in, turned back by the
+    controller 2 ms later: two crossings of the line 2 L, both inside the first 1/32 of an anchor interval."""
+    tab = Table(3.40625, 1.0)
+    sc = Scenario(tab, FreeBallReference(tab, [2.02246094, 0.0], [-1.4375, 0.0]),
+                  Gains((1.0, 1.0, 1.0, 1.0), (0.96875, 0.6953125, 1.0, 1.0)), q0=[4.61226412e-09, 0.5],
+                  dq0=[0.0, 0.0], copy0=(1, 0), horizon=1.0, points=2)
+    want = _line_crossings(sc.replace(horizon=0.01), 0, np.linspace(0.0, 0.01, 100_001))
+    got = [i.time for i in simulate_exact(sc).impacts if i.edge == "L"]
+    assert want.size == 2 and len(got) == 2
+    assert np.allclose(got, want, atol=1e-7)
+
+
 @settings(max_examples=25, deadline=HANG_GUARD, suppress_health_check=[HealthCheck.too_slow])
 @given(start_just_off_an_edge())
 def test_hybrid_sees_the_first_impacts_of_a_start_just_off_an_edge(case):

@@ -482,8 +482,13 @@ def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sg = np.sign(D)
     zero_r, zero_c = np.nonzero(sg[:, 1:-1] == 0)
     zero_c = zero_c + 1
-    # a sign change between sub-points (zeros at sub-points are roots themselves)
+    # a sign change between sub-points (zeros at sub-points are roots themselves); a sub-interval
+    # that starts at a zero of dq (a ball at rest at the start of the interval) starts with the
+    # sign of ddq there, so that dq turning back inside it is a sign change too
     left = sg[:, :-1]
+    if not left.all():
+        slope = np.sign((b[:, 1:] * np.arange(1, b.shape[1])) @ _SUB_V[:-1, :-1])
+        left = np.where(left == 0, slope, left)
     right = sg[:, 1:]
     br_r, br_c = np.nonzero(left * right < 0)
     rows = np.concatenate([zero_r, br_r])
