@@ -64,6 +64,20 @@ MAX_ANCHORS = 20_000_000
 _BLOCK = 65536
 #: a uniform grid is evaluated in blocks of this many powers of ``expm(A h)`` (cached)
 _UNIFORM_BLOCK = 65536
+#: the safeguarded Newton of the impact search: at most this many steps, done at a step below
+#: ``_STEP_TOL`` (in ``s`` in [0, 1]) or a residual below ``_ROOT_TOL`` times the scale of the values
+_NEWTON_ITER = 60
+_STEP_TOL = 1e-15
+_ROOT_TOL = 8 * float(np.finfo(float).eps)
+#: two crossings of different axes within ``_CORNER_DT`` s and ``_CORNER_DIST min(L)`` apart are a corner
+_CORNER_DT = 1e-6
+_CORNER_DIST = 1e-9
+#: lattice lines are counted up to this index (beyond it a double holds no fraction of a copy)
+_MAX_LINES = 2.0**52
+#: the impact search: ``"auto"`` runs the compiled search (:mod:`~billiard_unfolding.exact_compiled`)
+#: where it builds and the numpy one otherwise; ``"compiled"`` only the compiled one (an error
+#: where it cannot be built); ``"numpy"`` only the numpy one.  Both give the same impacts.
+SEARCH = "auto"
 
 
 def axis_matrix(l1: float, l2: float, k1: float, k2: float, y0: float, v: float) -> np.ndarray:
@@ -170,6 +184,15 @@ def _taylor_matrices(A_bytes: bytes) -> np.ndarray:
     return K
 
 
+@lru_cache(maxsize=256)
+def _taylor_stack(As_bytes: bytes, n: int) -> np.ndarray:
+    """:func:`_taylor_matrices` of every axis: (n, d, NT * d), cached per ``A`` of the axes."""
+    As = np.frombuffer(As_bytes).reshape(n, -1)
+    Ks = np.ascontiguousarray(np.stack([_taylor_matrices(a.tobytes()) for a in As]))
+    Ks.setflags(write=False)
+    return Ks
+
+
 def _anchor_step(As: np.ndarray) -> float:
     """``H`` with ``|A H|_inf <= 1/2`` for every axis, at most 1 s."""
     a = float(np.abs(As).sum(axis=2).max())
@@ -201,7 +224,8 @@ class _Series:
         self.y0, self.v = y0, v
         self.H = H = _anchor_step(As)
         self.n = n = _check_span(As, t0, t1)
-        self.K = [_taylor_matrices(np.ascontiguousarray(A).tobytes()) for A in As]
+        self.Ks = _taylor_stack(np.ascontiguousarray(As).tobytes(), len(As))
+        self.K = list(self.Ks)
         es = [expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)] if t0 != 0.0 else list(e0s)
         self.Z = np.stack([_orbit(A, e, H, n + 1) for A, e in zip(As, es, strict=True)])
         self.h = np.full(n, H)
@@ -444,7 +468,7 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
     lo, hi, s = lo.copy(), hi.copy(), s.copy()
     act = np.arange(s.size)
     ca, da, ta, ga, fa, la, ha = c, dc, target, sgn, tol_f, lo, hi
-    for _ in range(60):
+    for _ in range(_NEWTON_ITER):
         sa = s[act]
         V = np.vander(sa, K, increasing=True)
         f = ga * (np.einsum("ij,ij->i", ca, V) - ta)
@@ -455,7 +479,7 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
         s_new = sa - f / np.where(fp > 0, fp, 1.0)
         bad = (fp <= 0) | (s_new < la) | (s_new > ha)
         s_new = np.where(bad, 0.5 * (la + ha), s_new)
-        done = (np.abs(s_new - sa) <= 1e-15) | (np.abs(f) <= fa)
+        done = (np.abs(s_new - sa) <= _STEP_TOL) | (np.abs(f) <= fa)
         s[act] = s_new
         if done.all():
             break
@@ -465,8 +489,9 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
     return s
 
 
-#: sub-grid on which the series of dq is sampled in intervals not proven monotone
-_SUB = np.linspace(0.0, 1.0, 33)
+#: sub-intervals on which the series of dq is sampled in intervals not proven monotone
+_NSUB = 32
+_SUB = np.linspace(0.0, 1.0, _NSUB + 1)
 _SUB_V = _SUB[None, :] ** np.arange(NT)[:, None]  # (NT, 33)
 
 
@@ -492,7 +517,7 @@ def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sgn = right[br_r, br_c]
         scale = np.abs(b[br_r]).sum(axis=1)
         r = _solve(b[br_r], np.zeros(br_r.size), lo, hi, sgn, 0.5 * (lo + hi),
-                   8 * np.finfo(float).eps * scale)
+                   _ROOT_TOL * scale)
     else:
         r = np.empty(0)
     roots = np.concatenate([_SUB[zero_c], r])
@@ -576,14 +601,9 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
         ax = ax_all[iv]
         Lp = L[ax]
         reach = np.maximum(np.abs(qa), np.abs(qb)) / Lp
-        if iv.size and not reach.max() < 2.0**52:
+        if iv.size and not reach.max() < _MAX_LINES:
             j = int(ax[np.argmax(reach)])
-            worst = float(reach.max() * L[j])
-            raise ValueError(
-                f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L[j]:.3g} L{j + 1} before t = {ser.t1:.6g}: "
-                "beyond 2^52 copies the closed form cannot count its impacts (valid: |q_inf| < 2^52 L); the "
-                "initial velocity dq0, the observer state or the gains are too large for double precision"
-            )
+            raise _reach_error(j, float(reach.max() * L[j]), float(L[j]), ser.t1)
         inc = qb > qa
         # lines reached in (a, b]: inc k in [floor(qa/L)+1, floor(qb/L)]; dec in [ceil(qb/L), ceil(qa/L)-1]
         k_lo = np.where(inc, np.floor(qa / Lp) + 1, np.ceil(qb / Lp))
@@ -621,7 +641,7 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
         m = m_all[iv[p]]
         a_m, _ = ser.series(axp, m)
         s = _solve(a_m, target - ser.Y[axp, m], lo_s, hi_s, sgn, s0,
-                   8 * np.finfo(float).eps * np.maximum(np.abs(target), Lp[p]))
+                   _ROOT_TOL * np.maximum(np.abs(target), Lp[p]))
         times.append(ser.tau[m] + s * ser.h[m])
         axes_out.append(axp)
         lines.append(k.astype(np.int64))
@@ -633,16 +653,121 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
     return tuple(np.concatenate(x) for x in (times, axes_out, lines, dirs))
 
 
-def _count(scenario: Scenario, ser: _Series) -> int:
-    """The number of impacts :func:`_impacts` would list (located, not built into records)."""
+def _start_rule(scenario: Scenario, ser: _Series):
+    """The lines' tolerances, the edge starts ``[(0, axis, line, dir)]`` and the line each axis starts on."""
     L = scenario.table.lengths
     at_start = ser.t0 == 0.0
     tol = [_line_tol(ser, j, L[j]) for j in range(scenario.dim)]
-    n = len(start_impacts(scenario.q0, scenario.dq0, L, tol)) if at_start else 0
     excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
             for j in range(scenario.dim)]
+    starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
+    rows = [(0.0, j, excl[j], 1 if scenario.dq0_inf[j] > 0 else -1) for j, _side in starts]
+    return tol, rows, excl
+
+
+def _count(scenario: Scenario, ser: _Series) -> int:
+    """The number of impacts :func:`_impacts` would list (located, not built into records)."""
+    L = scenario.table.lengths
+    tol, starts, excl = _start_rule(scenario, ser)
+    lib = _compiled()
+    if lib is not None:
+        return len(starts) + _search_compiled(lib, ser, L, tol, excl, [], locate=False)
     times = _crossings(ser, L, excl)[0]
-    return n + int(np.count_nonzero(times < _end_of(ser)))
+    return len(starts) + int(np.count_nonzero(times < _end_of(ser)))
+
+
+def _compiled():
+    """The compiled search's library as :data:`SEARCH` asks, or None (the numpy search)."""
+    if SEARCH not in ("auto", "compiled", "numpy"):
+        raise ValueError(f"exact.SEARCH must be 'auto', 'compiled' or 'numpy', got {SEARCH!r}")
+    if SEARCH == "numpy":
+        return None
+    from . import exact_compiled
+
+    try:
+        return exact_compiled.library()
+    except exact_compiled.CompiledSearchError:
+        if SEARCH == "compiled":
+            raise
+        return None
+
+
+def _reach_error(j: int, worst: float, L: float, t1: float) -> ValueError:
+    return ValueError(
+        f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L:.3g} L{j + 1} before t = {t1:.6g}: "
+        "beyond 2^52 copies the closed form cannot count its impacts (valid: |q_inf| < 2^52 L); the "
+        "initial velocity dq0, the observer state or the gains are too large for double precision")
+
+
+#: the scalars of the compiled search's parameters (``P_NSCALAR`` of ``impact_search.c``), then 6 per axis
+_P_SCALARS = 11
+
+
+def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate: bool = True):
+    """The crossings by the compiled search (``fmu/exact/impact_search.c``), as :func:`_search_numpy`.
+
+    With ``locate=False`` only the number of crossings in ``[t0, t_end)`` (the starts apart).
+    """
+    from .exact_compiled import FULL, OK, REACH
+
+    n_ax = L.size
+    P = np.empty(_P_SCALARS + 6 * n_ax)
+    P[:_P_SCALARS] = (ser.t0, ser.t1, ser.H, ser.h[-1], _end_of(ser), _GROWTH, _STEP_TOL, _ROOT_TOL,
+                      _CORNER_DT, _CORNER_DIST * float(L.min()), _MAX_LINES)
+    ax = P[_P_SCALARS:].reshape(n_ax, 6)
+    ax[:, 0], ax[:, 1], ax[:, 2], ax[:, 3] = ser.y0, ser.v, L, tol
+    ax[:, 4] = [e is not None for e in excl]
+    ax[:, 5] = [0 if e is None else e for e in excl]
+    S = np.array(starts, dtype=float).reshape(-1, 4) if starts else np.zeros((1, 4))
+    width = 5 + 2 * n_ax
+    # room for the crossings of the reference's lines and a margin (a run with more is repeated)
+    cap = int(1.25 * float(np.sum(np.abs(ser.v) * (ser.t1 - ser.t0) / L))) + 16 * n_ax + len(starts) if locate else 0
+    info = np.zeros(3)
+    Z, Ks = np.ascontiguousarray(ser.Z), np.ascontiguousarray(ser.Ks)  # (read by the C as laid out)
+    while True:
+        out = np.empty((max(cap, 1), width))
+        sizes = np.array([n_ax, ser.n, NT, _NSUB, _NEWTON_ITER, len(starts), cap, int(locate)], dtype=np.int64)
+        code = lib.cf_impacts(P.ctypes.data, sizes.ctypes.data, Z.ctypes.data, Ks.ctypes.data, S.ctypes.data,
+                              out.ctypes.data, info.ctypes.data)
+        if code == FULL:
+            cap = int(info[0])
+            continue
+        if code == REACH:
+            j = int(info[1])
+            raise _reach_error(j, float(info[2]), float(L[j]), ser.t1)
+        if code != OK:
+            raise RuntimeError(f"the compiled impact search refused its input (code {code})")
+        break
+    m = int(info[0])
+    if not locate:
+        return m
+    out = out[:m]
+    cols = out[:, 1:4].astype(np.int64)
+    return (out[:, 0], cols[:, 0], cols[:, 1], cols[:, 2], out[:, 4 : 4 + n_ax], out[:, 4 + n_ax : 4 + 2 * n_ax],
+            out[:, 4 + 2 * n_ax].astype(np.int64))
+
+
+def _search_numpy(ser: _Series, L: np.ndarray, excl, starts):
+    """The impacts in ``[t0, t_end)`` sorted by time (then axis, line, direction), with the state at each:
+    ``(times, axes, lines, dirs, q_inf, dq_inf, partner)``; ``starts`` are added to the crossings."""
+    tc, ac, kc, dc = _crossings(ser, L, excl)
+    ts, ax, ks, ds = [tc], [ac], [kc], [dc]
+    for _t, j, line, d in starts:
+        ts.append(np.zeros(1))
+        ax.append(np.array([j]))
+        ks.append(np.array([line], dtype=np.int64))
+        ds.append(np.array([d]))
+    times, axes, ks, ds = (np.concatenate(x) for x in (ts, ax, ks, ds))
+    keep = times < _end_of(ser)
+    times, axes, ks, ds = times[keep], axes[keep], ks[keep], ds[keep]
+    order = np.lexsort((ds, ks, axes, times))
+    times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]
+    if times.size == 0:
+        return times, axes, ks, ds, None, None, None
+    e = ser.states(times)  # (n, hits, 4)
+    q = ser.y0 + times[:, None] * ser.v + e[:, :, 0].T
+    v = ser.v + e[:, :, 1].T
+    return times, axes, ks, ds, q, v, _corner_partners(times, axes, v, float(L.min()))
 
 
 def _end_of(ser: _Series) -> float:
@@ -659,13 +784,13 @@ def _corner_partners(times: np.ndarray, axes: np.ndarray, v: np.ndarray, L_min: 
     one partner, taken in time order.
     """
     partner = np.full(times.size, -1, dtype=np.int64)
-    cand = np.nonzero(np.diff(times) <= 1e-6)[0]
+    cand = np.nonzero(np.diff(times) <= _CORNER_DT)[0]
     for i in cand.tolist():
         for i2 in range(i + 1, times.size):
-            if times[i2] - times[i] > 1e-6:
+            if times[i2] - times[i] > _CORNER_DT:
                 break
             ja, jb = axes[i], axes[i2]
-            close = (times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= 1e-9 * L_min
+            close = (times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= _CORNER_DIST * L_min
             if ja != jb and partner[i] < 0 and partner[i2] < 0 and close:
                 partner[i], partner[i2] = i2, i
     return partner
@@ -676,28 +801,15 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     table = scenario.table
     L = table.lengths
     n = scenario.dim
-    at_start = ser.t0 == 0.0
-    tol = [_line_tol(ser, j, L[j]) for j in range(n)]
-    starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
-    excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None for j in range(n)]
-    tc, ac, kc, dc = _crossings(ser, L, excl)
-    ts, ax, ks, ds = [tc], [ac], [kc], [dc]
-    for j, _side in starts:
-        ts.append(np.zeros(1))
-        ax.append(np.array([j]))
-        ks.append(np.array([_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j])], dtype=np.int64))
-        ds.append(np.array([1 if scenario.dq0_inf[j] > 0 else -1]))
-    times, axes, ks, ds = (np.concatenate(x) for x in (ts, ax, ks, ds))
-    keep = times < _end_of(ser)
-    times, axes, ks, ds = times[keep], axes[keep], ks[keep], ds[keep]
-    order = np.lexsort((ds, ks, axes, times))
-    times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]
+    tol, starts, excl = _start_rule(scenario, ser)
+    lib = _compiled()
+    if lib is not None:
+        hits = _search_compiled(lib, ser, L, tol, excl, starts)
+    else:
+        hits = _search_numpy(ser, L, excl, starts)
+    times, axes, ks, ds, q, v, partner = hits
     if times.size == 0:
         return ()
-    e = ser.states(times)  # (n, hits, 4)
-    q = ser.y0 + times[:, None] * ser.v + e[:, :, 0].T
-    v = ser.v + e[:, :, 1].T
-    partner = _corner_partners(times, axes, v, float(L.min()))
     # the cells of every axis before and after: floor(q / L) off the crossing, the line's two
     # sides on the axis crossed (and on the partner's, at a corner)
     before = np.floor(q / L)
@@ -711,7 +823,7 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     va = np.where(np.mod(after, 2) == 0, v, -v)
     if starts:
         # an edge start: the velocity in P is dq0; the axes that start moving out reflect
-        start_axes = {j for j, _ in starts}
+        start_axes = {j for _t, j, _k, _d in starts}
         for i in np.nonzero((times == 0.0) & np.isin(axes, list(start_axes)))[0]:
             flip = set(start_axes) | ({int(axes[partner[i]])} if partner[i] >= 0 else set())
             vb[i] = scenario.dq0
