@@ -186,11 +186,16 @@ def _taylor_matrices(A_bytes: bytes) -> np.ndarray:
 
 @lru_cache(maxsize=256)
 def _taylor_stack(As_bytes: bytes, n: int) -> np.ndarray:
-    """:func:`_taylor_matrices` of every axis: (n, d, NT * d), cached per ``A`` of the axes."""
+    """:func:`_taylor_matrices` of every axis (n, d, NT * d) and their rows of ``q`` and ``dq`` by
+    coefficient (n, NT, 2, d), cached per ``A`` of the axes."""
     As = np.frombuffer(As_bytes).reshape(n, -1)
     Ks = np.ascontiguousarray(np.stack([_taylor_matrices(a.tobytes()) for a in As]))
+    d = Ks.shape[1]
+    # the rows of q and dq, coefficient by coefficient: Kc[a, k, c, i] = Ks[a, i, d k + c] (c = 0, 1)
+    Kc = np.ascontiguousarray(Ks.reshape(n, d, NT, d)[:, :, :, :2].transpose(0, 2, 3, 1))
     Ks.setflags(write=False)
-    return Ks
+    Kc.setflags(write=False)
+    return Ks, Kc
 
 
 def _anchor_step(As: np.ndarray) -> float:
@@ -224,12 +229,13 @@ class _Series:
         self.y0, self.v = y0, v
         self.H = H = _anchor_step(As)
         self.n = n = _check_span(As, t0, t1)
-        self.Ks = _taylor_stack(np.ascontiguousarray(As).tobytes(), len(As))
+        self.Ks, self.Kc = _taylor_stack(np.ascontiguousarray(As).tobytes(), len(As))
         self.K = list(self.Ks)
         es = [expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)] if t0 != 0.0 else list(e0s)
         self.Z = np.stack([_orbit(A, e, H, n + 1) for A, e in zip(As, es, strict=True)])
+        self.h_last = (t1 - t0) - (n - 1) * H
         self.h = np.full(n, H)
-        self.h[-1] = (t1 - t0) - (n - 1) * H
+        self.h[-1] = self.h_last
         # the last anchor is t1: the series of anchor n - 1 there (not another expm)
         pw = self.h[-1] ** np.arange(NT)
         for a in range(len(As)):
@@ -492,7 +498,8 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
 #: sub-intervals on which the series of dq is sampled in intervals not proven monotone
 _NSUB = 32
 _SUB = np.linspace(0.0, 1.0, _NSUB + 1)
-_SUB_V = _SUB[None, :] ** np.arange(NT)[:, None]  # (NT, 33)
+_SUB_V = np.ascontiguousarray(_SUB[None, :] ** np.arange(NT)[:, None])  # (NT, 33)
+_SUB_V.setflags(write=False)
 
 
 def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -704,7 +711,8 @@ _P_SCALARS = 11
 
 
 def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate: bool = True):
-    """The crossings by the compiled search (``fmu/exact/impact_search.c``), as :func:`_search_numpy`.
+    """The impacts by the compiled search (``fmu/exact/impact_search.c``), as :func:`_search_numpy`
+    gives them, and the lattice cells of every axis before and after each.
 
     With ``locate=False`` only the number of crossings in ``[t0, t_end)`` (the starts apart).
     """
@@ -712,23 +720,23 @@ def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate
 
     n_ax = L.size
     P = np.empty(_P_SCALARS + 6 * n_ax)
-    P[:_P_SCALARS] = (ser.t0, ser.t1, ser.H, ser.h[-1], _end_of(ser), _GROWTH, _STEP_TOL, _ROOT_TOL,
+    P[:_P_SCALARS] = (ser.t0, ser.t1, ser.H, ser.h_last, _end_of(ser), _GROWTH, _STEP_TOL, _ROOT_TOL,
                       _CORNER_DT, _CORNER_DIST * float(L.min()), _MAX_LINES)
     ax = P[_P_SCALARS:].reshape(n_ax, 6)
     ax[:, 0], ax[:, 1], ax[:, 2], ax[:, 3] = ser.y0, ser.v, L, tol
     ax[:, 4] = [e is not None for e in excl]
     ax[:, 5] = [0 if e is None else e for e in excl]
     S = np.array(starts, dtype=float).reshape(-1, 4) if starts else np.zeros((1, 4))
-    width = 5 + 2 * n_ax
+    width = 5 + 4 * n_ax
     # room for the crossings of the reference's lines and a margin (a run with more is repeated)
     cap = int(1.25 * float(np.sum(np.abs(ser.v) * (ser.t1 - ser.t0) / L))) + 16 * n_ax + len(starts) if locate else 0
     info = np.zeros(3)
-    Z, Ks = np.ascontiguousarray(ser.Z), np.ascontiguousarray(ser.Ks)  # (read by the C as laid out)
+    Z, Kc = np.ascontiguousarray(ser.Z), ser.Kc  # (read by the C as laid out)
     while True:
         out = np.empty((max(cap, 1), width))
         sizes = np.array([n_ax, ser.n, NT, _NSUB, _NEWTON_ITER, len(starts), cap, int(locate)], dtype=np.int64)
-        code = lib.cf_impacts(P.ctypes.data, sizes.ctypes.data, Z.ctypes.data, Ks.ctypes.data, S.ctypes.data,
-                              out.ctypes.data, info.ctypes.data)
+        code = lib.cf_impacts(P.ctypes.data, sizes.ctypes.data, Z.ctypes.data, Kc.ctypes.data, _SUB_V.ctypes.data,
+                              S.ctypes.data, out.ctypes.data, info.ctypes.data)
         if code == FULL:
             cap = int(info[0])
             continue
@@ -743,8 +751,9 @@ def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate
         return m
     out = out[:m]
     cols = out[:, 1:4].astype(np.int64)
-    return (out[:, 0], cols[:, 0], cols[:, 1], cols[:, 2], out[:, 4 : 4 + n_ax], out[:, 4 + n_ax : 4 + 2 * n_ax],
-            out[:, 4 + 2 * n_ax].astype(np.int64))
+    n2 = 2 * n_ax
+    return (out[:, 0], cols[:, 0], cols[:, 1], cols[:, 2], out[:, 4 : 4 + n_ax], out[:, 4 + n_ax : 4 + n2],
+            out[:, 4 + n2].astype(np.int64), out[:, 5 + n2 : 5 + n2 + n_ax], out[:, 5 + n2 + n_ax :])
 
 
 def _search_numpy(ser: _Series, L: np.ndarray, excl, starts):
@@ -763,11 +772,21 @@ def _search_numpy(ser: _Series, L: np.ndarray, excl, starts):
     order = np.lexsort((ds, ks, axes, times))
     times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]
     if times.size == 0:
-        return times, axes, ks, ds, None, None, None
+        return times, axes, ks, ds, None, None, None, None, None
     e = ser.states(times)  # (n, hits, 4)
     q = ser.y0 + times[:, None] * ser.v + e[:, :, 0].T
     v = ser.v + e[:, :, 1].T
-    return times, axes, ks, ds, q, v, _corner_partners(times, axes, v, float(L.min()))
+    partner = _corner_partners(times, axes, v, float(L.min()))
+    # the cells of every axis before and after: floor(q / L) off the crossing, the line's two
+    # sides on the axis crossed (and on the partner's, at a corner)
+    before = np.floor(q / L)
+    after = before.copy()
+    rows = np.arange(times.size)
+    for idx_rows, src in ((rows, rows), (rows[partner >= 0], partner[partner >= 0])):
+        jj, kk, dd = axes[src], ks[src], ds[src]
+        before[idx_rows, jj] = np.where(dd > 0, kk - 1, kk)
+        after[idx_rows, jj] = np.where(dd > 0, kk, kk - 1)
+    return times, axes, ks, ds, q, v, partner, before, after
 
 
 def _end_of(ser: _Series) -> float:
@@ -807,18 +826,10 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
         hits = _search_compiled(lib, ser, L, tol, excl, starts)
     else:
         hits = _search_numpy(ser, L, excl, starts)
-    times, axes, ks, ds, q, v, partner = hits
+    times, axes, ks, ds, q, v, partner, before, after = hits
     if times.size == 0:
         return ()
-    # the cells of every axis before and after: floor(q / L) off the crossing, the line's two
-    # sides on the axis crossed (and on the partner's, at a corner)
-    before = np.floor(q / L)
-    after = before.copy()
-    rows = np.arange(times.size)
-    for idx_rows, src in ((rows, rows), (rows[partner >= 0], partner[partner >= 0])):
-        jj, kk, dd = axes[src], ks[src], ds[src]
-        before[idx_rows, jj] = np.where(dd > 0, kk - 1, kk)
-        after[idx_rows, jj] = np.where(dd > 0, kk, kk - 1)
+    # the velocity in P on either side: dq_inf reflected in every axis whose cell is odd
     vb = np.where(np.mod(before, 2) == 0, v, -v)
     va = np.where(np.mod(after, 2) == 0, v, -v)
     if starts:

@@ -27,7 +27,7 @@ from pathlib import Path
 __all__ = ["ABI", "CompiledSearchError", "library"]
 
 #: the version of the C interface this module calls (``cf_abi()`` of the library)
-ABI = 1
+ABI = 2
 
 #: ``cf_impacts`` return codes (``CF_*`` of ``impact_search.c``)
 OK, FULL, REACH, SIZES = 0, 1, 2, 3
@@ -56,7 +56,7 @@ def _load(so: Path) -> ctypes.CDLL:
     lib = ctypes.CDLL(str(so))
     vp = ctypes.c_void_p
     lib.cf_impacts.restype = ctypes.c_int
-    lib.cf_impacts.argtypes = [vp, vp, vp, vp, vp, vp, vp]
+    lib.cf_impacts.argtypes = [vp, vp, vp, vp, vp, vp, vp, vp]
     lib.cf_abi.restype = ctypes.c_int
     lib.cf_abi.argtypes = []
     if lib.cf_abi() != ABI:
