@@ -41,7 +41,7 @@ carry the velocity before and after both reflections.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.linalg import expm
@@ -159,6 +159,24 @@ def _orbit(A: np.ndarray, e0: np.ndarray, h: float, n: int) -> np.ndarray:
     return out
 
 
+@lru_cache(maxsize=64)
+def _powers_stack(As_bytes: bytes, n_ax: int, h: float, n: int) -> np.ndarray:
+    """:func:`_powers` of every axis: (axes, n, d, d), cached."""
+    As = np.frombuffer(As_bytes).reshape(n_ax, -1)
+    out = np.stack([_powers(a.tobytes(), h, n) for a in As])
+    out.setflags(write=False)
+    return out
+
+
+def _orbits(As: np.ndarray, e0s: np.ndarray, h: float, n: int) -> np.ndarray:
+    """:func:`_orbit` of every axis: (axes, n, d), one product for short orbits."""
+    n_ax, d = e0s.shape
+    if n <= 4096:
+        Phi = _powers_stack(np.ascontiguousarray(As).tobytes(), n_ax, h, n).reshape(n_ax, n * d, d)
+        return (Phi @ e0s[:, :, None]).reshape(n_ax, n, d)
+    return np.stack([_orbit(A, e, h, n) for A, e in zip(As, e0s, strict=True)])
+
+
 @lru_cache(maxsize=256)
 def _error_matrices(gains: bytes) -> np.ndarray:
     """``A`` of every axis (n, 4, 4), cached per gains (``Gains.vector`` order)."""
@@ -200,7 +218,12 @@ def _taylor_stack(As_bytes: bytes, n: int) -> np.ndarray:
 
 def _anchor_step(As: np.ndarray) -> float:
     """``H`` with ``|A H|_inf <= 1/2`` for every axis, at most 1 s."""
-    a = float(np.abs(As).sum(axis=2).max())
+    return _anchor_step_of(np.ascontiguousarray(As).tobytes(), As.shape)
+
+
+@lru_cache(maxsize=256)
+def _anchor_step_of(As_bytes: bytes, shape: tuple) -> float:
+    a = float(np.abs(np.frombuffer(As_bytes).reshape(shape)).sum(axis=2).max())
     return min(1.0, 0.5 / a) if a > 0 else 1.0
 
 
@@ -231,24 +254,40 @@ class _Series:
         self.n = n = _check_span(As, t0, t1)
         self.Ks, self.Kc = _taylor_stack(np.ascontiguousarray(As).tobytes(), len(As))
         self.K = list(self.Ks)
-        es = [expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)] if t0 != 0.0 else list(e0s)
-        self.Z = np.stack([_orbit(A, e, H, n + 1) for A, e in zip(As, es, strict=True)])
+        es = np.stack([expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)]) if t0 != 0.0 else e0s
+        self.Z = _orbits(As, es, H, n + 1)
         self.h_last = (t1 - t0) - (n - 1) * H
-        self.h = np.full(n, H)
-        self.h[-1] = self.h_last
         # the last anchor is t1: the series of anchor n - 1 there (not another expm)
-        pw = self.h[-1] ** np.arange(NT)
-        for a in range(len(As)):
-            self.Z[a, n] = pw @ (self.Z[a, n - 1] @ self.K[a]).reshape(NT, 4)
-        self.H_powers = H ** np.arange(NT)
-        self.tau = t0 + np.arange(n + 1) * H
-        self.tau[n] = t1
-        self.Y = y0[:, None] + v[:, None] * self.tau[None, :]
-        if not np.all(np.isfinite(self.Z)):
+        C = (self.Z[:, n - 1, None, :] @ self.Ks).reshape(len(As), NT, -1)
+        self.Z[:, n] = self.h_last ** np.arange(NT) @ C
+        if not np.isfinite(self.Z).all():
             raise ValueError(
                 "the closed-form state is not finite (float overflow): the velocities, gains or "
                 f"horizon T = {t1:.6g} are too large for double precision"
             )
+
+    @cached_property
+    def h(self) -> np.ndarray:
+        """The length of each anchor interval."""
+        h = np.full(self.n, self.H)
+        h[-1] = self.h_last
+        return h
+
+    @cached_property
+    def H_powers(self) -> np.ndarray:
+        return self.H ** np.arange(NT)
+
+    @cached_property
+    def tau(self) -> np.ndarray:
+        """The anchors (the last one is ``t1``)."""
+        tau = self.t0 + np.arange(self.n + 1) * self.H
+        tau[self.n] = self.t1
+        return tau
+
+    @cached_property
+    def Y(self) -> np.ndarray:
+        """The reference at the anchors, (axes, anchors + 1)."""
+        return self.y0[:, None] + self.v[:, None] * self.tau[None, :]
 
     def series(self, axes: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``q(s) - Y_m`` and ``dq(s)`` on the anchor intervals ``rows`` of ``axes`` (paired), as series
@@ -290,6 +329,8 @@ def _error_states(As: np.ndarray, e0s: np.ndarray, y0, v, t: np.ndarray, uniform
         # e_k = E^k e0 with E = expm(A h), E^k cached per (A, h, N); on a long grid in two
         # levels: block starts E^(B b) e0, then the cached E^k (k < B) within each block
         h = float(t[1] - t[0])
+        if t.size <= 4096:
+            return _orbits(As, e0s, h, t.size)
         out = np.empty((len(As), t.size, 4))
         B = min(t.size, _UNIFORM_BLOCK)
         nb = -(-t.size // B)
@@ -311,6 +352,8 @@ def _check_reach(scenario: Scenario, q_inf: np.ndarray, qhat: np.ndarray) -> Non
     """
     L = scenario.table.lengths
     most = RESOLUTION * float(L.min()) / np.finfo(float).eps
+    if max(np.abs(q_inf).max(), np.abs(qhat).max()) + L.max() <= most:
+        return  # (whole-array maxima are cheaper than per-axis ones: only a run near the bound needs those)
     reach = np.maximum(np.abs(q_inf).max(axis=0), np.abs(qhat).max(axis=0)) + L
     for j in range(scenario.dim):
         if reach[j] > most:
@@ -397,11 +440,15 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     elif impacts and t.size > 1:
         imp = _impacts(scenario, _Series(As, e0s, y0, v, float(t[0]), float(t[-1])))
     _check_reach(scenario, q_inf, qhat)
-    w = np.einsum("anj,aj->na", E, As[:, 1])  # unfolded acceleration of each axis: -k2 e_qh - k1 e_vh
+    w = (E @ As[:, 1, :, None])[:, :, 0].T  # unfolded acceleration of each axis: -k2 e_qh - k1 e_vh
     L = table.lengths
     m4 = np.mod(q_inf, 2.0 * L)  # fold and sigma from one mod (Table.fold / Table.sigma)
     sigma = np.where(m4 <= L, 1.0, -1.0)
     q = L - np.abs(m4 - L)
+    R = np.zeros((t.size, n, n))
+    R.reshape(t.size, n * n)[:, :: n + 1] = sigma  # the diagonal: sigma of each axis
+    dy_inf = np.empty_like(q_inf)
+    dy_inf[:] = v  # (ref.dy_inf: the reference's constant velocity)
     return SimulationResult(
         t=t,
         q=q,
@@ -410,7 +457,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         dq_inf=dq_inf,
         y=L - np.abs(np.mod(y_inf, 2.0 * L) - L),
         y_inf=y_inf,
-        dy_inf=ref.dy_inf(t),
+        dy_inf=dy_inf,
         u=sigma * w,
         qhat=qhat,
         vhat=vhat,
@@ -418,7 +465,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         contact=np.zeros((t.size, n), dtype=int),
         method="exact",
         info=info,
-        R=sigma[:, :, None] * np.eye(n),
+        R=R,
         c=q_inf - sigma * q,
         table=table,
         owned=True,
@@ -538,11 +585,15 @@ def _snap(q: np.ndarray, L, tol) -> np.ndarray:
     return np.where(np.abs(q - k * L) <= tol, k * L, q)
 
 
-def _line_tol(ser: _Series, j: int, L: float) -> float:
-    """Distance from a line ``k L`` of axis ``j`` that counts as on it (rounding of the closed form)."""
-    reach = float(np.abs(ser.Y[j]).max() + np.abs(ser.Z[j, :, 0]).max())
-    return 64 * np.finfo(float).eps * max(L, reach)
+def _line_tols(ser: _Series, L: np.ndarray) -> np.ndarray:
+    """Per axis, the distance from a line ``k L`` that counts as on it (rounding of the closed form):
+    ``64 eps`` times ``L`` or the reach of ``q_inf`` (the reference's at either end plus the errors')."""
+    ends = np.abs(ser.y0 + ser.v * np.array([[ser.t0], [ser.t1]])).max(axis=0)
+    reach = ends + np.abs(ser.Z[:, :, 0]).max(axis=1)
+    return _TOL_LINE * np.maximum(L, reach)
 
+
+_TOL_LINE = 64 * float(np.finfo(float).eps)
 
 #: ``|expm(A s)|_inf <= exp(|A|_inf s) <= exp(1/2)`` on an anchor interval (``|A H|_inf <= 1/2``), with a margin
 _GROWTH = 1.65
@@ -562,7 +613,7 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
     n_ax = len(L)
     times, axes_out, lines, dirs = [], [], [], []
     n_total = 0
-    snap_tol = np.array([_line_tol(ser, j, L[j]) for j in range(n_ax)])
+    snap_tol = _line_tols(ser, L)
     first = True
     for lo in range(0, ser.n, _BLOCK):
         hi = min(lo + _BLOCK, ser.n)
@@ -664,7 +715,7 @@ def _start_rule(scenario: Scenario, ser: _Series):
     """The lines' tolerances, the edge starts ``[(0, axis, line, dir)]`` and the line each axis starts on."""
     L = scenario.table.lengths
     at_start = ser.t0 == 0.0
-    tol = [_line_tol(ser, j, L[j]) for j in range(scenario.dim)]
+    tol = _line_tols(ser, L).tolist()
     excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
             for j in range(scenario.dim)]
     starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
@@ -706,10 +757,6 @@ def _reach_error(j: int, worst: float, L: float, t1: float) -> ValueError:
         "initial velocity dq0, the observer state or the gains are too large for double precision")
 
 
-#: the scalars of the compiled search's parameters (``P_NSCALAR`` of ``impact_search.c``), then 6 per axis
-_P_SCALARS = 11
-
-
 def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate: bool = True):
     """The impacts by the compiled search (``fmu/exact/impact_search.c``), as :func:`_search_numpy`
     gives them, and the lattice cells of every axis before and after each.
@@ -719,17 +766,15 @@ def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate
     from .exact_compiled import FULL, OK, REACH
 
     n_ax = L.size
-    P = np.empty(_P_SCALARS + 6 * n_ax)
-    P[:_P_SCALARS] = (ser.t0, ser.t1, ser.H, ser.h_last, _end_of(ser), _GROWTH, _STEP_TOL, _ROOT_TOL,
-                      _CORNER_DT, _CORNER_DIST * float(L.min()), _MAX_LINES)
-    ax = P[_P_SCALARS:].reshape(n_ax, 6)
-    ax[:, 0], ax[:, 1], ax[:, 2], ax[:, 3] = ser.y0, ser.v, L, tol
-    ax[:, 4] = [e is not None for e in excl]
-    ax[:, 5] = [0 if e is None else e for e in excl]
-    S = np.array(starts, dtype=float).reshape(-1, 4) if starts else np.zeros((1, 4))
+    per = [(y, w, l, d, e is not None, 0 if e is None else e)
+           for y, w, l, d, e in zip(ser.y0.tolist(), ser.v.tolist(), L.tolist(), tol, excl, strict=True)]
+    P = np.array([ser.t0, ser.t1, ser.H, ser.h_last, _end_of(ser), _GROWTH, _STEP_TOL, _ROOT_TOL, _CORNER_DT,
+                  _CORNER_DIST * min(L.tolist()), _MAX_LINES, *(x for row in per for x in row)])
+    S = np.array(starts, dtype=float) if starts else np.zeros((1, 4))
     width = 5 + 4 * n_ax
     # room for the crossings of the reference's lines and a margin (a run with more is repeated)
-    cap = int(1.25 * float(np.sum(np.abs(ser.v) * (ser.t1 - ser.t0) / L))) + 16 * n_ax + len(starts) if locate else 0
+    span = ser.t1 - ser.t0
+    cap = int(1.25 * sum(abs(w) * span / l for _, w, l, *_r in per)) + 16 * n_ax + len(starts) if locate else 0
     info = np.zeros(3)
     Z, Kc = np.ascontiguousarray(ser.Z), ser.Kc  # (read by the C as laid out)
     while True:
@@ -830,8 +875,8 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     if times.size == 0:
         return ()
     # the velocity in P on either side: dq_inf reflected in every axis whose cell is odd
-    vb = np.where(np.mod(before, 2) == 0, v, -v)
-    va = np.where(np.mod(after, 2) == 0, v, -v)
+    vb = np.where(before.astype(np.int64) & 1, -v, v)
+    va = np.where(after.astype(np.int64) & 1, -v, v)
     if starts:
         # an edge start: the velocity in P is dq0; the axes that start moving out reflect
         start_axes = {j for _t, j, _k, _d in starts}

@@ -51,10 +51,11 @@ def impact_tuple(times, edges, v_before, v_after) -> tuple[Impact, ...]:
     new = object.__new__
     out = []
     for t, e, b, a in zip(np.asarray(times, dtype=float).tolist(), np.asarray(edges).tolist(),
-                          np.asarray(v_before, dtype=float).tolist(), np.asarray(v_after, dtype=float).tolist(),
-                          strict=True):
+                          map(tuple, np.asarray(v_before, dtype=float).tolist()),
+                          map(tuple, np.asarray(v_after, dtype=float).tolist()), strict=True):
         m = new(Impact)
-        m.__dict__.update(time=t, edge=e, v_before=tuple(b), v_after=tuple(a))
+        d = m.__dict__
+        d["time"], d["edge"], d["v_before"], d["v_after"] = t, e, b, a
         out.append(m)
     return tuple(out)
 
