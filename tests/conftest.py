@@ -46,3 +46,16 @@ def _hybrid_engine(request, monkeypatch):
     # a test module that runs both engines itself asks for its own ``engine`` fixture
     if request.config.getoption("--hybrid-engine") == "cvodes" and "engine" not in request.fixturenames:
         refuse_compiled_loop(monkeypatch)
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def exact_search(request, monkeypatch):
+    """The closed form's impact search: the compiled one, then the numpy one (its fallback and reference).
+
+    A test that runs the closed form's impacts asks for it (``@pytest.mark.usefixtures("exact_search")``),
+    so that both searches pass it.
+    """
+    from billiard_unfolding import exact
+
+    monkeypatch.setattr(exact, "SEARCH", request.param)
+    return request.param

@@ -110,6 +110,7 @@ def _on_reference(start, velocity, horizon, points=201):
                     horizon=horizon, points=points)
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_impact_count_is_the_analytic_count():
     # axis 0: (3 k - 1) / 0.9 <= 20 for k = 1..6; axis 1: (k - 0.3) / -0.35 <= 20 for k = 0..-6: 13 impacts
     sc = _on_reference([1.0, 0.3], [0.9, -0.35], 20.0)
@@ -120,6 +121,7 @@ def test_impact_count_is_the_analytic_count():
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(analytic) == 13
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_two_walls_close_in_time_are_not_a_corner():
     # fast ball: the right edge at t = 0.01 + 1e-10, the top edge at t = 0.01; 1e-10 apart in time
     # is 1e-8 apart in space (> 1e-9 L): two impacts, each reflecting only its own axis
@@ -151,6 +153,7 @@ def test_too_long_uniform_horizon_is_refused_without_impacts():
         simulate_exact(_scenario(horizon=1e12, points=2), impacts=False)
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_impacts_after_a_first_block_without_any():
     # one crossing, at t = (3 - 1) / 0.005 = 400 s, after thousands of anchors without crossings
     sc = _on_reference([1.0, 0.5], [0.005, 0.0], 600.0, points=61)
@@ -166,6 +169,7 @@ def test_impacts_after_a_first_block_without_any():
     ([0.0, 0.4], [0.8, 0.3], []),                   # left edge moving in: none at t = 0
     ([3.0, 1.0], [0.8, 0.3], [(0.0, "R"), (0.0, "T")]),   # top right corner moving out of both
 ])
+@pytest.mark.usefixtures("exact_search")
 def test_edge_starts_on_the_reference(start, velocity, first):
     # the ball on its reference: the impacts at t = 0 from the start rule, then the analytic ones
     sc = _on_reference(start, velocity, 8.0)
@@ -181,6 +185,7 @@ def test_edge_starts_on_the_reference(start, velocity, first):
         assert imp.v_after == tuple(-v if a in flipped else v for a, v in enumerate(velocity))
 
 
+@pytest.mark.usefixtures("exact_search")
 @pytest.mark.parametrize("copy", [(2, 0), (3, 0), (-2, 1), (4, 3)])
 @pytest.mark.parametrize(("q0", "dq0"), [([0.0, 0.4], [-0.8, 0.3]), ([3.0, 0.4], [0.8, 0.3]),
                                          ([0.0, 0.4], [0.8, 0.3]), ([3.0, 0.4], [-0.8, 0.3])])
@@ -196,6 +201,7 @@ def test_edge_start_in_any_copy_is_one_impact_at_most(copy, q0, dq0):
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
 
 
+@pytest.mark.usefixtures("exact_search")
 @pytest.mark.parametrize("copy", [(0, 2), (0, 5)])
 def test_edge_start_on_a_line_that_rounds_up(copy):
     # L2 = 0.1: the top edge of copy 2 is the line 3 L2 = 0.30000000000000004, and 0.30000000000000004 / 0.1
@@ -377,6 +383,7 @@ def test_exact_states_equal_expm_on_any_grid(data):
         assert np.allclose(r.vhat[pick, j], want[:, 3], rtol=0, atol=1e-9 * (1.0 + np.abs(want[:, 3]).max()))
 
 
+@pytest.mark.usefixtures("exact_search")
 @FAST
 @given(data=st.data())
 def test_exact_impacts_do_not_depend_on_the_grid(data):
@@ -394,6 +401,7 @@ def test_exact_impacts_do_not_depend_on_the_grid(data):
 
 
 # ------------------------------------------------------------------------- free ball
+@pytest.mark.usefixtures("exact_search")
 @FAST
 @given(free_ball(fast=True))
 def test_exact_free_ball_impacts_are_the_lattice_crossings(case):
@@ -720,6 +728,7 @@ def assert_reflection(impact, e, tol):
     assert va[1 - j] == pytest.approx(vb[1 - j], abs=tol), impact
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_closed_loop_impacts_exact_and_hybrid_reflect_and_agree():
     s = paper_example(horizon=30.0, points=301)
     ex, hy = simulate(s, method="exact"), simulate(s, method="hybrid")
@@ -749,6 +758,7 @@ def test_closed_loop_impacts_with_restitution_reflect(e):
             assert_reflection(i, e, tol)
 
 
+@pytest.mark.usefixtures("exact_search")
 @pytest.mark.parametrize("v", [0.0, -0.01, -0.2])
 def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts(v):
     # reference from x = 2.5 at speed v, observer started on the ball (its error stays 0), all
@@ -776,6 +786,7 @@ def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_ha
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_impacts_over_many_blocks_of_anchors_are_the_references():
     # a ball started on the reference stays on it: its impacts are the line's crossings
     # (k L - y0) / v; 1e4 s are 80000 anchors, more than one block of the search
@@ -804,6 +815,7 @@ def test_reflection_tables_closed_form_holds_the_observer_of_theorem_2():
         assert np.allclose(got, want[:, :4], rtol=0, atol=1e-12 * (1 + np.abs(want[:, :4]).max()))
 
 
+@pytest.mark.usefixtures("exact_search")
 @pytest.mark.parametrize(("horizon", "want"), [(2.0, 0), (2.5, 1), (8.0, 2)])
 def test_an_impact_exactly_at_the_horizon_belongs_to_the_next_run_in_both_lists(horizon, want):
     # on the reference from (1, 0.5) at (1, 0): the ball reaches x = 3 at t = 2 and x = 6 at t = 5,
@@ -814,6 +826,7 @@ def test_an_impact_exactly_at_the_horizon_belongs_to_the_next_run_in_both_lists(
     assert len(simulate(sc, method="hybrid").impacts) == want
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_a_corner_hit_reflects_both_axes_in_both_records():
     # on the reference from (1.5, 0.5) at (1.5, 0.5) the ball reaches the corner (3, 1) at t = 1
     # exactly: two records at t = 1, each with the velocity before and after both reflections

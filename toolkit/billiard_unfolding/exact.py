@@ -27,9 +27,19 @@ closed form: each anchor interval is split where ``dq_inf_j`` changes sign (a bo
 Taylor series proves most intervals monotone; in the others the series of ``dq`` is
 sampled on 32 sub-intervals and each sign change refined by Newton), and on each piece
 every lattice line between the end values is a crossing, located by safeguarded Newton
-on the series, all axes and pieces at once.  Several crossings within one output interval
-are all found, whatever the grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end
-of the grid belongs to a longer run.
+on the series.  Several crossings within one output interval are all found, whatever the
+grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end of the grid belongs to a
+longer run.
+
+The search runs compiled where a C compiler is found (:data:`SEARCH`): Python computes
+every number of the closed form (the anchors' errors, the Taylor matrices, the reference,
+the tolerances) and ``fmu/exact/impact_search.c``
+(:mod:`~billiard_unfolding.exact_compiled`, built once into a cache, loaded with
+:mod:`ctypes`) walks the anchor intervals of each axis in one call: the growth bound,
+the sign changes of the series of ``dq``, Newton to each line, then the sort, the state of
+every axis at each impact and the corner pairs.  Without a compiler the same steps run in
+numpy on all axes and pieces at once (:func:`_crossings`), the reference the tests hold
+the compiled search to.
 
 **Starts on an edge** (the same rule as :func:`~billiard_unfolding.simulate_hybrid`): a
 ball that starts on an edge of P (``q_j = 0`` or ``q_j = L_j``) moving out of P along
