@@ -182,5 +182,5 @@ def test_a_state_beyond_double_precision_is_refused_by_both_searches(search, kw,
 
 
 def test_the_search_setting_is_checked_by_name():
-    with pytest.raises(ValueError, match="exact.SEARCH must be 'auto', 'compiled' or 'numpy', got 'C'"):
+    with pytest.raises(ValueError, match=r"exact\.SEARCH must be 'auto', 'compiled' or 'numpy', got 'C'"):
         _run(paper_example(horizon=2.0, points=3), "C")

@@ -877,11 +877,8 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     n = scenario.dim
     tol, starts, excl = _start_rule(scenario, ser)
     lib = _compiled()
-    if lib is not None:
-        hits = _search_compiled(lib, ser, L, tol, excl, starts)
-    else:
-        hits = _search_numpy(ser, L, excl, starts)
-    times, axes, ks, ds, q, v, partner, before, after = hits
+    hits = _search_compiled(lib, ser, L, tol, excl, starts) if lib is not None else _search_numpy(ser, L, excl, starts)
+    times, axes, ks, _dirs, _q, v, partner, before, after = hits
     if times.size == 0:
         return ()
     # the velocity in P on either side: dq_inf reflected in every axis whose cell is odd
