@@ -13,9 +13,9 @@
  * Layout of the arrays (C order, doubles):
  *   Z (axes, n + 1, 4)   the errors e = (q - y, dq - v, qh - y, vh - v) at the anchors tau_m
  *                        (tau_m = t0 + m H for m < n, tau_n = t1);
- *   K (axes, nt, 2, 4)   the Taylor matrices' rows of q and dq: coefficient k of component c
+ *   K (axes, 2, 4, nt)   the Taylor matrices' rows of q and dq: coefficient k of component c
  *                        (0: q - y, 1: dq - v) of e(tau_m + d) in powers of d is
- *                        sum_i K[a, k, c, i] Z[a, m, i];
+ *                        sum_i K[a, c, i, k] Z[a, m, i];
  *   V (nt, nsub + 1)     the powers s^k of the sub-grid s_j on which dq is sampled (row 1: s_j);
  *   P                    the scalars (P_* below), then per axis P_AXIS values (AX_*);
  *   I                    the sizes (I_* below), 64-bit integers;
@@ -37,7 +37,7 @@ enum { CF_OK = 0, CF_FULL = 1, CF_REACH = 2, CF_SIZES = 3 };
 #define CF_MAXNT 64
 #define CF_MAXSUB 1024
 
-int cf_abi(void) { return 2; }
+int cf_abi(void) { return 3; }
 
 /* p(s) = sum_k c[k] s^k */
 static double horner(const double *c, int nt, double s) {
@@ -119,26 +119,19 @@ static double tau(const Series *S, long m) {
     return m == S->n ? S->P[P_T1] : S->P[P_T0] + (double)m * S->P[P_H];
 }
 
-/* the coefficients (in d = t - tau_m) of q - y and dq - v on interval m of axis a */
-static void coefficients(const Series *S, long a, long m, double *c0, double *c1) {
-    const double *z = S->Z + (a * (S->n + 1) + m) * 4;
-    const double *K = S->K + a * S->nt * 8;
-    const double z0 = z[0], z1 = z[1], z2 = z[2], z3 = z[3];
-    for (int k = 0; k < S->nt; ++k, K += 8) {
-        c0[k] = K[0] * z0 + K[1] * z1 + K[2] * z2 + K[3] * z3;
-        c1[k] = K[4] * z0 + K[5] * z1 + K[6] * z2 + K[7] * z3;
-    }
-}
-
-/* q(s) - Y_m and dq(s), s = (t - tau_m) / h_m in [0, 1] (exact._Series.series, one row) */
+/* q(s) - Y_m and dq(s), s = (t - tau_m) / h_m in [0, 1] (exact._Series.series, one row):
+ * the coefficients in d = t - tau_m of the errors of q and dq, times h_m^k, plus the reference's */
 static void series(const Series *S, long a, long m, double *qa, double *dq) {
+    const int nt = S->nt;
     const double *ax = S->P + P_NSCALAR + P_AXIS * a;
     const double h = m == S->n - 1 ? S->P[P_HLAST] : S->P[P_H];
     const double *pw = m == S->n - 1 ? S->hp_last : S->hp;
-    coefficients(S, a, m, qa, dq);
-    for (int k = 0; k < S->nt; ++k) {
-        qa[k] *= pw[k];
-        dq[k] *= pw[k];
+    const double *z = S->Z + (a * (S->n + 1) + m) * 4;
+    const double *K0 = S->K + a * 8 * nt, *K1 = K0 + 4 * nt;
+    const double z0 = z[0], z1 = z[1], z2 = z[2], z3 = z[3];
+    for (int k = 0; k < nt; ++k) {
+        qa[k] = (z0 * K0[k] + z1 * K0[nt + k] + z2 * K0[2 * nt + k] + z3 * K0[3 * nt + k]) * pw[k];
+        dq[k] = (z0 * K1[k] + z1 * K1[nt + k] + z2 * K1[2 * nt + k] + z3 * K1[3 * nt + k]) * pw[k];
     }
     qa[1] += ax[AX_V] * h;
     dq[0] += ax[AX_V];
@@ -368,14 +361,17 @@ int cf_impacts(const double *P, const int64_t *I, const double *Z, const double 
                 continue;
             }
             const double *z = Z + (a * (n + 1) + m) * 4, *Ka = K + a * nt * 8;
-            double a0 = 0, a1 = 0, a2 = 0, a3 = 0, b0 = 0, b1 = 0, b2 = 0, b3 = 0;
-            for (int k = 0; k < nt; ++k, Ka += 8) {
-                const double p = dk[k];
-                a0 += Ka[0] * p, a1 += Ka[1] * p, a2 += Ka[2] * p, a3 += Ka[3] * p;
-                b0 += Ka[4] * p, b1 += Ka[5] * p, b2 += Ka[6] * p, b3 += Ka[7] * p;
+            double e0 = 0, e1 = 0; /* sum_i z_i sum_k K[a, c, i, k] d^k */
+            for (int i = 0; i < 4; ++i) {
+                const double *k0 = Ka + i * nt, *k1 = Ka + (4 + i) * nt;
+                double s0 = 0, s1 = 0;
+                for (int k = 0; k < nt; ++k) {
+                    s0 += k0[k] * dk[k];
+                    s1 += k1[k] * dk[k];
+                }
+                e0 += s0 * z[i];
+                e1 += s1 * z[i];
             }
-            const double e0 = a0 * z[0] + a1 * z[1] + a2 * z[2] + a3 * z[3];
-            const double e1 = b0 * z[0] + b1 * z[1] + b2 * z[2] + b3 * z[3];
             row[4 + a] = ax[AX_Y0] + t * ax[AX_V] + e0;
             row[4 + axes + a] = ax[AX_V] + e1;
             row[BEFORE + a] = row[AFTER + a] = floor(row[4 + a] / ax[AX_L]);

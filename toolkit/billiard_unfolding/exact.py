@@ -214,13 +214,13 @@ def _taylor_matrices(A_bytes: bytes) -> np.ndarray:
 
 @lru_cache(maxsize=256)
 def _taylor_stack(As_bytes: bytes, n: int) -> np.ndarray:
-    """:func:`_taylor_matrices` of every axis (n, d, NT * d) and their rows of ``q`` and ``dq`` by
-    coefficient (n, NT, 2, d), cached per ``A`` of the axes."""
+    """:func:`_taylor_matrices` of every axis (n, d, NT * d) and their rows of ``q`` and ``dq``
+    (n, 2, d, NT), cached per ``A`` of the axes."""
     As = np.frombuffer(As_bytes).reshape(n, -1)
     Ks = np.ascontiguousarray(np.stack([_taylor_matrices(a.tobytes()) for a in As]))
     d = Ks.shape[1]
-    # the rows of q and dq, coefficient by coefficient: Kc[a, k, c, i] = Ks[a, i, d k + c] (c = 0, 1)
-    Kc = np.ascontiguousarray(Ks.reshape(n, d, NT, d)[:, :, :, :2].transpose(0, 2, 3, 1))
+    # the rows of q and dq, column by column: Kc[a, c, i, k] = Ks[a, i, d k + c] (c = 0, 1)
+    Kc = np.ascontiguousarray(Ks.reshape(n, d, NT, d)[:, :, :, :2].transpose(0, 3, 1, 2))
     Ks.setflags(write=False)
     Kc.setflags(write=False)
     return Ks, Kc

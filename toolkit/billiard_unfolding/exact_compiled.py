@@ -27,7 +27,7 @@ from pathlib import Path
 __all__ = ["ABI", "CompiledSearchError", "library"]
 
 #: the version of the C interface this module calls (``cf_abi()`` of the library)
-ABI = 2
+ABI = 3
 
 #: ``cf_impacts`` return codes (``CF_*`` of ``impact_search.c``)
 OK, FULL, REACH, SIZES = 0, 1, 2, 3

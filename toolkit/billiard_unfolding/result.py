@@ -8,6 +8,7 @@ unfolded); for n = 2 they are :data:`CSV_COLUMNS`.
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import numpy as np
 __all__ = ["CSV_COLUMNS", "Impact", "SimulationResult", "Summary", "csv_columns", "validate_result"]
 
 _BLOCKS = ("q", "dq", "qinf", "y", "yinf", "u", "qhat", "vhat")
+_FLOAT = np.dtype(float)
 
 
 def csv_columns(n: int) -> tuple[str, ...]:
@@ -47,16 +49,25 @@ def impact_tuple(times, edges, v_before, v_after) -> tuple[Impact, ...]:
 
     The solvers' path: the arrays hold floats already, so each field is set as it is
     (the conversions of :meth:`Impact.__post_init__` would cost more than locating the impact).
+    The garbage collector is paused meanwhile: the records hold no cycles, and the collections
+    they would trigger (one every few hundred new objects, and now and then one over every
+    object of the process) cost more than building them.
     """
     new = object.__new__
     out = []
-    for t, e, b, a in zip(np.asarray(times, dtype=float).tolist(), np.asarray(edges).tolist(),
-                          map(tuple, np.asarray(v_before, dtype=float).tolist()),
-                          map(tuple, np.asarray(v_after, dtype=float).tolist()), strict=True):
-        m = new(Impact)
-        d = m.__dict__
-        d["time"], d["edge"], d["v_before"], d["v_after"] = t, e, b, a
-        out.append(m)
+    paused = gc.isenabled()
+    gc.disable()
+    try:
+        for t, e, b, a in zip(np.asarray(times, dtype=float).tolist(), np.asarray(edges).tolist(),
+                              map(tuple, np.asarray(v_before, dtype=float).tolist()),
+                              map(tuple, np.asarray(v_after, dtype=float).tolist()), strict=True):
+            m = new(Impact)
+            d = m.__dict__
+            d["time"], d["edge"], d["v_before"], d["v_after"] = t, e, b, a
+            out.append(m)
+    finally:
+        if paused:
+            gc.enable()
     return tuple(out)
 
 
@@ -112,16 +123,17 @@ class SimulationResult:
     owned: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        fields, owned = self.__dict__, self.owned  # (set in place: the class is frozen)
         for name in ("t", "q", "dq", "q_inf", "dq_inf", "y", "y_inf", "dy_inf", "u", "qhat", "vhat", "R", "c"):
-            value = getattr(self, name)
+            value = fields[name]
             if value is None and name in ("R", "c"):
                 continue
-            if self.owned and isinstance(value, np.ndarray) and value.dtype == float:
-                arr = value
-            else:
-                arr = np.array(value, dtype=float)
+            if owned and isinstance(value, np.ndarray) and value.dtype == _FLOAT:
+                value.setflags(write=False)
+                continue
+            arr = np.array(value, dtype=float)
             arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            fields[name] = arr
 
     @property
     def dim(self) -> int:
