@@ -74,6 +74,7 @@ MAX_ANCHORS = 20_000_000
 _BLOCK = 65536
 #: a uniform grid is evaluated in blocks of this many powers of ``expm(A h)`` (cached)
 _UNIFORM_BLOCK = 65536
+_POWERS = np.arange(NT)
 #: the safeguarded Newton of the impact search: at most this many steps, done at a step below
 #: ``_STEP_TOL`` (in ``s`` in [0, 1]) or a residual below ``_ROOT_TOL`` times the scale of the values
 _NEWTON_ITER = 60
@@ -169,22 +170,46 @@ def _orbit(A: np.ndarray, e0: np.ndarray, h: float, n: int) -> np.ndarray:
     return out
 
 
+#: a short orbit (of at most 4096 steps) is built in blocks of this many steps
+_ORBIT_BLOCK = 16
+
+
 @lru_cache(maxsize=64)
-def _powers_stack(As_bytes: bytes, n_ax: int, h: float, n: int) -> np.ndarray:
-    """:func:`_powers` of every axis: (axes, n, d, d), cached."""
-    As = np.frombuffer(As_bytes).reshape(n_ax, -1)
-    out = np.stack([_powers(a.tobytes(), h, n) for a in As])
-    out.setflags(write=False)
-    return out
+def _orbit_block(As_bytes: bytes, shape: tuple, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis ``expm(A h)^j`` for ``j <`` :data:`_ORBIT_BLOCK` stacked (axes, B d, d), and
+    ``expm(A h B)^T`` (axes, d, d), cached."""
+    As = np.frombuffer(As_bytes).reshape(shape)
+    B = _ORBIT_BLOCK
+    Phi = np.stack([_powers(a.tobytes(), h, B) for a in As]).reshape(shape[0], B * shape[1], shape[2])
+    ET = np.stack([_propagator(a.tobytes(), h * B).T for a in As])
+    Phi.setflags(write=False)
+    ET.setflags(write=False)
+    return Phi, ET
 
 
 def _orbits(As: np.ndarray, e0s: np.ndarray, h: float, n: int) -> np.ndarray:
-    """:func:`_orbit` of every axis: (axes, n, d), one product for short orbits."""
+    """:func:`_orbit` of every axis: (axes, n, d), C order.
+
+    A short orbit for all axes at once: the block starts ``E^(B b) e0`` by doubling on vectors,
+    then the cached ``E^j`` (``j < B``) within each block (a few kilobytes of matrices, where
+    every power up to ``n`` would be read from memory at each run).
+    """
     n_ax, d = e0s.shape
-    if n <= 4096:
-        Phi = _powers_stack(np.ascontiguousarray(As).tobytes(), n_ax, h, n).reshape(n_ax, n * d, d)
-        return (Phi @ e0s[:, :, None]).reshape(n_ax, n, d)
-    return np.stack([_orbit(A, e, h, n) for A, e in zip(As, e0s, strict=True)])
+    if n > 4096:
+        return np.stack([_orbit(A, e, h, n) for A, e in zip(As, e0s, strict=True)])
+    Phi, ET = _orbit_block(np.ascontiguousarray(As).tobytes(), As.shape, h)
+    B = _ORBIT_BLOCK
+    nb = -(-n // B)
+    starts = np.empty((n_ax, nb, d))
+    starts[:, 0] = e0s
+    k = 1
+    while k < nb:
+        m = min(k, nb - k)
+        np.matmul(starts[:, :m], ET, out=starts[:, k : k + m])
+        k += m
+        ET = ET @ ET
+    full = (Phi @ starts.transpose(0, 2, 1)).reshape(n_ax, B, d, nb).transpose(0, 3, 1, 2).reshape(n_ax, nb * B, d)
+    return full if nb * B == n else np.ascontiguousarray(full[:, :n])
 
 
 @lru_cache(maxsize=256)
@@ -263,13 +288,13 @@ class _Series:
         self.H = H = _anchor_step(As)
         self.n = n = _check_span(As, t0, t1)
         self.Ks, self.Kc = _taylor_stack(np.ascontiguousarray(As).tobytes(), len(As))
-        self.K = list(self.Ks)
+        self.K = self.Ks  # (one axis: K[a])
         es = np.stack([expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)]) if t0 != 0.0 else e0s
         self.Z = _orbits(As, es, H, n + 1)
         self.h_last = (t1 - t0) - (n - 1) * H
         # the last anchor is t1: the series of anchor n - 1 there (not another expm)
         C = (self.Z[:, n - 1, None, :] @ self.Ks).reshape(len(As), NT, -1)
-        self.Z[:, n] = self.h_last ** np.arange(NT) @ C
+        self.Z[:, n] = self.h_last ** _POWERS @ C
         if not np.isfinite(self.Z).all():
             raise ValueError(
                 "the closed-form state is not finite (float overflow): the velocities, gains or "
@@ -557,6 +582,7 @@ _NSUB = 32
 _SUB = np.linspace(0.0, 1.0, _NSUB + 1)
 _SUB_V = np.ascontiguousarray(_SUB[None, :] ** np.arange(NT)[:, None])  # (NT, 33)
 _SUB_V.setflags(write=False)
+_SUB_V_ADDRESS = _SUB_V.ctypes.data
 
 
 def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -723,13 +749,15 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
 
 def _start_rule(scenario: Scenario, ser: _Series):
     """The lines' tolerances, the edge starts ``[(0, axis, line, dir)]`` and the line each axis starts on."""
-    L = scenario.table.lengths
-    at_start = ser.t0 == 0.0
-    tol = _line_tols(ser, L).tolist()
-    excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
-            for j in range(scenario.dim)]
-    starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
-    rows = [(0.0, j, excl[j], 1 if scenario.dq0_inf[j] > 0 else -1) for j, _side in starts]
+    L = scenario.table.lengths.tolist()
+    tol = _line_tols(ser, scenario.table.lengths).tolist()
+    if ser.t0 != 0.0:
+        return tol, [], [None] * len(L)
+    q0, copy0 = scenario.q0.tolist(), scenario.copy0
+    excl = [_edge_line(q0[j], L[j], copy0[j], tol[j]) for j in range(len(L))]
+    starts = start_impacts(q0, scenario.dq0.tolist(), L, tol)
+    dq0_inf = scenario.dq0_inf.tolist()
+    rows = [(0.0, j, excl[j], 1 if dq0_inf[j] > 0 else -1) for j, _side in starts]
     return tol, rows, excl
 
 
@@ -786,11 +814,11 @@ def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate
     span = ser.t1 - ser.t0
     cap = int(1.25 * sum(abs(w) * span / l for _, w, l, *_r in per)) + 16 * n_ax + len(starts) if locate else 0
     info = np.zeros(3)
-    Z, Kc = np.ascontiguousarray(ser.Z), ser.Kc  # (read by the C as laid out)
+    Z, Kc = ser.Z, ser.Kc  # (C order by construction: read by the C as laid out)
     while True:
         out = np.empty((max(cap, 1), width))
         sizes = np.array([n_ax, ser.n, NT, _NSUB, _NEWTON_ITER, len(starts), cap, int(locate)], dtype=np.int64)
-        code = lib.cf_impacts(P.ctypes.data, sizes.ctypes.data, Z.ctypes.data, Kc.ctypes.data, _SUB_V.ctypes.data,
+        code = lib.cf_impacts(P.ctypes.data, sizes.ctypes.data, Z.ctypes.data, Kc.ctypes.data, _SUB_V_ADDRESS,
                               S.ctypes.data, out.ctypes.data, info.ctypes.data)
         if code == FULL:
             cap = int(info[0])
