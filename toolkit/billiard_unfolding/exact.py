@@ -361,8 +361,8 @@ def _error_states(As: np.ndarray, e0s: np.ndarray, y0, v, t: np.ndarray, uniform
     if t.size == 1:
         return np.stack([expm(A * t[0]) @ e for A, e in zip(As, e0s, strict=True)])[:, None]
     if uniform and t[0] == 0.0:
-        # e_k = E^k e0 with E = expm(A h), E^k cached per (A, h, N); on a long grid in two
-        # levels: block starts E^(B b) e0, then the cached E^k (k < B) within each block
+        # e_k = E^k e0 with E = expm(A h), in two levels: block starts E^(B b) e0, then the
+        # cached E^k (k < B) within each block (B = 16 up to 4096 points, else up to 65536)
         h = float(t[1] - t[0])
         if t.size <= 4096:
             return _orbits(As, e0s, h, t.size)

@@ -24,7 +24,7 @@ import os
 import threading
 from pathlib import Path
 
-__all__ = ["ABI", "CompiledSearchError", "library"]
+__all__ = ["ABI", "CompiledSearchError", "library", "reset"]
 
 #: the version of the C interface this module calls (``cf_abi()`` of the library)
 ABI = 3
