@@ -27,9 +27,19 @@ closed form: each anchor interval is split where ``dq_inf_j`` changes sign (a bo
 Taylor series proves most intervals monotone; in the others the series of ``dq`` is
 sampled on 32 sub-intervals and each sign change refined by Newton), and on each piece
 every lattice line between the end values is a crossing, located by safeguarded Newton
-on the series, all axes and pieces at once.  Several crossings within one output interval
-are all found, whatever the grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end
-of the grid belongs to a longer run.
+on the series.  Several crossings within one output interval are all found, whatever the
+grid.  Impacts lie in ``[t_0, t_end)``: one exactly at the end of the grid belongs to a
+longer run.
+
+The search runs compiled where a C compiler is found (:data:`SEARCH`): Python computes
+every number of the closed form (the anchors' errors, the Taylor matrices, the reference,
+the tolerances) and ``fmu/exact/impact_search.c``
+(:mod:`~billiard_unfolding.exact_compiled`, built once into a cache, loaded with
+:mod:`ctypes`) walks the anchor intervals of each axis in one call: the growth bound,
+the sign changes of the series of ``dq``, Newton to each line, then the sort, the state of
+every axis at each impact and the corner pairs.  Without a compiler the same steps run in
+numpy on all axes and pieces at once (:func:`_crossings`), the reference the tests hold
+the compiled search to.
 
 **Starts on an edge** (the same rule as :func:`~billiard_unfolding.simulate_hybrid`): a
 ball that starts on an edge of P (``q_j = 0`` or ``q_j = L_j``) moving out of P along
@@ -41,7 +51,7 @@ carry the velocity before and after both reflections.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.linalg import expm
@@ -64,6 +74,21 @@ MAX_ANCHORS = 20_000_000
 _BLOCK = 65536
 #: a uniform grid is evaluated in blocks of this many powers of ``expm(A h)`` (cached)
 _UNIFORM_BLOCK = 65536
+_POWERS = np.arange(NT)
+#: the safeguarded Newton of the impact search: at most this many steps, done at a step below
+#: ``_STEP_TOL`` (in ``s`` in [0, 1]) or a residual below ``_ROOT_TOL`` times the scale of the values
+_NEWTON_ITER = 60
+_STEP_TOL = 1e-15
+_ROOT_TOL = 8 * float(np.finfo(float).eps)
+#: two crossings of different axes within ``_CORNER_DT`` s and ``_CORNER_DIST min(L)`` apart are a corner
+_CORNER_DT = 1e-6
+_CORNER_DIST = 1e-9
+#: lattice lines are counted up to this index (beyond it a double holds no fraction of a copy)
+_MAX_LINES = 2.0**52
+#: the impact search: ``"auto"`` runs the compiled search (:mod:`~billiard_unfolding.exact_compiled`)
+#: where it builds and the numpy one otherwise; ``"compiled"`` only the compiled one (an error
+#: where it cannot be built); ``"numpy"`` only the numpy one.  Both give the same impacts.
+SEARCH = "auto"
 
 
 def axis_matrix(l1: float, l2: float, k1: float, k2: float, y0: float, v: float) -> np.ndarray:
@@ -145,6 +170,48 @@ def _orbit(A: np.ndarray, e0: np.ndarray, h: float, n: int) -> np.ndarray:
     return out
 
 
+#: a short orbit (of at most 4096 steps) is built in blocks of this many steps
+_ORBIT_BLOCK = 16
+
+
+@lru_cache(maxsize=64)
+def _orbit_block(As_bytes: bytes, shape: tuple, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis ``expm(A h)^j`` for ``j <`` :data:`_ORBIT_BLOCK` stacked (axes, B d, d), and
+    ``expm(A h B)^T`` (axes, d, d), cached."""
+    As = np.frombuffer(As_bytes).reshape(shape)
+    B = _ORBIT_BLOCK
+    Phi = np.stack([_powers(a.tobytes(), h, B) for a in As]).reshape(shape[0], B * shape[1], shape[2])
+    ET = np.stack([_propagator(a.tobytes(), h * B).T for a in As])
+    Phi.setflags(write=False)
+    ET.setflags(write=False)
+    return Phi, ET
+
+
+def _orbits(As: np.ndarray, e0s: np.ndarray, h: float, n: int) -> np.ndarray:
+    """:func:`_orbit` of every axis: (axes, n, d), C order.
+
+    A short orbit for all axes at once: the block starts ``E^(B b) e0`` by doubling on vectors,
+    then the cached ``E^j`` (``j < B``) within each block (a few kilobytes of matrices, where
+    every power up to ``n`` would be read from memory at each run).
+    """
+    n_ax, d = e0s.shape
+    if n > 4096:
+        return np.stack([_orbit(A, e, h, n) for A, e in zip(As, e0s, strict=True)])
+    Phi, ET = _orbit_block(np.ascontiguousarray(As).tobytes(), As.shape, h)
+    B = _ORBIT_BLOCK
+    nb = -(-n // B)
+    starts = np.empty((n_ax, nb, d))
+    starts[:, 0] = e0s
+    k = 1
+    while k < nb:
+        m = min(k, nb - k)
+        np.matmul(starts[:, :m], ET, out=starts[:, k : k + m])
+        k += m
+        ET = ET @ ET
+    full = (Phi @ starts.transpose(0, 2, 1)).reshape(n_ax, B, d, nb).transpose(0, 3, 1, 2).reshape(n_ax, nb * B, d)
+    return full if nb * B == n else np.ascontiguousarray(full[:, :n])
+
+
 @lru_cache(maxsize=256)
 def _error_matrices(gains: bytes) -> np.ndarray:
     """``A`` of every axis (n, 4, 4), cached per gains (``Gains.vector`` order)."""
@@ -170,9 +237,28 @@ def _taylor_matrices(A_bytes: bytes) -> np.ndarray:
     return K
 
 
+@lru_cache(maxsize=256)
+def _taylor_stack(As_bytes: bytes, n: int) -> np.ndarray:
+    """:func:`_taylor_matrices` of every axis (n, d, NT * d) and their rows of ``q`` and ``dq``
+    (n, 2, d, NT), cached per ``A`` of the axes."""
+    As = np.frombuffer(As_bytes).reshape(n, -1)
+    Ks = np.ascontiguousarray(np.stack([_taylor_matrices(a.tobytes()) for a in As]))
+    d = Ks.shape[1]
+    # the rows of q and dq, column by column: Kc[a, c, i, k] = Ks[a, i, d k + c] (c = 0, 1)
+    Kc = np.ascontiguousarray(Ks.reshape(n, d, NT, d)[:, :, :, :2].transpose(0, 3, 1, 2))
+    Ks.setflags(write=False)
+    Kc.setflags(write=False)
+    return Ks, Kc
+
+
 def _anchor_step(As: np.ndarray) -> float:
     """``H`` with ``|A H|_inf <= 1/2`` for every axis, at most 1 s."""
-    a = float(np.abs(As).sum(axis=2).max())
+    return _anchor_step_of(np.ascontiguousarray(As).tobytes(), As.shape)
+
+
+@lru_cache(maxsize=256)
+def _anchor_step_of(As_bytes: bytes, shape: tuple) -> float:
+    a = float(np.abs(np.frombuffer(As_bytes).reshape(shape)).sum(axis=2).max())
     return min(1.0, 0.5 / a) if a > 0 else 1.0
 
 
@@ -201,24 +287,42 @@ class _Series:
         self.y0, self.v = y0, v
         self.H = H = _anchor_step(As)
         self.n = n = _check_span(As, t0, t1)
-        self.K = [_taylor_matrices(np.ascontiguousarray(A).tobytes()) for A in As]
-        es = [expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)] if t0 != 0.0 else list(e0s)
-        self.Z = np.stack([_orbit(A, e, H, n + 1) for A, e in zip(As, es, strict=True)])
-        self.h = np.full(n, H)
-        self.h[-1] = (t1 - t0) - (n - 1) * H
+        self.Ks, self.Kc = _taylor_stack(np.ascontiguousarray(As).tobytes(), len(As))
+        self.K = self.Ks  # (one axis: K[a])
+        es = np.stack([expm(A * t0) @ e for A, e in zip(As, e0s, strict=True)]) if t0 != 0.0 else e0s
+        self.Z = _orbits(As, es, H, n + 1)
+        self.h_last = (t1 - t0) - (n - 1) * H
         # the last anchor is t1: the series of anchor n - 1 there (not another expm)
-        pw = self.h[-1] ** np.arange(NT)
-        for a in range(len(As)):
-            self.Z[a, n] = pw @ (self.Z[a, n - 1] @ self.K[a]).reshape(NT, 4)
-        self.H_powers = H ** np.arange(NT)
-        self.tau = t0 + np.arange(n + 1) * H
-        self.tau[n] = t1
-        self.Y = y0[:, None] + v[:, None] * self.tau[None, :]
-        if not np.all(np.isfinite(self.Z)):
+        C = (self.Z[:, n - 1, None, :] @ self.Ks).reshape(len(As), NT, -1)
+        self.Z[:, n] = self.h_last ** _POWERS @ C
+        if not np.isfinite(self.Z).all():
             raise ValueError(
                 "the closed-form state is not finite (float overflow): the velocities, gains or "
                 f"horizon T = {t1:.6g} are too large for double precision"
             )
+
+    @cached_property
+    def h(self) -> np.ndarray:
+        """The length of each anchor interval."""
+        h = np.full(self.n, self.H)
+        h[-1] = self.h_last
+        return h
+
+    @cached_property
+    def H_powers(self) -> np.ndarray:
+        return self.H ** np.arange(NT)
+
+    @cached_property
+    def tau(self) -> np.ndarray:
+        """The anchors (the last one is ``t1``)."""
+        tau = self.t0 + np.arange(self.n + 1) * self.H
+        tau[self.n] = self.t1
+        return tau
+
+    @cached_property
+    def Y(self) -> np.ndarray:
+        """The reference at the anchors, (axes, anchors + 1)."""
+        return self.y0[:, None] + self.v[:, None] * self.tau[None, :]
 
     def series(self, axes: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``q(s) - Y_m`` and ``dq(s)`` on the anchor intervals ``rows`` of ``axes`` (paired), as series
@@ -257,9 +361,11 @@ def _error_states(As: np.ndarray, e0s: np.ndarray, y0, v, t: np.ndarray, uniform
     if t.size == 1:
         return np.stack([expm(A * t[0]) @ e for A, e in zip(As, e0s, strict=True)])[:, None]
     if uniform and t[0] == 0.0:
-        # e_k = E^k e0 with E = expm(A h), E^k cached per (A, h, N); on a long grid in two
-        # levels: block starts E^(B b) e0, then the cached E^k (k < B) within each block
+        # e_k = E^k e0 with E = expm(A h), in two levels: block starts E^(B b) e0, then the
+        # cached E^k (k < B) within each block (B = 16 up to 4096 points, else up to 65536)
         h = float(t[1] - t[0])
+        if t.size <= 4096:
+            return _orbits(As, e0s, h, t.size)
         out = np.empty((len(As), t.size, 4))
         B = min(t.size, _UNIFORM_BLOCK)
         nb = -(-t.size // B)
@@ -281,6 +387,8 @@ def _check_reach(scenario: Scenario, q_inf: np.ndarray, qhat: np.ndarray) -> Non
     """
     L = scenario.table.lengths
     most = RESOLUTION * float(L.min()) / np.finfo(float).eps
+    if max(np.abs(q_inf).max(), np.abs(qhat).max()) + L.max() <= most:
+        return  # (whole-array maxima are cheaper than per-axis ones: only a run near the bound needs those)
     reach = np.maximum(np.abs(q_inf).max(axis=0), np.abs(qhat).max(axis=0)) + L
     for j in range(scenario.dim):
         if reach[j] > most:
@@ -367,11 +475,15 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
     elif impacts and t.size > 1:
         imp = _impacts(scenario, _Series(As, e0s, y0, v, float(t[0]), float(t[-1])))
     _check_reach(scenario, q_inf, qhat)
-    w = np.einsum("anj,aj->na", E, As[:, 1])  # unfolded acceleration of each axis: -k2 e_qh - k1 e_vh
+    w = (E @ As[:, 1, :, None])[:, :, 0].T  # unfolded acceleration of each axis: -k2 e_qh - k1 e_vh
     L = table.lengths
     m4 = np.mod(q_inf, 2.0 * L)  # fold and sigma from one mod (Table.fold / Table.sigma)
     sigma = np.where(m4 <= L, 1.0, -1.0)
     q = L - np.abs(m4 - L)
+    R = np.zeros((t.size, n, n))
+    R.reshape(t.size, n * n)[:, :: n + 1] = sigma  # the diagonal: sigma of each axis
+    dy_inf = np.empty_like(q_inf)
+    dy_inf[:] = v  # (ref.dy_inf: the reference's constant velocity)
     return SimulationResult(
         t=t,
         q=q,
@@ -380,7 +492,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         dq_inf=dq_inf,
         y=L - np.abs(np.mod(y_inf, 2.0 * L) - L),
         y_inf=y_inf,
-        dy_inf=ref.dy_inf(t),
+        dy_inf=dy_inf,
         u=sigma * w,
         qhat=qhat,
         vhat=vhat,
@@ -388,7 +500,7 @@ def simulate_exact(scenario: Scenario, t=None, impacts: bool | str = True) -> Si
         contact=np.zeros((t.size, n), dtype=int),
         method="exact",
         info=info,
-        R=sigma[:, :, None] * np.eye(n),
+        R=R,
         c=q_inf - sigma * q,
         table=table,
         owned=True,
@@ -444,7 +556,7 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
     lo, hi, s = lo.copy(), hi.copy(), s.copy()
     act = np.arange(s.size)
     ca, da, ta, ga, fa, la, ha = c, dc, target, sgn, tol_f, lo, hi
-    for _ in range(60):
+    for _ in range(_NEWTON_ITER):
         sa = s[act]
         V = np.vander(sa, K, increasing=True)
         f = ga * (np.einsum("ij,ij->i", ca, V) - ta)
@@ -455,7 +567,7 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
         s_new = sa - f / np.where(fp > 0, fp, 1.0)
         bad = (fp <= 0) | (s_new < la) | (s_new > ha)
         s_new = np.where(bad, 0.5 * (la + ha), s_new)
-        done = (np.abs(s_new - sa) <= 1e-15) | (np.abs(f) <= fa)
+        done = (np.abs(s_new - sa) <= _STEP_TOL) | (np.abs(f) <= fa)
         s[act] = s_new
         if done.all():
             break
@@ -465,9 +577,12 @@ def _solve(c: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray, sg
     return s
 
 
-#: sub-grid on which the series of dq is sampled in intervals not proven monotone
-_SUB = np.linspace(0.0, 1.0, 33)
-_SUB_V = _SUB[None, :] ** np.arange(NT)[:, None]  # (NT, 33)
+#: sub-intervals on which the series of dq is sampled in intervals not proven monotone
+_NSUB = 32
+_SUB = np.linspace(0.0, 1.0, _NSUB + 1)
+_SUB_V = np.ascontiguousarray(_SUB[None, :] ** np.arange(NT)[:, None])  # (NT, 33)
+_SUB_V.setflags(write=False)
+_SUB_V_ADDRESS = _SUB_V.ctypes.data
 
 
 def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -497,7 +612,7 @@ def _dq_roots_grid(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sgn = right[br_r, br_c]
         scale = np.abs(b[br_r]).sum(axis=1)
         r = _solve(b[br_r], np.zeros(br_r.size), lo, hi, sgn, 0.5 * (lo + hi),
-                   8 * np.finfo(float).eps * scale)
+                   _ROOT_TOL * scale)
     else:
         r = np.empty(0)
     roots = np.concatenate([_SUB[zero_c], r])
@@ -511,11 +626,15 @@ def _snap(q: np.ndarray, L, tol) -> np.ndarray:
     return np.where(np.abs(q - k * L) <= tol, k * L, q)
 
 
-def _line_tol(ser: _Series, j: int, L: float) -> float:
-    """Distance from a line ``k L`` of axis ``j`` that counts as on it (rounding of the closed form)."""
-    reach = float(np.abs(ser.Y[j]).max() + np.abs(ser.Z[j, :, 0]).max())
-    return 64 * np.finfo(float).eps * max(L, reach)
+def _line_tols(ser: _Series, L: np.ndarray) -> np.ndarray:
+    """Per axis, the distance from a line ``k L`` that counts as on it (rounding of the closed form):
+    ``64 eps`` times ``L`` or the reach of ``q_inf`` (the reference's at either end plus the errors')."""
+    ends = np.abs(ser.y0 + ser.v * np.array([[ser.t0], [ser.t1]])).max(axis=0)
+    reach = ends + np.abs(ser.Z[:, :, 0]).max(axis=1)
+    return _TOL_LINE * np.maximum(L, reach)
 
+
+_TOL_LINE = 64 * float(np.finfo(float).eps)
 
 #: ``|expm(A s)|_inf <= exp(|A|_inf s) <= exp(1/2)`` on an anchor interval (``|A H|_inf <= 1/2``), with a margin
 _GROWTH = 1.65
@@ -535,7 +654,7 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
     n_ax = len(L)
     times, axes_out, lines, dirs = [], [], [], []
     n_total = 0
-    snap_tol = np.array([_line_tol(ser, j, L[j]) for j in range(n_ax)])
+    snap_tol = _line_tols(ser, L)
     first = True
     for lo in range(0, ser.n, _BLOCK):
         hi = min(lo + _BLOCK, ser.n)
@@ -581,14 +700,9 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
         ax = ax_all[iv]
         Lp = L[ax]
         reach = np.maximum(np.abs(qa), np.abs(qb)) / Lp
-        if iv.size and not reach.max() < 2.0**52:
+        if iv.size and not reach.max() < _MAX_LINES:
             j = int(ax[np.argmax(reach)])
-            worst = float(reach.max() * L[j])
-            raise ValueError(
-                f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L[j]:.3g} L{j + 1} before t = {ser.t1:.6g}: "
-                "beyond 2^52 copies the closed form cannot count its impacts (valid: |q_inf| < 2^52 L); the "
-                "initial velocity dq0, the observer state or the gains are too large for double precision"
-            )
+            raise _reach_error(j, float(reach.max() * L[j]), float(L[j]), ser.t1)
         inc = qb > qa
         # lines reached in (a, b]: inc k in [floor(qa/L)+1, floor(qb/L)]; dec in [ceil(qb/L), ceil(qa/L)-1]
         k_lo = np.where(inc, np.floor(qa / Lp) + 1, np.ceil(qb / Lp))
@@ -626,7 +740,7 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
         m = m_all[iv[p]]
         a_m, _ = ser.series(axp, m)
         s = _solve(a_m, target - ser.Y[axp, m], lo_s, hi_s, sgn, s0,
-                   8 * np.finfo(float).eps * np.maximum(np.abs(target), Lp[p]))
+                   _ROOT_TOL * np.maximum(np.abs(target), Lp[p]))
         times.append(ser.tau[m] + s * ser.h[m])
         axes_out.append(axp)
         lines.append(k.astype(np.int64))
@@ -638,16 +752,129 @@ def _crossings(ser: _Series, L: np.ndarray, exclude_first: list, locate: bool = 
     return tuple(np.concatenate(x) for x in (times, axes_out, lines, dirs))
 
 
+def _start_rule(scenario: Scenario, ser: _Series):
+    """The lines' tolerances, the edge starts ``[(0, axis, line, dir)]`` and the line each axis starts on."""
+    L = scenario.table.lengths.tolist()
+    tol = _line_tols(ser, scenario.table.lengths).tolist()
+    if ser.t0 != 0.0:
+        return tol, [], [None] * len(L)
+    q0, copy0 = scenario.q0.tolist(), scenario.copy0
+    excl = [_edge_line(q0[j], L[j], copy0[j], tol[j]) for j in range(len(L))]
+    starts = start_impacts(q0, scenario.dq0.tolist(), L, tol)
+    dq0_inf = scenario.dq0_inf.tolist()
+    rows = [(0.0, j, excl[j], 1 if dq0_inf[j] > 0 else -1) for j, _side in starts]
+    return tol, rows, excl
+
+
 def _count(scenario: Scenario, ser: _Series) -> int:
     """The number of impacts :func:`_impacts` would list (located, not built into records)."""
     L = scenario.table.lengths
-    at_start = ser.t0 == 0.0
-    tol = [_line_tol(ser, j, L[j]) for j in range(scenario.dim)]
-    n = len(start_impacts(scenario.q0, scenario.dq0, L, tol)) if at_start else 0
-    excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None
-            for j in range(scenario.dim)]
+    tol, starts, excl = _start_rule(scenario, ser)
+    lib = _compiled()
+    if lib is not None:
+        return len(starts) + _search_compiled(lib, ser, L, tol, excl, [], locate=False)
     times = _crossings(ser, L, excl)[0]
-    return n + int(np.count_nonzero(times < _end_of(ser)))
+    return len(starts) + int(np.count_nonzero(times < _end_of(ser)))
+
+
+def _compiled():
+    """The compiled search's library as :data:`SEARCH` asks, or None (the numpy search)."""
+    if SEARCH not in ("auto", "compiled", "numpy"):
+        raise ValueError(f"exact.SEARCH must be 'auto', 'compiled' or 'numpy', got {SEARCH!r}")
+    if SEARCH == "numpy":
+        return None
+    from . import exact_compiled
+
+    try:
+        return exact_compiled.library()
+    except exact_compiled.CompiledSearchError:
+        if SEARCH == "compiled":
+            raise
+        return None
+
+
+def _reach_error(j: int, worst: float, L: float, t1: float) -> ValueError:
+    return ValueError(
+        f"the ball reaches q_inf{j + 1} = {worst:.3g} = {worst / L:.3g} L{j + 1} before t = {t1:.6g}: "
+        "beyond 2^52 copies the closed form cannot count its impacts (valid: |q_inf| < 2^52 L); the "
+        "initial velocity dq0, the observer state or the gains are too large for double precision")
+
+
+def _search_compiled(lib, ser: _Series, L: np.ndarray, tol, excl, starts, locate: bool = True):
+    """The impacts by the compiled search (``fmu/exact/impact_search.c``), as :func:`_search_numpy`
+    gives them, and the lattice cells of every axis before and after each.
+
+    With ``locate=False`` only the number of crossings in ``[t0, t_end)`` (the starts apart).
+    """
+    from .exact_compiled import FULL, OK, REACH
+
+    n_ax = L.size
+    per = [(y, w, l, d, e is not None, 0 if e is None else e)
+           for y, w, l, d, e in zip(ser.y0.tolist(), ser.v.tolist(), L.tolist(), tol, excl, strict=True)]
+    P = np.array([ser.t0, ser.t1, ser.H, ser.h_last, _end_of(ser), _GROWTH, _STEP_TOL, _ROOT_TOL, _CORNER_DT,
+                  _CORNER_DIST * min(L.tolist()), _MAX_LINES, *(x for row in per for x in row)])
+    S = np.array(starts, dtype=float) if starts else np.zeros((1, 4))
+    width = 5 + 4 * n_ax
+    # room for the crossings of the reference's lines and a margin (a run with more is repeated)
+    span = ser.t1 - ser.t0
+    cap = int(1.25 * sum(abs(w) * span / l for _, w, l, *_r in per)) + 16 * n_ax + len(starts) if locate else 0
+    info = np.zeros(3)
+    Z, Kc = ser.Z, ser.Kc  # (C order by construction: read by the C as laid out)
+    while True:
+        out = np.empty((max(cap, 1), width))
+        sizes = np.array([n_ax, ser.n, NT, _NSUB, _NEWTON_ITER, len(starts), cap, int(locate)], dtype=np.int64)
+        code = lib.cf_impacts(P.ctypes.data, sizes.ctypes.data, Z.ctypes.data, Kc.ctypes.data, _SUB_V_ADDRESS,
+                              S.ctypes.data, out.ctypes.data, info.ctypes.data)
+        if code == FULL:
+            cap = int(info[0])
+            continue
+        if code == REACH:
+            j = int(info[1])
+            raise _reach_error(j, float(info[2]), float(L[j]), ser.t1)
+        if code != OK:
+            raise RuntimeError(f"the compiled impact search refused its input (code {code})")
+        break
+    m = int(info[0])
+    if not locate:
+        return m
+    out = out[:m]
+    cols = out[:, 1:4].astype(np.int64)
+    n2 = 2 * n_ax
+    return (out[:, 0], cols[:, 0], cols[:, 1], cols[:, 2], out[:, 4 : 4 + n_ax], out[:, 4 + n_ax : 4 + n2],
+            out[:, 4 + n2].astype(np.int64), out[:, 5 + n2 : 5 + n2 + n_ax], out[:, 5 + n2 + n_ax :])
+
+
+def _search_numpy(ser: _Series, L: np.ndarray, excl, starts):
+    """The impacts in ``[t0, t_end)`` sorted by time (then axis, line, direction), with the state at each:
+    ``(times, axes, lines, dirs, q_inf, dq_inf, partner)``; ``starts`` are added to the crossings."""
+    tc, ac, kc, dc = _crossings(ser, L, excl)
+    ts, ax, ks, ds = [tc], [ac], [kc], [dc]
+    for _t, j, line, d in starts:
+        ts.append(np.zeros(1))
+        ax.append(np.array([j]))
+        ks.append(np.array([line], dtype=np.int64))
+        ds.append(np.array([d]))
+    times, axes, ks, ds = (np.concatenate(x) for x in (ts, ax, ks, ds))
+    keep = times < _end_of(ser)
+    times, axes, ks, ds = times[keep], axes[keep], ks[keep], ds[keep]
+    order = np.lexsort((ds, ks, axes, times))
+    times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]
+    if times.size == 0:
+        return times, axes, ks, ds, None, None, None, None, None
+    e = ser.states(times)  # (n, hits, 4)
+    q = ser.y0 + times[:, None] * ser.v + e[:, :, 0].T
+    v = ser.v + e[:, :, 1].T
+    partner = _corner_partners(times, axes, v, float(L.min()))
+    # the cells of every axis before and after: floor(q / L) off the crossing, the line's two
+    # sides on the axis crossed (and on the partner's, at a corner)
+    before = np.floor(q / L)
+    after = before.copy()
+    rows = np.arange(times.size)
+    for idx_rows, src in ((rows, rows), (rows[partner >= 0], partner[partner >= 0])):
+        jj, kk, dd = axes[src], ks[src], ds[src]
+        before[idx_rows, jj] = np.where(dd > 0, kk - 1, kk)
+        after[idx_rows, jj] = np.where(dd > 0, kk, kk - 1)
+    return times, axes, ks, ds, q, v, partner, before, after
 
 
 def _end_of(ser: _Series) -> float:
@@ -664,13 +891,13 @@ def _corner_partners(times: np.ndarray, axes: np.ndarray, v: np.ndarray, L_min: 
     one partner, taken in time order.
     """
     partner = np.full(times.size, -1, dtype=np.int64)
-    cand = np.nonzero(np.diff(times) <= 1e-6)[0]
+    cand = np.nonzero(np.diff(times) <= _CORNER_DT)[0]
     for i in cand.tolist():
         for i2 in range(i + 1, times.size):
-            if times[i2] - times[i] > 1e-6:
+            if times[i2] - times[i] > _CORNER_DT:
                 break
             ja, jb = axes[i], axes[i2]
-            close = (times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= 1e-9 * L_min
+            close = (times[i2] - times[i]) * max(abs(v[i, jb]), abs(v[i2, ja])) <= _CORNER_DIST * L_min
             if ja != jb and partner[i] < 0 and partner[i2] < 0 and close:
                 partner[i], partner[i2] = i2, i
     return partner
@@ -681,42 +908,18 @@ def _impacts(scenario: Scenario, ser: _Series) -> tuple[Impact, ...]:
     table = scenario.table
     L = table.lengths
     n = scenario.dim
-    at_start = ser.t0 == 0.0
-    tol = [_line_tol(ser, j, L[j]) for j in range(n)]
-    starts = start_impacts(scenario.q0, scenario.dq0, L, tol) if at_start else []
-    excl = [_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j]) if at_start else None for j in range(n)]
-    tc, ac, kc, dc = _crossings(ser, L, excl)
-    ts, ax, ks, ds = [tc], [ac], [kc], [dc]
-    for j, _side in starts:
-        ts.append(np.zeros(1))
-        ax.append(np.array([j]))
-        ks.append(np.array([_edge_line(scenario.q0[j], L[j], scenario.copy0[j], tol[j])], dtype=np.int64))
-        ds.append(np.array([1 if scenario.dq0_inf[j] > 0 else -1]))
-    times, axes, ks, ds = (np.concatenate(x) for x in (ts, ax, ks, ds))
-    keep = times < _end_of(ser)
-    times, axes, ks, ds = times[keep], axes[keep], ks[keep], ds[keep]
-    order = np.lexsort((ds, ks, axes, times))
-    times, axes, ks, ds = times[order], axes[order], ks[order], ds[order]
+    tol, starts, excl = _start_rule(scenario, ser)
+    lib = _compiled()
+    hits = _search_compiled(lib, ser, L, tol, excl, starts) if lib is not None else _search_numpy(ser, L, excl, starts)
+    times, axes, ks, _dirs, _q, v, partner, before, after = hits
     if times.size == 0:
         return ()
-    e = ser.states(times)  # (n, hits, 4)
-    q = ser.y0 + times[:, None] * ser.v + e[:, :, 0].T
-    v = ser.v + e[:, :, 1].T
-    partner = _corner_partners(times, axes, v, float(L.min()))
-    # the cells of every axis before and after: floor(q / L) off the crossing, the line's two
-    # sides on the axis crossed (and on the partner's, at a corner)
-    before = np.floor(q / L)
-    after = before.copy()
-    rows = np.arange(times.size)
-    for idx_rows, src in ((rows, rows), (rows[partner >= 0], partner[partner >= 0])):
-        jj, kk, dd = axes[src], ks[src], ds[src]
-        before[idx_rows, jj] = np.where(dd > 0, kk - 1, kk)
-        after[idx_rows, jj] = np.where(dd > 0, kk, kk - 1)
-    vb = np.where(np.mod(before, 2) == 0, v, -v)
-    va = np.where(np.mod(after, 2) == 0, v, -v)
+    # the velocity in P on either side: dq_inf reflected in every axis whose cell is odd
+    vb = np.where(before.astype(np.int64) & 1, -v, v)
+    va = np.where(after.astype(np.int64) & 1, -v, v)
     if starts:
         # an edge start: the velocity in P is dq0; the axes that start moving out reflect
-        start_axes = {j for j, _ in starts}
+        start_axes = {j for _t, j, _k, _d in starts}
         for i in np.nonzero((times == 0.0) & np.isin(axes, list(start_axes)))[0]:
             flip = set(start_axes) | ({int(axes[partner[i]])} if partner[i] >= 0 else set())
             vb[i] = scenario.dq0
