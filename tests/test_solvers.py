@@ -521,7 +521,9 @@ def _line_crossings(sc, j: int, t: np.ndarray) -> np.ndarray:
     return t[1:][k[1:] != k[:-1]]
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.usefixtures("exact_search")
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(start_just_off_an_edge(), st.integers(-3, 3))
 def test_closed_form_sees_a_turn_right_after_a_start_at_rest(case, copy):
     """A ball at rest just off an edge, in an even or odd copy: every crossing of the edge's line in
@@ -539,6 +541,7 @@ def test_closed_form_sees_a_turn_right_after_a_start_at_rest(case, copy):
     assert np.all(np.abs(got - want) <= 2e-7 + 1e-12)
 
 
+@pytest.mark.usefixtures("exact_search")
 def test_closed_form_sees_the_turn_of_a_ball_at_rest_at_the_start_of_an_odd_copy():
     """The case that found it: 4.6e-9 off the left edge in copy 1, pulled in, turned back by the
     controller 2 ms later: two crossings of the line 2 L, both inside the first 1/32 of an anchor interval."""

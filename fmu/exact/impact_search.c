@@ -181,15 +181,21 @@ static int dq_roots(const Series *S, const double *qa, const double *dq, double 
     int nb = 0;
     for (int j = 0; j < nsub; ++j) {
         double sl = (D[j] > 0) - (D[j] < 0), sr = (D[j + 1] > 0) - (D[j + 1] < 0);
-        double r = -1.0;
-        if (j > 0 && sl == 0) r = sub[j];
-        else if (sl * sr < 0)
-            r = solve(dq, nt, 0.0, sub[j], sub[j + 1], sr, 0.5 * (sub[j] + sub[j + 1]), P[P_ROOT_TOL] * scale,
-                      iters, P[P_STEP_TOL]);
-        if (r > 0.0 && r < 1.0) {
-            brk_s[nb] = r;
+        double r[2] = {-1.0, -1.0};
+        if (j > 0 && sl == 0) r[0] = sub[j];
+        if (sl == 0) { /* a zero of dq at the sub-point (a ball at rest): the sign of ddq there follows */
+            double slope = 0.0;
+            for (int k = 1; k < nt; ++k) slope += k * dq[k] * V[(k - 1) * (nsub + 1) + j];
+            sl = (slope > 0) - (slope < 0);
+        }
+        if (sl * sr < 0)
+            r[1] = solve(dq, nt, 0.0, sub[j], sub[j + 1], sr, 0.5 * (sub[j] + sub[j + 1]), P[P_ROOT_TOL] * scale,
+                         iters, P[P_STEP_TOL]);
+        for (int i = 0; i < 2; ++i) {
+            if (!(r[i] > 0.0 && r[i] < 1.0)) continue;
+            brk_s[nb] = r[i];
             End *e = &brk[nb];
-            if (!lattice(Ym + horner(qa, nt, r), L, tol, P[P_REACH], &e->q, &e->fl, &e->ce) && !*bad) *bad = e;
+            if (!lattice(Ym + horner(qa, nt, r[i]), L, tol, P[P_REACH], &e->q, &e->fl, &e->ce) && !*bad) *bad = e;
             ++nb;
         }
     }
@@ -269,8 +275,8 @@ int cf_impacts(const double *P, const int64_t *I, const double *Z, const double 
     }
     Records R = {locate ? out : NULL, 5 + 4 * axes, locate ? I[I_CAP] : 0, 0, P[P_TKEEP]};
     const double H = P[P_H], growth = P[P_GROWTH], lim = P[P_REACH], t0 = P[P_T0];
-    double brk_s[CF_MAXSUB + 2];
-    End brk[CF_MAXSUB + 2];
+    double brk_s[2 * CF_MAXSUB + 2]; /* a zero at a sub-point and a sign change after it, per sub-interval */
+    End brk[2 * CF_MAXSUB + 2];
     for (long a = 0; a < axes; ++a) {
         Axis X = {&ser, &R, P + P_NSCALAR + P_AXIS * a, a, locate, iters, {0}, {0}, -1};
         const double y0 = X.ax[AX_Y0], v = X.ax[AX_V], L = X.ax[AX_L], tol = X.ax[AX_SNAP];
