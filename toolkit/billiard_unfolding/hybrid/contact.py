@@ -68,7 +68,7 @@ from ..controller import (
 )
 from ..impact import impact_function
 from ..reference import FreeBallReference, Reference
-from ..result import Impact, SimulationResult
+from ..result import Impact, SimulationResult, impact_tuple
 from ..scenario import Scenario
 from ..tables import Box, Table
 from .driver import (
@@ -370,31 +370,43 @@ def _cause(model, x0, p, seg) -> str:
 
 
 def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
-    X = state_layout(table.dim)
-    ev = EventLog.of(log, X.size)
+    """The impacts of an event log of the contact model (an :class:`EventLog` or a list of
+    ``(t, pre, post)``), sorted by time, built from its arrays in one pass.
+
+    An axis whose copy sign flips, or that enters resting contact, had an impact on the face its
+    ball is nearest after the event, at the event's time moved back to where the motion crossed
+    the face (first order: the event is located just past the ``EDGE_EPS`` offset).  Within one
+    event (a corner) the axes are in order.
+    """
+    n = table.dim
+    ev = EventLog.of(log, _layout(n).size)
     if len(ev) == 0:
         return ()
+    X = _layout(n)  # (the blocks read here come first in every layout of n axes)
     pre, post = ev.pre, ev.post
     s_pre, s_post, k_pre, k_post = pre[:, X["s"]], post[:, X["s"]], pre[:, X["k"]], post[:, X["k"]]
     # an impact on axis j: the copy flips there, or the ball comes to rest there
     hit = (s_pre != s_post) | ((k_pre == 0) & (k_post != 0))
-    L = np.asarray(table.lengths, dtype=float)
-    side = post[:, X["q"]] >= 0.5 * L
-    # the event is located just past the EDGE_EPS offset: move the time to where the motion
-    # crossed the edge, to first order
-    q_pre, v_pre = pre[:, X["q"]], pre[:, X["dq"]]
-    overshoot = np.where(side, q_pre - L, -q_pre)
-    tt = np.broadcast_to(ev.t[:, None], hit.shape)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_hit = np.where(v_pre != 0, np.maximum(0.0, tt - overshoot / np.abs(v_pre)), tt)
     rows, axes = np.nonzero(hit)  # events in order, axes in order within an event
-    order = np.argsort(t_hit[rows, axes], kind="stable")
-    rows, axes = rows[order], axes[order]
-    names = table.edge_names
-    edge = (2 * axes + side[rows, axes]).tolist()
-    vb, va = pre[rows][:, X["dq"]].tolist(), post[rows][:, X["dq"]].tolist()
-    return tuple(Impact(th, names[e], tuple(b), tuple(a))
-                 for th, e, b, a in zip(t_hit[rows, axes].tolist(), edge, vb, va, strict=True))
+    if rows.size == 0:
+        return ()
+    L = np.asarray(table.lengths, dtype=float)[axes]
+    q_pre, v_pre = pre[rows, X["q"].start + axes], pre[rows, X["dq"].start + axes]
+    side = post[rows, X["q"].start + axes] >= 0.5 * L
+    overshoot = np.where(side, q_pre - L, -q_pre)
+    tt = ev.t[rows]
+    moving = v_pre != 0
+    back = np.divide(overshoot, np.abs(v_pre), out=np.zeros_like(overshoot), where=moving)
+    t_hit = np.where(moving, np.maximum(0.0, tt - back), tt)
+    order = np.argsort(t_hit, kind="stable")
+    rows = rows[order]
+    edges = np.asarray(table.edge_names)[2 * axes[order] + side[order]]
+    return impact_tuple(t_hit[order], edges, pre[rows, X["dq"]], post[rows, X["dq"]])
+
+
+@lru_cache(maxsize=8)
+def _layout(n: int) -> Layout:
+    return state_layout(n)
 
 
 def _arm(table: Table) -> dict[str, np.ndarray]:
@@ -494,26 +506,35 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
             impacts=None) -> SimulationResult:
     """The result of a run from its states ``xs`` on ``t`` and its event log; ``run`` is what the
     integrator recorded (its engine); ``u``, ``impacts``: the force on the grid and the impacts
-    when the caller has them, else found here."""
+    when the caller has them, else found here.
+
+    Every array is computed here or a view of ``xs`` (the integrator's fresh states), so the
+    result holds them as they are (``owned``), frozen, without copying; the grid is copied only
+    if it is writeable (a caller's array)."""
     X, n = model.state, model.n
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
     run = run or {}
+    t = np.asarray(t, dtype=float)
     if u is None:
         u = forces(model, t, xs, p, run.get("engine", "cvodes"))
-    y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
-    dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
+    if ref is not None:
+        y_inf, dy_inf = np.array(ref.y_inf(t), dtype=float), np.array(ref.dy_inf(t), dtype=float)
+        y = table.fold(y_inf)
+    else:
+        y_inf, dy_inf = np.full((len(t), n), np.nan), np.full((len(t), n), np.nan)
+        y = y_inf
     return SimulationResult(
-        t=t,
+        t=t.copy() if t.flags.writeable else t,
         q=table.fold(q_inf),
         dq=dq,
         q_inf=q_inf,
         dq_inf=s * dq,
-        y=table.fold(y_inf) if ref is not None else y_inf,
+        y=y,
         y_inf=y_inf,
         dy_inf=dy_inf,
-        u=u,
+        u=np.asarray(u, dtype=float),
         qhat=xs[:, X["qh"]],
         vhat=xs[:, X["vh"]],
         impacts=_impacts_from_log(table, log) if impacts is None else impacts,
@@ -521,6 +542,7 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
         method=method,
         info={**_info(model, table, t, xs, p, log, q_raw), **run},
         table=table,
+        owned=True,
     )
 
 

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import hashlib
 import operator
 from functools import lru_cache
 
@@ -56,8 +57,8 @@ from ..reference import FreeBallReference
 from ..result import Impact, SimulationResult
 from ..scenario import Scenario
 from ..tables import Box
-from .contact import _check_reference, _model, _params, _result, _state, state_layout
-from .driver import MAX_EVENTS
+from .contact import _check_reference, _impacts_from_log, _model, _params, _result, _state
+from .driver import MAX_EVENTS, EventLog
 
 __all__ = ["HeyokaEngine", "casadi_to_heyoka", "heyoka_available", "impacts_of_log", "simulate_heyoka"]
 
@@ -259,6 +260,10 @@ def _apply(op: int, args: list, ops: dict):
     return fn(*[hy.expression(a) if isinstance(a, float) else a for a in args])
 
 
+#: events a run has room for at first (its log grows four-fold when full, up to ``max_events``)
+FIRST_CAP = 1024
+
+
 class HeyokaEngine:
     """A compiled heyoka integrator for one contact model (an event model of the driver's interface).
 
@@ -267,14 +272,21 @@ class HeyokaEngine:
     model : the :class:`~billiard_unfolding.hybrid.contact.HybridModel` (its ``dae`` with
         ``t, x, p, ode, zero`` and its ``transition``).
     tol : heyoka's tolerance (default: machine epsilon).
+    native : whether the event functions (:func:`event_functions`) run as generated C
+        (CasADi's ``CodeGenerator``, compiled once per model into the cache of the compiled
+        event loop, loaded with ``casadi.external``): ``None`` (default) where a C compiler
+        is found, else CasADi's own evaluation of the same Functions; ``True`` requires the
+        compiled ones; ``False`` never builds them.
 
     Attributes
     ----------
     continuous, discrete : the indices of ``x`` integrated by heyoka and those held as runtime
         parameters (constant between events).
+    native : whether the event functions run as generated C.
+    log : the event log of the last run (:class:`~billiard_unfolding.hybrid.driver.EventLog`).
     """
 
-    def __init__(self, model, tol: float | None = None):
+    def __init__(self, model, tol: float | None = None, native: bool | None = None):
         hy = _hy()
         self.model = model
         X = model.state
@@ -288,23 +300,27 @@ class HeyokaEngine:
         if self.continuous.size == 0:
             raise ValueError("the model has no state with a non-zero derivative")
         self._nd = self.discrete.size
+        self._nx = nx = X.size
         self._cont, self._disc = _slice_of(self.continuous), _slice_of(self.discrete)
         self._modes = X["k"] if "k" in X else slice(0, 0)
         self.tol = float(np.finfo(float).eps) if tol is None else positive("tol", tol)
+        if native not in (None, True, False):
+            raise ValueError(f"native must be None, True or False, got {native!r}")
         self._integrators: dict[tuple, object] = {}
-        # the transition through a CasADi buffer: one evaluation without argument conversion
-        self._index, self._t = np.zeros(1), np.zeros(1)
-        self._x, self._p, self._post = np.zeros(X.size), np.zeros(model.params.size), np.zeros(X.size)
-        tr = model.transition
-        self._tr = _Buffered(tr, {"index": self._index, "t": self._t, "x": self._x, "p": self._p},
-                             {"post_x": self._post})
-        self._tr_eval = self._tr._eval
-        # the force on a grid (the result's u, the check of the reference), compiled from the model's force_fn
-        tau = hy.make_vars("tau")
-        xv = hy.make_vars(*[f"x{i}" for i in range(X.size)])
+        self._writers: dict[tuple, tuple] = {}
+        # what the event functions read and write besides heyoka's memory (fixed arrays: a buffer
+        # points at them once)
+        self._tb, self._p = np.zeros(1), np.zeros(model.params.size)
+        self._row, self._sw = np.zeros(2 + 2 * nx), np.zeros(1)
+        fns = event_functions(model, self.continuous, self.discrete)
+        self.native, self._fns = _native(fns, native)
+        # the force on a grid (the result's u), compiled from the model's force_fn
+        tau, xv = hy.make_vars("tau"), hy.make_vars(*[f"x{i}" for i in range(nx)])
         (u,) = casadi_to_heyoka(model.force_fn, [[tau], xv, [hy.par[i] for i in range(model.params.size)]])
         self._force = hy.cfunc([hy.expression(v) if isinstance(v, float) else v for v in u], [tau, *xv])
-        self.log: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._rows = np.empty((0, 2 + 2 * nx))
+        self._n = self._cap = 0
+        self.log = EventLog(np.empty(0), np.empty((0, nx)), np.empty((0, nx)))
         self.limit = MAX_EVENTS
         self.overflow: tuple[float, np.ndarray] | None = None
         self._switch = False
@@ -333,91 +349,106 @@ class HeyokaEngine:
             xs[i] = float(mode[j])
         params = [hy.par[self._nd + i] for i in range(model.params.size)]
         ode, zero = casadi_to_heyoka(self._f, [[hy.time], xs, params])
-        events = [hy.t_event(z, callback=_Callback(self, i), direction=hy.event_direction.negative)
-                  for i, z in enumerate(zero) if not isinstance(z, float)]  # a constant indicator never fires
+        callbacks = [_Callback(self, i) for i, z in enumerate(zero) if not isinstance(z, float)]
+        events = [hy.t_event(z, callback=cb, direction=hy.event_direction.negative)
+                  for cb, z in zip(callbacks, [z for z in zero if not isinstance(z, float)], strict=True)]
         sys = [(v, hy.expression(ode[int(i)]) if isinstance(ode[int(i)], float) else ode[int(i)])
                for v, i in zip(variables, self.continuous, strict=True)]
         # heyoka holds the parameters up to the last one the expressions use (the model's
         # trailing ones, e.g. the held force of force="input", may be unused)
         ta = hy.taylor_adaptive(sys, np.zeros(len(variables)), t_events=events, tol=self.tol)
+        if len(ta.pars) < self._nd:  # (the edge indicators read the last held entry, bL)
+            raise ValueError(f"the model's expressions do not use its last held state entry ({len(ta.pars)} "
+                             f"parameters for {self._nd} held entries)")
+        self._bind(ta, mode, callbacks)
         self._integrators[mode] = ta
         return ta
 
+    def _bind(self, ta, mode, callbacks) -> None:
+        """Point the event functions' buffers at the integrator's state and held parameters."""
+        state, held = ta.state, ta.pars[: self._nd]
+        inputs = {"t": self._tb, "xc": state, "xd": held, "p": self._p}
+        for cb in callbacks:
+            cb._buffer = _Buffered(self._fns["event"], {**inputs, "index": cb._index},
+                                   {"row": self._row, "switch": self._sw})
+            cb._eval = cb._buffer.eval
+        write = _Buffered(self._fns["write"], {"row": self._row}, {"xc": state, "xd": held})
+        self._writers[mode] = (write, state.ctypes.data, ta.pars.ctypes.data, callbacks)
+
     def force(self, t: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The model's force ``u`` at the times ``t`` (model time) and states ``xs`` (rows), shape (len(t), n)."""
-        t = np.asarray(t, dtype=float)
-        inputs = np.vstack([t[None, :], np.asarray(xs, dtype=float).T])
-        pars = np.tile(np.asarray(p, dtype=float)[: self._force.nparams, None], (1, len(t)))
-        return self._force(np.ascontiguousarray(inputs), pars=np.ascontiguousarray(pars)).T
+        """The model's force ``u`` at the times ``t`` (model time) and states ``xs`` (rows, or one
+        state for every time), shape (len(t), n): one call of the model's ``force_fn`` compiled
+        by heyoka (vectorised over the grid)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        xs = np.asarray(xs, dtype=float)
+        inputs = np.empty((1 + self._nx, t.size))
+        inputs[0] = t
+        inputs[1:] = xs[:, None] if xs.ndim == 1 else xs.T
+        npar = self._force.nparams
+        pars = np.repeat(np.asarray(p, dtype=float)[:npar, None], t.size, axis=1)
+        return self._force(inputs, pars=pars).T
 
-    def _event(self, ta, index: int) -> bool:
-        """An event of the indicator ``index``: the transition applied to heyoka's state and parameters.
-
-        Returns False (heyoka stops) when the contact mode changes, for :meth:`integrate` to go on
-        with that mode's integrator, or when the run has used up its events.  (The body runs
-        once per impact: it keeps to a few NumPy operations on preallocated arrays.)"""
-        state, pars = self._views  # heyoka's state and the held entries (NumPy views, no copy)
-        x, log = self._x, self.log
-        x[self._cont] = state
-        x[self._disc] = pars
-        pre = x.copy()
-        time = ta.time
-        if len(log) >= self.limit:
-            self.overflow = (time, pre)
+    def _room(self, ta) -> bool:
+        """The log is full: grow it (True), or record the event past ``max_events`` and stop (False)."""
+        if self._n >= self.limit:
+            pre = np.empty(self._nx)
+            pre[self._cont] = ta.state
+            pre[self._disc] = ta.pars[: self._nd]
+            self.overflow = (ta.time, pre)
             return False
-        self._index[0] = index
-        self._t[0] = time  # the run's t0 is 0: heyoka's time is the model's
-        self._tr_eval()
-        # a corner needs no second transition: the transition treats every edge within 1e-9 L as
-        # hit, and re-arms every axis's thresholds past the ball, so no indicator is negative after it
-        post = self._post.copy()
-        state[:] = post[self._cont]
-        pars[:] = post[self._disc]
-        log.append((time, pre, post))
-        if post[self._modes].tolist() != self._mode:
-            self._switch = True
-            return False
+        cap = min(self.limit, 4 * max(self._cap, 1))
+        rows = np.empty((cap, self._rows.shape[1]))
+        rows[: self._n] = self._rows[: self._n]
+        self._rows, self._cap = rows, cap
         return True
 
-    def _start(self, ta, time: float, x: np.ndarray) -> None:
+    def _start(self, ta, mode, time: float, x: np.ndarray) -> None:
         ta.time = time
-        ta.state[:] = x[self._cont]
-        held = np.concatenate([x[self._disc], self._p])
-        ta.pars[:] = held[: len(ta.pars)]
+        state, pars = ta.state, ta.pars
+        state[:] = x[self._cont]
+        pars[: self._nd] = x[self._disc]
+        pars[self._nd :] = self._p[: len(pars) - self._nd]
         ta.reset_cooldowns()
-        self._views = (ta.state, ta.pars[: self._nd])
-        self._mode = x[self._modes].tolist()
+        write, s_addr, p_addr, callbacks = self._writers[mode]
+        if state.ctypes.data != s_addr or pars.ctypes.data != p_addr:  # (heyoka moved its memory)
+            self._bind(ta, mode, callbacks)
+            write = self._writers[mode][0]
+        self._write = write.eval
 
     def integrate(self, x0: np.ndarray, p: np.ndarray, t: np.ndarray, max_events: int = MAX_EVENTS):
-        """States on the grid ``t`` from ``x0`` at ``t[0]``, and the log of events ``(t, pre, post)``.
+        """States on the grid ``t`` from ``x0`` at ``t[0]``, and the log of events (an :class:`EventLog`).
 
         The same contract as :func:`billiard_unfolding.hybrid.driver.integrate`; ``p``'s
         ``t0`` is set to 0 (heyoka's time is the model's time).  A change of contact mode
         stops heyoka at the event; the rest of the grid goes on with that mode's integrator.
         """
         hy = _hy()
+        nx = self._nx
         x = np.array(x0, dtype=float)
         p = np.array(p, dtype=float)
         p[self.model.params["t0"]] = 0.0
         self._p[:] = p
         t = np.asarray(t, dtype=float)
-        self.log, self.limit, self.overflow = [], int(max_events), None
+        self.limit, self.overflow, self._n = int(max_events), None, 0
+        self._cap = min(self.limit, FIRST_CAP)
+        self._rows = np.empty((self._cap, 2 + 2 * nx))
         parts, done, time = [], 0, float(t[0])
         while done < len(t):
-            ta = self.integrator(tuple(x[self._modes]))
-            self._start(ta, time, x)
+            mode = tuple(x[self._modes].tolist())
+            ta = self.integrator(mode)
+            self._start(ta, mode, time, x)
             self._switch = False
             # the grid from the current time (after a switch: the event's time prepended)
             fresh = t[done] != time
             grid = np.concatenate([[time], t[done:]]) if fresh else t[done:]
-            with _collector_paused():  # (the callbacks allocate the event log)
+            with _collector_paused():
                 res = ta.propagate_grid(grid)
             outcome, states = res[0], res[-1]
             states = states[1:] if fresh else states
             parts.append(states)
             done += len(states)
             if self._switch and self.overflow is None:
-                x, time = self.log[-1][2].copy(), ta.time
+                x, time = self._rows[self._n - 1, 2 + nx :].copy(), ta.time
                 continue
             if self.overflow is not None:
                 t_last, pre = self.overflow
@@ -430,14 +461,85 @@ class HeyokaEngine:
                 cause = self.model.cause(x, p)
                 raise RuntimeError(f"the heyoka integration stopped ({outcome}) at t = {ta.time:.6g}: "
                                    + (cause or "the state or the force is not finite there"))
-        xs = np.empty((len(t), self.model.state.size))
-        xs[:, self.continuous] = np.vstack(parts)
+        rows = self._rows[: self._n]
+        self.log = log = EventLog(rows[:, 0], rows[:, 2 : 2 + nx], rows[:, 2 + nx :])
+        xs = np.empty((len(t), nx))
+        xs[:, self._cont] = parts[0] if len(parts) == 1 else np.vstack(parts)
         # the held entries on the grid: those after the last event before each time (heyoka reports
         # a grid time that is an event's time with the state before the event: so are the held ones)
-        times = np.array([e[0] for e in self.log])
-        held = np.vstack([np.asarray(x0, dtype=float)[self.discrete]] + [e[2][self.discrete] for e in self.log])
-        xs[:, self.discrete] = held[np.searchsorted(times, t, side="left")]
-        return xs, self.log
+        held = np.empty((len(log) + 1, self._nd))
+        held[0] = np.asarray(x0, dtype=float)[self._disc]
+        held[1:] = log.post[:, self._disc]
+        xs[:, self._disc] = held[np.searchsorted(log.t, t, side="left")]
+        return xs, log
+
+
+def event_functions(model, continuous: np.ndarray, discrete: np.ndarray) -> dict[str, ca.Function]:
+    """The CasADi Functions the engine evaluates at each event and on the grid, built on the model's own.
+
+    ``continuous`` and ``discrete`` split the model's state ``x`` into heyoka's state ``xc``
+    and the held entries ``xd`` (the first of heyoka's runtime parameters):
+
+    * ``event(index, t, xc, xd, p) -> (row, switch)``: the model's ``transition`` for the
+      indicator ``index`` at ``t`` on ``x = (xc, xd)`` placed by index; ``row = (t, index,
+      x, post_x)`` is the event log's row, ``switch`` is 1 where a contact flag changed;
+    * ``write(row) -> (xc, xd)``: ``post_x`` of a row split back into heyoka's state and
+      held entries.
+
+    They read and write heyoka's state and parameters in place (through buffers), so an event
+    costs no Python arithmetic: two evaluations and the copy of its row into the log.
+    """
+    X, P = model.state, model.params
+    nx = X.size
+    index, tau = ca.SX.sym("index"), ca.SX.sym("t")
+    xc, xd, p = ca.SX.sym("xc", len(continuous)), ca.SX.sym("xd", len(discrete)), ca.SX.sym("p", P.size)
+    parts: list = [None] * nx
+    for j, i in enumerate(continuous):
+        parts[int(i)] = xc[j]
+    for j, i in enumerate(discrete):
+        parts[int(i)] = xd[j]
+    x = ca.vertcat(*parts)
+    tr = model.transition
+    post = tr(index=index, t=tau, x=x, p=p)["post_x"]
+    k = X["k"] if "k" in X else slice(0, 0)
+    changed = ca.SX(0) if k.stop == k.start else ca.mmax(ca.fabs(post[k] - x[k]))
+    event = ca.Function("bu_hy_event", [index, tau, xc, xd, p], [ca.vertcat(tau, index, x, post), changed != 0],
+                        ["index", "t", "xc", "xd", "p"], ["row", "switch"])
+    row = ca.SX.sym("row", 2 + 2 * nx)
+    write = ca.Function("bu_hy_write", [row], [row[[2 + nx + int(i) for i in continuous]],
+                                               row[[2 + nx + int(i) for i in discrete]]],
+                        ["row"], ["xc", "xd"])
+    return {"event": event, "write": write}
+
+
+_natives: dict[str, str] = {}
+
+
+def _native(fns: dict[str, ca.Function], native: bool | None) -> tuple[bool, dict[str, ca.Function]]:
+    """The event functions as generated C (``casadi.external`` of a library built once per model
+    into the compiled event loop's cache), or CasADi's own where that is not wanted or not possible."""
+    if native is False:
+        return False, fns
+    from ..fmu.build import LOOP_CFLAGS, BuildError, build_loop_library
+    from .compiled import _cache_root, _generated_c
+
+    order = ("event", "write")
+    source = _generated_c([fns[k] for k in order]).encode()
+    digest = hashlib.sha256(source + " ".join(LOOP_CFLAGS).encode()).hexdigest()[:20]
+    so = _natives.get(digest)
+    try:
+        if so is None:
+            where = _cache_root() / f"heyoka-{digest}"
+            path = where / "libheyoka_events.so"
+            if not path.is_file():
+                path = build_loop_library(where, {"heyoka_events.c": source}, path.name,
+                                          "the heyoka engine's event functions")
+            so = _natives[digest] = str(path)
+        return True, {k: ca.external(fns[k].name(), so) for k in order}
+    except (BuildError, OSError, RuntimeError):
+        if native:
+            raise
+        return False, fns
 
 
 def _slice_of(idx: np.ndarray):
@@ -449,30 +551,45 @@ def _slice_of(idx: np.ndarray):
 
 class _Buffered:
     """A CasADi Function evaluated in place on fixed NumPy arrays (``Function.buffer``):
-    ``inputs`` and ``outputs`` map names to the arrays; an input not given is empty."""
+    ``inputs`` and ``outputs`` map names (or indices) to the arrays (contiguous, of the
+    Function's sizes); an input not given is empty.  ``eval()`` evaluates the Function (this
+    object holds the buffer: it must stay alive while ``eval`` is used)."""
 
     def __init__(self, f: ca.Function, inputs: dict, outputs: dict):
         self._keep = (inputs, outputs)
-        self._buf, self._eval = f.buffer()
+        self._buf, self.eval = f.buffer()
         for name, arr in inputs.items():
-            self._buf.set_arg(f.index_in(name), memoryview(arr))
+            self._buf.set_arg(name if isinstance(name, int) else f.index_in(name), memoryview(arr))
         for name, arr in outputs.items():
-            self._buf.set_res(f.index_out(name), memoryview(arr))
-
-    def __call__(self) -> None:
-        self._eval()
+            self._buf.set_res(name if isinstance(name, int) else f.index_out(name), memoryview(arr))
 
 
 class _Callback:
-    """The callback of one terminal event (heyoka deep-copies callbacks with the integrator:
-    this one looks its engine up at call time through a plain reference)."""
+    """The callback of one terminal event: the event functions evaluated on heyoka's memory, the
+    row appended to the log (heyoka deep-copies callbacks with the integrator: this one is
+    shared, and reaches its engine through a plain reference)."""
 
     def __init__(self, engine: HeyokaEngine, index: int):
-        self._event = engine._event  # (the bound method: one attribute lookup per event)
-        self._index = index
+        self._engine = engine
+        self._index = np.array([float(index)])
+        self._buffer = self._eval = None  # the event function's buffer, bound by HeyokaEngine._bind
 
     def __call__(self, ta, d_sgn) -> bool:
-        return self._event(ta, self._index)
+        e = self._engine
+        n = e._n
+        if n >= e._cap and not e._room(ta):
+            return False
+        e._tb[0] = ta.time  # (the run's t0 is 0: heyoka's time is the model's)
+        self._eval()
+        e._rows[n] = e._row
+        e._n = n + 1
+        # a corner needs no second transition: the transition treats every edge within 1e-9 L as
+        # hit, and re-arms every axis's thresholds past the ball, so no indicator is negative after it
+        e._write()
+        if e._sw[0]:  # a contact mode changed: heyoka stops, the run goes on with that mode's integrator
+            e._switch = True
+            return False
+        return True
 
     def __deepcopy__(self, memo):
         return self
@@ -533,17 +650,19 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
                 scenario.compensation, scenario.restitution_guess)
     p = _params(scenario)
     engine = _engine(model, None if tol is None else float(tol))
-    u0 = engine.force(t, np.tile(x0, (len(t), 1)), p)
-    bad = np.nonzero(~np.all(np.isfinite(u0), axis=1))[0]
-    if bad.size:  # the message of driver.check_force
-        i = int(bad[0])
-        raise ValueError(f"the controller's force (from the reference) is not finite at t = {t[i]:.6g} "
-                         f"(u = {u0[i].tolist()}); it must be finite at every time")
+    # the force at the initial state must be finite at every time (the message of driver.check_force)
+    _check_force(t, engine.force(t, x0, p))
     xs, log = engine.integrate(x0, p, t, int(max_events))  # (a non-finite state stops it with its cause)
-    with _collector_paused():
-        impacts = impacts_of_log(table, log)
-    return _result(table, model, ref, t, xs, p, log, "heyoka", {"engine": "heyoka"}, u=engine.force(t, xs, p),
-                   impacts=impacts)
+    return _result(table, model, ref, t, xs, p, log, "heyoka", {"engine": "heyoka", "native": engine.native},
+                   u=engine.force(t, xs, p), impacts=impacts_of_log(table, log))
+
+
+def _check_force(t: np.ndarray, u: np.ndarray) -> None:
+    finite = np.isfinite(u).all(axis=1)
+    if not finite.all():
+        i = int(np.argmin(finite))
+        raise ValueError(f"the controller's force (from the reference) is not finite at t = {t[i]:.6g} "
+                         f"(u = {u[i].tolist()}); it must be finite at every time")
 
 
 @contextlib.contextmanager
@@ -598,43 +717,9 @@ def _compiled_reference(reference) -> _SampledReference:
     return _SampledReference(reference)
 
 
-def _impact(time: float, edge: str, v_before: tuple, v_after: tuple) -> Impact:
-    """An :class:`Impact` from fields that already have its types (Python floats, tuples of them):
-    the same record as ``Impact(...)`` without its conversions, which cost more than the rest of
-    a long run's result (``tests/test_heyoka_engine.py`` compares the two)."""
-    imp = object.__new__(Impact)
-    imp.__dict__.update(time=time, edge=edge, v_before=v_before, v_after=v_after)
-    return imp
-
-
 def impacts_of_log(table, log) -> tuple[Impact, ...]:
-    """The impacts of an event log ``(t, pre, post)`` of the contact model, sorted by time.
-
-    The rule of :func:`billiard_unfolding.hybrid.contact._impacts_from_log` on all events at
-    once: an axis whose copy sign flips, or that enters resting contact, had an impact on the
-    face its ball is nearest after the event, at the event's time moved back to where the
-    motion crossed the face (first order).
-    """
-    if not log:
-        return ()
-    X = state_layout(table.dim)
-    t = np.array([e[0] for e in log])
-    pre = np.array([e[1] for e in log])
-    post = np.array([e[2] for e in log])
-    k_pre, k_post = pre[:, X["k"]], post[:, X["k"]]
-    hit = (pre[:, X["s"]] != post[:, X["s"]]) | ((k_pre == 0) & (k_post != 0))
-    L = table.lengths
-    side = (post[:, X["q"]] >= 0.5 * L).astype(int)
-    q_pre, v_pre = pre[:, X["q"]], pre[:, X["dq"]]
-    overshoot = np.where(side == 1, q_pre - L, -q_pre)
-    moving = v_pre != 0
-    back = np.divide(overshoot, np.abs(v_pre), out=np.zeros_like(overshoot), where=moving)
-    t_hit = np.where(moving, np.maximum(0.0, t[:, None] - back), t[:, None])
-    rows, axes = np.nonzero(hit)
-    names = table.edge_names
-    v_before, v_after = pre[:, X["dq"]].tolist(), post[:, X["dq"]].tolist()
-    out = [_impact(th, names[2 * j + sd], tuple(v_before[i]), tuple(v_after[i]))
-           for i, j, th, sd in zip(rows.tolist(), axes.tolist(), t_hit[rows, axes].tolist(), side[rows, axes].tolist(),
-                                   strict=True)]
-    out.sort(key=lambda i: i.time)
-    return tuple(out)
+    """The impacts of an event log ``(t, pre, post)`` of the contact model, sorted by time: the
+    contact model's own reader (:func:`billiard_unfolding.hybrid.contact._impacts_from_log`), with
+    Python's cyclic garbage collector paused while it allocates the records."""
+    with _collector_paused():
+        return _impacts_from_log(table, log)
