@@ -50,12 +50,14 @@ def impact_tuple(times, edges, v_before, v_after) -> tuple[Impact, ...]:
     """
     new = object.__new__
     out = []
+    append = out.append
     for t, e, b, a in zip(np.asarray(times, dtype=float).tolist(), np.asarray(edges).tolist(),
-                          np.asarray(v_before, dtype=float).tolist(), np.asarray(v_after, dtype=float).tolist(),
-                          strict=True):
+                          map(tuple, np.asarray(v_before, dtype=float).tolist()),
+                          map(tuple, np.asarray(v_after, dtype=float).tolist()), strict=True):
         m = new(Impact)
-        m.__dict__.update(time=t, edge=e, v_before=tuple(b), v_after=tuple(a))
-        out.append(m)
+        d = m.__dict__
+        d["time"], d["edge"], d["v_before"], d["v_after"] = t, e, b, a
+        append(m)
     return tuple(out)
 
 

@@ -88,21 +88,25 @@ from .driver import (
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
+@lru_cache(maxsize=32)
 def state_layout(n: int, compensation: str = "none") -> Layout:
     """The state ``x`` of a box in n dimensions: the ball in P, the observer (unfolded), the
     unfolding bookkeeping ``q_inf = c + s q``, the contact flags and the edge thresholds (each n),
     and with a compensation of the restitution losses its state ``comp``
-    (:func:`~billiard_unfolding.controller.compensation_states`)."""
+    (:func:`~billiard_unfolding.controller.compensation_states`).  One shared :class:`Layout`
+    per arguments (a layout is never changed)."""
     blocks = [(name, n) for name in ("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL")]
     size = sum(k for _, k in compensation_states(n, compensation))
     return Layout(*blocks, *([("comp", size)] if size else []))
 
 
+@lru_cache(maxsize=32)
 def params_layout(n: int, compensation: str = "none") -> Layout:
     """The parameters ``p``: the sides, the restitution, the gains (4n, in the order of
     :meth:`Gains.vector`), the free-ball reference ``y0 + v t``, the chunk start ``t0`` (the
     model's time is ``t0 + tau``), the held force ``u`` of ``force="input"``, and for
-    ``compensation="learned"`` the initial guess of e (``guess``)."""
+    ``compensation="learned"`` the initial guess of e (``guess``).  One shared :class:`Layout`
+    per arguments."""
     blocks = [("lengths", n), ("restitution", 1), ("gains", 4 * n), ("y0", n), ("v", n), ("t0", 1), ("u", n)]
     return Layout(*blocks, *([("guess", 1)] if compensation == "learned" else []))
 
@@ -379,14 +383,17 @@ def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
     event (a corner) the axes are in order.
     """
     n = table.dim
-    ev = EventLog.of(log, _layout(n).size)
+    ev = EventLog.of(log, state_layout(n).size)
     if len(ev) == 0:
         return ()
-    X = _layout(n)  # (the blocks read here come first in every layout of n axes)
+    X = state_layout(n)  # (the blocks read here come first in every layout of n axes)
     pre, post = ev.pre, ev.post
-    s_pre, s_post, k_pre, k_post = pre[:, X["s"]], post[:, X["s"]], pre[:, X["k"]], post[:, X["k"]]
+    sl_s, sl_k = X["s"], X["k"]
     # an impact on axis j: the copy flips there, or the ball comes to rest there
-    hit = (s_pre != s_post) | ((k_pre == 0) & (k_post != 0))
+    hit = pre[:, sl_s] != post[:, sl_s]
+    k_post = post[:, sl_k]
+    if k_post.any():
+        hit |= (pre[:, sl_k] == 0) & (k_post != 0)
     rows, axes = np.nonzero(hit)  # events in order, axes in order within an event
     if rows.size == 0:
         return ()
@@ -395,18 +402,13 @@ def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
     side = post[rows, X["q"].start + axes] >= 0.5 * L
     overshoot = np.where(side, q_pre - L, -q_pre)
     tt = ev.t[rows]
-    moving = v_pre != 0
-    back = np.divide(overshoot, np.abs(v_pre), out=np.zeros_like(overshoot), where=moving)
-    t_hit = np.where(moving, np.maximum(0.0, tt - back), tt)
-    order = np.argsort(t_hit, kind="stable")
-    rows = rows[order]
-    edges = np.asarray(table.edge_names)[2 * axes[order] + side[order]]
-    return impact_tuple(t_hit[order], edges, pre[rows, X["dq"]], post[rows, X["dq"]])
-
-
-@lru_cache(maxsize=8)
-def _layout(n: int) -> Layout:
-    return state_layout(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_hit = np.where(v_pre != 0, np.maximum(0.0, tt - overshoot / np.abs(v_pre)), tt)
+    if np.any(t_hit[1:] < t_hit[:-1]):  # (moved back, a record may precede the previous event's)
+        order = np.argsort(t_hit, kind="stable")
+        rows, axes, side, t_hit = rows[order], axes[order], side[order], t_hit[order]
+    edges = np.asarray(table.edge_names)[2 * axes + side]
+    return impact_tuple(t_hit, edges, pre[rows, X["dq"]], post[rows, X["dq"]])
 
 
 def _arm(table: Table) -> dict[str, np.ndarray]:
@@ -547,8 +549,10 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
 
 
 def _info(model, table, t, xs, p, log, q_raw) -> dict:
+    L = np.asarray(table.lengths, dtype=float)
+    outside = max(float(-q_raw.min()), float((q_raw - L).max()), 0.0) if len(q_raw) else 0.0
     info = {"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
-            "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))}
+            "max_outside": outside}
     if getattr(model, "compensation", "none") != "none":
         info["compensation"] = model.compensation
         e_hat = model.estimate_fn.map(len(t))(xs.T, np.tile(p[:, None], len(t)))

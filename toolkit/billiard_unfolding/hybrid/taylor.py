@@ -373,6 +373,8 @@ class HeyokaEngine:
                                    {"row": self._row, "switch": self._sw})
             cb._eval = cb._buffer.eval
         write = _Buffered(self._fns["write"], {"row": self._row}, {"xc": state, "xd": held})
+        for cb in callbacks:
+            cb._write = write.eval
         self._writers[mode] = (write, state.ctypes.data, ta.pars.ctypes.data, callbacks)
 
     def force(self, t: np.ndarray, xs: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -409,11 +411,9 @@ class HeyokaEngine:
         pars[: self._nd] = x[self._disc]
         pars[self._nd :] = self._p[: len(pars) - self._nd]
         ta.reset_cooldowns()
-        write, s_addr, p_addr, callbacks = self._writers[mode]
+        _, s_addr, p_addr, callbacks = self._writers[mode]
         if state.ctypes.data != s_addr or pars.ctypes.data != p_addr:  # (heyoka moved its memory)
             self._bind(ta, mode, callbacks)
-            write = self._writers[mode][0]
-        self._write = write.eval
 
     def integrate(self, x0: np.ndarray, p: np.ndarray, t: np.ndarray, max_events: int = MAX_EVENTS):
         """States on the grid ``t`` from ``x0`` at ``t[0]``, and the log of events (an :class:`EventLog`).
@@ -572,21 +572,23 @@ class _Callback:
     def __init__(self, engine: HeyokaEngine, index: int):
         self._engine = engine
         self._index = np.array([float(index)])
-        self._buffer = self._eval = None  # the event function's buffer, bound by HeyokaEngine._bind
+        # the engine's fixed arrays, and the buffers of the event functions bound by HeyokaEngine._bind
+        self._tb, self._row, self._sw = engine._tb, engine._row, engine._sw
+        self._buffer = self._eval = self._write = None
 
     def __call__(self, ta, d_sgn) -> bool:
         e = self._engine
         n = e._n
         if n >= e._cap and not e._room(ta):
             return False
-        e._tb[0] = ta.time  # (the run's t0 is 0: heyoka's time is the model's)
+        self._tb[0] = ta.time  # (the run's t0 is 0: heyoka's time is the model's)
         self._eval()
-        e._rows[n] = e._row
+        e._rows[n] = self._row
         e._n = n + 1
         # a corner needs no second transition: the transition treats every edge within 1e-9 L as
         # hit, and re-arms every axis's thresholds past the ball, so no indicator is negative after it
-        e._write()
-        if e._sw[0]:  # a contact mode changed: heyoka stops, the run goes on with that mode's integrator
+        self._write()
+        if self._sw[0]:  # a contact mode changed: heyoka stops, the run goes on with that mode's integrator
             e._switch = True
             return False
         return True
