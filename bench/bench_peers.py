@@ -217,12 +217,12 @@ def _engine_only(sc: Scenario):
     X = engine.model.state
 
     def run():
-        xs, log = engine.integrate(x0, p, sc.t)
+        xs, log = engine.integrate(x0, p, sc.t)  # (log: the event log's arrays, t, pre and post)
         q_inf = xs[:, X["c"]] + xs[:, X["s"]] * xs[:, X["q"]]
         # the impacts: per event, the axes whose copy flips or that come to rest (a corner has two)
-        pre, post = np.array([e[1] for e in log]), np.array([e[2] for e in log])
+        pre, post = log.pre, log.post
         hits = (pre[:, X["s"]] != post[:, X["s"]]) | ((pre[:, X["k"]] == 0) & (post[:, X["k"]] != 0))
-        return q_inf, np.repeat([e[0] for e in log], hits.sum(axis=1))
+        return q_inf, np.repeat(log.t, hits.sum(axis=1))
 
     return run
 

@@ -23,12 +23,21 @@ from billiard_unfolding.hybrid.contact import (  # noqa: E402
     HybridModel,
     _impacts_from_log,
     _model,
+    _params,
     _plant_params,
     _result,
     _state,
     simulate_hybrid,
+    state_layout,
 )
-from billiard_unfolding.hybrid.taylor import HeyokaEngine, casadi_to_heyoka, impacts_of_log  # noqa: E402
+from billiard_unfolding.hybrid.driver import EventLog  # noqa: E402
+from billiard_unfolding.hybrid.taylor import (  # noqa: E402
+    HeyokaEngine,
+    casadi_to_heyoka,
+    event_functions,
+    impacts_of_log,
+)
+from billiard_unfolding.result import Impact  # noqa: E402
 
 TAB = Table(2.0, 1.5)
 STATE_LAYOUT = _model("controller", None, 1e-6, 5e-2, 2).state
@@ -367,21 +376,82 @@ def test_pushed_balls_come_to_rest_in_a_corner_as_with_cvodes(seed):
     assert r.info["max_outside"] == 0.0
 
 
-def test_impacts_of_a_log_are_the_contact_models(paper):
+def _impacts_one_by_one(table, log):
+    """The contact model's rule for the impacts of a log, event by event and axis by axis in plain
+    Python, with the checked constructor of the records: what the array builder must give."""
+    n, L, names = table.dim, table.lengths, table.edge_names
+    out = []
+    for t, pre, post in log:
+        for j in range(n):
+            s_pre, s_post, k_pre, k_post = pre[5 * n + j], post[5 * n + j], pre[6 * n + j], post[6 * n + j]
+            if s_pre != s_post or (k_pre == 0 and k_post != 0):
+                side = 1 if post[j] >= 0.5 * L[j] else 0
+                overshoot = pre[j] - L[j] if side else -pre[j]
+                v = pre[n + j]
+                when = max(0.0, t - overshoot / abs(v)) if v != 0 else t
+                out.append(Impact(when, names[2 * j + side], pre[n : 2 * n], post[n : 2 * n]))
+    return tuple(sorted(out, key=lambda i: i.time))  # (stable: a corner's axes stay in order)
+
+
+def _random_log(rng, table, m):
+    """m events of the contact model's state layout: the ball at, near or past the faces, copy signs
+    that flip or not, contact flags that start, end or stay, velocities of any sign (0 included)."""
+    n, L = table.dim, table.lengths
+    X = state_layout(n)
+    t = np.sort(rng.uniform(0, 50, m))
+    log = []
+    for i in range(m):
+        pre = rng.normal(size=X.size)
+        where = rng.choice(["in", "at0", "atL", "past0", "pastL"], size=n)
+        q = rng.uniform(0, 1, n) * L
+        pre[X["q"]] = np.select([where == "at0", where == "atL", where == "past0", where == "pastL"],
+                                [0.0, L, -rng.uniform(0, 1e-8, n) * L, L * (1 + rng.uniform(0, 1e-8, n))], q)
+        pre[X["dq"]] = rng.normal(size=n) * rng.choice([0.0, 1e-9, 1.0], n)
+        pre[X["s"]] = rng.choice([-1.0, 1.0], n)
+        pre[X["k"]] = rng.choice([-1.0, 0.0, 0.0, 1.0], n)
+        post = pre.copy()
+        post[X["s"]] = np.where(rng.random(n) < 0.5, -pre[X["s"]], pre[X["s"]])
+        post[X["k"]] = rng.choice([-1.0, 0.0, 0.0, 1.0], n)
+        post[X["q"]] = np.clip(pre[X["q"]], 0, L)
+        post[X["dq"]] = -pre[X["dq"]]
+        log.append((float(t[i] if rng.random() < 0.9 else t[i - 1] if i else t[i]), pre, post))
+    return log
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 40), st.sampled_from([1, 2, 3]))
+def test_impacts_from_arrays_are_the_rule_event_by_event(seed, m, n):
+    """The array builder (one pass over the log's arrays, records without their conversions) gives
+    the records of the per-event rule: the same times to the bit, faces, velocities and order."""
+    from billiard_unfolding import Box
+
+    rng = np.random.default_rng(seed)
+    table = Box(*rng.uniform(0.5, 3.0, n)) if n != 2 else Table(*rng.uniform(0.5, 3.0, 2))
+    log = _random_log(rng, table, m)
+    want = _impacts_one_by_one(table, log)
+    got = _impacts_from_log(table, log)
+    assert got == want
+    assert impacts_of_log(table, EventLog.of(log, state_layout(n).size)) == want
+    for a in got:
+        assert type(a.time) is float and all(type(v) is float for v in a.v_before + a.v_after)
+
+
+def test_impacts_of_runs_are_the_rule_event_by_event(paper):
+    """On the logs of real runs: the paper's example (impacts, corners of the reference) and a
+    ball pushed into rest (impacts that start a rest)."""
     m = _model("controller", None, 1e-6, 5e-2, 2)
     engine = HeyokaEngine(m)
-    from billiard_unfolding.hybrid.contact import _params
-
     x0 = _state(paper.table, paper.q0, paper.dq0, paper.qhat0, paper.vhat0, paper.copy0)
     _, log = engine.integrate(x0, _params(paper), paper.t)
-    assert impacts_of_log(paper.table, log) == _impacts_from_log(paper.table, log)
-    assert impacts_of_log(paper.table, []) == ()
+    assert len(log) > 40
+    assert impacts_of_log(paper.table, log) == _impacts_one_by_one(paper.table, log)
+    r, _ = _plant(lambda tt: [0.0, -1.0], 0.5, [1.0, 0.5], [0.0, 0.0], np.linspace(0.0, 4.0, 41))
+    assert r.contact[-1, 1] == -1
+    assert impacts_of_log(Table(3.0, 1.0), []) == ()
 
 
 def test_a_run_may_use_exactly_max_events():
     m = _model("controller", None, 1e-6, 5e-2, 2)
-    from billiard_unfolding.hybrid.contact import _params
-
     x0 = _state(TWO.table, TWO.q0, TWO.dq0, TWO.qhat0, TWO.vhat0, TWO.copy0)
     _, log = HeyokaEngine(m).integrate(x0, _params(TWO), TWO.t)
     assert len(simulate(TWO, method="heyoka", max_events=len(log)).impacts) == 57
@@ -451,3 +521,147 @@ def test_a_box_in_three_dimensions_agrees_with_the_closed_form():
     assert len(ex.impacts) > 20
     assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-11
     assert _same_impacts(hk, ex, 1e-9) <= 1e-9
+
+
+# ----------------------------------------------------------------------------- the event functions
+@pytest.fixture(scope="module")
+def engines():
+    """One model's engine with its event functions compiled (generated C) and one with CasADi's own."""
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    compiled = HeyokaEngine(m)
+    if not compiled.native:
+        pytest.skip("no C compiler: the event functions run as CasADi's own only")
+    return m, compiled, HeyokaEngine(m, native=False)
+
+
+def _event_outputs(engine, index, t, x, p):
+    """The engine's event and write functions on one state, through their buffers (as in a run)."""
+    from billiard_unfolding.hybrid.taylor import _Buffered
+
+    xc, xd = x[engine.continuous].copy(), x[engine.discrete].copy()
+    row, sw = np.zeros(2 + 2 * x.size), np.zeros(1)
+    ev = _Buffered(engine._fns["event"], {"index": np.array([index]), "t": np.array([t]), "xc": xc, "xd": xd,
+                                          "p": p.copy()}, {"row": row, "switch": sw})
+    ev.eval()
+    wc, wd = np.zeros_like(xc), np.zeros_like(xd)
+    wr = _Buffered(engine._fns["write"], {"row": row}, {"xc": wc, "xd": wd})
+    wr.eval()
+    return row, sw[0], wc, wd
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_the_event_functions_are_the_models_transition(engines, seed):
+    """On states at and past every edge, in every contact mode: the event's row is (t, index, x, the
+    model's transition of x), its switch says whether a contact flag changed, and the write puts the
+    row's post state back into heyoka's state and held entries; the generated C and CasADi's own
+    evaluation agree to the bit."""
+    m, compiled, own = engines
+    X = m.state
+    for index, t, x, p in _random_states(np.random.default_rng(seed), 20):
+        want = np.array(m.transition(index=index, t=t, x=x, p=p)["post_x"]).ravel()
+        outs = [_event_outputs(e, index, t, x, p) for e in (compiled, own)]
+        for row, sw, wc, wd in outs:
+            np.testing.assert_array_equal(row[:2], [t, index])
+            np.testing.assert_array_equal(row[2 : 2 + X.size], x)
+            np.testing.assert_array_equal(row[2 + X.size :], want)
+            assert sw == float(np.any(want[X["k"]] != x[X["k"]]))
+            np.testing.assert_array_equal(wc, want[compiled.continuous])
+            np.testing.assert_array_equal(wd, want[compiled.discrete])
+        for a, b in zip(outs[0], outs[1], strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_the_event_functions_place_every_state_entry():
+    """The plant's model holds some entries of q, dq (no force along axis 1): the event function
+    reassembles x from heyoka's state and held entries by index, whatever the split."""
+    model = HybridModel(lambda tt: [0.0, -1.0], None, 1e-6, 5e-2, 2)
+    engine = HeyokaEngine(model)
+    assert engine.continuous.tolist() == [0, 1, 3]
+    x = np.arange(model.state.size, dtype=float) + 0.5
+    fns = event_functions(model, engine.continuous, engine.discrete)
+    row, _ = fns["event"](index=-1, t=0.25, xc=x[engine.continuous], xd=x[engine.discrete],
+                          p=_plant_params(Table(3.0, 1.0), 1.0)).values()
+    np.testing.assert_array_equal(np.array(row).ravel()[2 : 2 + x.size], x)
+
+
+@pytest.mark.parametrize("case", ["paper", "restitution", "rest"])
+def test_a_run_is_the_same_with_the_event_functions_compiled_or_not(engines, paper, case):
+    """States and event logs to the bit: the generated C is the same arithmetic as CasADi's own."""
+    _, compiled, own = engines
+    if case == "rest":
+        model = HybridModel(lambda tt: [0.0, tt - 2.0], None, 1e-6, 5e-2, 2)
+        a, b = HeyokaEngine(model), HeyokaEngine(model, native=False)
+        args = (_state(Table(3.0, 1.0), [1.0, 0.08], [0.0, 0.0]), _plant_params(Table(3.0, 1.0), 0.5),
+                np.linspace(0.0, 3.0, 31))
+    else:
+        sc = paper if case == "paper" else TWO.replace(restitution=0.8)
+        a, b = compiled, own
+        args = (_state(sc.table, sc.q0, sc.dq0, sc.qhat0, sc.vhat0, sc.copy0), _params(sc), sc.t)
+    xa, la = a.integrate(*args)
+    xb, lb = b.integrate(*args)
+    assert len(la) >= 5 and (case != "rest" or np.any(la.post[:, 12:14] != la.pre[:, 12:14]))  # (rests start)
+    np.testing.assert_array_equal(xa, xb)
+    for u, v in ((la.t, lb.t), (la.pre, lb.pre), (la.post, lb.post)):
+        np.testing.assert_array_equal(u, v)
+
+
+def test_the_log_grows_past_its_first_room(monkeypatch):
+    """A run with more events than the log's first room (four-fold growth, several times) is the run
+    with room for all of them from the start; max_events still counts every event."""
+    from billiard_unfolding.hybrid import taylor
+
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    x0, p = _state(TWO.table, TWO.q0, TWO.dq0, TWO.qhat0, TWO.vhat0, TWO.copy0), _params(TWO)
+    xs, log = HeyokaEngine(m).integrate(x0, p, TWO.t)
+    monkeypatch.setattr(taylor, "FIRST_CAP", 2)
+    engine = HeyokaEngine(m)
+    xs2, log2 = engine.integrate(x0, p, TWO.t)
+    assert len(log2) == len(log) == 57 and engine._cap >= 57
+    np.testing.assert_array_equal(xs2, xs)
+    np.testing.assert_array_equal(log2.post, log.post)
+    with pytest.raises(RuntimeError, match="max_events = 56"):
+        engine.integrate(x0, p, TWO.t, max_events=56)
+    assert len(engine.integrate(x0, p, TWO.t, max_events=57)[1]) == 57
+
+
+def test_the_force_on_a_grid_is_the_models_at_each_point(rng):
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    engine = HeyokaEngine(m)
+    t = np.linspace(0.0, 9.0, 7)
+    cases = _random_states(rng, len(t))
+    xs, p = np.array([x for _, _, x, _ in cases]), cases[0][3]
+    want = np.array([np.array(m.force_fn(tk, x, p)).ravel() for tk, x in zip(t, xs, strict=True)])
+    np.testing.assert_allclose(engine.force(t, xs, p), want, rtol=1e-13, atol=1e-15)
+    # one state for every time is that state on every row
+    np.testing.assert_array_equal(engine.force(t, xs[2], p), engine.force(t, np.tile(xs[2], (len(t), 1)), p))
+
+
+def test_a_result_neither_copies_the_runs_arrays_nor_freezes_the_callers_grid():
+    t = np.linspace(0.0, 4.0, 41)
+    r, _ = _plant(lambda tt: [0.0, 0.0], 1.0, [1.0, 0.5], [1.0, 0.0], t)  # (the grid given to _result as it is)
+    assert t.flags.writeable and not r.t.flags.writeable
+    np.testing.assert_array_equal(r.t, t)
+    t[:] = 0.0  # (the result holds its own grid)
+    assert r.t[-1] == 4.0
+    hk = simulate(TWO, method="heyoka")
+    assert hk.t is TWO.t  # (read-only already: shared)
+    assert not hk.qhat.flags.writeable and not hk.q.flags.writeable
+
+
+def test_without_a_c_compiler_the_event_functions_run_as_casadis_own(monkeypatch, tmp_path):
+    from billiard_unfolding.fmu.build import BuildError
+    from billiard_unfolding.hybrid import taylor
+
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("BILLIARD_NATIVE_DIR", str(tmp_path))  # (an empty cache: a build is needed)
+    monkeypatch.setattr(taylor, "_natives", {})
+    m = _model("controller", None, 1e-6, 5e-2, 2)
+    engine = HeyokaEngine(m)
+    assert engine.native is False
+    x0 = _state(TWO.table, TWO.q0, TWO.dq0, TWO.qhat0, TWO.vhat0, TWO.copy0)
+    assert len(engine.integrate(x0, _params(TWO), TWO.t)[1]) == 57
+    with pytest.raises(BuildError, match="no C compiler"):
+        HeyokaEngine(m, native=True)
+    with pytest.raises(ValueError, match="native must be None, True or False"):
+        HeyokaEngine(m, native="yes")
