@@ -102,11 +102,17 @@ class FreeBallReference(Reference):
         object.__setattr__(self, "velocity", finite_vector("reference velocity", self.velocity, n))
 
     def y_inf(self, t) -> np.ndarray:
-        t = np.asarray(t, dtype=float)[..., None]
+        t = np.asarray(t, dtype=float)
+        if t.ndim == 1:  # (computed axis by axis over the grid, the fast order: the same values)
+            return (self.start[:, None] + self.velocity[:, None] * t).T
+        t = t[..., None]
         return self.start + self.velocity * t
 
     def dy_inf(self, t) -> np.ndarray:
-        t = np.asarray(t, dtype=float)[..., None]
+        t = np.asarray(t, dtype=float)
+        if t.ndim == 1:
+            return np.repeat(self.velocity[:, None], t.size, axis=1).T
+        t = t[..., None]
         return np.broadcast_to(self.velocity, (*t.shape[:-1], self.dim)).copy()
 
     def ddy_inf(self, t) -> np.ndarray:

@@ -420,10 +420,21 @@ def _state(table: Table, q0, dq0, qh0=0.0, vh0=0.0, copy=None, compensation: str
            guess: float = 1.0) -> np.ndarray:
     """The initial state: the ball at ``q0, dq0`` in the copy ``copy`` (default P), free, thresholds armed,
     the compensation's state (if any) at 0."""
+    n = table.dim
     c, s = table.copy_transform(table.identity_label if copy is None else copy)
-    extra = {} if compensation == "none" else {"comp": compensation_initial_state(table.dim, compensation, guess)}
-    return state_layout(table.dim, compensation).pack(q=q0, dq=dq0, qh=qh0, vh=vh0, c=c, s=s, k=0.0,
-                                                      **_arm(table), **extra)
+    X = state_layout(n, compensation)
+    x = np.empty(X.size)
+    for name, v in (("q", q0), ("dq", dq0), ("qh", qh0), ("vh", vh0), ("c", c), ("s", s)):
+        v = np.asarray(v, dtype=float).reshape(-1)
+        if v.size not in (1, n):
+            raise ValueError(f"block {name!r} has {n} entries, got {v.size}")
+        x[X[name]] = v
+    x[X["k"]] = 0.0
+    arm = _arm(table)
+    x[X["b0"]], x[X["bL"]] = arm["b0"], arm["bL"]
+    if compensation != "none":
+        x[X["comp"]] = compensation_initial_state(n, compensation, guess)
+    return x
 
 
 def _plant_params(table: Table, e: float) -> np.ndarray:
@@ -510,10 +521,13 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
     integrator recorded (its engine); ``u``, ``impacts``: the force on the grid and the impacts
     when the caller has them, else found here.
 
-    Every array is computed here or a view of ``xs`` (the integrator's fresh states), so the
-    result holds them as they are (``owned``), frozen, without copying; the grid is copied only
-    if it is writeable (a caller's array)."""
+    Every array is computed here or a view of ``xs`` (the integrator's fresh states, or their
+    column-major copy), so the result holds them as they are (``owned``), frozen, without
+    copying; the grid is copied only if it is writeable (a caller's array)."""
     X, n = model.state, model.n
+    # column-major (each entry contiguous over the grid): the operations below on columns of xs
+    # then run along the grid, a few times faster than across its rows of n entries
+    xs = np.asfortranarray(xs, dtype=float)
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
@@ -522,7 +536,9 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
     if u is None:
         u = forces(model, t, xs, p, run.get("engine", "cvodes"))
     if ref is not None:
-        y_inf, dy_inf = np.array(ref.y_inf(t), dtype=float), np.array(ref.dy_inf(t), dtype=float)
+        y_inf, dy_inf = ref.y_inf(t), ref.dy_inf(t)
+        if not isinstance(ref, FreeBallReference):  # (a free ball's are fresh; another's may be its own arrays)
+            y_inf, dy_inf = np.array(y_inf, dtype=float), np.array(dy_inf, dtype=float)
         y = table.fold(y_inf)
     else:
         y_inf, dy_inf = np.full((len(t), n), np.nan), np.full((len(t), n), np.nan)

@@ -398,7 +398,7 @@ class HeyokaEngine:
             pre[self._disc] = ta.pars[: self._nd]
             self.overflow = (ta.time, pre)
             return False
-        cap = min(self.limit, 4 * max(self._cap, 1))
+        cap = min(self.limit, 4 * max(self._n, 1))
         rows = np.empty((cap, self._rows.shape[1]))
         rows[: self._n] = self._rows[: self._n]
         self._rows, self._cap = rows, cap
@@ -430,8 +430,10 @@ class HeyokaEngine:
         self._p[:] = p
         t = np.asarray(t, dtype=float)
         self.limit, self.overflow, self._n = int(max_events), None, 0
-        self._cap = min(self.limit, FIRST_CAP)
-        self._rows = np.empty((self._cap, 2 + 2 * nx))
+        # the log's room: kept from run to run (the rows a run used are copied out at its end)
+        if len(self._rows) < min(self.limit, FIRST_CAP):
+            self._rows = np.empty((min(self.limit, FIRST_CAP), 2 + 2 * nx))
+        self._cap = min(self.limit, len(self._rows))
         parts, done, time = [], 0, float(t[0])
         while done < len(t):
             mode = tuple(x[self._modes].tolist())
@@ -461,9 +463,10 @@ class HeyokaEngine:
                 cause = self.model.cause(x, p)
                 raise RuntimeError(f"the heyoka integration stopped ({outcome}) at t = {ta.time:.6g}: "
                                    + (cause or "the state or the force is not finite there"))
-        rows = self._rows[: self._n]
+        rows = self._rows[: self._n].copy()
         self.log = log = EventLog(rows[:, 0], rows[:, 2 : 2 + nx], rows[:, 2 + nx :])
-        xs = np.empty((len(t), nx))
+        # (column-major: each entry of the state is contiguous over the grid, as the result reads them)
+        xs = np.empty((len(t), nx), order="F")
         xs[:, self._cont] = parts[0] if len(parts) == 1 else np.vstack(parts)
         # the held entries on the grid: those after the last event before each time (heyoka reports
         # a grid time that is an event's time with the state before the event: so are the held ones)

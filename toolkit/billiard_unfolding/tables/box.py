@@ -213,6 +213,8 @@ class Box(ReflectionTable):
 
     def check_copy(self, name: str, copy) -> np.ndarray:
         """``copy`` as an int array of copy indices, each an integer with ``|j| <= MAX_COPY``."""
+        if type(copy) is tuple and all(type(i) is int and -MAX_COPY <= i <= MAX_COPY for i in copy):
+            return np.array(copy, dtype=np.int64)  # (the form a Scenario holds: Python ints, checked here)
         try:
             j = np.asarray(copy, dtype=float)
         except (TypeError, ValueError):
