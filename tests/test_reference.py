@@ -8,6 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 from billiard_unfolding import FreeBallReference, Table, UnfoldedReference, simulate_plant, unfold_sampled
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def test_paper_reference_is_the_printed_line():
@@ -209,3 +211,22 @@ def test_unfold_sampled_impact_times_stay_in_their_sample_interval():
     # the previous sample and the new one (in the next copy) at the same unfolded value: the crossing is at t0
     u = unfold_sampled(tab, [0.0, 1.0], [[1.0 - 1e-10, 0.5], [1.0 + 1e-10, 0.5]])
     assert u.impact_edges == ("R",) and u.impact_times[0] == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2, 3]), st.integers(0, 50))
+def test_a_free_ball_on_a_grid_is_the_free_ball_at_each_time(seed, n, points):
+    """On a grid (a 1-D t, computed axis by axis) the values are those at each time, to the bit."""
+    from billiard_unfolding import Box
+
+    rng = np.random.default_rng(seed)
+    table = Box(*rng.uniform(0.5, 3, n)) if n != 2 else Table(*rng.uniform(0.5, 3, 2))
+    ref = FreeBallReference(table, rng.uniform(0, 1, n) * table.lengths, rng.normal(size=n) * 3)
+    t = np.sort(rng.uniform(0, 1e4, points))
+    y, dy = ref.y_inf(t), ref.dy_inf(t)
+    assert y.shape == dy.shape == (points, n)
+    for k, tk in enumerate(t):
+        np.testing.assert_array_equal(y[k], ref.y_inf(tk))
+        np.testing.assert_array_equal(dy[k], ref.dy_inf(tk))
+    np.testing.assert_array_equal(y, ref.y_inf(t[:, None])[:, 0])  # (the general path of any shape)
+    np.testing.assert_array_equal(dy, ref.dy_inf(t[:, None])[:, 0])

@@ -829,3 +829,22 @@ def test_a_corner_hit_reflects_both_axes_in_both_records():
         return sorted((round(i.time, 9), i.edge) for i in imps)
 
     assert keyed(hy.impacts) == keyed(r.impacts)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 30), st.sampled_from([1, 2, 3]))
+def test_impact_records_from_arrays_are_the_checked_records(seed, m, n):
+    """impact_tuple (the solvers' builder, without the checked constructor's conversions) gives the
+    records Impact(...) gives, with Python floats in every field."""
+    from billiard_unfolding.result import Impact, impact_tuple
+
+    rng = np.random.default_rng(seed)
+    times, vb, va = rng.uniform(0, 100, m), rng.normal(size=(m, n)), rng.normal(size=(m, n))
+    edges = rng.choice(["L", "R", "x3=0"], size=m)
+    got = impact_tuple(times, edges, vb, va)
+    want = tuple(Impact(t, str(e), b, a) for t, e, b, a in zip(times, edges, vb, va, strict=True))
+    assert got == want
+    for imp in got:
+        assert type(imp.time) is float and type(imp.edge) is str
+        assert all(type(v) is float for v in imp.v_before + imp.v_after)
+        assert len(imp.v_before) == len(imp.v_after) == n

@@ -380,3 +380,18 @@ def test_torus_of_any_table_is_lattice_periodic_and_one_to_one_on_the_cell(name,
         torus_map(table, np.zeros(table.dim + 1))
     with pytest.raises(TypeError, match="table must be a table"):
         torus_map("triangle", [0.1, 0.2])
+
+
+@pytest.mark.parametrize("copy", [(0, 0), (3, -2), (MAX_COPY, -MAX_COPY), (1,), ()])
+def test_a_tuple_of_ints_is_the_copy_index_it_spells(copy):
+    """The copy index of a Scenario (a tuple of Python ints) is taken as it is: the general check's."""
+    t = Table(2.0, 1.5)
+    j = t.check_copy("copy", copy)
+    assert j.dtype == np.int64 and j.tolist() == list(copy)
+    np.testing.assert_array_equal(j, t.check_copy("copy", list(copy)))
+
+
+@pytest.mark.parametrize("copy", [(True, 0), (0, MAX_COPY + 1), (-MAX_COPY - 1,), (0.5, 0)])
+def test_a_tuple_that_is_no_copy_index_is_refused(copy):
+    with pytest.raises(ValueError, match="copy index"):
+        Table(2.0, 1.5).check_copy("copy", copy)

@@ -51,9 +51,14 @@ def impact_tuple(times, edges, v_before, v_after) -> tuple[Impact, ...]:
     new = object.__new__
     out = []
     append = out.append
-    for t, e, b, a in zip(np.asarray(times, dtype=float).tolist(), np.asarray(edges).tolist(),
-                          map(tuple, np.asarray(v_before, dtype=float).tolist()),
-                          map(tuple, np.asarray(v_after, dtype=float).tolist()), strict=True):
+    times = np.asarray(times, dtype=float).reshape(-1)
+    if times.size == 0:
+        return ()
+    v_before = np.asarray(v_before, dtype=float).reshape(times.size, -1)
+    v_after = np.asarray(v_after, dtype=float).reshape(times.size, -1)
+    # (the velocities' tuples zipped from their columns)
+    for t, e, b, a in zip(times.tolist(), np.asarray(edges).tolist(), zip(*v_before.T.tolist(), strict=True),
+                          zip(*v_after.T.tolist(), strict=True), strict=True):
         m = new(Impact)
         d = m.__dict__
         d["time"], d["edge"], d["v_before"], d["v_after"] = t, e, b, a
