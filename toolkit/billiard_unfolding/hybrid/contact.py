@@ -394,18 +394,20 @@ def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
     k_post = post[:, sl_k]
     if k_post.any():
         hit |= (pre[:, sl_k] == 0) & (k_post != 0)
-    rows, axes = np.nonzero(hit)  # events in order, axes in order within an event
-    if rows.size == 0:
+    rows, axes = hit.nonzero()  # events in order, axes in order within an event
+    if not rows.size:
         return ()
     L = np.asarray(table.lengths, dtype=float)[axes]
-    q_pre, v_pre = pre[rows, X["q"].start + axes], pre[rows, X["dq"].start + axes]
-    side = post[rows, X["q"].start + axes] >= 0.5 * L
+    q_col, v_col = X["q"].start + axes, X["dq"].start + axes
+    q_pre, speed = pre[rows, q_col], np.abs(pre[rows, v_col])
+    side = post[rows, q_col] >= 0.5 * L
     overshoot = np.where(side, q_pre - L, -q_pre)
     tt = ev.t[rows]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_hit = np.where(v_pre != 0, np.maximum(0.0, tt - overshoot / np.abs(v_pre)), tt)
-    if np.any(t_hit[1:] < t_hit[:-1]):  # (moved back, a record may precede the previous event's)
-        order = np.argsort(t_hit, kind="stable")
+    moving = speed != 0
+    back = np.divide(overshoot, speed, out=np.zeros_like(speed), where=moving)
+    t_hit = np.where(moving, np.maximum(0.0, tt - back), tt)
+    if (t_hit[1:] < t_hit[:-1]).any():  # (moved back, a record may precede the previous event's)
+        order = t_hit.argsort(kind="stable")
         rows, axes, side, t_hit = rows[order], axes[order], side[order], t_hit[order]
     edges = np.asarray(table.edge_names)[2 * axes + side]
     return impact_tuple(t_hit, edges, pre[rows, X["dq"]], post[rows, X["dq"]])

@@ -3,8 +3,7 @@
 The contact model (:class:`~billiard_unfolding.hybrid.contact.HybridModel`) is written once,
 in CasADi.  This engine translates its SX graph into heyoka expressions instruction by
 instruction (:func:`casadi_to_heyoka`), so the ODE and the event indicators heyoka compiles
-are the model's own, and it applies the model's own ``transition`` Function (evaluated
-through a CasADi buffer) at each event:
+are the model's own, and it applies the model's own ``transition`` Function at each event:
 
 * the state entries whose derivative is not identically zero (the ball ``q, dq`` and the
   observer ``qh, vh``) are heyoka's state; the others (the copy ``c, s``, the contact flags
@@ -16,11 +15,19 @@ through a CasADi buffer) at each event:
   indicators.  The conditionals that remain (on the force, in a resting mode) are heyoka
   ``select`` expressions;
 * each ``zero`` output that is not constant is a terminal event in the negative direction
-  (the model's events trigger when an indicator becomes negative).  Its callback assembles
-  the model's state ``x`` from heyoka's state and parameters, applies ``transition`` for the
-  indicator that fired (the transition handles a corner itself) and writes the new state
-  back; heyoka goes on in the same call or, if the contact mode changed, stops there and the
-  run goes on with that mode's integrator;
+  (the model's events trigger when an indicator becomes negative).  Its callback evaluates
+  two CasADi Functions built on the model's ``transition`` (:func:`event_functions`), in
+  place, through buffers that point at heyoka's own state and parameter arrays: the first
+  assembles ``x``, applies ``transition`` for the indicator that fired (the transition
+  handles a corner itself) and writes the event's row ``(t, index, x, post_x)`` and whether
+  a contact flag changed; the second writes ``post_x`` back into heyoka's state and
+  parameters.  The callback copies the row into the run's log (an array that grows
+  four-fold when full) and heyoka goes on in the same call or, if the contact mode changed,
+  stops there and the run goes on with that mode's integrator.  The two Functions run as
+  CasADi's generated C (compiled once per model into the compiled event loop's cache and
+  loaded with ``casadi.external``) where a C compiler is found, else as CasADi's own
+  evaluation of the same Functions (the same arithmetic: ``tests/test_heyoka_engine.py``
+  compares them to the bit);
 * heyoka finds an event as a root of the indicator's Taylor polynomial in each step, so the
   retries, scans and refinements that the CVODES driver (:mod:`~billiard_unfolding.hybrid.driver`)
   needs to locate CasADi 3.8's events are not needed: the event time is exact to the
@@ -60,7 +67,8 @@ from ..tables import Box
 from .contact import _check_reference, _impacts_from_log, _model, _params, _result, _state
 from .driver import MAX_EVENTS, EventLog
 
-__all__ = ["HeyokaEngine", "casadi_to_heyoka", "heyoka_available", "impacts_of_log", "simulate_heyoka"]
+__all__ = ["FIRST_CAP", "HeyokaEngine", "casadi_to_heyoka", "event_functions", "heyoka_available", "impacts_of_log",
+           "simulate_heyoka"]
 
 
 def heyoka_available() -> bool:
@@ -322,6 +330,7 @@ class HeyokaEngine:
         self._n = self._cap = 0
         self.log = EventLog(np.empty(0), np.empty((0, nx)), np.empty((0, nx)))
         self.limit = MAX_EVENTS
+        self._time_limit = hy.taylor_outcome.time_limit
         self.overflow: tuple[float, np.ndarray] | None = None
         self._switch = False
 
@@ -422,7 +431,6 @@ class HeyokaEngine:
         ``t0`` is set to 0 (heyoka's time is the model's time).  A change of contact mode
         stops heyoka at the event; the rest of the grid goes on with that mode's integrator.
         """
-        hy = _hy()
         nx = self._nx
         x = np.array(x0, dtype=float)
         p = np.array(p, dtype=float)
@@ -443,8 +451,13 @@ class HeyokaEngine:
             # the grid from the current time (after a switch: the event's time prepended)
             fresh = t[done] != time
             grid = np.concatenate([[time], t[done:]]) if fresh else t[done:]
-            with _collector_paused():
+            collecting = gc.isenabled()  # (the collector paused: see _collector_paused)
+            gc.disable()
+            try:
                 res = ta.propagate_grid(grid)
+            finally:
+                if collecting:
+                    gc.enable()
             outcome, states = res[0], res[-1]
             states = states[1:] if fresh else states
             parts.append(states)
@@ -459,7 +472,7 @@ class HeyokaEngine:
                     f"more than max_events = {max_events} impacts by t = {t_last:.6g} (ball speed {speed:.3g} "
                     "there): the closed loop diverges or chatters (check the gains and the force); raise "
                     "max_events for a run that really has that many impacts")
-            if outcome != hy.taylor_outcome.time_limit or done != len(t):
+            if outcome != self._time_limit or done != len(t):
                 cause = self.model.cause(x, p)
                 raise RuntimeError(f"the heyoka integration stopped ({outcome}) at t = {ta.time:.6g}: "
                                    + (cause or "the state or the force is not finite there"))
@@ -473,7 +486,7 @@ class HeyokaEngine:
         held = np.empty((len(log) + 1, self._nd))
         held[0] = np.asarray(x0, dtype=float)[self._disc]
         held[1:] = log.post[:, self._disc]
-        xs[:, self._disc] = held[np.searchsorted(log.t, t, side="left")]
+        xs.T[self._disc] = held.T.take(np.searchsorted(log.t, t, side="left"), axis=1)
         return xs, log
 
 
@@ -672,10 +685,10 @@ def _check_force(t: np.ndarray, u: np.ndarray) -> None:
 
 @contextlib.contextmanager
 def _collector_paused():
-    """Python's cyclic garbage collector paused (and restored as it was) while a run allocates its
-    event log and impact records: one tuple per event and one record per impact, none of them in a
-    cycle.  Its passes over the whole heap during that allocation were measured to cost more than
-    the records themselves on long runs (T = 10^4 s, 9500 impacts: ~80 ms of ~180 ms)."""
+    """Python's cyclic garbage collector paused (and restored as it was) while a run integrates
+    (heyoka calls back with fresh arguments at each event) and allocates its impact records (one
+    per impact, none of them in a cycle): the collector's passes over the whole heap, which that
+    allocation triggers, cost more than the records themselves on long runs."""
     enabled = gc.isenabled()
     gc.disable()
     try:
