@@ -395,3 +395,23 @@ def test_a_tuple_of_ints_is_the_copy_index_it_spells(copy):
 def test_a_tuple_that_is_no_copy_index_is_refused(copy):
     with pytest.raises(ValueError, match="copy index"):
         Table(2.0, 1.5).check_copy("copy", copy)
+
+
+def test_fold_is_the_triangle_wave_of_numpys_mod_to_the_bit():
+    """fold computes mod(q_inf, 2L) as fmod moved up by the period where negative: numpy's mod."""
+    from billiard_unfolding import Box
+
+    rng = np.random.default_rng(7)
+    for table in (Table(2.0, 1.5), Table(3.0, 1.0), Box(0.7), Box(1.0, 0.3, 2.5)):
+        L = table.lengths
+        n = table.dim
+        q = np.concatenate([rng.normal(size=(200, n)) * 10 ** rng.uniform(-3, 6, (200, 1)),
+                            np.outer(rng.integers(-9, 9, 40), L),  # exact multiples of L (faces, 2L: zeros)
+                            np.full((1, n), -0.0), np.full((1, n), -1e-300), np.full((1, n), 1e17),
+                            np.outer(rng.integers(-9, 9, 20), 2 * L) * (1 - 2e-16)])
+        want = L - np.abs(np.mod(q, 2.0 * L) - L)
+        for arr in (q, np.asfortranarray(q), q[::3]):
+            got = table.fold(arr)
+            np.testing.assert_array_equal(got, L - np.abs(np.mod(arr, 2.0 * L) - L))
+            assert np.all((got >= 0) & (got <= L))
+        np.testing.assert_array_equal(table.fold(q[0]), want[0])

@@ -247,7 +247,14 @@ class Box(ReflectionTable):
     def fold(self, q_inf) -> np.ndarray:
         """``P_inf -> P``: the triangle wave ``L - |mod(q_inf, 2L) - L|``."""
         L = self.lengths
-        return L - np.abs(np.mod(finite_array("q_inf", q_inf), 2.0 * L) - L)
+        period = 2.0 * L
+        # numpy's mod is fmod moved up by the period where negative (it also computes the floor
+        # division, which costs as much again): the same values, to the bit
+        r = np.fmod(finite_array("q_inf", q_inf), period)
+        r += period * (r < 0)
+        r -= L
+        np.abs(r, out=r)
+        return np.subtract(L, r, out=r)
 
     def fold_with_copy(self, q_inf):
         """Axis by axis: ``(q, R, c)`` with ``q`` the triangle wave and ``q_inf = R q + c``."""
