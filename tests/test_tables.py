@@ -415,3 +415,19 @@ def test_fold_is_the_triangle_wave_of_numpys_mod_to_the_bit():
             np.testing.assert_array_equal(got, L - np.abs(np.mod(arr, 2.0 * L) - L))
             assert np.all((got >= 0) & (got <= L))
         np.testing.assert_array_equal(table.fold(q[0]), want[0])
+
+
+def test_one_copy_is_its_row_of_a_batch_of_copies():
+    """copy_transform of one copy index (computed entry by entry) is that copy's row of a batch."""
+    from billiard_unfolding import Box
+
+    rng = np.random.default_rng(3)
+    for table in (Table(2.0, 1.5), Box(0.7), Box(1.0, 0.3, 2.5)):
+        batch = rng.integers(-MAX_COPY, MAX_COPY + 1, (50, table.dim))
+        c, s = table.copy_transform(batch)
+        for k, j in enumerate(batch):
+            for one in (tuple(int(i) for i in j), j, list(j)):
+                cj, sj = table.copy_transform(one)
+                assert cj.dtype == sj.dtype == np.float64
+                np.testing.assert_array_equal(cj, c[k])
+                np.testing.assert_array_equal(sj, s[k])

@@ -449,10 +449,16 @@ def _params(scenario: Scenario) -> np.ndarray:
     ref = scenario.reference
     n = scenario.dim
     y0, v = (ref.start, ref.velocity) if isinstance(ref, FreeBallReference) else (np.zeros(n), np.zeros(n))
-    extra = {"guess": scenario.restitution_guess} if scenario.compensation == "learned" else {}
-    return params_layout(n, scenario.compensation).pack(
-        lengths=scenario.table.lengths, restitution=scenario.restitution, gains=scenario.gains.vector(), y0=y0, v=v,
-        t0=0.0, u=0.0, **extra)
+    P = params_layout(n, scenario.compensation)
+    p = np.empty(P.size)  # (the blocks set one by one: a Scenario holds them checked, of their sizes)
+    p[P["lengths"]] = scenario.table.lengths
+    p[P["restitution"]] = scenario.restitution
+    p[P["gains"]] = scenario.gains.vector()
+    p[P["y0"]], p[P["v"]] = y0, v
+    p[P["t0"]] = p[P["u"]] = 0.0
+    if "guess" in P:
+        p[P["guess"]] = scenario.restitution_guess
+    return p
 
 
 def simulate_hybrid(scenario: Scenario, *, tol: float | None = None, h_max: float = 0.1,

@@ -231,8 +231,12 @@ class Box(ReflectionTable):
     def copy_transform(self, copy) -> tuple[np.ndarray, np.ndarray]:
         """``(c, s)`` with ``q_inf = c + s * q`` in the copy with index ``copy``."""
         j = self.check_copy("copy", copy)
-        odd = (j % 2) == 1
         L = self.lengths
+        if j.shape == L.shape:  # one copy: the same products, without the array calls of a batch
+            pairs = [((i + 1) * m, -1.0) if i % 2 else (i * m, 1.0)
+                     for i, m in zip(j.tolist(), L.tolist(), strict=True)]
+            return np.array([c for c, _ in pairs]), np.array([s for _, s in pairs])
+        odd = (j % 2) == 1
         return np.where(odd, (j + 1) * L, j * L).astype(float), np.where(odd, -1.0, 1.0)
 
     def copy(self, label) -> tuple[np.ndarray, np.ndarray]:
