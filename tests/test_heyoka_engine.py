@@ -665,3 +665,8 @@ def test_without_a_c_compiler_the_event_functions_run_as_casadis_own(monkeypatch
         HeyokaEngine(m, native=True)
     with pytest.raises(ValueError, match="native must be None, True or False"):
         HeyokaEngine(m, native="yes")
+
+
+def test_a_result_says_how_its_event_functions_ran(engines):
+    r = simulate(TWO, method="heyoka")
+    assert r.info["engine"] == "heyoka" and r.info["native"] is True

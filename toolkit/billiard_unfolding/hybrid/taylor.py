@@ -637,7 +637,9 @@ def simulate_heyoka(scenario: Scenario, *, tol: float | None = None, rest_veloci
     -----
     The compiled engine of a model is cached per process and holds the state of the run it
     integrates: runs in parallel go to separate processes (as the sweeps' Dask workers do),
-    not to threads of one process.
+    not to threads of one process.  ``info["engine"]`` of the result is ``"heyoka"``,
+    ``info["native"]`` whether the event functions ran as generated C
+    (:class:`HeyokaEngine`'s ``native``).
 
     Examples
     --------
