@@ -380,3 +380,54 @@ def test_torus_of_any_table_is_lattice_periodic_and_one_to_one_on_the_cell(name,
         torus_map(table, np.zeros(table.dim + 1))
     with pytest.raises(TypeError, match="table must be a table"):
         torus_map("triangle", [0.1, 0.2])
+
+
+@pytest.mark.parametrize("copy", [(0, 0), (3, -2), (MAX_COPY, -MAX_COPY), (1,), ()])
+def test_a_tuple_of_ints_is_the_copy_index_it_spells(copy):
+    """The copy index of a Scenario (a tuple of Python ints) is taken as it is: the general check's."""
+    t = Table(2.0, 1.5)
+    j = t.check_copy("copy", copy)
+    assert j.dtype == np.int64 and j.tolist() == list(copy)
+    np.testing.assert_array_equal(j, t.check_copy("copy", list(copy)))
+
+
+@pytest.mark.parametrize("copy", [(True, 0), (0, MAX_COPY + 1), (-MAX_COPY - 1,), (0.5, 0)])
+def test_a_tuple_that_is_no_copy_index_is_refused(copy):
+    with pytest.raises(ValueError, match="copy index"):
+        Table(2.0, 1.5).check_copy("copy", copy)
+
+
+def test_fold_is_the_triangle_wave_of_numpys_mod_to_the_bit():
+    """fold computes mod(q_inf, 2L) as fmod moved up by the period where negative: numpy's mod."""
+    from billiard_unfolding import Box
+
+    rng = np.random.default_rng(7)
+    for table in (Table(2.0, 1.5), Table(3.0, 1.0), Box(0.7), Box(1.0, 0.3, 2.5)):
+        L = table.lengths
+        n = table.dim
+        q = np.concatenate([rng.normal(size=(200, n)) * 10 ** rng.uniform(-3, 6, (200, 1)),
+                            np.outer(rng.integers(-9, 9, 40), L),  # exact multiples of L (faces, 2L: zeros)
+                            np.full((1, n), -0.0), np.full((1, n), -1e-300), np.full((1, n), 1e17),
+                            np.outer(rng.integers(-9, 9, 20), 2 * L) * (1 - 2e-16)])
+        want = L - np.abs(np.mod(q, 2.0 * L) - L)
+        for arr in (q, np.asfortranarray(q), q[::3]):
+            got = table.fold(arr)
+            np.testing.assert_array_equal(got, L - np.abs(np.mod(arr, 2.0 * L) - L))
+            assert np.all((got >= 0) & (got <= L))
+        np.testing.assert_array_equal(table.fold(q[0]), want[0])
+
+
+def test_one_copy_is_its_row_of_a_batch_of_copies():
+    """copy_transform of one copy index (computed entry by entry) is that copy's row of a batch."""
+    from billiard_unfolding import Box
+
+    rng = np.random.default_rng(3)
+    for table in (Table(2.0, 1.5), Box(0.7), Box(1.0, 0.3, 2.5)):
+        batch = rng.integers(-MAX_COPY, MAX_COPY + 1, (50, table.dim))
+        c, s = table.copy_transform(batch)
+        for k, j in enumerate(batch):
+            for one in (tuple(int(i) for i in j), j, list(j)):
+                cj, sj = table.copy_transform(one)
+                assert cj.dtype == sj.dtype == np.float64
+                np.testing.assert_array_equal(cj, c[k])
+                np.testing.assert_array_equal(sj, s[k])

@@ -68,7 +68,7 @@ from ..controller import (
 )
 from ..impact import impact_function
 from ..reference import FreeBallReference, Reference
-from ..result import Impact, SimulationResult
+from ..result import Impact, SimulationResult, impact_tuple
 from ..scenario import Scenario
 from ..tables import Box, Table
 from .driver import (
@@ -88,21 +88,25 @@ from .driver import (
 
 __all__ = ["PARAMS", "STATE", "HeldForcePlant", "HybridModel", "simulate_hybrid", "simulate_plant"]
 
+@lru_cache(maxsize=32)
 def state_layout(n: int, compensation: str = "none") -> Layout:
     """The state ``x`` of a box in n dimensions: the ball in P, the observer (unfolded), the
     unfolding bookkeeping ``q_inf = c + s q``, the contact flags and the edge thresholds (each n),
     and with a compensation of the restitution losses its state ``comp``
-    (:func:`~billiard_unfolding.controller.compensation_states`)."""
+    (:func:`~billiard_unfolding.controller.compensation_states`).  One shared :class:`Layout`
+    per arguments (a layout is never changed)."""
     blocks = [(name, n) for name in ("q", "dq", "qh", "vh", "c", "s", "k", "b0", "bL")]
     size = sum(k for _, k in compensation_states(n, compensation))
     return Layout(*blocks, *([("comp", size)] if size else []))
 
 
+@lru_cache(maxsize=32)
 def params_layout(n: int, compensation: str = "none") -> Layout:
     """The parameters ``p``: the sides, the restitution, the gains (4n, in the order of
     :meth:`Gains.vector`), the free-ball reference ``y0 + v t``, the chunk start ``t0`` (the
     model's time is ``t0 + tau``), the held force ``u`` of ``force="input"``, and for
-    ``compensation="learned"`` the initial guess of e (``guess``)."""
+    ``compensation="learned"`` the initial guess of e (``guess``).  One shared :class:`Layout`
+    per arguments."""
     blocks = [("lengths", n), ("restitution", 1), ("gains", 4 * n), ("y0", n), ("v", n), ("t0", 1), ("u", n)]
     return Layout(*blocks, *([("guess", 1)] if compensation == "learned" else []))
 
@@ -370,31 +374,43 @@ def _cause(model, x0, p, seg) -> str:
 
 
 def _impacts_from_log(table: Table, log) -> tuple[Impact, ...]:
-    X = state_layout(table.dim)
-    ev = EventLog.of(log, X.size)
+    """The impacts of an event log of the contact model (an :class:`EventLog` or a list of
+    ``(t, pre, post)``), sorted by time, built from its arrays in one pass.
+
+    An axis whose copy sign flips, or that enters resting contact, had an impact on the face its
+    ball is nearest after the event, at the event's time moved back to where the motion crossed
+    the face (first order: the event is located just past the ``EDGE_EPS`` offset).  Within one
+    event (a corner) the axes are in order.
+    """
+    n = table.dim
+    ev = EventLog.of(log, state_layout(n).size)
     if len(ev) == 0:
         return ()
+    X = state_layout(n)  # (the blocks read here come first in every layout of n axes)
     pre, post = ev.pre, ev.post
-    s_pre, s_post, k_pre, k_post = pre[:, X["s"]], post[:, X["s"]], pre[:, X["k"]], post[:, X["k"]]
+    sl_s, sl_k = X["s"], X["k"]
     # an impact on axis j: the copy flips there, or the ball comes to rest there
-    hit = (s_pre != s_post) | ((k_pre == 0) & (k_post != 0))
-    L = np.asarray(table.lengths, dtype=float)
-    side = post[:, X["q"]] >= 0.5 * L
-    # the event is located just past the EDGE_EPS offset: move the time to where the motion
-    # crossed the edge, to first order
-    q_pre, v_pre = pre[:, X["q"]], pre[:, X["dq"]]
+    hit = pre[:, sl_s] != post[:, sl_s]
+    k_post = post[:, sl_k]
+    if k_post.any():
+        hit |= (pre[:, sl_k] == 0) & (k_post != 0)
+    rows, axes = hit.nonzero()  # events in order, axes in order within an event
+    if not rows.size:
+        return ()
+    L = np.asarray(table.lengths, dtype=float)[axes]
+    q_col, v_col = X["q"].start + axes, X["dq"].start + axes
+    q_pre, speed = pre[rows, q_col], np.abs(pre[rows, v_col])
+    side = post[rows, q_col] >= 0.5 * L
     overshoot = np.where(side, q_pre - L, -q_pre)
-    tt = np.broadcast_to(ev.t[:, None], hit.shape)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_hit = np.where(v_pre != 0, np.maximum(0.0, tt - overshoot / np.abs(v_pre)), tt)
-    rows, axes = np.nonzero(hit)  # events in order, axes in order within an event
-    order = np.argsort(t_hit[rows, axes], kind="stable")
-    rows, axes = rows[order], axes[order]
-    names = table.edge_names
-    edge = (2 * axes + side[rows, axes]).tolist()
-    vb, va = pre[rows][:, X["dq"]].tolist(), post[rows][:, X["dq"]].tolist()
-    return tuple(Impact(th, names[e], tuple(b), tuple(a))
-                 for th, e, b, a in zip(t_hit[rows, axes].tolist(), edge, vb, va, strict=True))
+    tt = ev.t[rows]
+    moving = speed != 0
+    back = np.divide(overshoot, speed, out=np.zeros_like(speed), where=moving)
+    t_hit = np.where(moving, np.maximum(0.0, tt - back), tt)
+    if (t_hit[1:] < t_hit[:-1]).any():  # (moved back, a record may precede the previous event's)
+        order = t_hit.argsort(kind="stable")
+        rows, axes, side, t_hit = rows[order], axes[order], side[order], t_hit[order]
+    edges = np.asarray(table.edge_names)[2 * axes + side]
+    return impact_tuple(t_hit, edges, pre[rows, X["dq"]], post[rows, X["dq"]])
 
 
 def _arm(table: Table) -> dict[str, np.ndarray]:
@@ -406,10 +422,21 @@ def _state(table: Table, q0, dq0, qh0=0.0, vh0=0.0, copy=None, compensation: str
            guess: float = 1.0) -> np.ndarray:
     """The initial state: the ball at ``q0, dq0`` in the copy ``copy`` (default P), free, thresholds armed,
     the compensation's state (if any) at 0."""
+    n = table.dim
     c, s = table.copy_transform(table.identity_label if copy is None else copy)
-    extra = {} if compensation == "none" else {"comp": compensation_initial_state(table.dim, compensation, guess)}
-    return state_layout(table.dim, compensation).pack(q=q0, dq=dq0, qh=qh0, vh=vh0, c=c, s=s, k=0.0,
-                                                      **_arm(table), **extra)
+    X = state_layout(n, compensation)
+    x = np.empty(X.size)
+    for name, v in (("q", q0), ("dq", dq0), ("qh", qh0), ("vh", vh0), ("c", c), ("s", s)):
+        v = np.asarray(v, dtype=float).reshape(-1)
+        if v.size not in (1, n):
+            raise ValueError(f"block {name!r} has {n} entries, got {v.size}")
+        x[X[name]] = v
+    x[X["k"]] = 0.0
+    arm = _arm(table)
+    x[X["b0"]], x[X["bL"]] = arm["b0"], arm["bL"]
+    if compensation != "none":
+        x[X["comp"]] = compensation_initial_state(n, compensation, guess)
+    return x
 
 
 def _plant_params(table: Table, e: float) -> np.ndarray:
@@ -422,10 +449,16 @@ def _params(scenario: Scenario) -> np.ndarray:
     ref = scenario.reference
     n = scenario.dim
     y0, v = (ref.start, ref.velocity) if isinstance(ref, FreeBallReference) else (np.zeros(n), np.zeros(n))
-    extra = {"guess": scenario.restitution_guess} if scenario.compensation == "learned" else {}
-    return params_layout(n, scenario.compensation).pack(
-        lengths=scenario.table.lengths, restitution=scenario.restitution, gains=scenario.gains.vector(), y0=y0, v=v,
-        t0=0.0, u=0.0, **extra)
+    P = params_layout(n, scenario.compensation)
+    p = np.empty(P.size)  # (the blocks set one by one: a Scenario holds them checked, of their sizes)
+    p[P["lengths"]] = scenario.table.lengths
+    p[P["restitution"]] = scenario.restitution
+    p[P["gains"]] = scenario.gains.vector()
+    p[P["y0"]], p[P["v"]] = y0, v
+    p[P["t0"]] = p[P["u"]] = 0.0
+    if "guess" in P:
+        p[P["guess"]] = scenario.restitution_guess
+    return p
 
 
 def simulate_hybrid(scenario: Scenario, *, tol: float | None = None, h_max: float = 0.1,
@@ -494,26 +527,40 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
             impacts=None) -> SimulationResult:
     """The result of a run from its states ``xs`` on ``t`` and its event log; ``run`` is what the
     integrator recorded (its engine); ``u``, ``impacts``: the force on the grid and the impacts
-    when the caller has them, else found here."""
+    when the caller has them, else found here.
+
+    Every array is computed here or a view of ``xs`` (the integrator's fresh states, or their
+    column-major copy), so the result holds them as they are (``owned``), frozen, without
+    copying; the grid is copied only if it is writeable (a caller's array)."""
     X, n = model.state, model.n
+    # column-major (each entry contiguous over the grid): the operations below on columns of xs
+    # then run along the grid, a few times faster than across its rows of n entries
+    xs = np.asfortranarray(xs, dtype=float)
     q_raw, dq = xs[:, X["q"]], xs[:, X["dq"]]
     c, s = xs[:, X["c"]], xs[:, X["s"]]
     q_inf = c + s * q_raw
     run = run or {}
+    t = np.asarray(t, dtype=float)
     if u is None:
         u = forces(model, t, xs, p, run.get("engine", "cvodes"))
-    y_inf = ref.y_inf(t) if ref is not None else np.full((len(t), n), np.nan)
-    dy_inf = ref.dy_inf(t) if ref is not None else np.full((len(t), n), np.nan)
+    if ref is not None:
+        y_inf, dy_inf = ref.y_inf(t), ref.dy_inf(t)
+        if not isinstance(ref, FreeBallReference):  # (a free ball's are fresh; another's may be its own arrays)
+            y_inf, dy_inf = np.array(y_inf, dtype=float), np.array(dy_inf, dtype=float)
+        y = table.fold(y_inf)
+    else:
+        y_inf, dy_inf = np.full((len(t), n), np.nan), np.full((len(t), n), np.nan)
+        y = y_inf
     return SimulationResult(
-        t=t,
+        t=t.copy() if t.flags.writeable else t,
         q=table.fold(q_inf),
         dq=dq,
         q_inf=q_inf,
         dq_inf=s * dq,
-        y=table.fold(y_inf) if ref is not None else y_inf,
+        y=y,
         y_inf=y_inf,
         dy_inf=dy_inf,
-        u=u,
+        u=np.asarray(u, dtype=float),
         qhat=xs[:, X["qh"]],
         vhat=xs[:, X["vh"]],
         impacts=_impacts_from_log(table, log) if impacts is None else impacts,
@@ -521,12 +568,15 @@ def _result(table, model, ref, t, xs, p, log, method, run: dict | None = None, u
         method=method,
         info={**_info(model, table, t, xs, p, log, q_raw), **run},
         table=table,
+        owned=True,
     )
 
 
 def _info(model, table, t, xs, p, log, q_raw) -> dict:
+    L = np.asarray(table.lengths, dtype=float)
+    outside = max(float(-q_raw.min()), float((q_raw - L).max()), 0.0) if len(q_raw) else 0.0
     info = {"events": len(log), "q_raw": q_raw, "restitution": float(p[model.params["restitution"]][0]),
-            "max_outside": float(np.max(np.maximum(-q_raw, q_raw - table.lengths).clip(0)))}
+            "max_outside": outside}
     if getattr(model, "compensation", "none") != "none":
         info["compensation"] = model.compensation
         e_hat = model.estimate_fn.map(len(t))(xs.T, np.tile(p[:, None], len(t)))

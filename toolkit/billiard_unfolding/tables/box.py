@@ -213,6 +213,8 @@ class Box(ReflectionTable):
 
     def check_copy(self, name: str, copy) -> np.ndarray:
         """``copy`` as an int array of copy indices, each an integer with ``|j| <= MAX_COPY``."""
+        if type(copy) is tuple and all(type(i) is int and -MAX_COPY <= i <= MAX_COPY for i in copy):
+            return np.array(copy, dtype=np.int64)  # (the form a Scenario holds: Python ints, checked here)
         try:
             j = np.asarray(copy, dtype=float)
         except (TypeError, ValueError):
@@ -229,8 +231,12 @@ class Box(ReflectionTable):
     def copy_transform(self, copy) -> tuple[np.ndarray, np.ndarray]:
         """``(c, s)`` with ``q_inf = c + s * q`` in the copy with index ``copy``."""
         j = self.check_copy("copy", copy)
-        odd = (j % 2) == 1
         L = self.lengths
+        if j.shape == L.shape:  # one copy: the same products, without the array calls of a batch
+            pairs = [((i + 1) * m, -1.0) if i % 2 else (i * m, 1.0)
+                     for i, m in zip(j.tolist(), L.tolist(), strict=True)]
+            return np.array([c for c, _ in pairs]), np.array([s for _, s in pairs])
+        odd = (j % 2) == 1
         return np.where(odd, (j + 1) * L, j * L).astype(float), np.where(odd, -1.0, 1.0)
 
     def copy(self, label) -> tuple[np.ndarray, np.ndarray]:
@@ -245,7 +251,14 @@ class Box(ReflectionTable):
     def fold(self, q_inf) -> np.ndarray:
         """``P_inf -> P``: the triangle wave ``L - |mod(q_inf, 2L) - L|``."""
         L = self.lengths
-        return L - np.abs(np.mod(finite_array("q_inf", q_inf), 2.0 * L) - L)
+        period = 2.0 * L
+        # numpy's mod is fmod moved up by the period where negative (it also computes the floor
+        # division, which costs as much again): the same values, to the bit
+        r = np.fmod(finite_array("q_inf", q_inf), period)
+        r += period * (r < 0)
+        r -= L
+        np.abs(r, out=r)
+        return np.subtract(L, r, out=r)
 
     def fold_with_copy(self, q_inf):
         """Axis by axis: ``(q, R, c)`` with ``q`` the triangle wave and ``q_inf = R q + c``."""
