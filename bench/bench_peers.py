@@ -23,7 +23,11 @@ heyoka, the max |q_inf - q_inf(closed form)| over the grid (where the closed for
 apply, e < 1 or a reference that is not a free ball: against the hand-written heyoka, marked
 "vs peer") and the number of impacts.
 
-Run: ``.venv/bin/python bench/bench_peers.py [--repeat N] [--only NAME ...] [--markdown]``.
+``--warm`` runs each method's repeats back to back instead, in a loop of its own (warm caches,
+as in a sweep of many runs of one method): the Python around a compiled core costs less
+there than between other methods, a compiled integrator about the same.
+
+Run: ``.venv/bin/python bench/bench_peers.py [--repeat N] [--only NAME ...] [--markdown] [--warm]``.
 """
 
 from __future__ import annotations
@@ -228,7 +232,7 @@ def _engine_only(sc: Scenario):
 
 
 # --------------------------------------------------------------------------- timing
-def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tuple]:
+def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int, warm: bool = False) -> list[tuple]:
     peer = HeyokaPeer(sc)
     closed_form = sc.restitution == 1.0 and isinstance(sc.reference, FreeBallReference)
     runs = {
@@ -245,12 +249,16 @@ def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tupl
     # so that the load of a shared machine weighs on every method alike; the best round counts
     outs = {label: fn() for label, (fn, _) in runs.items()}  # untimed: builds and caches compiled models
     best = dict.fromkeys(runs, np.inf)
-    for r in range(max(n for _, n in runs.values())):
-        for label, (fn, n) in runs.items():
-            if r < n:
-                t0 = time.perf_counter()
-                outs[label] = fn()
-                best[label] = min(best[label], time.perf_counter() - t0)
+    rounds = max(n for _, n in runs.values())
+    # warm: each method's runs back to back instead (its own loop: warm caches, as a user's sweep sees them)
+    order = ([(r, label) for label in runs for r in range(rounds)] if warm
+             else [(r, label) for r in range(rounds) for label in runs])
+    for r, label in order:
+        fn, n = runs[label]
+        if r < n:
+            t0 = time.perf_counter()
+            outs[label] = fn()
+            best[label] = min(best[label], time.perf_counter() - t0)
     results = {}
     for label, out in outs.items():
         if isinstance(out, tuple):
@@ -268,13 +276,13 @@ def measure(name: str, sc: Scenario, repeat: int, slow_repeat: int) -> list[tupl
     return rows
 
 
-def main(repeat: int = 7, only: list[str] | None = None, markdown: bool = False) -> list[tuple]:
+def main(repeat: int = 7, only: list[str] | None = None, markdown: bool = False, warm: bool = False) -> list[tuple]:
     rows = []
     for name, sc in scenarios().items():
         if only and name not in only:
             continue
         slow = max(1, repeat // 3) if sc.horizon <= 100 else 1
-        rows.extend(measure(name, sc, repeat, slow))
+        rows.extend(measure(name, sc, repeat, slow, warm))
     if markdown:
         print("| scenario | method | best time | / heyoka | max err q_inf | impacts |")
         print("|---|---|---|---|---|---|")
@@ -296,5 +304,7 @@ if __name__ == "__main__":
     ap.add_argument("--repeat", type=int, default=7, help="best of N (the slow methods: N // 3; long runs: 1)")
     ap.add_argument("--only", nargs="*", help="scenario names to run (default: all)")
     ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    ap.add_argument("--warm", action="store_true",
+                    help="run each method's repeats back to back (warm caches) instead of in interleaved rounds")
     args = ap.parse_args()
-    main(args.repeat, args.only, args.markdown)
+    main(args.repeat, args.only, args.markdown, args.warm)
