@@ -280,6 +280,9 @@ API = [
                                                                             reference=FreeBallReference(
                                                                                 Table(1e17, 1), [1, .5], [1, .2]))),
      ValueError, ["table side L1 = 1e+17", "valid: L1 <= 4.5036e+06"]),
+    ("exact horizon x speed, uniform grid", lambda: simulate_exact(paper_example(horizon=1e5, points=11).replace(
+        reference=FreeBallReference(T31, [1, .5], [.1, 100])), impacts=False),
+     ValueError, ["horizon T = 100000 x reference speed |dy2| = 100", "T <= 45036"]),
     ("exact observer far out", lambda: simulate_exact(paper_example(qhat0=np.array([1e8, 0.0]), horizon=2.0, points=3),
                                                       impacts=False),
      ValueError, ["the run reaches |q_inf1| =", "qhat0", "4.5036e+06"]),

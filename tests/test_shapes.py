@@ -27,6 +27,7 @@ from billiard_unfolding import (
     unfold_sampled,
 )
 from billiard_unfolding.exact import _simulate_reflection_exact as simulate_reflection_exact
+from billiard_unfolding.exact import axis_matrix
 from billiard_unfolding.hybrid import simulate_free_ball, simulate_reflection
 from billiard_unfolding.tables import (
     Box,
@@ -139,6 +140,35 @@ def test_hybrid_matches_exact_over_100s(name):
     assert ex.tracking_error[-1] < 1e-8
 
 
+@pytest.mark.parametrize("name", IDS[:3])
+def test_closed_form_impacts_on_the_triangles_lie_on_their_edge_and_reflect(name):
+    # each impact of the closed loop (the ball away from its reference, the observer off the ball):
+    # at its time the unfolded state, expm(M_j t) z0 per axis (computed here), folds to a point on
+    # the edge named, the speed is |dq_inf(t)|, the ball moves out through that edge, and v_after
+    # is v_before mirrored in it
+    from scipy.linalg import expm
+
+    table = TABLES[IDS.index(name)]
+    y0, v, q0, dq0 = RUNS[name]
+    sc = Scenario(table, FreeBallReference(table, y0, v), gains=[3.0, 2.0, 5.0, 6.0], q0=q0, dq0=dq0,
+                  qhat0=table.centroid, vhat0=[0.2, -0.1], horizon=12.0, points=121)
+    r = simulate_exact(sc)
+    assert len(r.impacts) >= 10
+    ref = sc.reference
+    Ms = [axis_matrix(*sc.gains.axis(j), ref.start[j], ref.velocity[j]) for j in (0, 1)]
+    z0 = [np.array([sc.q0_inf[j], sc.dq0_inf[j], sc.qhat0[j], sc.vhat0[j], 0.0, 1.0]) for j in (0, 1)]
+    for imp in r.impacts:
+        z = np.array([expm(Ms[j] * imp.time) @ z0[j] for j in (0, 1)])
+        i = table.edge_names.index(imp.edge)
+        n = table.normals[i]
+        p = table.fold(z[:, 0])
+        assert abs(n @ p - table.offsets[i]) <= 1e-12 * table.scale, imp
+        vb, va = np.array(imp.v_before), np.array(imp.v_after)
+        assert np.linalg.norm(vb) == pytest.approx(np.linalg.norm(z[:, 1]), abs=1e-12), imp
+        assert n @ vb > 0, imp
+        np.testing.assert_allclose(va, vb - 2 * (n @ vb) * n, rtol=0, atol=1e-12)
+
+
 # ------------------------------------------------------------ free ball
 @pytest.mark.parametrize("table", TABLES, ids=IDS)
 def test_free_ball_impact_times_are_the_ray_cast_ones(table):
@@ -188,6 +218,25 @@ def test_vertex_hit_continues_straight(table, vertex):
     assert sum(abs(i.time - t_hit) < 1e-9 for i in hy.impacts) == m
     assert sum(abs(i.time - t_hit) < 1e-9 for i in ex.impacts) == m
     assert np.allclose(hy.q, ex.q, atol=1e-12) and np.allclose(hy.c, ex.c, atol=1e-12)
+
+
+@pytest.mark.parametrize("table", TRIANGLES, ids=IDS[:3])
+@pytest.mark.parametrize("vertex", [0, 1, 2])
+def test_a_pass_just_beside_a_vertex_crosses_its_mirrors_one_at_a_time(table, vertex):
+    """A ball aimed 3e-8 beside a vertex crosses the mirrors through it 1e-8 to 1e-7 s apart: separate
+    impacts at the ray caster's times (not one vertex hit), in its order."""
+    q0 = table.centroid
+    target = table.vertices[vertex]
+    d = (target - q0) / np.linalg.norm(target - q0)
+    v = target + 3e-8 * np.array([-d[1], d[0]]) - q0
+    v /= np.linalg.norm(v)
+    sc = Scenario(table, FreeBallReference(table, q0, v), q0=q0, dq0=v, qhat0=q0, vhat0=v, horizon=2.0, points=21)
+    r = simulate_exact(sc)
+    ray = [(t, e) for t, e in free_ball_impacts(table, q0, v, 2.0) if t < 2.0]
+    near = [t for t, _ in ray if abs(t - np.linalg.norm(target - q0)) < 1e-6]
+    assert len(near) >= 2 and np.min(np.diff(near)) > 1e-8
+    assert [i.edge for i in r.impacts] == [e for _, e in ray]
+    np.testing.assert_allclose([i.time for i in r.impacts], [t for t, _ in ray], rtol=0, atol=1e-12)
 
 
 # ------------------------------------------------------------ decay rate

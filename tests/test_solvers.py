@@ -104,6 +104,20 @@ def test_given_grids_are_theorem_2(grid):
     _check(sc, r, np.arange(len(grid)))
 
 
+@pytest.mark.parametrize("grid", [None, [0.0, 0.5, 3.0]])
+def test_the_first_grid_point_is_the_initial_state_itself(grid):
+    # the state is the reference plus the error, and y0 + (q0 - y0) is not q0 in floating point
+    # for these numbers (nor v + (dq0 - v) dq0): at t = 0 the result holds the scenario's state
+    ref = FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, 1.1])
+    sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=[0.3, 0.8], dq0=[0.3, 0.2], qhat0=[1.3, 0.5],
+                  vhat0=[0.1, -0.2], horizon=3.0, points=7)
+    assert 1.0 + (0.3 - 1.0) != 0.3 and 0.9 + (0.3 - 0.9) != 0.3 and 1.1 + (0.2 - 1.1) != 0.2
+    r = simulate_exact(sc, t=grid)
+    assert r.t[0] == 0.0
+    assert r.q_inf[0].tolist() == sc.q0_inf.tolist() and r.dq_inf[0].tolist() == sc.dq0_inf.tolist()
+    assert r.qhat[0].tolist() == sc.qhat0.tolist() and r.vhat[0].tolist() == sc.vhat0.tolist()
+
+
 def _on_reference(start, velocity, horizon, points=201):
     ref = FreeBallReference(TAB, start=start, velocity=velocity)
     return Scenario(table=TAB, reference=ref, gains=GAINS, q0=start, dq0=velocity, qhat0=start, vhat0=velocity,
@@ -199,7 +213,8 @@ def test_edge_start_in_any_copy_is_one_impact_at_most(copy, q0, dq0):
 @pytest.mark.parametrize("copy", [(0, 2), (0, 5)])
 def test_edge_start_on_a_line_that_rounds_up(copy):
     # L2 = 0.1: the top edge of copy 2 is the line 3 L2 = 0.30000000000000004, and 0.30000000000000004 / 0.1
-    # rounds above 3 (copy 5: the line 6 L2, likewise); the ball starts there moving into P: no impact at t = 0
+    # rounds above 3 (copy 5: the line 5 L2, which the snap makes 0.5, exact); the ball starts there moving into P: no
+    # impact at t = 0
     tab = Table(3.0, 0.1)
     ref = FreeBallReference(tab, start=[1.0, 0.05], velocity=[0.3, 0.02])
     sc = Scenario(table=tab, reference=ref, gains=GAINS, q0=[1.0, 0.1], dq0=[0.3, -0.5], copy0=copy,
@@ -207,6 +222,48 @@ def test_edge_start_on_a_line_that_rounds_up(copy):
                   horizon=0.1, points=11)
     r = simulate_exact(sc)
     assert [i for i in r.impacts if i.time < 0.05] == []
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
+
+
+@pytest.mark.parametrize(("q0", "dq0", "want"), [
+    ([0.0, 0.4], [-0.8, 0.3], [(0, 0)]),               # the left edge (side 0), moving out
+    ([3.0, 0.4], [0.8, 0.3], [(0, 1)]),                # the right edge (side 1), moving out
+    ([1.0, 0.0], [0.2, -0.5], [(1, 0)]),               # the bottom edge
+    ([1.0, 1.0], [0.2, 0.5], [(1, 1)]),                # the top edge
+    ([3.0, 0.0], [0.8, -0.5], [(0, 1), (1, 0)]),       # a corner, out of both
+    ([0.0, 1.0], [0.8, 0.5], [(1, 1)]),                # a corner, in along axis 0, out along axis 1
+    ([1.0, 0.0], [0.2, 0.0], []),                      # along the edge
+    ([1.0, 1e-15], [0.2, -0.5], []),                   # off the edge, with no tolerance given
+])
+def test_start_impacts_is_the_edge_rule(q0, dq0, want):
+    # on the edge q_j = 0 (side 0) or q_j = L_j (side 1) of P and moving out of P along axis j
+    from billiard_unfolding.exact import start_impacts
+
+    assert start_impacts(q0, dq0, TAB.lengths) == want
+    # within the tolerance of an edge counts as on it, per axis
+    assert start_impacts([1.0, 1e-15], [0.2, -0.5], TAB.lengths, tol=(0.0, 2e-15)) == [(1, 0)]
+    assert start_impacts([3.0 - 1e-15, 0.5], [0.2, -0.5], TAB.lengths, tol=(2e-15, 0.0)) == [(0, 1)]
+
+
+@pytest.mark.parametrize(("copy", "dq1", "first"), [
+    ((0, 5), 0.5, []),            # moving in: q_inf2 falls from the line 6 L2, 6 L2 / L2 rounds above 6
+    ((0, 5), -0.5, ["B"]),        # moving out: q_inf2 rises from the line 6 L2
+    ((0, -7), -0.5, ["B"]),       # moving out: q_inf2 rises from the line -6 L2, -6 L2 / L2 rounds below -6
+    ((0, -7), 0.5, []),           # moving in: q_inf2 falls from the line -6 L2
+])
+def test_a_start_on_the_lower_edge_of_an_odd_copy_is_on_the_line_above_it(copy, dq1, first):
+    # in an odd copy c the unfolding is q_inf = (c + 1) L - q: the edge q = 0 is the line (c + 1) L
+    # (not (c - 1) L, which has the same parity and so the same edge name).  With L2 = 0.1 the lines
+    # 6 L2 = 0.6000000000000001 and -6 L2 divide by L2 to just above 6 and just below -6: the start's
+    # own line is then counted once more unless it is excluded, at t = 0, as a second impact
+    tab = Table(3.0, 0.1)
+    ref = FreeBallReference(tab, start=[1.0, 0.05], velocity=[0.3, 0.02])
+    assert abs(tab.unfold([1.0, 0.0], copy)[1]) / 0.1 != 6.0
+    sc = Scenario(table=tab, reference=ref, gains=GAINS, q0=[1.0, 0.0], dq0=[0.3, dq1], copy0=copy,
+                  qhat0=tab.unfold([1.0, 0.0], copy), vhat0=tab.unfold_velocity([0.3, dq1], copy),
+                  horizon=0.1, points=11)
+    r = simulate_exact(sc)
+    assert [(i.time, i.edge) for i in r.impacts if i.time < 0.05] == [(0.0, e) for e in first]
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
 
 
