@@ -245,6 +245,16 @@ def test_start_impacts_is_the_edge_rule(q0, dq0, want):
     assert start_impacts([3.0 - 1e-15, 0.5], [0.2, -0.5], TAB.lengths, tol=(2e-15, 0.0)) == [(0, 1)]
 
 
+@pytest.mark.parametrize("t", [[0.0], [2.5]])
+def test_a_one_point_grid_has_no_impacts_counted_or_listed(t):
+    # impacts lie in [t_0, t_end): on a grid of one time there are none, not even the t = 0 impact
+    # of a start on an edge moving out (which a grid [0, T] lists)
+    sc = _on_reference([0.0, 0.4], [-0.8, 0.3], 4.0)
+    assert [(i.time, i.edge) for i in simulate_exact(sc, t=[0.0, 4.0]).impacts][:1] == [(0.0, "L")]
+    assert simulate_exact(sc, t=t).impacts == ()
+    assert simulate_exact(sc, t=t, impacts="count").info["impact_count"] == 0
+
+
 @pytest.mark.parametrize(("copy", "dq1", "first"), [
     ((0, 5), 0.5, []),            # moving in: q_inf2 falls from the line 6 L2, 6 L2 / L2 rounds above 6
     ((0, 5), -0.5, ["B"]),        # moving out: q_inf2 rises from the line 6 L2
@@ -806,21 +816,23 @@ def test_closed_loop_impacts_with_restitution_reflect(e):
             assert_reflection(i, e, tol)
 
 
-@pytest.mark.parametrize("v", [0.0, -0.01, -0.2])
-def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts(v):
-    # reference from x = 2.5 at speed v, observer started on the ball (its error stays 0), all
+@pytest.mark.parametrize(("y0", "v"), [(2.5, 0.0), (2.5, -0.01), (2.5, -0.2), (2.9998, -0.5)])
+def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts(y0, v):
+    # reference from x = y0 at speed v, observer started on the ball (its error stays 0), all
     # gains 1: e = x - y obeys e'' = -e - e', a damped oscillator.  From x = 2.9998 at speed
     # 0.02 the ball passes x = 3 by about 2e-4 and turns back within 0.07 s, inside the first
-    # anchor interval (0.125 s): two crossings of x = 3 that the interval's end values do not show
-    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[2.5, 0.5], velocity=[v, 0.0]),
+    # anchor interval (0.125 s): two crossings of x = 3 that the interval's end values do not show.
+    # In the last case the error is (0, 0.52, 0, 0.52) and |v| = 0.5: more than 0.65 times the
+    # largest error, less than the growth bound 1.65 times it, so only the series shows the turn
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[y0, 0.5], velocity=[v, 0.0]),
                   gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[2.9998, 0.5], dq0=[0.02, 0.0],
                   qhat0=[2.9998, 0.5], vhat0=[0.02, 0.0], horizon=1.0, points=11)
     w = math.sqrt(3) / 2
-    e0, de0 = 0.4998, 0.02 - v  # e and e' at t = 0
+    e0, de0 = 2.9998 - y0, 0.02 - v  # e and e' at t = 0
 
     def x(t):  # x(t) - 3
         e = math.exp(-t / 2) * (e0 * math.cos(w * t) + (de0 + e0 / 2) / w * math.sin(w * t))
-        return 2.5 + v * t + e - 3.0
+        return y0 + v * t + e - 3.0
 
     t_peak = max((k * 1e-4 for k in range(1, 2000)), key=x)
     assert x(t_peak) > 0 and t_peak < 0.1
