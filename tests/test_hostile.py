@@ -283,6 +283,10 @@ API = [
     ("exact horizon x speed, uniform grid", lambda: simulate_exact(paper_example(horizon=1e5, points=11).replace(
         reference=FreeBallReference(T31, [1, .5], [.1, 100])), impacts=False),
      ValueError, ["horizon T = 100000 x reference speed |dy2| = 100", "T <= 45036"]),
+    ("exact triangle ball too fast", lambda: simulate_exact(paper_example().replace(
+        table=EQ, reference=FreeBallReference(EQ, EQ.centroid, [1e6, 3e5]), q0=EQ.centroid, dq0=[1e6, 3e5],
+        qhat0=EQ.centroid, vhat0=[1e6, 3e5], horizon=0.02, points=3)),
+     ValueError, ["more than 10000 mirror crossings in the 0.01 s after t = 0", "method 'hybrid'"]),
     ("exact observer far out", lambda: simulate_exact(paper_example(qhat0=np.array([1e8, 0.0]), horizon=2.0, points=3),
                                                       impacts=False),
      ValueError, ["the run reaches |q_inf1| =", "qhat0", "4.5036e+06"]),

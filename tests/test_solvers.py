@@ -165,12 +165,15 @@ def test_too_long_uniform_horizon_is_refused_without_impacts():
         simulate_exact(_scenario(horizon=1e12, points=2), impacts=False)
 
 
-def test_impacts_after_a_first_block_without_any():
-    # one crossing, at t = (3 - 1) / 0.005 = 400 s, after thousands of anchors without crossings
-    sc = _on_reference([1.0, 0.5], [0.005, 0.0], 600.0, points=61)
+@pytest.mark.parametrize(("speed", "horizon"), [(0.005, 600.0), (0.0004, 6000.0)])
+def test_impacts_after_a_first_block_without_any(speed, horizon):
+    # one crossing, at t = (3 - 1) / speed = 400 s or 5000 s, after thousands of anchors without
+    # crossings (H = 1 / (2 |A|_inf) = 1 / 15.4 s for these gains): at 5000 s after more than the
+    # 65536 anchors searched as one block, the search goes on through a first block without any
+    sc = _on_reference([1.0, 0.5], [speed, 0.0], horizon, points=61)
     r = simulate_exact(sc)
     assert [i.edge for i in r.impacts] == ["R"]
-    assert r.impacts[0].time == pytest.approx(400.0, abs=1e-8)
+    assert r.impacts[0].time == pytest.approx(2.0 / speed, rel=1e-12)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 1
 
 
@@ -839,6 +842,31 @@ def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_ha
     t1 = brentq(x, 0.0, t_peak, xtol=1e-15)
     t2 = brentq(x, t_peak, 0.5, xtol=1e-15)
     assert t2 < 0.125
+    r = simulate_exact(sc)
+    assert [i.edge for i in r.impacts] == ["R", "R"]
+    assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
+
+
+def test_a_ball_braked_by_a_far_observer_crosses_a_line_and_turns_back():
+    # the observer starts 5 ahead of the ball: law (4) brakes the ball (u ~ -4.5) from 0.02 in
+    # 0.004 s, after it passed x = 3 by 2.4e-5; it crosses back 0.007 s later, both within the first
+    # anchor interval.  The largest error is 5, ten times the reference's speed 0.5: the interval
+    # is not monotone by the growth bound, its series shows the turn.  Times from expm(A t) e(0)
+    A = law4_matrix(1.0, 1.0, 1.0, 1.0)
+    q0, dq0, y0, v = 2.99998, 0.02, 2.99998, 0.5
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[y0, 0.5], velocity=[v, 0.0]),
+                  gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[q0, 0.5], dq0=[dq0, 0.0],
+                  qhat0=[q0 + 5.0, 0.5], vhat0=[dq0, 0.0], horizon=0.1, points=11)
+    e0 = np.array([q0 - y0, dq0 - v, -5.0, 0.0])  # (q - y, dq - dy, q - qh, dq - vh)
+
+    def x(t):  # x(t) - 3
+        return y0 + v * t + (expm(A * t) @ e0)[0] - 3.0
+
+    t_peak = max((k * 1e-5 for k in range(1, 2000)), key=x)
+    t1 = brentq(x, 0.0, t_peak, xtol=1e-15)
+    t2 = brentq(x, t_peak, 0.05, xtol=1e-15)
+    assert x(0.1) < 0 and t2 < 0.02
     r = simulate_exact(sc)
     assert [i.edge for i in r.impacts] == ["R", "R"]
     assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
