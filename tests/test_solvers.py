@@ -849,9 +849,9 @@ def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_ha
 
 
 def test_a_ball_braked_by_a_far_observer_crosses_a_line_and_turns_back():
-    # the observer starts 5 ahead of the ball: law (4) brakes the ball (u ~ -4.5) from 0.02 in
-    # 0.004 s, after it passed x = 3 by 2.4e-5; it crosses back 0.007 s later, both within the first
-    # anchor interval.  The largest error is 5, ten times the reference's speed 0.5: the interval
+    # the observer starts 5 ahead of the ball: law (4) brakes the ball (u ~ -4.5), which crosses
+    # x = 3 at t = 0.0011, stops 2.4e-5 past it at 0.0045 and crosses back at 0.0078, all within the
+    # first anchor interval.  The largest error is 5, ten times the reference's speed 0.5: the interval
     # is not monotone by the growth bound, its series shows the turn.  Times from expm(A t) e(0)
     A = law4_matrix(1.0, 1.0, 1.0, 1.0)
     q0, dq0, y0, v = 2.99998, 0.02, 2.99998, 0.5
