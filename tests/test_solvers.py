@@ -873,6 +873,42 @@ def test_a_ball_braked_by_a_far_observer_crosses_a_line_and_turns_back():
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
 
 
+def test_a_ball_that_stops_twice_in_one_anchor_interval_has_the_three_crossings_between():
+    # all gains 1, observer on the ball: e = x - y obeys e'' = -e - e'.  The error is chosen so
+    # that at t* = 0.06 it is (D, -D) with D = v + 1e-4: the speed v + e' has its minimum -1e-4
+    # there, so the ball stops at r1 ~ 0.040 s, moves back 2.7e-6 and stops again at r2 ~ 0.080 s,
+    # both inside the first anchor interval (0.125 s) and 1/3 of it apart.  The line x = 3 is put
+    # halfway between x(r1) and x(r2): the ball crosses it up, down and up again, and the end
+    # values of the interval show only one crossing.  Times from expm(A t) e(0) and brentq
+    A = law4_matrix(1.0, 1.0, 1.0, 1.0)
+    v, ts = 0.5, 0.06
+    e0 = expm(-A * ts) @ np.array([v + 1e-4, -(v + 1e-4), 0.0, 0.0])
+
+    def dq(t):
+        return v + (expm(A * t) @ e0)[1]
+
+    def rel(t):  # x - y0
+        return v * t + (expm(A * t) @ e0)[0]
+
+    r1, r2 = brentq(dq, 0.0, ts, xtol=1e-16), brentq(dq, ts, 0.125, xtol=1e-16)
+    assert 0.03 < r1 < r2 - 0.03 and r2 < 0.1
+    y0 = 3.0 - 0.5 * (rel(r1) + rel(r2))
+
+    def x(t):  # x(t) - 3
+        return y0 + rel(t) - 3.0
+
+    want = [brentq(x, a, b, xtol=1e-16) for a, b in ((0.0, r1), (r1, r2), (r2, 0.125))]
+    q0, dq0 = y0 + e0[0], v + e0[1]
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[y0, 0.5], velocity=[v, 0.0]),
+                  gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[q0, 0.5], dq0=[dq0, 0.0], qhat0=[q0, 0.5],
+                  vhat0=[dq0, 0.0], horizon=0.2, points=11)
+    r = simulate_exact(sc)
+    assert [i.edge for i in r.impacts] == ["R", "R", "R"]
+    # the slope at the middle crossing is only ~1e-4: its time is good to ~1e-12
+    np.testing.assert_allclose([i.time for i in r.impacts], want, rtol=0, atol=1e-10)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == 3
+
+
 def test_impacts_over_many_blocks_of_anchors_are_the_references():
     # a ball started on the reference stays on it: its impacts are the line's crossings
     # (k L - y0) / v; 1e4 s are 80000 anchors, more than one block of the search
