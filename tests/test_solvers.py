@@ -846,6 +846,11 @@ def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_ha
     assert [i.edge for i in r.impacts] == ["R", "R"]
     assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
+    # a run that ends before the turn, inside that anchor interval, has the first crossing only
+    assert t1 < 0.025 < t_peak
+    short = simulate_exact(sc.replace(horizon=0.025, points=4))
+    assert [i.edge for i in short.impacts] == ["R"]
+    assert short.impacts[0].time == pytest.approx(t1, abs=1e-12)
 
 
 def test_a_ball_braked_by_a_far_observer_crosses_a_line_and_turns_back():
