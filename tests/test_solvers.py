@@ -107,7 +107,7 @@ def test_given_grids_are_theorem_2(grid):
 @pytest.mark.parametrize("grid", [None, [0.0, 0.5, 3.0]])
 def test_the_first_grid_point_is_the_initial_state_itself(grid):
     # the state is the reference plus the error, and y0 + (q0 - y0) is not q0 in floating point
-    # for these numbers (nor v + (dq0 - v) dq0): at t = 0 the result holds the scenario's state
+    # for these numbers (nor is v + (dq0 - v) dq0): at t = 0 the result holds the scenario's state
     ref = FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, 1.1])
     sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=[0.3, 0.8], dq0=[0.3, 0.2], qhat0=[1.3, 0.5],
                   vhat0=[0.1, -0.2], horizon=3.0, points=7)
