@@ -104,6 +104,20 @@ def test_given_grids_are_theorem_2(grid):
     _check(sc, r, np.arange(len(grid)))
 
 
+@pytest.mark.parametrize("grid", [None, [0.0, 0.5, 3.0]])
+def test_the_first_grid_point_is_the_initial_state_itself(grid):
+    # the state is the reference plus the error, and y0 + (q0 - y0) is not q0 in floating point
+    # for these numbers (nor is v + (dq0 - v) dq0): at t = 0 the result holds the scenario's state
+    ref = FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, 1.1])
+    sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=[0.3, 0.8], dq0=[0.3, 0.2], qhat0=[1.3, 0.5],
+                  vhat0=[0.1, -0.2], horizon=3.0, points=7)
+    assert 1.0 + (0.3 - 1.0) != 0.3 and 0.9 + (0.3 - 0.9) != 0.3 and 1.1 + (0.2 - 1.1) != 0.2
+    r = simulate_exact(sc, t=grid)
+    assert r.t[0] == 0.0
+    assert r.q_inf[0].tolist() == sc.q0_inf.tolist() and r.dq_inf[0].tolist() == sc.dq0_inf.tolist()
+    assert r.qhat[0].tolist() == sc.qhat0.tolist() and r.vhat[0].tolist() == sc.vhat0.tolist()
+
+
 def _on_reference(start, velocity, horizon, points=201):
     ref = FreeBallReference(TAB, start=start, velocity=velocity)
     return Scenario(table=TAB, reference=ref, gains=GAINS, q0=start, dq0=velocity, qhat0=start, vhat0=velocity,
@@ -154,12 +168,15 @@ def test_too_long_uniform_horizon_is_refused_without_impacts():
 
 
 @pytest.mark.usefixtures("exact_search")
-def test_impacts_after_a_first_block_without_any():
-    # one crossing, at t = (3 - 1) / 0.005 = 400 s, after thousands of anchors without crossings
-    sc = _on_reference([1.0, 0.5], [0.005, 0.0], 600.0, points=61)
+@pytest.mark.parametrize(("speed", "horizon"), [(0.005, 600.0), (0.0004, 6000.0)])
+def test_impacts_after_a_first_block_without_any(speed, horizon):
+    # one crossing, at t = (3 - 1) / speed = 400 s or 5000 s, after thousands of anchors without
+    # crossings (H = 1 / (2 |A|_inf) = 1 / 15.4 s for these gains): at 5000 s after more than the
+    # 65536 anchors searched as one block, the search goes on through a first block without any
+    sc = _on_reference([1.0, 0.5], [speed, 0.0], horizon, points=61)
     r = simulate_exact(sc)
     assert [i.edge for i in r.impacts] == ["R"]
-    assert r.impacts[0].time == pytest.approx(400.0, abs=1e-8)
+    assert r.impacts[0].time == pytest.approx(2.0 / speed, rel=1e-12)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 1
 
 
@@ -205,7 +222,8 @@ def test_edge_start_in_any_copy_is_one_impact_at_most(copy, q0, dq0):
 @pytest.mark.parametrize("copy", [(0, 2), (0, 5)])
 def test_edge_start_on_a_line_that_rounds_up(copy):
     # L2 = 0.1: the top edge of copy 2 is the line 3 L2 = 0.30000000000000004, and 0.30000000000000004 / 0.1
-    # rounds above 3 (copy 5: the line 6 L2, likewise); the ball starts there moving into P: no impact at t = 0
+    # rounds above 3 (copy 5: the line 5 L2, which the snap makes 0.5, exact); the ball starts there moving into P: no
+    # impact at t = 0
     tab = Table(3.0, 0.1)
     ref = FreeBallReference(tab, start=[1.0, 0.05], velocity=[0.3, 0.02])
     sc = Scenario(table=tab, reference=ref, gains=GAINS, q0=[1.0, 0.1], dq0=[0.3, -0.5], copy0=copy,
@@ -213,6 +231,58 @@ def test_edge_start_on_a_line_that_rounds_up(copy):
                   horizon=0.1, points=11)
     r = simulate_exact(sc)
     assert [i for i in r.impacts if i.time < 0.05] == []
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
+
+
+@pytest.mark.parametrize(("q0", "dq0", "want"), [
+    ([0.0, 0.4], [-0.8, 0.3], [(0, 0)]),               # the left edge (side 0), moving out
+    ([3.0, 0.4], [0.8, 0.3], [(0, 1)]),                # the right edge (side 1), moving out
+    ([1.0, 0.0], [0.2, -0.5], [(1, 0)]),               # the bottom edge
+    ([1.0, 1.0], [0.2, 0.5], [(1, 1)]),                # the top edge
+    ([3.0, 0.0], [0.8, -0.5], [(0, 1), (1, 0)]),       # a corner, out of both
+    ([0.0, 1.0], [0.8, 0.5], [(1, 1)]),                # a corner, in along axis 0, out along axis 1
+    ([1.0, 0.0], [0.2, 0.0], []),                      # along the edge
+    ([1.0, 1e-15], [0.2, -0.5], []),                   # off the edge, with no tolerance given
+])
+def test_start_impacts_is_the_edge_rule(q0, dq0, want):
+    # on the edge q_j = 0 (side 0) or q_j = L_j (side 1) of P and moving out of P along axis j
+    from billiard_unfolding.exact import start_impacts
+
+    assert start_impacts(q0, dq0, TAB.lengths) == want
+    # within the tolerance of an edge counts as on it, per axis
+    assert start_impacts([1.0, 1e-15], [0.2, -0.5], TAB.lengths, tol=(0.0, 2e-15)) == [(1, 0)]
+    assert start_impacts([3.0 - 1e-15, 0.5], [0.2, -0.5], TAB.lengths, tol=(2e-15, 0.0)) == [(0, 1)]
+
+
+@pytest.mark.parametrize("t", [[0.0], [2.5]])
+def test_a_one_point_grid_has_no_impacts_counted_or_listed(t):
+    # impacts lie in [t_0, t_end): on a grid of one time there are none, not even the t = 0 impact
+    # of a start on an edge moving out (which a grid [0, T] lists)
+    sc = _on_reference([0.0, 0.4], [-0.8, 0.3], 4.0)
+    assert [(i.time, i.edge) for i in simulate_exact(sc, t=[0.0, 4.0]).impacts][:1] == [(0.0, "L")]
+    assert simulate_exact(sc, t=t).impacts == ()
+    assert simulate_exact(sc, t=t, impacts="count").info["impact_count"] == 0
+
+
+@pytest.mark.parametrize(("copy", "dq1", "first"), [
+    ((0, 5), 0.5, []),            # moving in: q_inf2 falls from the line 6 L2, 6 L2 / L2 rounds above 6
+    ((0, 5), -0.5, ["B"]),        # moving out: q_inf2 rises from the line 6 L2
+    ((0, -7), -0.5, ["B"]),       # moving out: q_inf2 rises from the line -6 L2, -6 L2 / L2 rounds below -6
+    ((0, -7), 0.5, []),           # moving in: q_inf2 falls from the line -6 L2
+])
+def test_a_start_on_the_lower_edge_of_an_odd_copy_is_on_the_line_above_it(copy, dq1, first):
+    # in an odd copy c the unfolding is q_inf = (c + 1) L - q: the edge q = 0 is the line (c + 1) L
+    # (not (c - 1) L, which has the same parity and so the same edge name).  With L2 = 0.1 the lines
+    # 6 L2 = 0.6000000000000001 and -6 L2 divide by L2 to just above 6 and just below -6: the start's
+    # own line is then counted once more unless it is excluded, at t = 0, as a second impact
+    tab = Table(3.0, 0.1)
+    ref = FreeBallReference(tab, start=[1.0, 0.05], velocity=[0.3, 0.02])
+    assert abs(tab.unfold([1.0, 0.0], copy)[1]) / 0.1 != 6.0
+    sc = Scenario(table=tab, reference=ref, gains=GAINS, q0=[1.0, 0.0], dq0=[0.3, dq1], copy0=copy,
+                  qhat0=tab.unfold([1.0, 0.0], copy), vhat0=tab.unfold_velocity([0.3, dq1], copy),
+                  horizon=0.1, points=11)
+    r = simulate_exact(sc)
+    assert [(i.time, i.edge) for i in r.impacts if i.time < 0.05] == [(0.0, e) for e in first]
     assert simulate_exact(sc, impacts="count").info["impact_count"] == len(r.impacts)
 
 
@@ -800,21 +870,23 @@ def test_closed_loop_impacts_with_restitution_reflect(e):
 
 
 @pytest.mark.usefixtures("exact_search")
-@pytest.mark.parametrize("v", [0.0, -0.01, -0.2])
-def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts(v):
-    # reference from x = 2.5 at speed v, observer started on the ball (its error stays 0), all
+@pytest.mark.parametrize(("y0", "v"), [(2.5, 0.0), (2.5, -0.01), (2.5, -0.2), (2.9998, -0.5)])
+def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_has_both_impacts(y0, v):
+    # reference from x = y0 at speed v, observer started on the ball (its error stays 0), all
     # gains 1: e = x - y obeys e'' = -e - e', a damped oscillator.  From x = 2.9998 at speed
     # 0.02 the ball passes x = 3 by about 2e-4 and turns back within 0.07 s, inside the first
-    # anchor interval (0.125 s): two crossings of x = 3 that the interval's end values do not show
-    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[2.5, 0.5], velocity=[v, 0.0]),
+    # anchor interval (0.125 s): two crossings of x = 3 that the interval's end values do not show.
+    # In the last case the error is (0, 0.52, 0, 0.52) and |v| = 0.5: more than 0.65 times the
+    # largest error, less than the growth bound 1.65 times it, so only the series shows the turn
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[y0, 0.5], velocity=[v, 0.0]),
                   gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[2.9998, 0.5], dq0=[0.02, 0.0],
                   qhat0=[2.9998, 0.5], vhat0=[0.02, 0.0], horizon=1.0, points=11)
     w = math.sqrt(3) / 2
-    e0, de0 = 0.4998, 0.02 - v  # e and e' at t = 0
+    e0, de0 = 2.9998 - y0, 0.02 - v  # e and e' at t = 0
 
     def x(t):  # x(t) - 3
         e = math.exp(-t / 2) * (e0 * math.cos(w * t) + (de0 + e0 / 2) / w * math.sin(w * t))
-        return 2.5 + v * t + e - 3.0
+        return y0 + v * t + e - 3.0
 
     t_peak = max((k * 1e-4 for k in range(1, 2000)), key=x)
     assert x(t_peak) > 0 and t_peak < 0.1
@@ -825,6 +897,72 @@ def test_a_ball_that_crosses_a_line_and_turns_back_within_one_anchor_interval_ha
     assert [i.edge for i in r.impacts] == ["R", "R"]
     assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
     assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
+    # a run that ends before the turn, inside that anchor interval, has the first crossing only
+    assert t1 < 0.025 < t_peak
+    short = simulate_exact(sc.replace(horizon=0.025, points=4))
+    assert [i.edge for i in short.impacts] == ["R"]
+    assert short.impacts[0].time == pytest.approx(t1, abs=1e-12)
+
+
+def test_a_ball_braked_by_a_far_observer_crosses_a_line_and_turns_back():
+    # the observer starts 5 ahead of the ball: law (4) brakes the ball (u ~ -4.5), which crosses
+    # x = 3 at t = 0.0011, stops 2.4e-5 past it at 0.0045 and crosses back at 0.0078, all within the
+    # first anchor interval.  The largest error is 5, ten times the reference's speed 0.5: the interval
+    # is not monotone by the growth bound, its series shows the turn.  Times from expm(A t) e(0)
+    A = law4_matrix(1.0, 1.0, 1.0, 1.0)
+    q0, dq0, y0, v = 2.99998, 0.02, 2.99998, 0.5
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[y0, 0.5], velocity=[v, 0.0]),
+                  gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[q0, 0.5], dq0=[dq0, 0.0],
+                  qhat0=[q0 + 5.0, 0.5], vhat0=[dq0, 0.0], horizon=0.1, points=11)
+    e0 = np.array([q0 - y0, dq0 - v, -5.0, 0.0])  # (q - y, dq - dy, q - qh, dq - vh)
+
+    def x(t):  # x(t) - 3
+        return y0 + v * t + (expm(A * t) @ e0)[0] - 3.0
+
+    t_peak = max((k * 1e-5 for k in range(1, 2000)), key=x)
+    t1 = brentq(x, 0.0, t_peak, xtol=1e-15)
+    t2 = brentq(x, t_peak, 0.05, xtol=1e-15)
+    assert x(0.1) < 0 and t2 < 0.02
+    r = simulate_exact(sc)
+    assert [i.edge for i in r.impacts] == ["R", "R"]
+    assert np.allclose([i.time for i in r.impacts], [t1, t2], rtol=0, atol=1e-12)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == 2
+
+
+def test_a_ball_that_stops_twice_in_one_anchor_interval_has_the_three_crossings_between():
+    # all gains 1, observer on the ball: e = x - y obeys e'' = -e - e'.  The error is chosen so
+    # that at t* = 0.06 it is (D, -D) with D = v + 1e-4: the speed v + e' has its minimum -1e-4
+    # there, so the ball stops at r1 ~ 0.040 s, moves back 2.7e-6 and stops again at r2 ~ 0.080 s,
+    # both inside the first anchor interval (0.125 s) and 1/3 of it apart.  The line x = 3 is put
+    # halfway between x(r1) and x(r2): the ball crosses it up, down and up again, and the end
+    # values of the interval show only one crossing.  Times from expm(A t) e(0) and brentq
+    A = law4_matrix(1.0, 1.0, 1.0, 1.0)
+    v, ts = 0.5, 0.06
+    e0 = expm(-A * ts) @ np.array([v + 1e-4, -(v + 1e-4), 0.0, 0.0])
+
+    def dq(t):
+        return v + (expm(A * t) @ e0)[1]
+
+    def rel(t):  # x - y0
+        return v * t + (expm(A * t) @ e0)[0]
+
+    r1, r2 = brentq(dq, 0.0, ts, xtol=1e-16), brentq(dq, ts, 0.125, xtol=1e-16)
+    assert 0.03 < r1 < r2 - 0.03 and r2 < 0.1
+    y0 = 3.0 - 0.5 * (rel(r1) + rel(r2))
+
+    def x(t):  # x(t) - 3
+        return y0 + rel(t) - 3.0
+
+    want = [brentq(x, a, b, xtol=1e-16) for a, b in ((0.0, r1), (r1, r2), (r2, 0.125))]
+    q0, dq0 = y0 + e0[0], v + e0[1]
+    sc = Scenario(table=TAB, reference=FreeBallReference(TAB, start=[y0, 0.5], velocity=[v, 0.0]),
+                  gains=Gains((1, 1, 1, 1), (1, 1, 1, 1)), q0=[q0, 0.5], dq0=[dq0, 0.0], qhat0=[q0, 0.5],
+                  vhat0=[dq0, 0.0], horizon=0.2, points=11)
+    r = simulate_exact(sc)
+    assert [i.edge for i in r.impacts] == ["R", "R", "R"]
+    # the slope at the middle crossing is only ~1e-4: its time is good to ~1e-12
+    np.testing.assert_allclose([i.time for i in r.impacts], want, rtol=0, atol=1e-10)
+    assert simulate_exact(sc, impacts="count").info["impact_count"] == 3
 
 
 @pytest.mark.usefixtures("exact_search")
