@@ -10,7 +10,15 @@ from datetime import timedelta
 import numpy as np
 import pytest
 from analytic import error_states, flights, law4_matrix, theorem2_deviation
-from billiard_unfolding import FreeBallReference, Gains, Scenario, Table, UnfoldedReference, paper_example, simulate
+from billiard_unfolding import (
+    FreeBallReference,
+    Gains,
+    Scenario,
+    Table,
+    UnfoldedReference,
+    paper_example,
+    simulate,
+)
 from billiard_unfolding.controller import controller_function, error_dynamics_matrix, sigma_function
 from billiard_unfolding.exact import axis_matrix, simulate_exact
 from billiard_unfolding.hybrid import EDGE_EPS, HeldForcePlant, simulate_hybrid, simulate_plant
@@ -1040,3 +1048,21 @@ def test_impact_records_from_arrays_are_the_checked_records(seed, m, n):
         assert type(imp.time) is float and type(imp.edge) is str
         assert all(type(v) is float for v in imp.v_before + imp.v_after)
         assert len(imp.v_before) == len(imp.v_after) == n
+
+
+def _slow_corner():
+    tab = Table(0.5, 1.0)
+    # 1e-9 from the left edge, leaving it at 8e-10 m/s when the bottom edge's impact fires (t = 1.73):
+    # it reaches the left edge 0.3 s later, past the horizon, not at that corner
+    return Scenario(tab, FreeBallReference(tab, [0.0, 0.0], [-6.3e-208, 1.5]), Gains((1.0,) * 4, (1.0,) * 4),
+                    q0=[1e-9, 0.5], dq0=[0.0, 0.0], horizon=2.0, points=2)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "cvodes"])
+def test_an_axis_near_its_edge_at_another_impact_is_hit_only_if_it_gets_there(engine):
+    """The corner rule of the hybrid model: the closed form's impacts, none after the horizon."""
+    sc = _slow_corner()
+    ex, hy = simulate_exact(sc), simulate_hybrid(sc, engine=engine)
+    assert [i.edge for i in hy.impacts] == [i.edge for i in ex.impacts]
+    assert np.allclose([i.time for i in hy.impacts], [i.time for i in ex.impacts], atol=1e-6)
+    assert all(i.time < sc.horizon for i in hy.impacts)

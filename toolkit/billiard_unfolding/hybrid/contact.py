@@ -41,6 +41,12 @@ ball is on while moving into it:
   few micrometres high that follow each other within ~10 ms.)  The rest then starts up to
   ``rest_time`` before the accumulation point of the ideal Zeno sequence.
 
+A corner: when an edge's indicator fires, another axis within ``1e-9 L`` of its own edge is
+hit at the same instant only if it reaches that edge within ``CORNER_TIME`` (1e-6 s) at a
+normal speed above ``GRAZE`` (1e-12) times the ball's speed; a slower axis reaches its edge
+later, at its own event, and one sliding along its edge at a rounding-level normal speed
+grazes it.
+
 Grazing contact (the ball reaches an edge with zero normal velocity) is not an impact:
 ``s`` is unchanged; it becomes resting contact if the force pushes into the edge and
 is otherwise ignored.  A resting contact ends when the normal force turns away (its release
@@ -114,6 +120,10 @@ def params_layout(n: int, compensation: str = "none") -> Layout:
 #: the rectangle's layouts (n = 2), which the FMUs and the co-simulation read
 STATE = state_layout(2)
 PARAMS = params_layout(2)
+#: a corner: an axis within 1e-9 L of its edge when another axis's impact fires is hit with it
+#: if it reaches the edge within this time (s) at a normal speed above GRAZE times the speed
+CORNER_TIME = 1e-6
+GRAZE = 1e-12
 #: the contact-release indicators are ``k_j u_j + RELEASE_EPS``: strictly positive where the
 #: force is exactly 0, so that a force turning away exactly on an output time is reported
 #: (CasADi 3.8 sees a crossing only from > 0 to < 0 across an output interval; an indicator
@@ -221,7 +231,15 @@ class HybridModel:
         firedL = ca.vertcat(*[index == 2 * j + 1 for j in range(n)])
         at0 = ca.logic_and(ca.logic_or(q <= tol, fired0), k == 0)
         atL = ca.logic_and(ca.logic_or(q >= L - tol, firedL), k == 0)
-        into = ca.logic_or(ca.logic_and(at0, dq < 0), ca.logic_and(atL, dq > 0))
+        # another axis is hit with the fired one (a corner) only if it reaches its edge within
+        # CORNER_TIME and its normal speed is above rounding (GRAZE of the speed): a slow ball
+        # within tol of an edge reaches it later, at its own event, and a ball sliding along an
+        # edge with a rounding-level normal speed grazes it
+        graze = GRAZE * ca.norm_inf(dq)
+        soon0 = ca.logic_and(q <= -dq * CORNER_TIME, dq < -graze)
+        soonL = ca.logic_and(L - q <= dq * CORNER_TIME, dq > graze)
+        into = ca.logic_or(ca.logic_and(at0, ca.logic_and(dq < 0, ca.logic_or(fired0, soon0))),
+                           ca.logic_and(atL, ca.logic_and(dq > 0, ca.logic_or(firedL, soonL))))
         s_new = ca.if_else(into, -s, s)
         c_new = ca.if_else(ca.logic_and(into, atL), c + 2 * s * L, c)
         # the compensation's jump (the observer's velocity follows the ball's), first as if no
