@@ -287,6 +287,48 @@ def test_hybrid_tracks_as_theorem_2_predicts(ref):
     assert np.allclose(r.q, TAB.fold(r.q_inf), atol=1e-9)
 
 
+def _compensated(compensation, e, observer=([1.9, 0.5], [0.1, -0.2])):
+    return Scenario(table=TAB, reference=FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, -0.35]),
+                    gains=GAINS, q0=[2.2, 0.8], dq0=[-0.4, 0.6], qhat0=observer[0], vhat0=observer[1],
+                    horizon=12.0, points=49, restitution=e, compensation=compensation)
+
+
+@pytest.mark.parametrize(("compensation", "observer"), [("known", ([1.9, 0.5], [0.1, -0.2])),
+                                                        ("learned", ([2.2, 0.8], [-0.4, 0.6]))])
+def test_an_elastic_table_leaves_the_compensation_nothing_to_do(compensation, observer):
+    # e = 1: no impact takes velocity, so the feed-forward stays 0, and with the observer started on the
+    # ball (no observer error for the regression to read) the estimate of e stays at its guess 1; the loop
+    # is controller (4)'s and tracks as Theorem 2 predicts
+    sc = _compensated(compensation, 1.0, observer)
+    r = simulate_hybrid(sc)
+    assert len(r.impacts) >= 3
+    assert np.allclose(r.q_inf, _theorem2_q_inf(sc, r.t), rtol=0, atol=1e-7)
+    assert np.allclose(r.info["restitution_estimate"], 1.0, rtol=0, atol=1e-12)
+
+
+def test_the_observer_follows_the_ball_at_each_impact_with_the_known_compensation():
+    # e = 0.8: at each impact on axis j (sigma_j flips) the transition applies the jump rule of
+    # compensation_jump_function, vhat_j -> e vhat_j and m_j -> m_j + (1 - e) vhat_j / RESTORE_TIME;
+    # the other axis keeps both
+    from billiard_unfolding.controller import RESTORE_TIME
+    from billiard_unfolding.hybrid.contact import _model, _params, _state
+    from billiard_unfolding.hybrid.driver import EventLog
+
+    e = 0.8
+    sc = _compensated("known", e)
+    model = _model("controller", None, 1e-6, 5e-2, 2, "known")
+    X = model.state
+    x0 = _state(TAB, sc.q0, sc.dq0, sc.qhat0, sc.vhat0, sc.copy0, "known")
+    _, log = integrate(model, x0, _params(sc), sc.t, None, 0.1)
+    ev = EventLog.of(log, X.size)
+    hit = ev.pre[:, X["s"]] != ev.post[:, X["s"]]
+    assert len(ev) >= 3 and np.all(hit.sum(axis=1) >= 1) and np.all(ev.post[:, X["k"]] == 0)
+    vh = ev.pre[:, X["vh"]]
+    np.testing.assert_allclose(ev.post[:, X["vh"]], np.where(hit, e * vh, vh), rtol=1e-15, atol=0)
+    np.testing.assert_allclose(ev.post[:, X["comp"]], ev.pre[:, X["comp"]] + np.where(hit, (1 - e) * vh, 0.0)
+                               / RESTORE_TIME, rtol=1e-14, atol=1e-15)
+
+
 def test_hybrid_on_the_reference_has_its_analytic_impacts():
     ref = FreeBallReference(TAB, start=[1.0, 0.3], velocity=[0.9, -0.35])
     sc = Scenario(table=TAB, reference=ref, gains=GAINS, q0=[1.0, 0.3], dq0=[0.9, -0.35], qhat0=[1.0, 0.3],
@@ -370,6 +412,34 @@ def test_hybrid_bad_arguments():
         simulate_hybrid(Scenario(table=TAB, reference=bad, q0=[1.0, 0.5], horizon=1.0, points=3))
 
 
+@pytest.mark.parametrize("n", [0, 2.5, True])
+def test_hybrid_model_refuses_a_dimension_that_is_not_a_whole_number(n):
+    with pytest.raises(ValueError, match=r"n \(the box's dimension\) must be an integer >= 1"):
+        HybridModel("input", n=n)
+
+
+def test_a_force_not_finite_is_refused_at_its_first_bad_time():
+    # sqrt(0.5 - t) is NaN from t = 0.75 on the grid 0, 0.25, ..., 1.5
+    with pytest.raises(ValueError, match=r"force\(t\) is not finite at t = 0\.75 "):
+        simulate_plant(TAB, [1.0, 0.5], [0.0, 0.0], np.linspace(0.0, 1.5, 7), force=lambda s: [ca.sqrt(0.5 - s), 0.0])
+
+
+def test_forces_on_the_compiled_engine_raise_where_it_cannot_be_built(monkeypatch):
+    # asked for the compiled loop where it is not built, forces raises (as integrate does) instead of
+    # evaluating CasADi's Function; with "auto" it evaluates CasADi's: u = t / 2 here
+    from billiard_unfolding.hybrid import compiled
+    from billiard_unfolding.hybrid.driver import forces
+
+    refuse_compiled_loop(monkeypatch)
+    model = HybridModel(lambda s: [s / 2, 0.0])
+    p = PARAMS.pack(lengths=TAB.lengths, restitution=1.0, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=0.0)
+    t = np.array([0.0, 1.0, 3.0])
+    assert forces(model, t, _plant_state([1.0, 0.5], [0.0, 0.0]), p).tolist() == [[0.0, 0.0], [0.5, 0.0],
+                                                                                  [1.5, 0.0]]
+    with pytest.raises(compiled.CompiledLoopError):
+        forces(model, t, _plant_state([1.0, 0.5], [0.0, 0.0]), p, engine="compiled")
+
+
 def test_pushed_ball_is_released_when_the_force_turns():
     # held force -1 towards B from rest at height 0.5, e = 0.5: at rest on B from t ~ 3 (the Zeno limit);
     # the force held from t = 3.5 on is +0.5: released at once (the force turns at a step's start, where no
@@ -389,6 +459,16 @@ def test_pushed_ball_is_released_when_the_force_turns():
     assert pl.q[1] == pytest.approx(0.375, abs=1e-9) and pl.dq[1] == pytest.approx(0.0, abs=1e-9)
 
 
+def test_a_held_force_of_zero_releases_a_resting_contact():
+    # pushed onto B from q2 = 0 with e = 0.5: the Zeno sequence is cut at once, at rest on B (k2 = -1); a
+    # held force of exactly 0 no longer pushes (k u <= 0): released, the ball staying where it is
+    pl = HeldForcePlant(TAB, [1.0, 0.0], [0.0, 0.0], restitution=0.5)
+    pl.step(0.0, 0.1, [0.0, -1.0])
+    assert pl.k == [0, -1] and pl.q[1] == 0.0
+    pl.step(0.1, 0.1, [0.0, 0.0])
+    assert pl.k == [0, 0] and pl.q[1] == 0.0 and pl.dq[1] == 0.0
+
+
 def test_refine_splits_each_interval():
     from billiard_unfolding.hybrid.driver import _refine
 
@@ -405,6 +485,9 @@ def test_internal_grid_and_its_limits():
     # 1e12 s at h_max = 1e-5 s: 1e17 internal steps, far beyond MAX_INTERVALS
     with pytest.raises(ValueError, match=r"horizon T = 1e\+12 needs 1e\+17 internal steps"):
         _internal_grid(np.array([0.0, 1.0, 1e12]), 1e-5)
+    # 5e7 steps of 1e-5 s from the grid's start t = 100 reach T = 600
+    with pytest.raises(ValueError, match=r"at most 5e\+07 are supported \(T <= 600 at this h_max\)"):
+        _internal_grid(np.array([100.0, 1e12]), 1e-5)
     # 5e7 steps of 2 s end at t = 1e17, where t + 2 == t
     with pytest.raises(ValueError, match=r"times up to t = 1e\+17 do not resolve h_max = 2 s"):
         _internal_grid(np.array([1e17 - 1e8, 1e17]), 2.0)
@@ -445,6 +528,29 @@ def test_event_note_is_shown_once_per_process(monkeypatch, capsys):
     assert capsys.readouterr().err.count(hy.EVENT_NOTE) == 1
 
 
+def test_casadi_output_other_than_the_event_note_is_passed_on(monkeypatch, capsys):
+    # the note is dropped after its first showing; what else the build prints after it still reaches stderr
+    import sys
+
+    import billiard_unfolding.hybrid.driver as hy
+
+    def integrator(*args):
+        sys.stderr.write(f"{hy.EVENT_NOTE}\nsomething else\n")
+
+    monkeypatch.setattr(hy, "_event_note_shown", True)
+    monkeypatch.setattr(ca, "integrator", integrator)
+    hy._integrator("a", "cvodes", {}, 0.0, [1.0], {})
+    assert capsys.readouterr().err == "something else\n"
+
+
+def test_initial_thresholds_are_armed_edge_eps_times_each_side_past_the_edges():
+    from billiard_unfolding.hybrid.contact import _state
+
+    x = _state(Table(3.0, 0.5), [1.0, 0.25], [0.0, 0.0])
+    np.testing.assert_allclose(x[STATE["b0"]], [-3e-9, -5e-10], rtol=1e-15, atol=0)
+    np.testing.assert_allclose(x[STATE["bL"]], [3.0 + 3e-9, 0.5 + 5e-10], rtol=1e-15, atol=0)
+
+
 def _plant_state(q, dq, k=(0, 0)):
     from billiard_unfolding.hybrid.contact import _arm
 
@@ -471,6 +577,36 @@ def test_rest_near_edges(u, q, want_q, want_k):
     assert _rest_near_edges(model, _plant_state([0.5, 0.5], [0.3, -0.2]), p) is None
 
 
+def test_rest_near_edges_needs_a_push_and_a_free_axis():
+    from billiard_unfolding.hybrid.contact import _rest_near_edges
+
+    model = HybridModel("input")
+
+    def params(u):
+        return PARAMS.pack(lengths=TAB.lengths, restitution=1.0, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=u)
+
+    # no force pushes: nothing rests, however near the edges
+    for q in ([1e-4, 1e-4], [3.0 - 1e-4, 1.0 - 1e-4]):
+        assert _rest_near_edges(model, _plant_state(q, [0.3, -0.2]), params([0.0, 0.0])) is None
+    # axis 1 already at rest on L is left as it is, axis 2 pushed into T still comes to rest
+    x = _rest_near_edges(model, _plant_state([0.0, 1.0 - 5e-4], [0.0, 0.3], k=(-1, 0)), params([-1.0, 1.0]))
+    assert x[STATE["k"]].tolist() == [-1, 1] and x[STATE["q"]].tolist() == [0.0, 1.0]
+    assert x[STATE["dq"]].tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize(("face", "q2", "u2", "k2"), [(2, 0.0, -0.5, -1), (2, 0.0, 0.5, 0), (3, 1.0, 0.5, 1),
+                                                      (3, 1.0, -0.5, 0)])
+def test_a_graze_rests_only_where_the_force_pushes(face, q2, u2, k2):
+    # the ball on B (face 2) or T (face 3) with dq2 = 0, a graze, under a held force of 0.5 into the face or
+    # away from it: no impact (s and the tangential motion unchanged), resting contact only where it pushes
+    model = HybridModel("input")
+    p = PARAMS.pack(lengths=TAB.lengths, restitution=1.0, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=[0.0, u2])
+    post = np.array(model.transition(index=face, t=0.0, x=_plant_state([1.0, q2], [0.3, 0.0]), p=p)["post_x"])
+    post = post.ravel()
+    assert post[STATE["k"]].tolist() == [0, k2] and post[STATE["s"]].tolist() == [1.0, 1.0]
+    assert post[STATE["q"]].tolist() == [1.0, q2] and post[STATE["dq"]].tolist() == [0.3, 0.0]
+
+
 def test_plant_result_has_no_reference():
     r = simulate_plant(TAB, [1.0, 0.5], [1.0, 0.0], [0.0, 1.0, 2.0])
     # never past an edge (it reaches q1 = L1 = 3 at the last time, t = 2): never outside P, to rounding
@@ -488,6 +624,18 @@ def test_cause_names_a_far_observer_beyond_1000_lengths(gap, far):
     x = _plant_state([1.0, 0.5], [0.0, 0.0])
     x[STATE["qh"]] = [1.0 + gap * 3.0, 0.5]
     assert ("the observer state" in _cause(model, x, p, np.array([0.0, 1.0]))) == far
+
+
+@pytest.mark.parametrize(("speed", "fast"), [(0.5, True), (0.05, False)])
+def test_cause_names_impacts_too_fast_from_the_speed_alone(speed, fast):
+    # no force: the time between impacts is L / |dq|, on a table of side 1e-5 at speed 0.5 2e-5 s, below the
+    # 1e-4 s the diagnosis names (at 0.05: 2e-4 s, no cause seen)
+    from billiard_unfolding.hybrid.contact import _arm, _cause
+
+    tab = Table(1e-5, 1e-5)
+    p = PARAMS.pack(lengths=tab.lengths, restitution=1.0, gains=1.0, y0=0.0, v=0.0, t0=0.0, u=0.0)
+    x = STATE.pack(q=5e-6, dq=[speed, 0.0], qh=5e-6, vh=0.0, c=0.0, s=1.0, k=0.0, **_arm(tab))
+    assert ("give an impact every 2e-05 s" in _cause(HybridModel("input"), x, p, np.array([0.0, 1.0]))) == fast
 
 
 def test_hybrid_sees_the_impacts_of_a_start_just_off_an_edge():
@@ -515,6 +663,8 @@ def test_a_smoothly_turning_force_releases_the_contact():
     late = t >= 3.6
     assert np.allclose(r.q[late, 1], (t[late] - 3.5) ** 3 / 21, atol=1e-6)
     assert np.all(r.contact[late, 1] == 0)
+    # the result's force is the force at the grid's times (before the contact's clipping)
+    assert np.allclose(r.u, np.column_stack([0 * t, t / 3.5 - 1.0]), rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("w", [1.0, 2.0])
@@ -556,6 +706,7 @@ def test_layout_names_the_blocks_in_order():
     (lambda: Layout(("q", 2), ("k", 1)).pack(q=[1, 2]), ["missing ['k']"]),
     (lambda: Layout(("q", 2)).pack(q=[1, 2], u=0), ["unknown ['u']"]),
     (lambda: Layout(("q", 2)).pack(q=[1, 2, 3]), ["'q'", "2 entries", "got 3"]),
+    (lambda: Layout(("q", 2), ("dq", 3)).pack(q=0, dq=[1, 2]), ["'dq'", "has 3 entries", "got 2"]),
 ])
 def test_layout_refuses_bad_blocks_by_name(call, words):
     with pytest.raises((ValueError, KeyError)) as info:
@@ -637,6 +788,87 @@ def test_integrate_stops_at_the_first_event_beyond_max_events(bound, when):
     with pytest.raises(RuntimeError, match=rf"more than max_events = {bound} impacts by t = {when} "
                                            r"\(ball speed 0\.73 there\)"):
         integrate(_Corridor(), [0.3, 0.73], [0.0], t, 1e-12, 0.04, max_events=bound)
+
+
+def _event_location_lost(monkeypatch, how):
+    """CVODES's event location lost at every crossing of an armed edge: ``"fails"``, CVODES stops with an
+    error before any transition (as CasADi 3.8's "tout too far back"); ``"silent"``, no crossing is reported
+    (the states are the motion without events).  Where no edge is crossed the chunk runs as it would."""
+    import types
+
+    import billiard_unfolding.hybrid.driver as hy
+
+    def chunk_integrator(model, rel, tol):
+        plain = hy._plain_integrator(model, rel, tol)
+        rec = types.SimpleNamespace(log=[], limit=None, overflow=None)  # no transition is ever called
+
+        def run(**kwargs):
+            out = plain(**kwargs)
+            if how == "fails" and model.first_miss(np.array(out["xf"]).T, slack=False) is not None:
+                raise RuntimeError("CVODES failed in the event location (by the test)")
+            return out
+
+        return run, rec
+
+    monkeypatch.setattr(hy, "_chunk_integrator", chunk_integrator)
+
+
+def _corridor_wave(q0, v, t):
+    s = np.mod(q0 + v * t, 2.0)  # the unfolded motion folded into [0, 1]
+    return np.where(s <= 1.0, s, 2.0 - s)
+
+
+def test_the_scans_find_every_impact_where_cvodes_fails_at_each(monkeypatch):
+    # every crossing makes CVODES fail: each chunk is split down to its output interval of 0.1 s, which
+    # the scan searches; the indicators trigger 1e-9 past the walls, at (k - q0 + 1e-9) / v, and the scan
+    # returns the first of its output times past that, at most (0.1 s) / 64^3 later
+    from billiard_unfolding.hybrid.driver import SCAN_LEVELS, SCAN_POINTS
+
+    _event_location_lost(monkeypatch, "fails")
+    q0, v = 0.3, 0.73
+    t = np.linspace(0.0, 5.0, 51)
+    xs, log = integrate(_Corridor(), [q0, v], [0.0], t, 1e-12, 0.1, engine="cvodes")
+    assert np.abs(xs[:, 0] - _corridor_wave(q0, v, t)).max() < 1e-9
+    hits = (np.arange(1, 4) - q0 + 1e-9) / v
+    late = np.array([e[0] for e in log]) - hits
+    assert len(log) == 3 and np.all((late > -1e-11) & (late <= 0.1 / SCAN_POINTS**SCAN_LEVELS + 1e-11))
+    # a bound on the events stops the run at the scanned impact beyond it, at t = 3.6986
+    with pytest.raises(RuntimeError, match=r"more than max_events = 2 impacts by t = 3\.6986"):
+        integrate(_Corridor(), [q0, v], [0.0], t, 1e-12, 0.1, max_events=2, engine="cvodes")
+
+
+def test_a_scan_brackets_a_crossing_at_the_end_of_its_interval():
+    from billiard_unfolding.hybrid.driver import SCAN_LEVELS, SCAN_POINTS, _scan
+
+    # from q = 0.5 at t = 2 at speed 1: the armed wall q = 1 + 1e-9 is crossed at t = 2.5 + 1e-9, 98 % into
+    # [2, 2.51]; the scan's bracket after its levels is 0.51 / 64^3 s
+    t_past, x, index = _scan(_Corridor(), [0.5, 1.0], [0.0], 2.0, 2.51, 1e-12)
+    assert index == 1 and 2.5 + 1e-9 <= t_past <= 2.5 + 1e-9 + 0.51 / SCAN_POINTS**SCAN_LEVELS + 1e-12
+    assert x.tolist() == pytest.approx([t_past - 1.5, 1.0], abs=1e-12)
+    assert _scan(_Corridor(), [0.5, 1.0], [0.0], 2.0, 2.49, 1e-12) is None
+
+
+def test_the_scans_stop_after_max_scans_impacts_in_one_output_interval(monkeypatch):
+    # at speed 1000 a wall is crossed every 1 ms, at (k - 0.3) / 1000 s: 99 crossings in the one output
+    # interval [0, 0.1], where CVODES fails at each; after MAX_SCANS scanned impacts in a row the run stops,
+    # from the last one scanned
+    from billiard_unfolding.hybrid.driver import MAX_SCANS
+
+    _event_location_lost(monkeypatch, "fails")
+    last = f"{(MAX_SCANS - 0.3) / 1000:.4f}".replace(".", r"\.")
+    with pytest.raises(RuntimeError, match=rf"failed between t = {last}\d* and 0\.1 "):
+        integrate(_Corridor(), [0.3, 1000.0], [0.0], [0.0, 0.1], 1e-12, 0.1, engine="cvodes")
+
+
+def test_a_crossing_cvodes_does_not_report_is_applied_at_the_next_output_time(monkeypatch):
+    # no crossing is reported on any grid: the transition (here the mirror, exact wherever it is applied)
+    # is applied at the first output time past each crossing, 1.0, 2.4 and 3.7 for crossings at (k - q0) / v
+    _event_location_lost(monkeypatch, "silent")
+    q0, v = 0.3, 0.73
+    t = np.linspace(0.0, 5.0, 51)
+    xs, log = integrate(_Corridor(), [q0, v], [0.0], t, 1e-12, 0.1, engine="cvodes")
+    assert np.abs(xs[:, 0] - _corridor_wave(q0, v, t)).max() < 1e-9
+    assert [e[0] for e in log] == pytest.approx([1.0, 2.4, 3.7], abs=1e-12)
 
 
 @pytest.mark.parametrize("copy", [(0, 1), (0, -1)])
