@@ -451,3 +451,33 @@ def test_a_box_in_three_dimensions_agrees_with_the_closed_form():
     assert len(ex.impacts) > 20
     assert np.max(np.abs(hk.q_inf - ex.q_inf)) <= 1e-11
     assert _same_impacts(hk, ex, 1e-9) <= 1e-9
+
+
+def _free_ball_1d(q0, v, t):
+    """A box of one side 2 and no force, integrated by the engine: only q moves."""
+    from billiard_unfolding import Box
+
+    box = Box(2.0)
+    engine = HeyokaEngine(HybridModel(lambda tt: [0.0], None, 1e-6, 5e-2, 1))
+    xs, log = engine.integrate(_state(box, [q0], [v]), _plant_params(box, 1.0), t)
+    return box, engine, xs, log
+
+
+def test_a_free_ball_in_one_dimension_integrates_its_position_alone():
+    # one continuous component, q (heyoka's make_vars of one name is not a list); closed form: 0.5 + t
+    # folded into [0, 2], events at 1.5 and 3.5 plus 2e-9 s (the indicators trigger EDGE_EPS L past the faces)
+    t = np.linspace(0.0, 5.0, 11)
+    _, engine, xs, log = _free_ball_1d(0.5, 1.0, t)
+    assert engine.continuous.tolist() == [0]
+    s = np.mod(0.5 + t, 4.0)
+    np.testing.assert_allclose(xs[:, 0], np.where(s <= 2.0, s, 4.0 - s), rtol=0, atol=1e-12)
+    assert [e[0] for e in log] == pytest.approx([1.5 + 2e-9, 3.5 + 2e-9], abs=1e-15)
+
+
+@pytest.mark.parametrize(("q0", "v", "edge"), [(0.0, -1.0, "x1=0"), (2.0, 0.7, "x1=L1"), (0.0, -0.3, "x1=0")])
+def test_a_start_on_a_face_moving_into_it_is_an_impact_at_t_0(q0, v, edge):
+    # the event fires EDGE_EPS L past the face; the impact is moved back to the crossing, the start, and
+    # never before it (from x1 = L1 at 0.7 the event's time less the overshoot's is -4e-25: clipped to 0)
+    box, _, _, log = _free_ball_1d(q0, v, np.linspace(0.0, 5.0, 11))
+    first = impacts_of_log(box, log)[0]
+    assert (first.time, first.edge) == (0.0, edge)

@@ -324,6 +324,7 @@ class HeyokaEngine:
         X, model = self.model.state, self.model
         names = {int(i): n for n in X for i in range(X[n].start, X[n].stop)}
         variables = hy.make_vars(*[f"{names[int(i)]}_{int(i) - X[names[int(i)]].start}" for i in self.continuous])
+        variables = [variables] if len(self.continuous) == 1 else variables  # make_vars of one name: no list
         xs: list = [None] * X.size
         for v, i in zip(variables, self.continuous, strict=True):
             xs[int(i)] = v
