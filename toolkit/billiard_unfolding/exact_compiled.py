@@ -19,8 +19,6 @@ fallback costs nothing after the first call.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 import threading
 from pathlib import Path
 
@@ -35,11 +33,6 @@ OK, FULL, REACH, SIZES = 0, 1, 2, 3
 
 class CompiledSearchError(RuntimeError):
     """The compiled impact search cannot be built or loaded (no C compiler, a compile error)."""
-
-
-def _cache_root() -> Path:
-    env = os.environ.get("BILLIARD_NATIVE_DIR")
-    return (Path(env) if env else Path.home() / ".cache" / "billiard-unfolding" / "native") / "exact"
 
 
 def _source() -> bytes:
@@ -89,24 +82,16 @@ def library() -> ctypes.CDLL:
 
 
 def _build_and_load() -> ctypes.CDLL:
-    from .fmu.build import LOOP_CFLAGS, BuildError, build_loop_library
+    from .fmu.build import BuildError, cached_loop_library, native_cache_dir
 
-    files = {"impact_search.c": _source()}
-    digest = hashlib.sha256()
-    for name in sorted(files):
-        digest.update(name.encode())
-        digest.update(files[name])
-    digest.update(" ".join(LOOP_CFLAGS).encode())
-    where = _cache_root() / digest.hexdigest()[:20]
-    so = where / "libexact.so"
-    if not so.is_file():
-        try:
-            so = build_loop_library(where, files, "libexact.so", "the closed form's impact search",
-                                    CompiledSearchError)
-        except BuildError as exc:
-            raise CompiledSearchError(str(exc)) from None
-        except OSError as exc:  # an unwritable cache
-            raise CompiledSearchError(f"cannot build the compiled impact search in {where}: {exc}") from None
+    root = native_cache_dir("exact")
+    try:
+        so = cached_loop_library(root, {"impact_search.c": _source()}, "libexact.so",
+                                 "the closed form's impact search", CompiledSearchError)
+    except BuildError as exc:
+        raise CompiledSearchError(str(exc)) from None
+    except OSError as exc:  # an unwritable cache
+        raise CompiledSearchError(f"cannot build the compiled impact search in {root}: {exc}") from None
     try:
         return _load(so)
     except OSError as exc:  # a library that does not load (another machine's build in a shared cache)

@@ -16,14 +16,9 @@ together and returns the sample-by-sample record of each.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from . import sampled as S
@@ -49,25 +44,11 @@ class NativeError(RuntimeError):
     """The compiled loop cannot be built (no C compiler, compile error)."""
 
 
-def _cache_root() -> Path:
-    env = os.environ.get("BILLIARD_NATIVE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "billiard-unfolding" / "native"
-
-
 def _generated_c() -> str:
-    with tempfile.TemporaryDirectory() as d:
-        cwd = os.getcwd()
-        try:
-            os.chdir(d)
-            cg = ca.CodeGenerator("sampled_casadi.c", {"with_header": False})
-            for name in S.CONTROLLERS:
-                cg.add(S.controller_step_function(name))
-            cg.add(S.observer_coefficients_function())
-            cg.add(S.zoh_segment_function())
-            cg.generate()
-            return Path(d, "sampled_casadi.c").read_text()
-        finally:
-            os.chdir(cwd)
+    from .fmu.build import generated_c
+
+    return generated_c("sampled_casadi.c", [*(S.controller_step_function(name) for name in S.CONTROLLERS),
+                                            S.observer_coefficients_function(), S.zoh_segment_function()])
 
 
 def _sources() -> dict[str, bytes]:
@@ -84,26 +65,12 @@ def _sources() -> dict[str, bytes]:
     }
 
 
-def _build(where: Path, files: dict[str, bytes]) -> Path:
-    from .fmu.build import build_loop_library
-
-    return build_loop_library(where, files, "libsampled.so", "the sampled loop", NativeError)
-
-
 @lru_cache(maxsize=1)
 def library() -> ctypes.CDLL:
     """The compiled loop (built into the cache on first use), with its ``ctypes`` signatures."""
-    files = _sources()
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode())
-        h.update(files[name])
-    from .fmu.build import LOOP_CFLAGS
-    h.update(" ".join(LOOP_CFLAGS).encode())
-    where = _cache_root() / h.hexdigest()[:20]
-    so = where / "libsampled.so"
-    if not so.is_file():
-        so = _build(where, files)
+    from .fmu.build import cached_loop_library, native_cache_dir
+
+    so = cached_loop_library(native_cache_dir(), _sources(), "libsampled.so", "the sampled loop", NativeError)
     lib = ctypes.CDLL(str(so))
     dp = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
     lp = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")

@@ -107,6 +107,49 @@ LOOP_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-
                "-DCASADI_SYMBOL_EXPORT="]
 
 
+def native_cache_dir(part: str = "") -> Path:
+    """Where the compiled loops are cached: ``$BILLIARD_NATIVE_DIR`` (default
+    ``~/.cache/billiard-unfolding/native``), or its sub-folder ``part``."""
+    env = os.environ.get("BILLIARD_NATIVE_DIR")
+    root = Path(env) if env else Path.home() / ".cache" / "billiard-unfolding" / "native"
+    return root / part if part else root
+
+
+def generated_c(name: str, fns) -> str:
+    """The C that CasADi generates for the Functions ``fns`` in one file ``name`` (no header)."""
+    import tempfile
+
+    import casadi as ca
+
+    with tempfile.TemporaryDirectory() as d:
+        cwd = os.getcwd()
+        try:
+            os.chdir(d)  # CasADi writes into the current directory
+            cg = ca.CodeGenerator(name, {"with_header": False})
+            for f in fns:
+                cg.add(f)
+            cg.generate()
+            return Path(d, name).read_text()
+        finally:
+            os.chdir(cwd)
+
+
+def cached_loop_library(root: Path, files: dict[str, bytes], name: str, what: str,
+                        error: type[Exception] = BuildError) -> Path:
+    """The shared library ``name`` of the C ``files``, from the cache folder under ``root`` named by
+    the digest of the files and :data:`LOOP_CFLAGS`; built there first (:func:`build_loop_library`)
+    if it is not there yet.  Errors as :func:`build_loop_library`.
+    """
+    digest = hashlib.sha256()
+    for fname in sorted(files):
+        digest.update(fname.encode())
+        digest.update(files[fname])
+    digest.update(" ".join(LOOP_CFLAGS).encode())
+    where = Path(root) / digest.hexdigest()[:20]
+    so = where / name
+    return so if so.is_file() else build_loop_library(where, files, name, what, error)
+
+
 def build_loop_library(where: Path, files: dict[str, bytes], name: str, what: str,
                        error: type[Exception] = BuildError) -> Path:
     """Compile the C ``files`` into the shared library ``where / name`` (a cache folder named by

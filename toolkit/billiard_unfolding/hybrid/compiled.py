@@ -23,9 +23,6 @@ retries, and records why in ``info["compiled_stop"]``.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import tempfile
 import threading
 from pathlib import Path
 
@@ -47,11 +44,6 @@ class TooManyEvents(Exception):
     """More events than the run allows; ``args[0]`` is ``(t, x_pre)`` of the first one past the limit."""
 
 
-def _cache_root() -> Path:
-    env = os.environ.get("BILLIARD_NATIVE_DIR")
-    return (Path(env) if env else Path.home() / ".cache" / "billiard-unfolding" / "native") / "hybrid"
-
-
 def _functions(model) -> list[ca.Function]:
     dae = model.dae
     args = [dae["t"], dae["x"], dae["p"]]
@@ -67,17 +59,9 @@ def _functions(model) -> list[ca.Function]:
 
 
 def _generated_c(fns: list[ca.Function]) -> str:
-    with tempfile.TemporaryDirectory() as d:
-        cwd = os.getcwd()
-        try:
-            os.chdir(d)
-            cg = ca.CodeGenerator("hybrid_casadi.c", {"with_header": False})
-            for f in fns:
-                cg.add(f)
-            cg.generate()
-            return Path(d, "hybrid_casadi.c").read_text()
-        finally:
-            os.chdir(cwd)
+    from ..fmu.build import generated_c
+
+    return generated_c("hybrid_casadi.c", fns)
 
 
 def _header(fns: list[ca.Function]) -> str:
@@ -127,15 +111,6 @@ def _loop_source() -> bytes:
 
     src = resource_dir("billiard_unfolding.fmu.sources", "the FMU C sources")
     return (src / "hybrid" / "event_loop.c").read_bytes()
-
-
-def _build(where: Path, files: dict[str, bytes]) -> Path:
-    from ..fmu.build import BuildError, build_loop_library
-
-    try:
-        return build_loop_library(where, files, "libhybrid.so", "the hybrid event loop")
-    except BuildError as exc:
-        raise CompiledLoopError(str(exc)) from None
 
 
 class _Library:
@@ -196,16 +171,12 @@ def library(model) -> _Library:
         raise CompiledLoopError(str(exc)) from None
     files = {"hybrid_casadi.c": _generated_c(fns).encode(), "hybrid_model.h": _header(fns).encode(),
              "dop853_tableau.h": _tableau().encode(), "event_loop.c": loop}
-    digest = hashlib.sha256()
-    for name in sorted(files):
-        digest.update(name.encode())
-        digest.update(files[name])
-    from ..fmu.build import LOOP_CFLAGS
-    digest.update(" ".join(LOOP_CFLAGS).encode())
-    where = _cache_root() / digest.hexdigest()[:20]
-    so = where / "libhybrid.so"
-    if not so.is_file():
-        so = _build(where, files)
+    from ..fmu.build import BuildError, cached_loop_library, native_cache_dir
+
+    try:
+        so = cached_loop_library(native_cache_dir("hybrid"), files, "libhybrid.so", "the hybrid event loop")
+    except BuildError as exc:
+        raise CompiledLoopError(str(exc)) from None
     try:
         lib = _Library(so, model.state.size, model.params.size, fns[3].nnz_out(0))
     except OSError as exc:  # a library that does not load (another machine's build in a shared cache)

@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import hashlib
 import operator
 from functools import lru_cache
 
@@ -529,7 +528,7 @@ def event_functions(model, continuous: np.ndarray, discrete: np.ndarray) -> dict
     return {"event": event, "write": write}
 
 
-_natives: dict[str, str] = {}
+_natives: dict[bytes, str] = {}
 
 
 def _native(fns: dict[str, ca.Function], native: bool | None) -> tuple[bool, dict[str, ca.Function]]:
@@ -537,21 +536,17 @@ def _native(fns: dict[str, ca.Function], native: bool | None) -> tuple[bool, dic
     into the compiled event loop's cache), or CasADi's own where that is not wanted or not possible."""
     if native is False:
         return False, fns
-    from ..fmu.build import LOOP_CFLAGS, BuildError, build_loop_library
-    from .compiled import _cache_root, _generated_c
+    from ..fmu.build import BuildError, cached_loop_library, native_cache_dir
+    from .compiled import _generated_c
 
     order = ("event", "write")
     source = _generated_c([fns[k] for k in order]).encode()
-    digest = hashlib.sha256(source + " ".join(LOOP_CFLAGS).encode()).hexdigest()[:20]
-    so = _natives.get(digest)
+    so = _natives.get(source)
     try:
         if so is None:
-            where = _cache_root() / f"heyoka-{digest}"
-            path = where / "libheyoka_events.so"
-            if not path.is_file():
-                path = build_loop_library(where, {"heyoka_events.c": source}, path.name,
-                                          "the heyoka engine's event functions")
-            so = _natives[digest] = str(path)
+            so = _natives[source] = str(cached_loop_library(native_cache_dir("hybrid"), {"heyoka_events.c": source},
+                                                            "libheyoka_events.so",
+                                                            "the heyoka engine's event functions"))
         return True, {k: ca.external(fns[k].name(), so) for k in order}
     except (BuildError, OSError, RuntimeError):
         if native:
