@@ -525,40 +525,17 @@ def test_estimation_error_never_grows_with_e_known():
 
 
 @pytest.mark.slow
-def test_controller_fmu_runs_the_sampled_compensation(fmu_dir):
-    """Co-Simulation with compensation = known: the studies' sampled controller to 1e-9 (one rule, generated C)."""
-    import shutil
-
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        pytest.skip("no C compiler")
-    from billiard_unfolding.cosim import cosimulate
-    from billiard_unfolding.studies import simulate_sampled
-
-    s = issue_scenario(0.8, horizon=30.0, points=301, compensation="known")
-    for fmi in (2, 3):
-        c = cosimulate(s, step=0.01, fmi=fmi, plant="fmu", fmu_dir=fmu_dir)
-        r = simulate_sampled(s, h=0.01)
-        idx = np.round(c.t / 0.01).astype(int)
-        assert np.abs(c.q - r.q[idx]).max() < 1e-9
-        assert np.abs(c.u - r.u[idx]).max() < 1e-9
-    none = simulate_sampled(s.replace(compensation="none"), h=0.01)
-    assert settled(r, 20.0) <= settled(none, 20.0) / 5
-
-
-@pytest.mark.slow
-def test_controller_fmu_learns_e_from_its_restitution_guess(fmu_dir):
-    """Co-Simulation with compensation = learned: restitution is the initial guess; the estimate is an output."""
-    import shutil
-
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        pytest.skip("no C compiler")
+@pytest.mark.parametrize(("compensation", "code", "told"), [("known", 1, 0.8), ("learned", 2, 0.6)])
+def test_controller_fmu_runs_the_sampled_compensation(fmu_dir, compensation, code, told):
+    """Co-Simulation: the studies' sampled controller to 1e-9 in q, u and the estimate of e (one rule,
+    generated C); ``restitution`` is the edges' e (known) or the initial guess (learned)."""
     from billiard_unfolding.cosim import cosimulate
     from billiard_unfolding.cosim.loop import fmu_parameters
     from billiard_unfolding.studies import simulate_sampled
 
-    s = issue_scenario(0.8, horizon=30.0, points=301, compensation="learned", restitution_guess=0.6)
+    s = issue_scenario(0.8, horizon=30.0, points=301, compensation=compensation, restitution_guess=0.6)
     ctrl, plant = fmu_parameters(s)
-    assert (ctrl["compensation"], ctrl["restitution"], plant["restitution"]) == (2, 0.6, 0.8)
+    assert (ctrl["compensation"], ctrl["restitution"], plant["restitution"]) == (code, told, 0.8)
     r = simulate_sampled(s, h=0.01)
     for fmi in (2, 3):
         c = cosimulate(s, step=0.01, fmi=fmi, plant="fmu", fmu_dir=fmu_dir)
@@ -567,7 +544,9 @@ def test_controller_fmu_learns_e_from_its_restitution_guess(fmu_dir):
         assert np.abs(c.u - r.u[idx]).max() < 1e-9
         est = c.info["restitution_estimate"]
         assert np.abs(est - r.info["restitution_estimate"][idx]).max() < 1e-9
-    assert est[0] == 0.6 and est[-1] == pytest.approx(0.8, rel=1e-2)
+    assert est[0] == told and est[-1] == pytest.approx(0.8, rel=1e-2)
+    none = simulate_sampled(s.replace(compensation="none"), h=0.01)
+    assert settled(r, 20.0) <= settled(none, 20.0) / 5
 
 
 @pytest.mark.slow
