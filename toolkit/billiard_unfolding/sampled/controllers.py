@@ -132,12 +132,13 @@ def _unfolding_step(mode="full"):
     for j in (0, 1):
         _, _, k1, k2 = _gains(p, j)
         qh, vh = x[STATE["qhat1"] + j], x[STATE["vhat1"] + j]
-        c, qinf, coast = _estimate(q[j], x, t, p, j, vh, xn, mode, learn.e_filter)
+        c, qinf, coast = _estimate(q[j], x, t, p, j, vh, xn, mode, learn.e_hat)
         s = _parity_sign(c)
+        hit = ca.logic_and(_fresh(x, t), c != x[STATE["copy1"] + j])  # an impact on axis j since the last sample
         vh_pre = vh
-        vh, m = _compensate(x, t, p, j, c, vh, learn.e_hat)
+        vh, m = _compensate(x, t, p, j, hit, vh, learn.e_hat)
         xn[STATE["ffwd1"] + j] = m
-        learn.axis(xn, obs, j, learn.hit(x, t, j, c), vh_pre, qinf - qh)
+        learn.axis(xn, obs, j, hit, vh_pre, qinf - qh)
         y, dy, ddy = _reference(p, ref, t, j)
         a = ddy + k1 * (dy - vh) + k2 * (y - qh) + m
         raw[j] = s * a
@@ -232,13 +233,13 @@ def _fresh(x, t):
     return ca.logic_and(x[STATE["samples"]] > 0, ca.logic_not(_repeat(x, t)))
 
 
-def _compensate(x, t, p, j, copy, vh, e_hat):
+def _compensate(x, t, p, j, hit, vh, e_hat):
     """The compensation of the restitution losses on axis ``j`` at this sample: ``(vhat, m)``.
 
     ``p[compensation]`` 1 (e known, ``e_hat = p[restitution]``) or 2 (e learned, ``e_hat`` the
     estimate, :class:`_Learning`): the feed-forward ``m`` decays as ``exp(-dt / RESTORE_TIME)``
-    since the last sample, and where the copy index changed since then (the ball hit an edge
-    of the axis in between) the jump of the continuous controller,
+    since the last sample, and where ``hit`` (the copy index changed since then: the ball hit an
+    edge of the axis in between) the jump of the continuous controller,
     :func:`~billiard_unfolding.controller.compensation_jump_function`, acts on the observer's
     prediction: ``vhat -> e_hat vhat``, ``m += (1 - e_hat) vhat / RESTORE_TIME``.  With 0,
     ``(vhat, 0)``.
@@ -248,7 +249,6 @@ def _compensate(x, t, p, j, copy, vh, e_hat):
     on = p[PARAMS["compensation"]] > 0
     fresh = _fresh(x, t)
     m = x[STATE["ffwd1"] + j] * ca.if_else(fresh, ca.exp(-(t - x[STATE["t_prev"]]) / RESTORE_TIME), 1)
-    hit = ca.logic_and(fresh, copy != x[STATE["copy1"] + j])
     vh_post, m_post = compensation_jump_function(1, "known")(vh, m, e_hat, hit, 0)
     return ca.if_else(on, vh_post, vh), ca.if_else(on, m_post, 0)
 
@@ -293,14 +293,10 @@ class _Learning:
         self.C0 = ca.if_else(first, PRIOR_WEIGHT * e0, x[X["ls_C"]])
         learned = ca.fmin(ca.fmax(self.C0 / ca.fmax(self.S0, 1e-300), 0), 1)
         self.e_hat = ca.if_else(self.on, learned, e0)
-        self.e_filter = self.e_hat
         fresh = _fresh(x, t)
         self.dt = ca.if_else(fresh, t - x[X["t_prev"]], 0)
         self.decay = ca.exp(-FORGET_RATE * self.dt)
         self.dS, self.dC = 0, 0
-
-    def hit(self, x, t, j, copy):
-        return ca.logic_and(_fresh(x, t), copy != x[STATE["copy1"] + j])
 
     def axis(self, xn, obs, j, hit, vh, eps):
         """Axis ``j``: the regressors' jump at this sample, its terms of the sums, their prediction."""

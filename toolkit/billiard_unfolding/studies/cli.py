@@ -213,16 +213,13 @@ def compare_spec(samples: int = 12, h: float = 0.01, horizon: float = 60.0, seed
     """
     from .spec import SweepSpec
 
-    grid = {"controller": ["unfolding", "naive", "mirror"]}
-    if list(compensation):
-        grid["compensation"] = list(compensation)
     spec = SweepSpec.from_dict({
         "sweep": {"seed": seed, "samples": samples, "batch_size": max(1, samples // 2), "name": "compare"},
         "base": {"horizon": horizon, "sampling_period": h, "copy": [0, 0], "restitution": restitution},
-        "grid": grid,
+        "grid": {"compensation": list(compensation)} if list(compensation) else {},
         "random": {"ball": [[0.0, 3.0], [0.0, 1.0], [-1.0, 1.0], [-1.0, 1.0]]},
     }, name="compare")
-    return _with_controllers(spec) if list(compensation) else spec
+    return _with_controllers(spec)  # the three controllers, the unfolding one with each compensation
 
 
 def _with_controllers(spec):
